@@ -1,0 +1,44 @@
+"""``crest simulate``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from ._app import app
+from ._common import EXIT_FAILED, err, user_errors
+
+
+@app.command(no_args_is_help=True)
+def simulate(
+    loads: Path = typer.Argument(..., help="LOADS.csv: columns case, load, s_mm, fx_N, fy_N (local normal-plane components)."),
+    config: Path = typer.Option(..., "--config", "-c", help="crest.toml describing the rod and camera (kind rod-image)."),
+    out: Path = typer.Option(..., "--out", "-o", help="Dataset folder to create."),
+    noise: float = typer.Option(3.0, help="Sensor noise, grey levels (1 sigma)."),
+    blur_px: float = typer.Option(0.0, "--blur-px", help="Gaussian blur sigma in pixels (defocus)."),
+    light_gradient: float = typer.Option(0.35, "--light-gradient", help="Relative illumination change across the frame."),
+    jpeg_quality: int = typer.Option(0, "--jpeg-quality", help="Write JPEG at this quality (1-100) instead of PNG; 0 = PNG."),
+    distractor: bool = typer.Option(False, help="Add a green object away from the rod."),
+    seed: int = typer.Option(0, help="Seed of the image noise (results are reproducible)."),
+    overwrite: bool = typer.Option(False, help="Replace OUT if it exists."),
+):
+    """Make a synthetic dataset with known truth: solve each case, render camera images.
+
+    Writes OUT/crest.toml, cases.csv, truth.csv, true_shapes.parquet and
+    images/<case>.png (1920x1080, placed by the camera convention of the contract).
+
+    Example: crest simulate loads.csv --config crest.toml --out bench/
+    """
+    from ..pipeline.simulate import simulate as run
+    from ..synth import RenderOptions
+
+    if not 0 <= jpeg_quality <= 100:
+        raise typer.BadParameter("must be within 0-100", param_hint="--jpeg-quality")
+    opts = RenderOptions(noise=noise, blur_px=blur_px, light_gradient=light_gradient, distractor=distractor, jpeg_quality=jpeg_quality or None)
+    with user_errors():
+        failures = run(loads, config, out, options=opts, seed=seed, overwrite=overwrite, log=lambda m: typer.echo(m, err=True))
+    typer.echo(f"wrote {out}")
+    if failures:
+        err(f"{len(failures)} case(s) failed")
+        raise typer.Exit(EXIT_FAILED)

@@ -1,0 +1,249 @@
+"""The static Cosserat rod: material, batched fixed-step integration, sampling.
+
+Integration is classical RK4 (order 4) on a grid that has a node at every
+load knot (point-load location, Gaussian edge).  The rod is split at the knots
+into segments of ``steps`` equal RK4 steps each, so the grid moves smoothly with
+the load parameters: finite differences through it are clean derivatives, not
+adaptive-step noise.  Error decreases as ``steps**-4``; the trade-off is
+tabulated in ``benchmarks/README.md`` (``DEFAULT_STEPS`` keeps the tip position
+within ~1e-7 L of the converged value over the dissertation's load range).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+from numba import njit
+
+from ._kernel import STATE_SIZE, integrate_rk4
+
+DEFAULT_STEPS = 48
+
+
+@dataclass(frozen=True)
+class Rod:
+    """A straight, uniform, isotropic rod (SI units).
+
+    ``L`` length [m], ``E`` Young's and ``G`` shear modulus [Pa], ``A`` area
+    [m^2], ``I`` second moment [m^4], ``J`` polar moment [m^4].
+    ``Kse = diag(GA, GA, EA)`` and ``Kbt = diag(EI, EI, GJ)`` (eq. 1.3).
+    """
+
+    L: float
+    E: float
+    G: float
+    A: float
+    I: float
+    J: float
+
+    @classmethod
+    def circular(cls, L: float, diameter: float, E: float, G: float) -> "Rod":
+        r = diameter / 2
+        return cls(L=L, E=E, G=G, A=np.pi * r**2, I=np.pi * r**4 / 4, J=np.pi * r**4 / 2)
+
+    @property
+    def Kse(self) -> np.ndarray:
+        return np.diag([self.G * self.A, self.G * self.A, self.E * self.A])
+
+    @property
+    def Kbt(self) -> np.ndarray:
+        return np.diag([self.E * self.I, self.E * self.I, self.G * self.J])
+
+    @property
+    def EI(self) -> float:
+        return self.E * self.I
+
+    def _inverses(self):
+        return 1.0 / np.diag(self.Kse), 1.0 / np.diag(self.Kbt)
+
+
+Applied = tuple  # (parameterization, gamma)
+
+
+def _batched_gamma(load, gamma, B):
+    g = np.asarray(gamma, dtype=float)
+    if g.ndim == 1:
+        g = g[None, :]
+    if g.shape[0] == 1 and B > 1:
+        g = np.broadcast_to(g, (B, g.shape[1]))
+    return g
+
+
+def _frame_col(load) -> int:
+    if load.frame == "local":
+        return 0
+    if load.frame == "global":
+        return 3
+    raise ValueError(f"unknown load frame {load.frame!r}")
+
+
+def build_grid(L: float, knots: np.ndarray, steps: int):
+    """Grid ``(B, (K+1) steps + 1)`` with ``steps`` equal steps between sorted knots.
+
+    Returns ``(s, order)``: ``order[b]`` sorts row ``b``'s knots; sorted knot
+    ``i`` sits at node ``(i + 1) * steps``.
+    """
+    B, K = knots.shape
+    order = np.argsort(knots, axis=1, kind="stable")
+    ks = np.take_along_axis(knots, order, axis=1)
+    edges = np.concatenate([np.zeros((B, 1)), ks, np.full((B, 1), L)], axis=1)
+    t = np.arange(steps) / steps
+    seg = edges[:, :-1, None] + (edges[:, 1:] - edges[:, :-1])[:, :, None] * t
+    s = np.concatenate([seg.reshape(B, -1), np.full((B, 1), L)], axis=1)
+    return s, order
+
+
+@dataclass
+class RodSolution:
+    """States of B rods at the grid nodes: ``s`` (B, N+1) [m], ``y`` (B, N+1, 18)."""
+
+    rod: Rod
+    s: np.ndarray
+    y: np.ndarray
+
+    @property
+    def p(self):
+        return self.y[..., 0:3]
+
+    @property
+    def R(self):
+        return self.y[..., 3:12].reshape(self.y.shape[:-1] + (3, 3))
+
+    @property
+    def n(self):
+        return self.y[..., 12:15]
+
+    @property
+    def m(self):
+        return self.y[..., 15:18]
+
+    @property
+    def tip_wrench(self):
+        """``(B, 6)``: ``[n(L), m(L)]`` after any tip point force."""
+        return self.y[:, -1, 12:18]
+
+    def dp_ds(self):
+        """``p' = R v`` at the nodes, ``(B, N+1, 3)``."""
+        kse_inv, _ = self.rod._inverses()
+        R = self.R
+        v = kse_inv * np.einsum("...ji,...j->...i", R, self.n)
+        v[..., 2] += 1.0
+        return np.einsum("...ij,...j->...i", R, v)
+
+    def positions_at(self, s_query) -> np.ndarray:
+        """Centreline ``p(s)`` [m] at ``s_query`` ((Q,) or (B, Q)), cubic Hermite, (B, Q, 3).
+
+        Interpolation error is O(h^4), far below the integration error.
+        """
+        sq = np.asarray(s_query, dtype=float)
+        B = self.s.shape[0]
+        if sq.ndim == 1:
+            sq = np.broadcast_to(sq, (B, sq.shape[0]))
+        out = np.empty(sq.shape + (3,))
+        _hermite(self.s, np.ascontiguousarray(self.p), np.ascontiguousarray(self.dp_ds()), np.ascontiguousarray(sq), out)
+        return out
+
+
+@njit(cache=True)
+def _hermite(s, p, dp, sq, out):
+    B, N1 = s.shape
+    Q = sq.shape[1]
+    for b in range(B):
+        j = 0
+        for q in range(Q):
+            x = sq[b, q]
+            # rows of s are sorted; queries usually are too, so walk forward
+            if j > 0 and x < s[b, j]:
+                j = 0
+            while j < N1 - 2 and s[b, j + 1] <= x:
+                j += 1
+            # skip zero-length steps
+            while j < N1 - 2 and s[b, j + 1] - s[b, j] <= 0.0:
+                j += 1
+            h = s[b, j + 1] - s[b, j]
+            if h <= 0.0:
+                for i in range(3):
+                    out[b, q, i] = p[b, j, i]
+                continue
+            t = (x - s[b, j]) / h
+            h00 = (1 + 2 * t) * (1 - t) ** 2
+            h10 = t * (1 - t) ** 2
+            h01 = t * t * (3 - 2 * t)
+            h11 = t * t * (t - 1)
+            for i in range(3):
+                out[b, q, i] = h00 * p[b, j, i] + h10 * h * dp[b, j, i] + h01 * p[b, j + 1, i] + h11 * h * dp[b, j + 1, i]
+
+
+def discretize(rod: Rod, loads: Sequence[Applied], B: int, steps: int):
+    """Grid and load arrays for :func:`integrate_rk4` from ``(parameterization, gamma)`` pairs."""
+    gammas = [_batched_gamma(ld, g, B) for ld, g in loads]
+    knot_list = [ld.knots(g) for (ld, _), g in zip(loads, gammas)]
+    knots = np.concatenate(knot_list, axis=1) if knot_list else np.zeros((B, 0))
+    if knots.shape[0] == 1 and B > 1:
+        knots = np.broadcast_to(knots, (B, knots.shape[1]))
+    if knots.size and (np.any(knots < 0) or np.any(knots > rod.L) or not np.all(np.isfinite(knots))):
+        raise ValueError("load locations must lie within [0, L]")
+    s, order = build_grid(rod.L, knots, steps)
+    N = s.shape[1] - 1
+    s_mid = 0.5 * (s[:, 1:] + s[:, :-1])
+    f_nodes = np.zeros((B, N + 1, 6))
+    f_mid = np.zeros((B, N, 6))
+    F_nodes = np.zeros((B, N + 1, 6))
+    has_jump = np.zeros(N + 1, dtype=np.bool_)
+    # rank of each (unsorted) knot in its row -> node index
+    K = knots.shape[1]
+    rank = np.empty_like(order)
+    np.put_along_axis(rank, order, np.arange(K)[None, :].repeat(B, axis=0), axis=1)
+    node = (rank + 1) * steps
+    col = 0
+    rows = np.arange(B)[:, None]
+    for (ld, _), g, kn in zip(loads, gammas, knot_list):
+        c = _frame_col(ld)
+        fd_n = ld.distributed(g, s)
+        if np.any(fd_n):
+            f_nodes[:, :, c : c + 3] += fd_n
+            f_mid[:, :, c : c + 3] += ld.distributed(g, s_mid)
+        k = kn.shape[1]
+        if k:
+            Fk = ld.knot_forces(g)
+            if np.any(Fk):
+                idx = node[:, col : col + k]
+                np.add.at(F_nodes, (np.broadcast_to(rows, idx.shape), idx, slice(c, c + 3)), Fk)
+                has_jump[np.unique(idx[np.any(Fk != 0, axis=2)])] = True
+        col += k
+    if not (np.all(np.isfinite(f_nodes)) and np.all(np.isfinite(f_mid)) and np.all(np.isfinite(F_nodes))):
+        raise ValueError("non-finite load values")
+    return s, f_nodes, f_mid, F_nodes, has_jump
+
+
+def base_state(n0, m0, p0=None, R0=None) -> np.ndarray:
+    """``(B, 18)`` initial state from base force/moment (global frame) and pose."""
+    n0 = np.atleast_2d(np.asarray(n0, dtype=float))
+    m0 = np.atleast_2d(np.asarray(m0, dtype=float))
+    B = max(n0.shape[0], m0.shape[0])
+    y0 = np.zeros((B, STATE_SIZE))
+    y0[:, 0:3] = 0.0 if p0 is None else np.asarray(p0, dtype=float).reshape(-1, 3)
+    y0[:, 3:12] = np.eye(3).ravel() if R0 is None else np.asarray(R0, dtype=float).reshape(-1, 9)
+    y0[:, 12:15] = n0
+    y0[:, 15:18] = m0
+    return y0
+
+
+def integrate(rod: Rod, y0, loads: Sequence[Applied] = (), steps: int = DEFAULT_STEPS) -> RodSolution:
+    """Integrate B rods from the base in one compiled call.
+
+    ``y0`` is ``(B, 18)`` (see :func:`base_state`); ``loads`` is a sequence of
+    ``(parameterization, gamma)`` with ``gamma`` of shape ``(n_params,)`` (shared)
+    or ``(B, n_params)``.  ``steps`` RK4 steps are taken between consecutive
+    knots (so ``(K+1) steps`` in all for K knots).  Rows are independent: the
+    result for a row is bitwise the one of integrating that row alone.
+    """
+    y0 = np.ascontiguousarray(np.atleast_2d(np.asarray(y0, dtype=float)))
+    B = y0.shape[0]
+    s, f_nodes, f_mid, F_nodes, has_jump = discretize(rod, list(loads), B, int(steps))
+    kse_inv, kbt_inv = rod._inverses()
+    out = np.empty((B, s.shape[1], STATE_SIZE))
+    integrate_rk4(y0, s, f_nodes, f_mid, F_nodes, has_jump, kse_inv, kbt_inv, out)
+    return RodSolution(rod=rod, s=s, y=out)

@@ -1,0 +1,218 @@
+"""``crest.toml``: typed, validated configuration (contract = 1), converted to SI here.
+
+Every error raised names the file and the field (``[section] key``).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ._errors import CrestInputError
+
+CONTRACT = 1
+KINDS = ("rod-image", "tendon-tracker")
+
+
+def _num(file, sec, key, value, *, positive=False, nonneg=False):
+    where = f"[{sec}] {key}"
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise CrestInputError(file, f"must be a number, got {value!r}", field=where)
+    v = float(value)
+    if not math.isfinite(v):
+        raise CrestInputError(file, f"must be finite, got {value!r}", field=where)
+    if positive and v <= 0:
+        raise CrestInputError(file, f"must be positive, got {value!r}", field=where)
+    if nonneg and v < 0:
+        raise CrestInputError(file, f"must not be negative, got {value!r}", field=where)
+    return v
+
+
+def _vec(file, sec, key, value, n, **kw):
+    if not isinstance(value, list) or len(value) != n:
+        raise CrestInputError(file, f"must be a list of {n} numbers, got {value!r}", field=f"[{sec}] {key}")
+    return tuple(_num(file, sec, f"{key}[{i}]", v, **kw) for i, v in enumerate(value))
+
+
+def _table(file, data, sec, required=True):
+    t = data.get(sec)
+    if t is None:
+        if required:
+            raise CrestInputError(file, "section is missing", field=f"[{sec}]")
+        return {}
+    if not isinstance(t, dict):
+        raise CrestInputError(file, "must be a table", field=f"[{sec}]")
+    return t
+
+
+def _check_keys(file, sec, table, allowed):
+    for k in table:
+        if k not in allowed:
+            raise CrestInputError(file, f"unknown key (allowed: {', '.join(sorted(allowed))})", field=f"[{sec}] {k}")
+
+
+def _req(file, sec, table, key):
+    if key not in table:
+        raise CrestInputError(file, "is required", field=f"[{sec}] {key}")
+    return table[key]
+
+
+@dataclass(frozen=True)
+class RodConfig:
+    """An elastic rod, SI units (file values in mm and GPa)."""
+
+    length: float  # m
+    diameter: float  # m (circular section; derived from I when only I is given)
+    E: float  # Pa
+    G: float  # Pa
+    I: float  # m^4
+
+    def rod(self):
+        from ..mechanics import Rod
+
+        r = self.diameter / 2
+        return Rod(L=self.length, E=self.E, G=self.G, A=math.pi * r**2, I=self.I, J=2 * self.I)
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    mm_per_px: float
+    base_px: tuple  # (column, row)
+    base_direction_deg: float
+
+
+@dataclass(frozen=True)
+class SegmentConfig:
+    hsv_low: tuple = (35, 60, 40)
+    hsv_high: tuple = (90, 255, 255)
+
+
+@dataclass(frozen=True)
+class EstimateConfig:
+    method: str = "dirac"
+    n_loads: int | str = 1
+    fourier_terms: int = 21
+
+
+@dataclass(frozen=True)
+class Config:
+    """A parsed ``crest.toml``."""
+
+    path: Path
+    kind: str
+    name: str
+    rod: RodConfig
+    camera: CameraConfig | None = None
+    segment: SegmentConfig = field(default_factory=SegmentConfig)
+    estimate: EstimateConfig = field(default_factory=EstimateConfig)
+    raw: dict = field(default_factory=dict, repr=False, compare=False)
+
+
+def _rod(file, t, sec="rod"):
+    _check_keys(file, sec, t, {"length_mm", "diameter_mm", "second_moment_mm4", "youngs_modulus_gpa", "shear_modulus_gpa"})
+    L = _num(file, sec, "length_mm", _req(file, sec, t, "length_mm"), positive=True) * 1e-3
+    E = _num(file, sec, "youngs_modulus_gpa", _req(file, sec, t, "youngs_modulus_gpa"), positive=True) * 1e9
+    G = _num(file, sec, "shear_modulus_gpa", _req(file, sec, t, "shear_modulus_gpa"), positive=True) * 1e9
+    if "diameter_mm" in t:
+        d = _num(file, sec, "diameter_mm", t["diameter_mm"], positive=True) * 1e-3
+        I = math.pi * d**4 / 64
+        if "second_moment_mm4" in t:
+            I = _num(file, sec, "second_moment_mm4", t["second_moment_mm4"], positive=True) * 1e-12
+    elif "second_moment_mm4" in t:
+        I = _num(file, sec, "second_moment_mm4", t["second_moment_mm4"], positive=True) * 1e-12
+        d = (64 * I / math.pi) ** 0.25
+    else:
+        raise CrestInputError(file, "give diameter_mm or second_moment_mm4", field=f"[{sec}] diameter_mm")
+    if d >= L:
+        raise CrestInputError(file, f"diameter {d * 1e3:g} mm is not smaller than the length {L * 1e3:g} mm (units?)", field=f"[{sec}] diameter_mm")
+    return RodConfig(length=L, diameter=d, E=E, G=G, I=I)
+
+
+def _camera(file, t):
+    sec = "camera"
+    _check_keys(file, sec, t, {"mm_per_px", "base_px", "base_direction_deg"})
+    return CameraConfig(
+        mm_per_px=_num(file, sec, "mm_per_px", _req(file, sec, t, "mm_per_px"), positive=True),
+        base_px=_vec(file, sec, "base_px", _req(file, sec, t, "base_px"), 2),
+        base_direction_deg=_num(file, sec, "base_direction_deg", t.get("base_direction_deg", 0.0)),
+    )
+
+
+def _segment(file, t):
+    sec = "segment"
+    _check_keys(file, sec, t, {"hsv_low", "hsv_high"})
+    out = SegmentConfig()
+    lo = _vec(file, sec, "hsv_low", t["hsv_low"], 3, nonneg=True) if "hsv_low" in t else out.hsv_low
+    hi = _vec(file, sec, "hsv_high", t["hsv_high"], 3, nonneg=True) if "hsv_high" in t else out.hsv_high
+    for i, (a, b, top) in enumerate(zip(lo, hi, (179, 255, 255))):
+        if b > top:
+            raise CrestInputError(file, f"must be at most {top}, got {b:g}", field=f"[{sec}] hsv_high[{i}]")
+        if a > b:
+            raise CrestInputError(file, f"low {a:g} above high {b:g}", field=f"[{sec}] hsv_low[{i}]")
+    return SegmentConfig(hsv_low=tuple(int(v) for v in lo), hsv_high=tuple(int(v) for v in hi))
+
+
+def _estimate(file, t):
+    sec = "estimate"
+    _check_keys(file, sec, t, {"method", "n_loads", "fourier_terms"})
+    method = t.get("method", "dirac")
+    if method not in ("fourier", "dirac", "gaussian"):
+        raise CrestInputError(file, f"must be fourier, dirac or gaussian, got {method!r}", field=f"[{sec}] method")
+    n_loads = t.get("n_loads", 1)
+    if n_loads != "auto" and (isinstance(n_loads, bool) or not isinstance(n_loads, int) or n_loads < 1):
+        raise CrestInputError(file, f"must be a positive integer or \"auto\", got {n_loads!r}", field=f"[{sec}] n_loads")
+    terms = t.get("fourier_terms", 21)
+    if isinstance(terms, bool) or not isinstance(terms, int) or terms < 1:
+        raise CrestInputError(file, f"must be a positive integer, got {terms!r}", field=f"[{sec}] fourier_terms")
+    return EstimateConfig(method=method, n_loads=n_loads, fourier_terms=terms)
+
+
+def parse_config(data: dict, file="crest.toml") -> Config:
+    """Validate a decoded ``crest.toml`` (a dict) and convert it to SI."""
+    if "contract" not in data:
+        raise CrestInputError(file, "is required (contract = 1)", field="contract")
+    if data["contract"] != CONTRACT:
+        raise CrestInputError(file, f"this crest reads contract {CONTRACT}, got {data['contract']!r}", field="contract")
+    ds = _table(file, data, "dataset")
+    kind = ds.get("kind")
+    if kind not in KINDS:
+        raise CrestInputError(file, f"must be one of {', '.join(KINDS)}, got {kind!r}", field="[dataset] kind")
+    name = ds.get("name", Path(file).resolve().parent.name if file else "dataset")
+    if not isinstance(name, str):
+        raise CrestInputError(file, f"must be a string, got {name!r}", field="[dataset] name")
+    if kind == "rod-image":
+        allowed = {"contract", "dataset", "rod", "camera", "segment", "estimate"}
+        for k in data:
+            if k not in allowed:
+                raise CrestInputError(file, f"unknown section for kind {kind}", field=f"[{k}]")
+        return Config(
+            path=Path(file),
+            kind=kind,
+            name=name,
+            rod=_rod(file, _table(file, data, "rod")),
+            camera=_camera(file, _table(file, data, "camera")),
+            segment=_segment(file, _table(file, data, "segment", required=False)),
+            estimate=_estimate(file, _table(file, data, "estimate", required=False)),
+            raw=data,
+        )
+    raise CrestInputError(file, f"kind {kind!r} is not supported by this version of crest yet", field="[dataset] kind")
+
+
+def load_config(path) -> Config:
+    """Read and validate a ``crest.toml`` file."""
+    path = Path(path)
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise CrestInputError(path, "file not found") from None
+    except IsADirectoryError:
+        raise CrestInputError(path, "is a directory, expected a crest.toml file") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise CrestInputError(path, f"cannot read: {e}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise CrestInputError(path, f"malformed TOML: {e}") from None
+    return parse_config(data, path)

@@ -1,0 +1,87 @@
+"""CSV inputs and Parquet outputs of the contract: columns, dtypes, unit conversion at the edge."""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ._errors import CrestInputError
+
+#: A case id must be usable as a file stem: no path separators or control characters.
+_CASE_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,127}$")
+
+SHAPES_COLUMNS = {"case": "string", "point": "int64", "s_mm": "float64", "x_mm": "float64", "y_mm": "float64", "z_mm": "float64"}
+TRUE_SHAPES_COLUMNS = {"case": "string", "s_mm": "float64", "x_mm": "float64", "y_mm": "float64", "z_mm": "float64"}
+TRUTH_COLUMNS = {"case": "string", "load": "int64", "s_mm": "float64", "magnitude_N": "float64"}
+FAILURES_COLUMNS = {"case": "string", "stage": "string", "reason": "string"}
+
+
+def check_case_id(case: str, file, row=None) -> str:
+    """Return ``case`` if it is a safe id (letters, digits, ``_ . -``), else raise."""
+    if not isinstance(case, str) or not _CASE_RE.match(case) or case in (".", ".."):
+        raise CrestInputError(file, f"case id {case!r} must be 1-128 letters, digits, '_', '.' or '-' (it names files)", row=row, field="case")
+    return case
+
+
+def read_csv(path, columns: dict, *, what: str = "file") -> pd.DataFrame:
+    """Read a CSV and check ``columns`` (name -> "str" | "int" | "float" | "float?").
+
+    ``float?`` allows empty cells (NaN).  Rows are numbered as in a spreadsheet
+    (header is row 1).  Extra columns are kept untouched.
+    """
+    path = Path(path)
+    try:
+        df = pd.read_csv(path, dtype=str, keep_default_na=False, skipinitialspace=True)
+    except FileNotFoundError:
+        raise CrestInputError(path, f"{what} not found") from None
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, OSError) as e:
+        raise CrestInputError(path, f"cannot parse CSV: {str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
+    df.columns = [c.strip() for c in df.columns]
+    dup = df.columns[df.columns.duplicated()]
+    if len(dup):
+        raise CrestInputError(path, "duplicate column", field=dup[0])
+    for col in columns:
+        if col not in df.columns:
+            raise CrestInputError(path, f"missing column (needs {', '.join(columns)})", field=col)
+    out = df.copy()
+    for col, kind in columns.items():
+        vals = df[col].str.strip()
+        if kind == "str":
+            for i, v in enumerate(vals):
+                if v == "":
+                    raise CrestInputError(path, "empty value", row=i + 2, field=col)
+            out[col] = vals.astype("string")
+            continue
+        parsed = np.empty(len(vals))
+        for i, v in enumerate(vals):
+            if v == "":
+                if kind == "float?":
+                    parsed[i] = math.nan
+                    continue
+                raise CrestInputError(path, "empty value", row=i + 2, field=col)
+            try:
+                x = float(v)
+            except ValueError:
+                raise CrestInputError(path, f"not a number: {v!r}", row=i + 2, field=col) from None
+            if not math.isfinite(x):
+                raise CrestInputError(path, f"must be finite, got {v!r}", row=i + 2, field=col)
+            if kind == "int" and x != int(x):
+                raise CrestInputError(path, f"must be an integer, got {v!r}", row=i + 2, field=col)
+            parsed[i] = x
+        out[col] = parsed.astype("int64") if kind == "int" else parsed
+    return out
+
+
+def typed_frame(rows: dict | pd.DataFrame, columns: dict) -> pd.DataFrame:
+    """A DataFrame with exactly the contract dtypes for ``columns`` (others kept after)."""
+    df = pd.DataFrame(rows)
+    for col, dt in columns.items():
+        if col not in df:
+            df[col] = pd.Series(dtype=dt)
+        df[col] = df[col].astype(dt)
+    rest = [c for c in df.columns if c not in columns]
+    return df[list(columns) + rest].reset_index(drop=True)
