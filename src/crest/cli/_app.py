@@ -33,8 +33,10 @@ def _root(
     """crest: model-based force estimation for continuum robots."""
 
 
-# command modules register themselves on import
-from . import simulate as _simulate  # noqa: E402,F401
+# Command modules register themselves on import; add new ones here, in help order.
+_COMMANDS = ("simulate",)
+for _name in _COMMANDS:
+    __import__(f"{__package__}.{_name}")
 
 
 def main():  # console-script entry point

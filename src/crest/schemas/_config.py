@@ -13,7 +13,6 @@ from pathlib import Path
 from ._errors import CrestInputError
 
 CONTRACT = 1
-KINDS = ("rod-image", "tendon-tracker")
 
 
 def _num(file, sec, key, value, *, positive=False, nonneg=False):
@@ -169,7 +168,30 @@ def _estimate(file, t):
     return EstimateConfig(method=method, n_loads=n_loads, fourier_terms=terms)
 
 
-def parse_config(data: dict, file="crest.toml") -> Config:
+def _parse_rod_image(file, data, name) -> Config:
+    kind = "rod-image"
+    allowed = {"contract", "dataset", "rod", "camera", "segment", "estimate"}
+    for k in data:
+        if k not in allowed:
+            raise CrestInputError(file, f"unknown section for kind {kind}", field=f"[{k}]")
+    return Config(
+        path=Path(file),
+        kind=kind,
+        name=name,
+        rod=_rod(file, _table(file, data, "rod")),
+        camera=_camera(file, _table(file, data, "camera")),
+        segment=_segment(file, _table(file, data, "segment", required=False)),
+        estimate=_estimate(file, _table(file, data, "estimate", required=False)),
+        raw=data,
+    )
+
+
+#: kind -> parser ``(file, data, name) -> config``.  Each kind's config object
+#: has at least ``path``, ``kind``, ``name`` and ``raw``; other kinds register here.
+KIND_PARSERS = {"rod-image": _parse_rod_image}
+
+
+def parse_config(data: dict, file="crest.toml"):
     """Validate a decoded ``crest.toml`` (a dict) and convert it to SI."""
     if "contract" not in data:
         raise CrestInputError(file, "is required (contract = 1)", field="contract")
@@ -177,27 +199,12 @@ def parse_config(data: dict, file="crest.toml") -> Config:
         raise CrestInputError(file, f"this crest reads contract {CONTRACT}, got {data['contract']!r}", field="contract")
     ds = _table(file, data, "dataset")
     kind = ds.get("kind")
-    if kind not in KINDS:
-        raise CrestInputError(file, f"must be one of {', '.join(KINDS)}, got {kind!r}", field="[dataset] kind")
+    if kind not in KIND_PARSERS:
+        raise CrestInputError(file, f"must be one of {', '.join(KIND_PARSERS)}, got {kind!r}", field="[dataset] kind")
     name = ds.get("name", Path(file).resolve().parent.name if file else "dataset")
     if not isinstance(name, str):
         raise CrestInputError(file, f"must be a string, got {name!r}", field="[dataset] name")
-    if kind == "rod-image":
-        allowed = {"contract", "dataset", "rod", "camera", "segment", "estimate"}
-        for k in data:
-            if k not in allowed:
-                raise CrestInputError(file, f"unknown section for kind {kind}", field=f"[{k}]")
-        return Config(
-            path=Path(file),
-            kind=kind,
-            name=name,
-            rod=_rod(file, _table(file, data, "rod")),
-            camera=_camera(file, _table(file, data, "camera")),
-            segment=_segment(file, _table(file, data, "segment", required=False)),
-            estimate=_estimate(file, _table(file, data, "estimate", required=False)),
-            raw=data,
-        )
-    raise CrestInputError(file, f"kind {kind!r} is not supported by this version of crest yet", field="[dataset] kind")
+    return KIND_PARSERS[kind](file, data, name)
 
 
 def load_config(path) -> Config:
