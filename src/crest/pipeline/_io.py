@@ -81,3 +81,27 @@ def staged_directory(target, *, overwrite: bool = False):
     os.replace(stage, target)
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)
+
+
+def output_dir(dataset, out=None) -> Path:
+    """``DIR``: ``out`` if given, else ``DATASET/crest-out``."""
+    return Path(out) if out is not None else Path(dataset) / "crest-out"
+
+
+def record_failures(out_dir, stage: str, failures) -> pd.DataFrame:
+    """Replace ``stage``'s rows of ``DIR/failures.parquet`` with ``failures`` [(case, reason)].
+
+    Other stages' rows are kept; the file is removed when no failure is left.
+    """
+    from ..schemas import FAILURES_COLUMNS, typed_frame
+
+    path = Path(out_dir) / "failures.parquet"
+    old = pd.read_parquet(path) if path.exists() else pd.DataFrame(columns=list(FAILURES_COLUMNS))
+    old = old[old["stage"] != stage]
+    new = pd.DataFrame([(str(c), stage, " ".join(str(r).split())) for c, r in failures], columns=list(FAILURES_COLUMNS))
+    df = typed_frame(pd.concat([old, new], ignore_index=True) if len(old) else new, FAILURES_COLUMNS)
+    if len(df):
+        atomic_write_parquet(df, path)
+    elif path.exists():
+        path.unlink()
+    return df
