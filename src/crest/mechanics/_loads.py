@@ -161,8 +161,8 @@ class Gaussian:
     * resultant ``|F_k| = sqrt(pi / sigma_k) |a_k|`` (eq. 4.5) for a load
       away from the ends.
 
-    Knots at ``mu_k`` and ``mu_k +- 3 w_k`` make the fixed-step grid resolve
-    each peak however narrow.
+    Knots at ``mu_k`` and ``mu_k +- 6 w_k`` (where the load has fallen to
+    1.5e-8 of its peak) make the fixed-step grid resolve each peak however narrow.
     """
 
     L: float
@@ -203,7 +203,7 @@ class Gaussian:
 
     def knots(self, gamma):
         mu, w = self.mu(gamma), self.width(gamma)
-        return np.clip(np.concatenate([mu - 3 * w, mu, mu + 3 * w], axis=1), 0.0, self.L)
+        return np.clip(np.concatenate([mu - 6 * w, mu, mu + 6 * w], axis=1), 0.0, self.L)
 
     def knot_forces(self, gamma):
         g = _as_batch(gamma, self.n_params)
