@@ -12,6 +12,7 @@ from ._beam import cantilever_point_load_deflection, point_load_sensitivities, s
 from ._loads import Dirac, Fourier, Gaussian, Gravity, PointLoads, sigmoid_bound, sine_bound
 from ._rod import DEFAULT_STEPS, Rod, RodSolution, base_state, integrate
 from ._shooting import CantileverSolution, solve_cantilever
+from ._tendon import Tendon, TendonRobot, TendonSolution, integrate_tendon, solve_tendon
 
 __all__ = [
     "DEFAULT_STEPS",
@@ -31,4 +32,9 @@ __all__ = [
     "sine_bound",
     "sine_load_rms",
     "solve_cantilever",
+    "Tendon",
+    "TendonRobot",
+    "TendonSolution",
+    "integrate_tendon",
+    "solve_tendon",
 ]

@@ -1,0 +1,369 @@
+"""Tendon-driven continuum robot (dissertation sec. 4.1.2, model of Rucker & Webster 2011).
+
+Straight tendons parallel to the backbone at body-frame offsets ``r_i``, each
+pulled with tension ``tau_i`` and terminating at a disk (arc length ``end_i``).
+Distributed loads (gravity ``rho a_g``, eq. 4.9, and any load parameterization
+of :mod:`crest.mechanics`) and point loads act on the backbone; the
+compiled kernel (:mod:`._tendon_kernel`) integrates many parameter sets in one
+call, exactly like :func:`crest.mechanics.integrate` does for a bare rod.
+
+The unknowns of the boundary-value problem are the base wrench
+``alpha = [n(0), m(0)]`` (eq. 4.8, base frame, the backbone's internal force and
+moment just distal of the clamp); the residual is the free-tip condition of
+eq. 4.7 after every tendon termination and tip load has been applied,
+``c = [n(L+), m(L+)] = 0``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from ._loads import Gravity, PointLoads
+from ._rod import DEFAULT_STEPS, Applied, Rod, _hermite, discretize
+from ._tendon_kernel import STATE_SIZE, integrate_tendon_rk4
+
+#: RK4 steps between consecutive knots (disks, load knots) for estimation.
+#: The grid of a 9-disk robot then has ~10 * 12 steps; the tip position is
+#: converged to ~1e-9 L (see ``tests/mechanics/test_tendon.py``).
+TENDON_STEPS = 12
+
+
+@dataclass(frozen=True)
+class Tendon:
+    """A straight tendon: ``offset`` [m] from the centreline at ``angle`` [rad] (from +x toward +y), ending at ``end`` [m]."""
+
+    offset: float
+    angle: float
+    end: float
+    name: str = ""
+
+    @property
+    def r(self) -> np.ndarray:
+        """Body-frame offset vector ``r_i`` [m]."""
+        return self.offset * np.array([np.cos(self.angle), np.sin(self.angle), 0.0])
+
+
+@dataclass(frozen=True)
+class TendonRobot:
+    """A backbone ``rod`` with spacer ``disks`` (arc lengths [m]) and ``tendons``.
+
+    ``a_g`` is the gravitational acceleration in the base frame [m/s^2].
+    Every tendon must end at a disk.
+    """
+
+    rod: Rod
+    disks: tuple
+    tendons: tuple
+    a_g: tuple = (0.0, -9.81, 0.0)
+
+    def __post_init__(self):
+        d = np.asarray(self.disks, dtype=float)
+        if d.ndim != 1 or len(d) == 0 or np.any(np.diff(d) <= 0) or d[0] <= 0 or d[-1] > self.rod.L * (1 + 1e-12):
+            raise ValueError("disks must be increasing arc lengths within (0, L]")
+        for t in self.tendons:
+            if np.min(np.abs(d - t.end)) > 1e-9:
+                raise ValueError(f"tendon {t.name or ''} must end at a disk, got {t.end}")
+
+    @property
+    def L(self) -> float:
+        return self.rod.L
+
+    @property
+    def n_tendons(self) -> int:
+        return len(self.tendons)
+
+    @property
+    def r(self) -> np.ndarray:
+        """``(T, 3)`` tendon offsets, body frame [m]."""
+        return np.array([t.r for t in self.tendons]).reshape(-1, 3)
+
+    @property
+    def end_disk(self) -> np.ndarray:
+        """``(T,)`` index of each tendon's termination disk."""
+        d = np.asarray(self.disks, dtype=float)
+        return np.array([int(np.argmin(np.abs(d - t.end))) for t in self.tendons], dtype=np.int64)
+
+
+@dataclass
+class TendonSolution:
+    """States of B robots at the grid nodes: ``s`` (B, N+1) [m], ``y`` (B, N+1, 18) = ``[p, R, v, u]``.
+
+    ``disk_node`` (B, D) indexes the node of each disk (before its jumps are
+    applied the state at that node equals the proximal limit).
+    """
+
+    robot: TendonRobot
+    s: np.ndarray
+    y: np.ndarray
+    disk_node: np.ndarray
+
+    @property
+    def p(self):
+        return self.y[..., 0:3]
+
+    @property
+    def R(self):
+        return self.y[..., 3:12].reshape(self.y.shape[:-1] + (3, 3))
+
+    @property
+    def v(self):
+        return self.y[..., 12:15]
+
+    @property
+    def u(self):
+        return self.y[..., 15:18]
+
+    @property
+    def nb(self):
+        """Backbone internal force, body frame [N]."""
+        rod = self.robot.rod
+        return np.diag(rod.Kse) * (self.v - np.array([0.0, 0.0, 1.0]))
+
+    @property
+    def mb(self):
+        """Backbone internal moment, body frame [N m]."""
+        return np.diag(self.robot.rod.Kbt) * self.u
+
+    @property
+    def n(self):
+        """Backbone internal force, base frame [N]."""
+        return np.einsum("...ij,...j->...i", self.R, self.nb)
+
+    @property
+    def m(self):
+        """Backbone internal moment, base frame [N m]."""
+        return np.einsum("...ij,...j->...i", self.R, self.mb)
+
+    @property
+    def tip_wrench(self):
+        """``(B, 6)`` body-frame ``[nb(L+), mb(L+)]``: zero for a free tip (eq. 4.7)."""
+        return np.concatenate([self.nb[:, -1], self.mb[:, -1]], axis=1)
+
+    def disk_positions(self) -> np.ndarray:
+        """``(B, D, 3)`` backbone positions at the disks [m] (exact grid nodes)."""
+        return np.take_along_axis(self.p, self.disk_node[:, :, None], axis=1)
+
+    def dp_ds(self):
+        return np.einsum("...ij,...j->...i", self.R, self.v)
+
+    def positions_at(self, s_query) -> np.ndarray:
+        """Backbone ``p(s)`` [m] at ``s_query`` ((Q,) or (B, Q)), cubic Hermite, (B, Q, 3)."""
+        sq = np.asarray(s_query, dtype=float)
+        B = self.s.shape[0]
+        if sq.ndim == 1:
+            sq = np.broadcast_to(sq, (B, sq.shape[0]))
+        out = np.empty(sq.shape + (3,))
+        _hermite(self.s, np.ascontiguousarray(self.p), np.ascontiguousarray(self.dp_ds()), np.ascontiguousarray(sq), out)
+        return out
+
+
+def _rows(x, B, width):
+    a = np.asarray(x, dtype=float)
+    if a.ndim <= 1:
+        a = a.reshape(1, -1) if width else a.reshape(-1, 1)
+    if a.shape[0] == 1 and B > 1:
+        a = np.broadcast_to(a, (B, a.shape[1]))
+    return np.ascontiguousarray(a)
+
+
+def _batch_size(*arrays) -> int:
+    B = 1
+    for a in arrays:
+        if a is None:
+            continue
+        a = np.asarray(a)
+        if a.ndim == 2:
+            B = max(B, a.shape[0])
+    return B
+
+
+def tendon_base_state(robot: TendonRobot, alpha, p0=None, R0=None) -> np.ndarray:
+    """``(B, 18)`` state ``[p, R, v, u]`` from the base wrench ``alpha = [n0, m0]`` (base frame)."""
+    alpha = np.atleast_2d(np.asarray(alpha, dtype=float))
+    B = alpha.shape[0]
+    R = np.broadcast_to(np.eye(3) if R0 is None else np.asarray(R0, float).reshape(-1, 3, 3), (B, 3, 3))
+    kse, kbt = np.diag(robot.rod.Kse), np.diag(robot.rod.Kbt)
+    y0 = np.zeros((B, STATE_SIZE))
+    y0[:, 0:3] = 0.0 if p0 is None else np.asarray(p0, dtype=float).reshape(-1, 3)
+    y0[:, 3:12] = R.reshape(B, 9)
+    y0[:, 12:15] = np.einsum("bji,bj->bi", R, alpha[:, :3]) / kse + np.array([0.0, 0.0, 1.0])
+    y0[:, 15:18] = np.einsum("bji,bj->bi", R, alpha[:, 3:6]) / kbt
+    return y0
+
+
+def integrate_tendon(
+    robot: TendonRobot,
+    alpha,
+    tau,
+    rho=0.0,
+    loads: Sequence[Applied] = (),
+    *,
+    steps: int = TENDON_STEPS,
+    p0=None,
+    R0=None,
+) -> TendonSolution:
+    """Integrate B tendon robots from the base in one compiled call.
+
+    ``alpha`` (B, 6) base wrench ``[n0, m0]`` [N, N m] (base frame); ``tau``
+    (B, T) or (T,) tensions [N]; ``rho`` (B,) or scalar linear density [kg/m]
+    (gravity ``rho a_g``, eq. 4.9); ``loads`` extra ``(parameterization, gamma)``
+    pairs (local-frame Gaussians, point loads, ...).  ``steps`` RK4 steps are
+    taken between consecutive knots (disks and load knots).
+    """
+    alpha = np.atleast_2d(np.asarray(alpha, dtype=float))
+    T = robot.n_tendons
+    B = _batch_size(alpha, tau if np.ndim(tau) == 2 else None, *(g for _, g in loads))
+    alpha = _rows(alpha, B, 6)
+    tau = _rows(np.asarray(tau, dtype=float).reshape(-1, T) if T else np.zeros((1, 0)), B, T)
+    if np.any(tau < 0) or not np.all(np.isfinite(tau)):
+        raise ValueError("tendon tensions must be finite and non-negative")
+    rho = np.broadcast_to(np.asarray(rho, dtype=float).reshape(-1, 1), (B, 1))
+    disks = np.asarray(robot.disks, dtype=float)
+    all_loads = [(PointLoads(s=disks, F=np.zeros((len(disks), 3)), frame="global"), np.zeros((B, 0)))]
+    if np.any(rho != 0):
+        all_loads.append((Gravity(a_g=tuple(robot.a_g)), rho))
+    all_loads += list(loads)
+    s, f_nodes, f_mid, F_nodes, has_jump = discretize(robot.rod, all_loads, B, int(steps))
+    # first node at each disk's arc length: the state there is the proximal limit
+    disk_node = np.empty((B, len(disks)), dtype=np.int64)
+    for b in range(B):
+        disk_node[b] = np.searchsorted(s[b], disks, side="left")
+    end_node = np.ascontiguousarray(disk_node[:, robot.end_disk]) if T else np.zeros((B, 0), dtype=np.int64)
+    y0 = np.ascontiguousarray(tendon_base_state(robot, alpha, p0, R0))
+    out = np.empty((B, s.shape[1], STATE_SIZE))
+    integrate_tendon_rk4(
+        y0, s, f_nodes, f_mid, F_nodes, has_jump, tau, np.ascontiguousarray(robot.r), end_node,
+        np.diag(robot.rod.Kse).copy(), np.diag(robot.rod.Kbt).copy(), out,
+    )
+    return TendonSolution(robot=robot, s=s, y=out, disk_node=disk_node)
+
+
+def wrench_scale(robot: TendonRobot) -> np.ndarray:
+    """``(6,)`` force/moment scales ``EI/L^2``, ``EI/L`` that make wrench residuals order one."""
+    Fc = robot.rod.EI / robot.L**2
+    return np.array([Fc, Fc, Fc, Fc * robot.L, Fc * robot.L, Fc * robot.L])
+
+
+@dataclass
+class TendonBVPSolution:
+    solution: TendonSolution
+    alpha: np.ndarray  # (B, 6) base wrench [N, N m]
+    residual: np.ndarray  # (B,) max |scaled tip wrench|
+    iterations: int
+    converged: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+
+
+def solve_tendon(
+    robot: TendonRobot,
+    tau,
+    rho=0.0,
+    loads: Sequence[Applied] = (),
+    *,
+    steps: int = TENDON_STEPS,
+    guess=None,
+    tol: float = 1e-11,
+    max_iter: int = 60,
+) -> TendonBVPSolution:
+    """Forward kinetostatics: shoot on the base wrench until the free-tip condition (eq. 4.7) holds.
+
+    Batched like :func:`crest.mechanics.solve_cantilever` (damped Newton with
+    forward differences of all B problems in one integration of 7 B robots).
+    """
+    loads = list(loads)
+    T = robot.n_tendons
+    B = _batch_size(guess, tau if np.ndim(tau) == 2 else None, np.reshape(rho, (-1, 1)) if np.size(rho) > 1 else None, *(g for _, g in loads))
+    scale = wrench_scale(robot)
+    tau_b = _rows(np.asarray(tau, dtype=float).reshape(-1, T) if T else np.zeros((1, 0)), B, T)
+    rho_b = np.broadcast_to(np.asarray(rho, dtype=float).reshape(-1), (B,))
+    x = np.zeros((B, 6)) if guess is None else np.array(guess, dtype=float).reshape(B, 6) / scale
+
+    def rep(a, k):
+        return np.repeat(a, k, axis=0)
+
+    def loads_rep(k):
+        out = []
+        for ld, g in loads:
+            g = np.asarray(g, dtype=float)
+            out.append((ld, rep(np.broadcast_to(np.atleast_2d(g), (B, ld.n_params)), k)))
+        return out
+
+    def resid(xs, k):
+        sol = integrate_tendon(robot, xs * scale, rep(tau_b, k), rep(rho_b, k), loads_rep(k), steps=steps)
+        return sol, sol.tip_wrench / scale
+
+    sol, r = resid(x, 1)
+    norm = np.max(np.abs(r), axis=1)
+    lam = np.full(B, 1e-4)
+    eps = 1e-7
+    it = 0
+    while it < max_iter and np.any(norm > tol):
+        it += 1
+        X = np.repeat(x, 7, axis=0).reshape(B, 7, 6)
+        X[:, 1:, :] += eps * np.eye(6)
+        _, RX = resid(X.reshape(-1, 6), 7)
+        RX = RX.reshape(B, 7, 6)
+        J = (RX[:, 1:, :] - RX[:, :1, :]).transpose(0, 2, 1) / eps
+        JtJ = J.transpose(0, 2, 1) @ J
+        g = np.einsum("bji,bj->bi", J, RX[:, 0, :])
+        active = norm > tol
+        for _ in range(12):
+            dx = -np.linalg.solve(JtJ + lam[:, None, None] * np.eye(6), g[..., None])[..., 0]
+            xt = np.where(active[:, None], x + dx, x)
+            sol_t, rt = resid(xt, 1)
+            better = (np.sum(rt**2, axis=1) < np.sum(r**2, axis=1)) & active
+            x = np.where(better[:, None], xt, x)
+            r = np.where(better[:, None], rt, r)
+            norm = np.where(better, np.max(np.abs(rt), axis=1), norm)
+            lam = np.where(better, np.maximum(lam / 10, 1e-12), np.where(active & ~better, lam * 10, lam))
+            if np.all(better | ~active):
+                break
+            active = active & ~better
+    sol, r = resid(x, 1)
+    norm = np.max(np.abs(r), axis=1)
+    return TendonBVPSolution(solution=sol, alpha=x * scale, residual=norm, iterations=it, converged=norm <= max(tol, 1e-9))
+
+
+def applied_resultant(sol: TendonSolution, tau, rho, loads: Sequence[Applied] = ()):
+    """Resultant ``(B, 6)`` [force, moment about the base origin] of all loads on the backbone.
+
+    Sums gravity, the given loads and the tendons' net pull on the backbone
+    (``-tau_i t_i(0)`` at the base exit point ``R0 r_i``, by equilibrium of each
+    tendon); by global equilibrium this equals the base wrench ``[n(0), m(0)]``.
+    Used to check the model, integrated by the trapezoid rule on a fine grid.
+    """
+    robot = sol.robot
+    B = sol.s.shape[0]
+    tau = _rows(np.asarray(tau, dtype=float).reshape(-1, robot.n_tendons), B, robot.n_tendons)
+    rho = np.broadcast_to(np.asarray(rho, dtype=float).reshape(-1), (B,))
+    s, p, R = sol.s, sol.p, sol.R
+    F = np.zeros((B, 3))
+    M = np.zeros((B, 3))
+    dist = [(Gravity(a_g=tuple(robot.a_g)), rho[:, None])] + list(loads)
+    for ld, g in dist:
+        g = np.broadcast_to(np.atleast_2d(np.asarray(g, float)), (B, ld.n_params))
+        f = ld.distributed(g, s)
+        if ld.frame == "local":
+            f = np.einsum("bnij,bnj->bni", R, f)
+        F += np.trapezoid(f, s[..., None], axis=1)
+        M += np.trapezoid(np.cross(p, f), s[..., None], axis=1)
+        kn = ld.knots(g)
+        Fk = ld.knot_forces(g)
+        if kn.shape[1] and np.any(Fk):
+            pk = sol.positions_at(kn)
+            if ld.frame == "local":
+                Rk = np.stack([R[b, np.searchsorted(s[b], kn[b])] for b in range(B)])
+                Fk = np.einsum("bkij,bkj->bki", Rk, Fk)
+            F += Fk.sum(axis=1)
+            M += np.cross(pk, Fk).sum(axis=1)
+    v0, u0 = sol.v[:, 0], sol.u[:, 0]
+    R0 = R[:, 0]
+    for i, r in enumerate(robot.r):
+        pb = np.cross(u0, r) + v0
+        t = np.einsum("bij,bj->bi", R0, pb / np.linalg.norm(pb, axis=1, keepdims=True))
+        Ft = -tau[:, i, None] * t
+        F += Ft
+        M += np.cross(sol.p[:, 0] + np.einsum("bij,j->bi", R0, r), Ft)
+    return np.concatenate([F, M], axis=1)

@@ -1,0 +1,359 @@
+"""Compiled fixed-step RK4 kernel for the tendon-driven robot of Rucker & Webster 2011.
+
+State per row ``y`` (length 18), after the paper (eq. numbers of the TRO paper
+are not used here; the form is that of the authors' reference code):
+
+====== ======== =====================================================
+index  symbol   meaning
+====== ======== =====================================================
+0:3    p        backbone position in the base frame [m]
+3:12   R        material orientation, row-major 3x3
+12:15  v        shear/extension strain (body frame), ``v* = e3``
+15:18  u        curvature/twist (body frame) [1/m]
+====== ======== =====================================================
+
+For each tendon ``i`` with body-frame offset ``r_i`` and tension ``tau_i``,
+active on the steps before its termination node::
+
+    pb_i = u x r_i + v                    A_i = -tau_i (pb_i^)^2 / |pb_i|^3
+    G_i  = -A_i r_i^                      a_i = A_i (u x pb_i)
+    A = sum A_i,  G = sum G_i,  H = sum r_i^ G_i,  a = sum a_i,  b = sum r_i x a_i
+
+    [[Kse + A, G], [G^T, Kbt + H]] [v'; u'] = [-u x nb - R^T f - a; -u x mb - v x nb - b]
+
+with ``nb = Kse (v - e3)``, ``mb = Kbt u`` and ``f = R f_l + f_g`` (body-frame
+plus base-frame distributed force).  At a tendon's termination node its pull
+``Fb_i = -tau_i pb_i / |pb_i|`` (body frame, computed from the state just
+proximal to the disk) and moment ``r_i x Fb_i`` are point loads on the
+backbone: the internal wrench jumps ``nb <- nb - Fb_i``, ``mb <- mb - r_i x Fb_i``.
+Other point forces are jumps ``n(s+) = n(s-) - (R F_l + F_g)`` as in the rod kernel.
+A free tip then has ``nb(L+) = mb(L+) = 0``, which at the tip is the boundary
+condition ``nb(L-) = sum Fb_i`` of the paper.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+STATE_SIZE = 18
+MAX_TENDONS = 16
+
+
+@njit(cache=True, inline="always")
+def _solve6(K, rhs, out):
+    """Solve the symmetric positive-definite 6x6 system in place (Cholesky)."""
+    for j in range(6):
+        d = K[j, j]
+        for k in range(j):
+            d -= K[j, k] * K[j, k]
+        d = np.sqrt(d)
+        K[j, j] = d
+        for i in range(j + 1, 6):
+            t = K[i, j]
+            for k in range(j):
+                t -= K[i, k] * K[j, k]
+            K[i, j] = t / d
+    for i in range(6):
+        t = rhs[i]
+        for k in range(i):
+            t -= K[i, k] * out[k]
+        out[i] = t / K[i, i]
+    for i in range(5, -1, -1):
+        t = out[i]
+        for k in range(i + 1, 6):
+            t -= K[k, i] * out[k]
+        out[i] = t / K[i, i]
+
+
+@njit(cache=True, inline="always")
+def _deriv(y, f, tau, r, active, kse, kbt, K, rhs, sol, dy):
+    R = y[3:12]
+    v0, v1, v2 = y[12], y[13], y[14]
+    u0, u1, u2 = y[15], y[16], y[17]
+    for i in range(6):
+        for j in range(6):
+            K[i, j] = 0.0
+    K[0, 0] = kse[0]
+    K[1, 1] = kse[1]
+    K[2, 2] = kse[2]
+    K[3, 3] = kbt[0]
+    K[4, 4] = kbt[1]
+    K[5, 5] = kbt[2]
+    a0 = a1 = a2 = 0.0
+    b0 = b1 = b2 = 0.0
+    for t in range(tau.shape[0]):
+        if not active[t] or tau[t] == 0.0:
+            continue
+        r0, r1, r2 = r[t, 0], r[t, 1], r[t, 2]
+        # pb = u x r + v
+        p0 = u1 * r2 - u2 * r1 + v0
+        p1 = u2 * r0 - u0 * r2 + v1
+        p2 = u0 * r1 - u1 * r0 + v2
+        nrm2 = p0 * p0 + p1 * p1 + p2 * p2
+        c = tau[t] / (nrm2 * np.sqrt(nrm2))
+        # A_i = -c (pb^)^2 = c (|pb|^2 I - pb pb^T)
+        A00 = c * (nrm2 - p0 * p0)
+        A11 = c * (nrm2 - p1 * p1)
+        A22 = c * (nrm2 - p2 * p2)
+        A01 = -c * p0 * p1
+        A02 = -c * p0 * p2
+        A12 = -c * p1 * p2
+        # G_i = -A_i r^ ; r^ = [[0,-r2,r1],[r2,0,-r0],[-r1,r0,0]]
+        G00 = -(A01 * r2 - A02 * r1)
+        G01 = -(-A00 * r2 + A02 * r0)
+        G02 = -(A00 * r1 - A01 * r0)
+        G10 = -(A11 * r2 - A12 * r1)
+        G11 = -(-A01 * r2 + A12 * r0)
+        G12 = -(A01 * r1 - A11 * r0)
+        G20 = -(A12 * r2 - A22 * r1)
+        G21 = -(-A02 * r2 + A22 * r0)
+        G22 = -(A02 * r1 - A12 * r0)
+        # a_i = A_i (u x pb)
+        w0 = u1 * p2 - u2 * p1
+        w1 = u2 * p0 - u0 * p2
+        w2 = u0 * p1 - u1 * p0
+        ai0 = A00 * w0 + A01 * w1 + A02 * w2
+        ai1 = A01 * w0 + A11 * w1 + A12 * w2
+        ai2 = A02 * w0 + A12 * w1 + A22 * w2
+        a0 += ai0
+        a1 += ai1
+        a2 += ai2
+        b0 += r1 * ai2 - r2 * ai1
+        b1 += r2 * ai0 - r0 * ai2
+        b2 += r0 * ai1 - r1 * ai0
+        K[0, 0] += A00
+        K[0, 1] += A01
+        K[0, 2] += A02
+        K[1, 0] += A01
+        K[1, 1] += A11
+        K[1, 2] += A12
+        K[2, 0] += A02
+        K[2, 1] += A12
+        K[2, 2] += A22
+        K[0, 3] += G00
+        K[0, 4] += G01
+        K[0, 5] += G02
+        K[1, 3] += G10
+        K[1, 4] += G11
+        K[1, 5] += G12
+        K[2, 3] += G20
+        K[2, 4] += G21
+        K[2, 5] += G22
+        K[3, 0] += G00
+        K[4, 0] += G01
+        K[5, 0] += G02
+        K[3, 1] += G10
+        K[4, 1] += G11
+        K[5, 1] += G12
+        K[3, 2] += G20
+        K[4, 2] += G21
+        K[5, 2] += G22
+        # H_i = r^ G_i
+        K[3, 3] += -r2 * G10 + r1 * G20
+        K[3, 4] += -r2 * G11 + r1 * G21
+        K[3, 5] += -r2 * G12 + r1 * G22
+        K[4, 3] += r2 * G00 - r0 * G20
+        K[4, 4] += r2 * G01 - r0 * G21
+        K[4, 5] += r2 * G02 - r0 * G22
+        K[5, 3] += -r1 * G00 + r0 * G10
+        K[5, 4] += -r1 * G01 + r0 * G11
+        K[5, 5] += -r1 * G02 + r0 * G12
+    nb0 = kse[0] * v0
+    nb1 = kse[1] * v1
+    nb2 = kse[2] * (v2 - 1.0)
+    mb0 = kbt[0] * u0
+    mb1 = kbt[1] * u1
+    mb2 = kbt[2] * u2
+    # body-frame distributed force: f_l + R^T f_g
+    fb0 = f[0] + R[0] * f[3] + R[3] * f[4] + R[6] * f[5]
+    fb1 = f[1] + R[1] * f[3] + R[4] * f[4] + R[7] * f[5]
+    fb2 = f[2] + R[2] * f[3] + R[5] * f[4] + R[8] * f[5]
+    rhs[0] = -(u1 * nb2 - u2 * nb1) - fb0 - a0
+    rhs[1] = -(u2 * nb0 - u0 * nb2) - fb1 - a1
+    rhs[2] = -(u0 * nb1 - u1 * nb0) - fb2 - a2
+    rhs[3] = -(u1 * mb2 - u2 * mb1) - (v1 * nb2 - v2 * nb1) - b0
+    rhs[4] = -(u2 * mb0 - u0 * mb2) - (v2 * nb0 - v0 * nb2) - b1
+    rhs[5] = -(u0 * mb1 - u1 * mb0) - (v0 * nb1 - v1 * nb0) - b2
+    _solve6(K, rhs, sol)
+    # p' = R v
+    dy[0] = R[0] * v0 + R[1] * v1 + R[2] * v2
+    dy[1] = R[3] * v0 + R[4] * v1 + R[5] * v2
+    dy[2] = R[6] * v0 + R[7] * v1 + R[8] * v2
+    # R' = R u^
+    for row in range(3):
+        q0 = R[3 * row]
+        q1 = R[3 * row + 1]
+        q2 = R[3 * row + 2]
+        dy[3 + 3 * row] = q1 * u2 - q2 * u1
+        dy[4 + 3 * row] = -q0 * u2 + q2 * u0
+        dy[5 + 3 * row] = q0 * u1 - q1 * u0
+    for i in range(6):
+        dy[12 + i] = sol[i]
+
+
+@njit(cache=True, inline="always")
+def _terminate(y, t, tau, r, kse, kbt):
+    """Tendon ``t`` ends here: its pull and moment jump the backbone wrench."""
+    r0, r1, r2 = r[t, 0], r[t, 1], r[t, 2]
+    u0, u1, u2 = y[15], y[16], y[17]
+    p0 = u1 * r2 - u2 * r1 + y[12]
+    p1 = u2 * r0 - u0 * r2 + y[13]
+    p2 = u0 * r1 - u1 * r0 + y[14]
+    c = -tau[t] / np.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+    F0, F1, F2 = c * p0, c * p1, c * p2
+    M0 = r1 * F2 - r2 * F1
+    M1 = r2 * F0 - r0 * F2
+    M2 = r0 * F1 - r1 * F0
+    return F0, F1, F2, M0, M1, M2
+
+
+@njit(cache=True, inline="always")
+def _apply_body_wrench(y, F0, F1, F2, M0, M1, M2, kse, kbt):
+    """``nb -= F``, ``mb -= M`` (body frame), expressed on ``v`` and ``u``."""
+    y[12] -= F0 / kse[0]
+    y[13] -= F1 / kse[1]
+    y[14] -= F2 / kse[2]
+    y[15] -= M0 / kbt[0]
+    y[16] -= M1 / kbt[1]
+    y[17] -= M2 / kbt[2]
+
+
+@njit(cache=True, inline="always")
+def _unit_pb(y, t, r):
+    r0, r1, r2 = r[t, 0], r[t, 1], r[t, 2]
+    u0, u1, u2 = y[15], y[16], y[17]
+    p0 = u1 * r2 - u2 * r1 + y[12]
+    p1 = u2 * r0 - u0 * r2 + y[13]
+    p2 = u0 * r1 - u1 * r0 + y[14]
+    c = 1.0 / np.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+    return c * p0, c * p1, c * p2
+
+
+@njit(cache=True)
+def _node_jumps(y, b, j, tau_b, r, end_node, F_nodes, has_jump, kse, kbt, tminus, ysave):
+    """Point wrenches at node ``j``: tendon terminations, point forces, tendon kinks.
+
+    A wrench jump changes ``v`` and ``u``, so every tendon that runs on past the
+    node changes direction there (a kink); it then pulls on the disk with
+    ``tau_i (t_i+ - t_i-)`` at the offset ``r_i``.  That force depends on the
+    jump itself and is found by fixed-point iteration (contraction ratio
+    ~ ``tau / (G A)``, so three passes reach round-off).  Without it the model
+    would violate global equilibrium by ~``tau F / (G A)``.
+    """
+    T = tau_b.shape[0]
+    F0 = F1 = F2 = M0 = M1 = M2 = 0.0
+    any_jump = False
+    # terminations first: their direction comes from the state proximal to the disk
+    for t in range(T):
+        if end_node[b, t] == j and tau_b[t] != 0.0:
+            a0, a1, a2, c0, c1, c2 = _terminate(y, t, tau_b, r, kse, kbt)
+            F0 += a0
+            F1 += a1
+            F2 += a2
+            M0 += c0
+            M1 += c1
+            M2 += c2
+            any_jump = True
+    if has_jump[j]:
+        Fn = F_nodes[b, j]
+        # body-frame point force: F_l + R^T F_g
+        F0 += Fn[0] + y[3] * Fn[3] + y[6] * Fn[4] + y[9] * Fn[5]
+        F1 += Fn[1] + y[4] * Fn[3] + y[7] * Fn[4] + y[10] * Fn[5]
+        F2 += Fn[2] + y[5] * Fn[3] + y[8] * Fn[4] + y[11] * Fn[5]
+        any_jump = True
+    if not any_jump:
+        return
+    for i in range(6):
+        ysave[i] = y[12 + i]
+    n_cont = 0
+    for t in range(T):
+        if end_node[b, t] > j and tau_b[t] != 0.0:
+            q0, q1, q2 = _unit_pb(y, t, r)
+            tminus[t, 0] = q0
+            tminus[t, 1] = q1
+            tminus[t, 2] = q2
+            n_cont += 1
+    _apply_body_wrench(y, F0, F1, F2, M0, M1, M2, kse, kbt)
+    if n_cont == 0:
+        return
+    for _ in range(3):
+        K0 = K1 = K2 = L0 = L1 = L2 = 0.0
+        for t in range(T):
+            if end_node[b, t] > j and tau_b[t] != 0.0:
+                q0, q1, q2 = _unit_pb(y, t, r)
+                k0 = tau_b[t] * (q0 - tminus[t, 0])
+                k1 = tau_b[t] * (q1 - tminus[t, 1])
+                k2 = tau_b[t] * (q2 - tminus[t, 2])
+                K0 += k0
+                K1 += k1
+                K2 += k2
+                L0 += r[t, 1] * k2 - r[t, 2] * k1
+                L1 += r[t, 2] * k0 - r[t, 0] * k2
+                L2 += r[t, 0] * k1 - r[t, 1] * k0
+        for i in range(6):
+            y[12 + i] = ysave[i]
+        _apply_body_wrench(y, F0 + K0, F1 + K1, F2 + K2, M0 + L0, M1 + L1, M2 + L2, kse, kbt)
+
+
+@njit(cache=True)
+def integrate_tendon_rk4(y0, s, f_nodes, f_mid, F_nodes, has_jump, tau, r, end_node, kse, kbt, out):
+    """Classical RK4 over a per-row grid for the tendon robot.
+
+    y0        (B, 18)       ``[p, R, v, u]`` at ``s[:, 0]`` before any jump there
+    s         (B, N+1)      grid (nondecreasing; zero-length steps allowed)
+    f_nodes   (B, N+1, 6)   distributed force at nodes: [local xyz, global xyz] [N/m]
+    f_mid     (B, N, 6)     the same at step midpoints
+    F_nodes   (B, N+1, 6)   point forces at nodes [N]
+    has_jump  (N+1,)        whether node j carries a point force (any row)
+    tau       (B, T)        tendon tensions [N] (>= 0)
+    r         (T, 3)        tendon offsets, body frame [m]
+    end_node  (B, T)        node index of each tendon's termination disk
+    out       (B, N+1, 18)  states at the nodes (after the node's jumps)
+    """
+    B = y0.shape[0]
+    N = s.shape[1] - 1
+    T = tau.shape[1]
+    k1 = np.empty(STATE_SIZE)
+    k2 = np.empty(STATE_SIZE)
+    k3 = np.empty(STATE_SIZE)
+    k4 = np.empty(STATE_SIZE)
+    y = np.empty(STATE_SIZE)
+    yt = np.empty(STATE_SIZE)
+    K = np.empty((6, 6))
+    rhs = np.empty(6)
+    sol = np.empty(6)
+    active = np.empty(max(T, 1), dtype=np.bool_)
+    tminus = np.empty((max(T, 1), 3))
+    ysave = np.empty(6)
+    for b in range(B):
+        tau_b = tau[b]
+        for i in range(STATE_SIZE):
+            y[i] = y0[b, i]
+        _node_jumps(y, b, 0, tau_b, r, end_node, F_nodes, has_jump, kse, kbt, tminus, ysave)
+        for i in range(STATE_SIZE):
+            out[b, 0, i] = y[i]
+        for j in range(N):
+            h = s[b, j + 1] - s[b, j]
+            if h > 0.0:
+                for t in range(T):
+                    active[t] = j < end_node[b, t]
+                fa = f_nodes[b, j]
+                fm = f_mid[b, j]
+                fb = f_nodes[b, j + 1]
+                _deriv(y, fa, tau_b, r, active, kse, kbt, K, rhs, sol, k1)
+                for i in range(STATE_SIZE):
+                    yt[i] = y[i] + 0.5 * h * k1[i]
+                _deriv(yt, fm, tau_b, r, active, kse, kbt, K, rhs, sol, k2)
+                for i in range(STATE_SIZE):
+                    yt[i] = y[i] + 0.5 * h * k2[i]
+                _deriv(yt, fm, tau_b, r, active, kse, kbt, K, rhs, sol, k3)
+                for i in range(STATE_SIZE):
+                    yt[i] = y[i] + h * k3[i]
+                _deriv(yt, fb, tau_b, r, active, kse, kbt, K, rhs, sol, k4)
+                for i in range(STATE_SIZE):
+                    y[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+            _node_jumps(y, b, j + 1, tau_b, r, end_node, F_nodes, has_jump, kse, kbt, tminus, ysave)
+            for i in range(STATE_SIZE):
+                out[b, j + 1, i] = y[i]
+    return out
