@@ -189,6 +189,8 @@ def _parse_rod_image(file, data, name) -> Config:
 #: kind -> parser ``(file, data, name) -> config``.  Each kind's config object
 #: has at least ``path``, ``kind``, ``name`` and ``raw``; other kinds register here.
 KIND_PARSERS = {"rod-image": _parse_rod_image}
+from ._tendon_config import parse_tendon_tracker  # noqa: E402  (imports this module's helpers)
+KIND_PARSERS["tendon-tracker"] = parse_tendon_tracker
 
 
 def parse_config(data: dict, file="crest.toml"):

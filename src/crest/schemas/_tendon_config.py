@@ -1,0 +1,184 @@
+"""``crest.toml`` for kind ``tendon-tracker`` (contract section "kind tendon-tracker"), in SI.
+
+Sections: ``[dataset]``, ``[robot]`` with ``[[robot.tendons]]`` (contract), and
+the optional ``[estimate]`` and ``[tracker]`` (crest's own, documented in
+docs/tendon.md)::
+
+    [estimate]
+    method = "gaussian"        # the only load parameterization for this kind (eq. 4.3)
+    n_loads = 1                # Gaussians per case (cases.csv n_loads overrides)
+    solver = "ekf"             # ekf (eq. 4.2) | lm
+
+    [tracker]
+    sigma_mm = 0.2             # marker noise, 1 sigma (weights of eq. 4.1)
+    registration_mm = 5.0      # prior 1 sigma of the tracker-to-base translation
+    registration_deg = 2.0     # prior 1 sigma of its rotation
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ._config import RodConfig, _check_keys, _num, _req, _table, _vec
+from ._errors import CrestInputError
+
+KIND = "tendon-tracker"
+
+
+@dataclass(frozen=True)
+class TendonSpec:
+    name: str
+    offset: float  # m
+    angle: float  # rad
+    end: float  # m
+
+
+@dataclass(frozen=True)
+class TendonRobotConfig:
+    length: float  # m
+    diameter: float  # m
+    E: float  # Pa
+    G: float  # Pa
+    linear_density: float | None  # kg/m, None: calibrate
+    gravity: tuple  # m/s^2, base frame
+    disks: tuple  # m
+    tendons: tuple  # TendonSpec
+
+    @property
+    def rod_config(self) -> RodConfig:
+        return RodConfig(length=self.length, diameter=self.diameter, E=self.E, G=self.G, I=math.pi * self.diameter**4 / 64)
+
+    def robot(self):
+        """The :class:`crest.mechanics.TendonRobot` of this config."""
+        from ..mechanics import Tendon, TendonRobot
+
+        return TendonRobot(
+            rod=self.rod_config.rod(),
+            disks=self.disks,
+            tendons=tuple(Tendon(offset=t.offset, angle=t.angle, end=t.end, name=t.name) for t in self.tendons),
+            a_g=self.gravity,
+        )
+
+    @property
+    def tendon_names(self) -> tuple:
+        return tuple(t.name for t in self.tendons)
+
+
+@dataclass(frozen=True)
+class TendonEstimateConfig:
+    method: str = "gaussian"
+    n_loads: int = 1
+    solver: str = "ekf"
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    sigma: float = 0.2e-3  # m
+    registration: float = 5e-3  # m
+    registration_angle: float = math.radians(2.0)  # rad
+
+
+@dataclass(frozen=True)
+class TendonConfig:
+    path: Path
+    kind: str
+    name: str
+    robot: TendonRobotConfig
+    estimate: TendonEstimateConfig = field(default_factory=TendonEstimateConfig)
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    raw: dict = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def rod(self) -> RodConfig:
+        """The backbone as a bare rod."""
+        return self.robot.rod_config
+
+
+def _robot(file, t):
+    sec = "robot"
+    _check_keys(file, sec, t, {"length_mm", "backbone_diameter_mm", "youngs_modulus_gpa", "shear_modulus_gpa", "linear_density_kg_per_m", "gravity_m_per_s2", "disks_mm", "tendons"})
+    L = _num(file, sec, "length_mm", _req(file, sec, t, "length_mm"), positive=True) * 1e-3
+    d = _num(file, sec, "backbone_diameter_mm", _req(file, sec, t, "backbone_diameter_mm"), positive=True) * 1e-3
+    if d >= L:
+        raise CrestInputError(file, f"diameter {d * 1e3:g} mm is not smaller than the length {L * 1e3:g} mm (units?)", field=f"[{sec}] backbone_diameter_mm")
+    E = _num(file, sec, "youngs_modulus_gpa", _req(file, sec, t, "youngs_modulus_gpa"), positive=True) * 1e9
+    G = _num(file, sec, "shear_modulus_gpa", _req(file, sec, t, "shear_modulus_gpa"), positive=True) * 1e9
+    rho = None
+    if "linear_density_kg_per_m" in t:
+        rho = _num(file, sec, "linear_density_kg_per_m", t["linear_density_kg_per_m"], nonneg=True)
+    gravity = _vec(file, sec, "gravity_m_per_s2", t.get("gravity_m_per_s2", [0.0, -9.81, 0.0]), 3)
+    disks_raw = _req(file, sec, t, "disks_mm")
+    if not isinstance(disks_raw, list) or not disks_raw:
+        raise CrestInputError(file, f"must be a non-empty list of arc lengths in mm, got {disks_raw!r}", field=f"[{sec}] disks_mm")
+    disks = tuple(_num(file, sec, f"disks_mm[{i}]", v, positive=True) * 1e-3 for i, v in enumerate(disks_raw))
+    for i in range(1, len(disks)):
+        if disks[i] <= disks[i - 1]:
+            raise CrestInputError(file, f"must increase, {disks[i] * 1e3:g} mm follows {disks[i - 1] * 1e3:g} mm", field=f"[{sec}] disks_mm[{i}]")
+    if disks[-1] > L * (1 + 1e-9):
+        raise CrestInputError(file, f"disk at {disks[-1] * 1e3:g} mm lies beyond the length {L * 1e3:g} mm", field=f"[{sec}] disks_mm[{len(disks) - 1}]")
+    tendons_raw = _req(file, sec, t, "tendons")
+    if not isinstance(tendons_raw, list) or not tendons_raw or not all(isinstance(x, dict) for x in tendons_raw):
+        raise CrestInputError(file, "give at least one [[robot.tendons]] table", field="[[robot.tendons]]")
+    tendons, names = [], set()
+    for k, td in enumerate(tendons_raw):
+        tsec = f"robot.tendons[{k}]"
+        _check_keys(file, tsec, td, {"name", "offset_mm", "angle_deg", "end_mm"})
+        name = _req(file, tsec, td, "name")
+        if not isinstance(name, str) or not name.strip():
+            raise CrestInputError(file, f"must be a non-empty string, got {name!r}", field=f"[{tsec}] name")
+        if name in names:
+            raise CrestInputError(file, f"tendon name {name!r} used twice", field=f"[{tsec}] name")
+        names.add(name)
+        offset = _num(file, tsec, "offset_mm", _req(file, tsec, td, "offset_mm"), positive=True) * 1e-3
+        angle = math.radians(_num(file, tsec, "angle_deg", td.get("angle_deg", 0.0)))
+        end = _num(file, tsec, "end_mm", td.get("end_mm", L * 1e3), positive=True) * 1e-3
+        if min(abs(end - dk) for dk in disks) > 1e-6:
+            raise CrestInputError(file, f"{end * 1e3:g} mm is not one of disks_mm (a tendon terminates at a disk)", field=f"[{tsec}] end_mm")
+        end = min(disks, key=lambda dk: abs(dk - end))
+        tendons.append(TendonSpec(name=name, offset=offset, angle=angle, end=end))
+    return TendonRobotConfig(length=L, diameter=d, E=E, G=G, linear_density=rho, gravity=gravity, disks=disks, tendons=tuple(tendons))
+
+
+def _estimate(file, t):
+    sec = "estimate"
+    _check_keys(file, sec, t, {"method", "n_loads", "solver"})
+    method = t.get("method", "gaussian")
+    if method != "gaussian":
+        raise CrestInputError(file, f"kind {KIND} estimates Gaussian loads (eq. 4.3): must be \"gaussian\", got {method!r}", field=f"[{sec}] method")
+    n_loads = t.get("n_loads", 1)
+    if isinstance(n_loads, bool) or not isinstance(n_loads, int) or n_loads < 1:
+        raise CrestInputError(file, f"must be a positive integer, got {n_loads!r}", field=f"[{sec}] n_loads")
+    solver = t.get("solver", "ekf")
+    if solver not in ("ekf", "lm"):
+        raise CrestInputError(file, f"must be \"ekf\" or \"lm\", got {solver!r}", field=f"[{sec}] solver")
+    return TendonEstimateConfig(method=method, n_loads=n_loads, solver=solver)
+
+
+def _tracker(file, t):
+    sec = "tracker"
+    _check_keys(file, sec, t, {"sigma_mm", "registration_mm", "registration_deg"})
+    out = TrackerConfig()
+    return TrackerConfig(
+        sigma=_num(file, sec, "sigma_mm", t["sigma_mm"], positive=True) * 1e-3 if "sigma_mm" in t else out.sigma,
+        registration=_num(file, sec, "registration_mm", t["registration_mm"], positive=True) * 1e-3 if "registration_mm" in t else out.registration,
+        registration_angle=math.radians(_num(file, sec, "registration_deg", t["registration_deg"], positive=True)) if "registration_deg" in t else out.registration_angle,
+    )
+
+
+def parse_tendon_tracker(file, data, name) -> TendonConfig:
+    """Parser registered in ``KIND_PARSERS`` for kind ``tendon-tracker``."""
+    allowed = {"contract", "dataset", "robot", "estimate", "tracker"}
+    for k in data:
+        if k not in allowed:
+            raise CrestInputError(file, f"unknown section for kind {KIND}", field=f"[{k}]")
+    return TendonConfig(
+        path=Path(file),
+        kind=KIND,
+        name=name,
+        robot=_robot(file, _table(file, data, "robot")),
+        estimate=_estimate(file, _table(file, data, "estimate", required=False)),
+        tracker=_tracker(file, _table(file, data, "tracker", required=False)),
+        raw=data,
+    )
