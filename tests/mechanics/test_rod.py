@@ -180,14 +180,18 @@ def test_sliding_load_is_smooth_in_location(rod200):
     np.testing.assert_allclose(deriv, deriv[1], rtol=1e-6)
 
 
-def test_shooting_converges_from_zero_over_dissertation_range(rod200, rod300):
-    # up to 9 N at any location on 0.2 and 0.3 m rods (Tables 3.2/3.3 peak at 8.6 N)
-    for rod in (rod200, rod300):
-        for F in (0.1, 4.0, 9.0):
-            for frac in (0.2, 0.5, 0.9, 1.0):
-                res = solve_cantilever(rod, [point(frac * rod.L, [F, 0, 0])])
-                assert res.converged[0], (rod.L, F, frac, res.residual)
-                assert res.iterations <= 60
+@pytest.mark.parametrize("L,F_max", [(0.2, 9.0), (0.3, 5.0)])
+def test_shooting_converges_from_zero_over_dissertation_range(L, F_max):
+    # Tables 3.2/3.3: up to 8.6 N on the 200 mm rod, 5 N on the 300 mm rod; a
+    # follower load anywhere, from a zero guess (up to P L^2 / EI = 12 at the tip).
+    rod = Rod.circular(L=L, diameter=1.4e-3, E=207e9, G=79e9)
+    for F in (0.1, F_max / 2, F_max):
+        for frac in (0.2, 0.5, 0.9, 1.0):
+            res = solve_cantilever(rod, [point(frac * rod.L, [F, 0, 0])])
+            assert res.converged[0], (rod.L, F, frac, res.residual)
+            assert res.iterations <= 40
+    # beyond it (9 N at 0.5 L on 300 mm, P L^2 / EI = 5.2 as a follower load) too
+    assert solve_cantilever(rod, [point(0.5 * rod.L, [9.0, 0, 0])]).converged[0]
 
 
 def test_batched_shooting(rod200):

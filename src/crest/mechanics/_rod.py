@@ -176,7 +176,43 @@ def _hermite(s, p, dp, sq, out):
                 out[b, q, i] = h00 * p[b, j, i] + h10 * h * dp[b, j, i] + h01 * p[b, j + 1, i] + h11 * h * dp[b, j + 1, i]
 
 
-def discretize(rod: Rod, loads: Sequence[Applied], B: int, steps: int):
+@dataclass
+class Discretization:
+    """Loads sampled on the integration grid of B rows (what the kernel consumes).
+
+    Loads do not depend on the state, so a solver that varies only the base
+    state (shooting, Jacobian columns of the base wrench) discretizes once and
+    calls :meth:`run` repeatedly.
+    """
+
+    s: np.ndarray  # (B, N+1)
+    f_nodes: np.ndarray  # (B, N+1, 6)
+    f_mid: np.ndarray  # (B, N, 6)
+    F_nodes: np.ndarray  # (B, N+1, 6)
+    has_jump: np.ndarray  # (N+1,)
+
+    def __iter__(self):  # unpacks as (s, f_nodes, f_mid, F_nodes, has_jump)
+        return iter((self.s, self.f_nodes, self.f_mid, self.F_nodes, self.has_jump))
+
+    def repeat(self, k: int) -> "Discretization":
+        """Each row repeated ``k`` times (row b -> rows b*k ... b*k+k-1)."""
+        r = lambda a: np.ascontiguousarray(np.repeat(a, k, axis=0))  # noqa: E731
+        return Discretization(r(self.s), r(self.f_nodes), r(self.f_mid), r(self.F_nodes), self.has_jump)
+
+    def scaled(self, t: float) -> "Discretization":
+        """All loads multiplied by ``t`` (load continuation)."""
+        return Discretization(self.s, self.f_nodes * t, self.f_mid * t, self.F_nodes * t, self.has_jump)
+
+    def run(self, rod: Rod, y0: np.ndarray) -> RodSolution:
+        """Integrate from ``y0`` (B, 18) over this grid."""
+        y0 = np.ascontiguousarray(y0, dtype=float)
+        kse_inv, kbt_inv = rod._inverses()
+        out = np.empty((y0.shape[0], self.s.shape[1], STATE_SIZE))
+        integrate_rk4(y0, self.s, self.f_nodes, self.f_mid, self.F_nodes, self.has_jump, kse_inv, kbt_inv, out)
+        return RodSolution(rod=rod, s=self.s, y=out)
+
+
+def discretize(rod: Rod, loads: Sequence[Applied], B: int, steps: int = DEFAULT_STEPS) -> Discretization:
     """Grid and load arrays for :func:`integrate_rk4` from ``(parameterization, gamma)`` pairs."""
     gammas = [_batched_gamma(ld, g, B) for ld, g in loads]
     knot_list = [ld.knots(g) for (ld, _), g in zip(loads, gammas)]
@@ -215,7 +251,7 @@ def discretize(rod: Rod, loads: Sequence[Applied], B: int, steps: int):
         col += k
     if not (np.all(np.isfinite(f_nodes)) and np.all(np.isfinite(f_mid)) and np.all(np.isfinite(F_nodes))):
         raise ValueError("non-finite load values")
-    return s, f_nodes, f_mid, F_nodes, has_jump
+    return Discretization(np.ascontiguousarray(s), f_nodes, f_mid, F_nodes, has_jump)
 
 
 def base_state(n0, m0, p0=None, R0=None) -> np.ndarray:
@@ -240,10 +276,5 @@ def integrate(rod: Rod, y0, loads: Sequence[Applied] = (), steps: int = DEFAULT_
     knots (so ``(K+1) steps`` in all for K knots).  Rows are independent: the
     result for a row is bitwise the one of integrating that row alone.
     """
-    y0 = np.ascontiguousarray(np.atleast_2d(np.asarray(y0, dtype=float)))
-    B = y0.shape[0]
-    s, f_nodes, f_mid, F_nodes, has_jump = discretize(rod, list(loads), B, int(steps))
-    kse_inv, kbt_inv = rod._inverses()
-    out = np.empty((B, s.shape[1], STATE_SIZE))
-    integrate_rk4(y0, s, f_nodes, f_mid, F_nodes, has_jump, kse_inv, kbt_inv, out)
-    return RodSolution(rod=rod, s=s, y=out)
+    y0 = np.atleast_2d(np.asarray(y0, dtype=float))
+    return discretize(rod, list(loads), y0.shape[0], int(steps)).run(rod, y0)

@@ -1,11 +1,17 @@
 """Shooting solution of the free-tip cantilever (eq. 3.1: ``n(L) = m(L) = 0``).
 
-Unknowns are the base wrench ``[n0, m0]`` (global frame).  Residuals are
-scaled to order one (force by ``EI/L^2``, moment by ``EI/L``).  Each Newton
-iteration costs one batched integration of ``7 B`` rods (forward differences
-for all six unknowns of all B problems at once); a Levenberg-Marquardt damping
-with step acceptance makes the iteration converge from a zero guess over the
-dissertation's load range (up to ~9 N on 0.2-0.3 m, 1.4 mm steel rods).
+Unknowns are the base wrench ``[n0, m0]`` (global frame), scaled to order one
+(force by ``EI/L^2``, moment by ``EI/L``), and so are the tip residuals.  The
+loads are discretized once; every iteration is ONE compiled integration of
+``7 B`` rods: the trial point and its six forward-difference perturbations for
+each of the B problems, so an accepted trial already carries its Jacobian.
+Levenberg-Marquardt damping (lambda / 10 on success, x 10 on failure) makes the
+iteration converge from a zero guess over the dissertation's load range (up to
+9 N on the 0.2 m and 5 N on the 0.3 m, 1.4 mm steel rod, a follower load
+anywhere: P L^2 / EI up to ~12) and quadratically near the solution; load
+continuation takes over when the direct iteration stalls.  Beyond that (e.g.
+9 N at the tip of the 0.3 m rod, P L^2 / EI = 21, the rod curling past 180
+degrees) pass a ``guess``.
 """
 
 from __future__ import annotations
@@ -15,7 +21,9 @@ from typing import Sequence
 
 import numpy as np
 
-from ._rod import DEFAULT_STEPS, Applied, Rod, RodSolution, base_state, integrate
+from ._rod import DEFAULT_STEPS, Applied, Rod, RodSolution, base_state, discretize
+
+_EPS = 1e-7  # forward-difference step in scaled units
 
 
 @dataclass
@@ -30,15 +38,13 @@ class CantileverSolution:
     converged: np.ndarray  # (B,) bool
 
 
-def _tile_loads(loads, B, reps):
-    """Repeat each problem's load parameters ``reps`` times (row b -> rows b*reps ...)."""
-    out = []
-    for ld, g in loads:
-        g = np.asarray(g, dtype=float)
-        if g.ndim == 2 and g.shape[0] == B and B > 1:
-            g = np.repeat(g, reps, axis=0)
-        out.append((ld, g))
-    return out
+def _batch_size(loads, batch):
+    B = batch
+    for _, g in loads:
+        g = np.asarray(g)
+        if g.ndim == 2:
+            B = max(B, g.shape[0])
+    return B
 
 
 def solve_cantilever(
@@ -50,71 +56,74 @@ def solve_cantilever(
     p0=None,
     R0=None,
     tol: float = 1e-11,
-    max_iter: int = 60,
+    max_iter: int = 80,
     batch: int = 1,
 ) -> CantileverSolution:
     """Solve the free-tip cantilever BVP for ``batch`` problems at once.
 
-    ``guess``: optional ``(B, 6)`` base wrench to warm-start (zero by default).
-    ``p0``/``R0``: base pose (default origin, identity).  ``tol`` applies to the
-    scaled tip residual.  Loads with ``gamma`` of shape ``(B, n)`` give B
-    different problems; ``(n,)`` shares them.
+    ``guess``: optional ``(B, 6)`` base wrench ``[n0, m0]`` to warm-start (zero by
+    default).  ``p0`` / ``R0``: base pose (default origin, identity).  ``tol``
+    applies to the scaled tip residual.  Loads with ``gamma`` of shape
+    ``(B, n)`` give B different problems; ``(n,)`` shares them.
     """
     loads = list(loads)
-    B = batch
-    for _, g in loads:
-        g = np.asarray(g)
-        if g.ndim == 2:
-            B = max(B, g.shape[0])
+    B = _batch_size(loads, batch)
     Fc = rod.EI / rod.L**2
     scale = np.array([Fc, Fc, Fc, Fc * rod.L, Fc * rod.L, Fc * rod.L])
     x = np.zeros((B, 6)) if guess is None else np.array(guess, dtype=float).reshape(B, 6) / scale
-    p0b = None if p0 is None else np.broadcast_to(np.asarray(p0, float).reshape(-1, 3), (B, 3))
-    R0b = None if R0 is None else np.broadcast_to(np.asarray(R0, float).reshape(-1, 9), (B, 9))
-    fd_loads = _tile_loads(loads, B, 7)
-    eps = 1e-6
-    lam = np.full(B, 1e-3)
+    p0b = np.zeros((B, 3)) if p0 is None else np.broadcast_to(np.asarray(p0, float).reshape(-1, 3), (B, 3))
+    R0b = np.tile(np.eye(3).ravel(), (B, 1)) if R0 is None else np.broadcast_to(np.asarray(R0, float).reshape(-1, 9), (B, 9))
+    disc = discretize(rod, loads, B, steps)
+    disc7 = disc.repeat(7)
+    p07, R07 = np.repeat(p0b, 7, axis=0), np.repeat(R0b, 7, axis=0)
+    pert = np.vstack([np.zeros(6), _EPS * np.eye(6)])  # (7, 6)
 
-    def residual(xs, ld, reps):
-        w = xs * scale
-        pp = None if p0b is None else np.repeat(p0b, reps, axis=0)
-        RR = None if R0b is None else np.repeat(R0b, reps, axis=0)
-        sol = integrate(rod, base_state(w[:, :3], w[:, 3:], pp, RR), ld, steps)
-        return sol, sol.tip_wrench / scale
+    def newton(d7, x, budget):
+        """Damped Newton / LM from ``x`` on discretization ``d7``; returns (x, iterations)."""
 
-    sol, r = residual(x, loads if B == 1 else _tile_loads(loads, B, 1), 1)
-    norm = np.max(np.abs(r), axis=1)
-    it = 0
-    while it < max_iter and np.any(norm > tol):
-        it += 1
-        # one batched integration: base point and 6 perturbations per problem
-        X = np.repeat(x, 7, axis=0).reshape(B, 7, 6)
-        X[:, 1:, :] += eps * np.eye(6)
-        _, RX = residual(X.reshape(-1, 6), fd_loads, 7)
-        RX = RX.reshape(B, 7, 6)
-        Jm = (RX[:, 1:, :] - RX[:, :1, :]).transpose(0, 2, 1) / eps  # (B, 6res, 6x)
-        r0 = RX[:, 0, :]
-        JtJ = Jm.transpose(0, 2, 1) @ Jm
-        g = np.einsum("bji,bj->bi", Jm, r0)
-        accepted = np.zeros(B, dtype=bool)
-        for _ in range(12):
-            A = JtJ + lam[:, None, None] * np.eye(6)
-            dx = -np.linalg.solve(A, g[..., None])[..., 0]
-            active = norm > tol
+        def evaluate(xs):
+            """Residual (B, 6) and Jacobian (B, 6, 6) at scaled base wrenches ``xs``."""
+            X = (xs[:, None, :] + pert).reshape(-1, 6) * scale
+            sol = d7.run(rod, base_state(X[:, :3], X[:, 3:], p07, R07))
+            Rz = (sol.tip_wrench / scale).reshape(B, 7, 6)
+            return Rz[:, 0], (Rz[:, 1:] - Rz[:, :1]).transpose(0, 2, 1) / _EPS
+
+        r, J = evaluate(x)
+        cost = np.sum(r**2, axis=1)
+        lam = np.full(B, 1e-3)
+        it = 0
+        while it < budget:
+            active = np.max(np.abs(r), axis=1) > tol
+            if not active.any():
+                break
+            it += 1
+            JtJ = J.transpose(0, 2, 1) @ J
+            g = np.einsum("bji,bj->bi", J, r)
+            dx = -np.linalg.solve(JtJ + lam[:, None, None] * np.eye(6), g[..., None])[..., 0]
             xt = np.where(active[:, None], x + dx, x)
-            sol_t, rt = residual(xt, loads if B == 1 else _tile_loads(loads, B, 1), 1)
-            nt = np.max(np.abs(rt), axis=1)
-            better = (np.sum(rt**2, axis=1) < np.sum(r**2, axis=1)) & active
+            rt, Jt = evaluate(xt)
+            ct = np.sum(rt**2, axis=1)
+            better = active & (ct < cost)
             x = np.where(better[:, None], xt, x)
             r = np.where(better[:, None], rt, r)
-            norm = np.where(better, nt, norm)
-            lam = np.where(better, np.maximum(lam / 10, 1e-12), np.where(active, lam * 10, lam))
-            accepted |= better | ~active
-            if np.all(accepted):
+            J = np.where(better[:, None, None], Jt, J)
+            cost = np.where(better, ct, cost)
+            lam = np.where(better, np.maximum(lam * 0.1, 1e-12), np.where(active, lam * 10, lam))
+            if np.all(lam[active] > 1e10):
                 break
-        if not np.any(accepted & (norm > tol)) and not np.all(accepted):
-            break
-    sol, r = residual(x, loads if B == 1 else _tile_loads(loads, B, 1), 1)
-    norm = np.max(np.abs(r), axis=1)
-    w = x * scale
-    return CantileverSolution(solution=sol, n0=w[:, :3], m0=w[:, 3:], residual=norm, iterations=it, converged=norm <= max(tol, 1e-9))
+        return x, it, np.max(np.abs(r), axis=1) <= tol
+
+    x1, it, ok = newton(disc7, x, max_iter // 2)
+    if not ok.all():
+        # load continuation from the unloaded rod for the hard cases (large follower loads)
+        xc = np.zeros_like(x)
+        for t in (0.25, 0.5, 0.75, 1.0):
+            xc, k, _ = newton(disc7.scaled(t), xc, max_iter // 8)
+            it += k
+        x = np.where(ok[:, None], x1, xc)
+    else:
+        x = x1
+    X = x * scale
+    sol = disc.run(rod, base_state(X[:, :3], X[:, 3:], p0b, R0b))
+    norm = np.max(np.abs(sol.tip_wrench / scale), axis=1)
+    return CantileverSolution(solution=sol, n0=X[:, :3], m0=X[:, 3:], residual=norm, iterations=it, converged=norm <= max(tol, 1e-9))

@@ -1,0 +1,154 @@
+"""Benchmark of the rod model: integration, batches, shooting BVP, and a hand-written solve.
+
+Run:  python benchmarks/bench_mechanics.py   (prints markdown tables)
+
+Figures: median wall time over repeats after a warm-up call (numba compiled
+and cached).  "hand-written" is the BVP solved as the Rucker lab's tutorial does
+it: scipy.integrate.solve_ivp (RK45, rtol 1e-6) inside scipy.optimize.root(method="lm").
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import subprocess
+import sys
+import time
+
+import numpy as np
+from scipy.integrate import solve_ivp
+from scipy.optimize import root
+
+from crest.mechanics import DEFAULT_STEPS, Dirac, PointLoads, Rod, base_state, integrate, solve_cantilever
+
+ROD = Rod.circular(L=0.2, diameter=1.4e-3, E=207e9, G=79e9)
+LOAD = Dirac(ROD.L, K=1)
+GAMMA = LOAD.pack([4.17], [0.0], [0.067])  # Table 3.2 test 1
+
+
+def median_time(fn, repeat=50):
+    fn()
+    ts = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t)
+    return float(np.median(ts))
+
+
+def hand_written(rod=ROD, F=4.17, mu=0.067):
+    """The tutorial way: adaptive RK45 over [0, mu] and [mu, L], root-finding on n0, m0."""
+    Kse_inv = np.linalg.inv(rod.Kse)
+    Kbt_inv = np.linalg.inv(rod.Kbt)
+
+    def ode(s, y):
+        R = y[3:12].reshape(3, 3)
+        n, m = y[12:15], y[15:18]
+        v = Kse_inv @ R.T @ n + [0, 0, 1]
+        u = Kbt_inv @ R.T @ m
+        uh = np.array([[0, -u[2], u[1]], [u[2], 0, -u[0]], [-u[1], u[0], 0]])
+        ps = R @ v
+        return np.concatenate([ps, (R @ uh).ravel(), np.zeros(3), -np.cross(ps, n)])
+
+    calls = [0]
+
+    def residual(x):
+        calls[0] += 1
+        y0 = np.concatenate([np.zeros(3), np.eye(3).ravel(), x[:3], x[3:]])
+        a = solve_ivp(ode, (0, mu), y0, rtol=1e-6, atol=1e-9).y[:, -1]
+        a[12:15] -= a[3:12].reshape(3, 3) @ [F, 0, 0]
+        b = solve_ivp(ode, (mu, rod.L), a, rtol=1e-6, atol=1e-9).y[:, -1]
+        return b[12:18]
+
+    t = time.perf_counter()
+    sol = root(residual, np.zeros(6), method="lm")
+    return time.perf_counter() - t, sol, calls[0]
+
+
+def numpy_reference(y0, steps):
+    """The same fixed-step RK4 written with numpy, vectorised over the batch (for the choice of numba)."""
+    kse_inv, kbt_inv = ROD._inverses()
+    B = y0.shape[0]
+    h = ROD.L / steps
+
+    def f(y):
+        R = y[:, 3:12].reshape(B, 3, 3)
+        n, m = y[:, 12:15], y[:, 15:18]
+        v = kse_inv * np.einsum("bji,bj->bi", R, n)
+        v[:, 2] += 1
+        u = kbt_inv * np.einsum("bji,bj->bi", R, m)
+        ps = np.einsum("bij,bj->bi", R, v)
+        uh = np.zeros((B, 3, 3))
+        uh[:, 0, 1], uh[:, 0, 2], uh[:, 1, 2] = -u[:, 2], u[:, 1], -u[:, 0]
+        uh[:, 1, 0], uh[:, 2, 0], uh[:, 2, 1] = u[:, 2], -u[:, 1], u[:, 0]
+        return np.concatenate([ps, (R @ uh).reshape(B, 9), np.zeros((B, 3)), -np.cross(ps, n)], axis=1)
+
+    y = y0.copy()
+    for _ in range(steps):
+        k1 = f(y)
+        k2 = f(y + h / 2 * k1)
+        k3 = f(y + h / 2 * k2)
+        k4 = f(y + h * k3)
+        y = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return y
+
+
+def first_call_seconds(clear_cache: bool) -> float:
+    """Wall time of import + first BVP in a fresh interpreter (numba compile or cache load)."""
+    code = (
+        "import time; t=time.perf_counter();"
+        "from crest.mechanics import Rod, Dirac, solve_cantilever;"
+        "r=Rod.circular(0.2,1.4e-3,207e9,79e9); d=Dirac(r.L,1);"
+        "solve_cantilever(r,[(d,d.pack([1.0],[0.0],[0.1]))]);"
+        "print(time.perf_counter()-t)"
+    )
+    env = dict(os.environ)
+    if clear_cache:
+        env["NUMBA_CACHE_DIR"] = os.path.join(os.path.dirname(__file__), ".numba-bench-cache")
+        subprocess.run(["rm", "-rf", env["NUMBA_CACHE_DIR"]], check=False)
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    return float(out.stdout.strip())
+
+
+def main():
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}\n")
+    y0 = base_state([4.0, 0, 0], [0, 0.27, 0])
+    one = median_time(lambda: integrate(ROD, y0, [(LOAD, GAMMA)], DEFAULT_STEPS), 200)
+    y100 = np.repeat(y0, 100, axis=0)
+    g100 = np.repeat(GAMMA[None], 100, axis=0)
+    batch = median_time(lambda: integrate(ROD, y100, [(LOAD, g100)], DEFAULT_STEPS), 50)
+    bvp = median_time(lambda: solve_cantilever(ROD, [(LOAD, GAMMA)]), 50)
+    nsteps = 2 * DEFAULT_STEPS
+    np_one = median_time(lambda: numpy_reference(y0, nsteps), 10)
+    np_batch = median_time(lambda: numpy_reference(y100, nsteps), 10)
+    hw_times = []
+    for _ in range(3):
+        t, sol, calls = hand_written()
+        hw_times.append(t)
+    hw = float(np.median(hw_times))
+    res = solve_cantilever(ROD, [(LOAD, GAMMA)])
+    agree = np.max(np.abs(res.n0[0] - sol.x[:3]))
+    print("| what | crest (numba RK4) | plain numpy RK4 | target |")
+    print("|---|---|---|---|")
+    print(f"| one integration ({nsteps} steps, 1 point load) | {one * 1e3:.3f} ms | {np_one * 1e3:.2f} ms | <= 1 ms |")
+    print(f"| batch of 100 integrations | {batch * 1e3:.2f} ms | {np_batch * 1e3:.2f} ms | <= 10 ms |")
+    print(f"| shooting BVP, 4.17 N at 67 mm (Table 3.2 #1), from zero | {bvp * 1e3:.2f} ms ({res.iterations} iterations) | | <= 10 ms |")
+    print(f"| hand-written BVP (solve_ivp RK45 + root lm) | {hw * 1e3:.0f} ms ({calls} residual calls) | | |")
+    print(f"| ratio hand-written / crest | {hw / bvp:.0f}x | | >= 200x |")
+    print(f"\nbase force agreement crest vs hand-written: {agree:.1e} N")
+    print(f"first call in a fresh process (import + compile + BVP): {first_call_seconds(True):.1f} s; with the on-disk cache: {first_call_seconds(False):.2f} s\n")
+
+    # step-count / accuracy trade-off against a 4x finer grid
+    print("| steps between knots | tip error [m] (Table 3.3 #1 loads) | one integration |")
+    print("|---|---|---|")
+    loads = [(PointLoads(s=np.array([0.067, 0.194]), F=np.array([[5.5, 0, 0], [-3.2, 0, 0]])), np.zeros(0))]
+    ref = solve_cantilever(ROD, loads, steps=768).solution.p[0, -1]
+    for steps in (12, 24, 48, 96, 192):
+        r = solve_cantilever(ROD, loads, steps=steps)
+        y0s = base_state(r.n0, r.m0)
+        t = median_time(lambda: integrate(ROD, y0s, loads, steps), 100)
+        print(f"| {steps} | {np.linalg.norm(r.solution.p[0, -1] - ref):.1e} | {t * 1e6:.0f} us |")
+
+
+if __name__ == "__main__":
+    main()
