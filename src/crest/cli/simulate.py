@@ -13,7 +13,7 @@ from ._common import EXIT_FAILED, err, user_errors
 @app.command(no_args_is_help=True)
 def simulate(
     loads: Path = typer.Argument(..., help="LOADS.csv: columns case, load, s_mm, fx_N, fy_N (local normal-plane components)."),
-    config: Path = typer.Option(..., "--config", "-c", help="crest.toml describing the rod and camera (kind rod-image)."),
+    config: Path = typer.Option(..., "--config", "-c", help="crest.toml describing the rod and camera (kind rod-image) or the tendon robot (kind tendon-tracker; reads tensions.csv beside LOADS.csv)."),
     out: Path = typer.Option(..., "--out", "-o", help="Dataset folder to create."),
     noise: float = typer.Option(3.0, help="Sensor noise, grey levels (1 sigma)."),
     blur_px: float = typer.Option(0.0, "--blur-px", help="Gaussian blur sigma in pixels (defocus)."),
@@ -21,6 +21,8 @@ def simulate(
     jpeg_quality: int = typer.Option(0, "--jpeg-quality", help="Write JPEG at this quality (1-100) instead of PNG; 0 = PNG."),
     distractor: bool = typer.Option(False, help="Add a green object away from the rod."),
     seed: int = typer.Option(0, help="Seed of the image noise (results are reproducible)."),
+    tracker_noise_mm: float = typer.Option(0.2, "--tracker-noise-mm", help="Kind tendon-tracker: marker noise, mm (1 sigma)."),
+    tension_noise_n: float = typer.Option(0.05, "--tension-noise-N", help="Kind tendon-tracker: tension noise, N (1 sigma)."),
     overwrite: bool = typer.Option(False, help="Replace OUT if it exists."),
 ):
     """Make a synthetic dataset with known truth: solve each case, render camera images.
@@ -37,7 +39,7 @@ def simulate(
         raise typer.BadParameter("must be within 0-100", param_hint="--jpeg-quality")
     opts = RenderOptions(noise=noise, blur_px=blur_px, light_gradient=light_gradient, distractor=distractor, jpeg_quality=jpeg_quality or None)
     with user_errors():
-        failures = run(loads, config, out, options=opts, seed=seed, overwrite=overwrite, log=lambda m: typer.echo(m, err=True))
+        failures = run(loads, config, out, options=opts, seed=seed, overwrite=overwrite, log=lambda m: typer.echo(m, err=True), tracker_noise_mm=tracker_noise_mm, tension_noise_N=tension_noise_n)
     typer.echo(f"wrote {out}")
     if failures:
         err(f"{len(failures)} case(s) failed")

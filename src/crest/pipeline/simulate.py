@@ -105,9 +105,16 @@ def pegs_for(sim: SimulatedCase, rod_diameter: float, peg_radius: float):
     return pegs
 
 
-def simulate(loads_csv, config_path, out, *, options: RenderOptions = RenderOptions(), seed: int = 0, overwrite: bool = False, log=print):
-    """Build the dataset folder ``out``; returns the list of ``(case, reason)`` failures."""
+def simulate(loads_csv, config_path, out, *, options: RenderOptions = RenderOptions(), seed: int = 0, overwrite: bool = False, log=print, tracker_noise_mm: float = 0.2, tension_noise_N: float = 0.05):
+    """Build the dataset folder ``out``; returns the list of ``(case, reason)`` failures.
+
+    ``tracker_noise_mm`` / ``tension_noise_N`` apply to kind tendon-tracker only.
+    """
     cfg = load_config(config_path)
+    if cfg.kind == "tendon-tracker":
+        from .simulate_tendon import simulate_tendon
+
+        return simulate_tendon(cfg, loads_csv, config_path, out, seed=seed, overwrite=overwrite, log=log, tracker_noise_mm=tracker_noise_mm, tension_noise_N=tension_noise_N)
     if cfg.kind != "rod-image":
         raise CrestInputError(config_path, f"simulate supports kind rod-image, got {cfg.kind!r}", field="[dataset] kind")
     cases = read_loads(loads_csv, cfg.rod.length)

@@ -1,0 +1,35 @@
+"""``crest ingest``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from ._app import app
+from ._common import EXIT_FAILED, err, user_errors
+
+
+@app.command(no_args_is_help=True)
+def ingest(
+    dataset: Path = typer.Argument(..., help="Dataset folder (kind tendon-tracker: crest.toml, tracker.csv, tensions.csv)."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output folder DIR (default DATASET/crest-out)."),
+):
+    """Read tracked disk markers and tendon tensions into shapes.parquet and tensions.parquet.
+
+    Marker k (1-based) is the disk at disks_mm[k-1]; every case needs one marker
+    per disk and one tension per tendon. Bad cases go to DIR/failures.parquet
+    (exit 1); the others are written.
+
+    Example: crest ingest sample_data/tendon-1dof
+    """
+    from ..pipeline._io import output_dir
+    from ..pipeline.ingest import ingest as run
+
+    with user_errors():
+        failures = run(dataset, out, log=lambda m: typer.echo(m, err=True))
+    typer.echo(f"wrote {output_dir(dataset, out) / 'shapes.parquet'}")
+    if failures:
+        err(f"{len(failures)} case(s) failed (see failures.parquet)")
+        raise typer.Exit(EXIT_FAILED)
