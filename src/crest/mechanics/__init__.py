@@ -10,11 +10,31 @@ True
 
 from ._beam import cantilever_point_load_deflection, point_load_sensitivities, sine_load_rms
 from ._loads import Dirac, Fourier, Gaussian, Gravity, PointLoads, sigmoid_bound, sine_bound
+from ._pcr import (
+    PCR,
+    KinetostaticsError,
+    PCRState,
+    actuation_jacobian,
+    forward_kinetostatics,
+    inverse_kinetostatics,
+    nominal_pose,
+    sense_tip_wrench,
+    tip_compliance,
+)
 from ._rod import DEFAULT_STEPS, Rod, RodSolution, base_state, integrate
 from ._shooting import CantileverSolution, solve_cantilever
 from ._tendon import Tendon, TendonRobot, TendonSolution, integrate_tendon, solve_tendon
 
 __all__ = [
+    "PCR",
+    "KinetostaticsError",
+    "PCRState",
+    "actuation_jacobian",
+    "forward_kinetostatics",
+    "inverse_kinetostatics",
+    "nominal_pose",
+    "sense_tip_wrench",
+    "tip_compliance",
     "DEFAULT_STEPS",
     "CantileverSolution",
     "Dirac",

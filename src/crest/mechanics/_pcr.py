@@ -1,0 +1,569 @@
+"""Kinetostatics of a six-rod Stewart-Gough parallel continuum robot (dissertation §2.1).
+
+Six identical Cosserat rods (:class:`Rod`) are clamped upright to linear
+actuators at the base, ``p_i(0) = [b_i, q_i]`` with ``R_i(0) = I`` (so
+``p_i(0)·e3 = q_i``), and clamped at their tips to a rigid end-effector plate of
+pose ``g = (p, R)`` at body-frame points ``r_i``.  The distal boundary
+conditions are the plate equilibrium (eq. 2.3)::
+
+    sum_i n_i(L) - F = 0,     sum_i [(p_i(L) - p) x n_i(L) + m_i(L)] - M = 0
+
+(moments about the plate centre ``p``; the dissertation's form about the
+origin is this plus ``p x`` the force equation), and the rod-to-plate
+constraints (eqs. 2.4-2.5)::
+
+    p + R r_i - p_i(L) = 0,   [log(R_i(L)^T R)]^v = 0.
+
+``F`` and ``M`` are the external force and moment on the plate, base frame
+(``M`` about ``p``).  ``tau_i = n_i(0)·e3`` is the axial force the rod puts on
+its actuator's load cell (positive in tension).
+
+Shooting: unknowns are the six base wrenches ``w_i = [n_i(0), m_i(0)]`` and the
+plate pose (an increment ``dtheta`` with ``R <- R exp(dtheta^)``).  Because
+rod ``i``'s tip depends only on its own ``w_i``, a forward-difference Jacobian
+over all 36 rod unknowns is 6 perturbations x 6 rods + 6 nominal rods: one
+batched :func:`integrate` call of 42 rows; the plate-pose columns are
+analytic.  Newton steps with Levenberg-Marquardt fallback.
+
+* :func:`forward_kinetostatics` -- ``FK_{q,F,M}`` (eq. 2.6): ``q, F, M -> g, tau``.
+* :func:`sense_tip_wrench` -- ``FK_{q,tau}`` (eq. 2.7): ``q, tau -> g, F, M``
+  (the ``n_i(0)·e3`` unknowns become known, ``F, M`` follow from eq. 2.3).
+* :func:`actuation_jacobian` -- ``d xi / d q`` at constant tip wrench, with
+  ``xi = [R^T dp, dtheta]`` the body-frame twist of the plate (as in eqs. 2.8-2.9).
+* :func:`tip_compliance` -- ``d[p, theta] / d[F, M]`` at constant ``q``.
+* :func:`inverse_kinetostatics` -- ``q`` that puts the plate at a pose under a load.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ._lie import hat, se3, se3_inv, se3_log, so3_exp, so3_left_jacobian_inv, so3_log
+from ._rod import DEFAULT_STEPS, Rod, base_state, integrate
+
+_E3 = np.array([0.0, 0.0, 1.0])
+
+
+class KinetostaticsError(RuntimeError):
+    """The PCR boundary-value problem has no acceptable solution (diverged, unreachable, unstable).
+
+    ``residual`` is the last max scaled residual; ``state`` the last iterate.
+    """
+
+    def __init__(self, message: str, residual: float = math.nan, state=None):
+        super().__init__(message)
+        self.residual = residual
+        self.state = state
+
+
+@dataclass(frozen=True)
+class PCR:
+    """Geometry and material of a 6-rod Stewart-Gough PCR, SI units.
+
+    Defaults are the dissertation's robot (§2.3): rods 0.3 m, 1.4 mm spring
+    steel, clamped to the actuators at radius 0.12 m in pairs at ±18.6° about
+    0°/120°/240°, and to the plate at radius 0.11 m in pairs at ±10° about
+    pair centres rotated 60° from the base pairs.  ``E = 207 GPa`` is spring
+    steel's nominal modulus (the dissertation calibrated 96.86 GPa to absorb
+    the prototype's structural compliance).  Angles in radians.
+
+    Rod ``i`` (0..5) sits at base angle ``[-a, a, 120-a, 120+a, 240-a, 240+a]``
+    (``a`` = base half-angle) and goes to the nearest plate point, at
+    ``[-60+b, 60-b, 60+b, 180-b, 180+b, 300-b]`` (``b`` = plate half-angle,
+    pair centres offset by ``plate_rotation``).
+    """
+
+    L: float = 0.3
+    diameter: float = 1.4e-3
+    E: float = 207e9
+    G: float = 79e9
+    base_radius: float = 0.12
+    base_half_angle: float = math.radians(18.6)
+    plate_radius: float = 0.11
+    plate_half_angle: float = math.radians(10.0)
+    plate_rotation: float = math.radians(60.0)
+
+    @property
+    def rod(self) -> Rod:
+        return Rod.circular(L=self.L, diameter=self.diameter, E=self.E, G=self.G)
+
+    def with_E(self, E: float) -> "PCR":
+        return replace(self, E=float(E))
+
+    @property
+    def base_angles(self) -> np.ndarray:
+        a = self.base_half_angle
+        c = np.repeat(np.radians([0.0, 120.0, 240.0]), 2)
+        return c + np.tile([-a, a], 3)
+
+    @property
+    def plate_angles(self) -> np.ndarray:
+        b = self.plate_half_angle
+        c = np.repeat(np.radians([0.0, 120.0, 240.0]), 2) + np.tile([-1.0, 1.0], 3) * self.plate_rotation
+        return c + np.tile([b, -b], 3)
+
+    @property
+    def base_points(self) -> np.ndarray:
+        """``(6, 3)`` base attachment points at ``q = 0`` [m]."""
+        t = self.base_angles
+        return np.stack([self.base_radius * np.cos(t), self.base_radius * np.sin(t), np.zeros(6)], axis=1)
+
+    @property
+    def plate_points(self) -> np.ndarray:
+        """``(6, 3)`` rod attachment points ``r_i`` in the plate frame [m]."""
+        t = self.plate_angles
+        return np.stack([self.plate_radius * np.cos(t), self.plate_radius * np.sin(t), np.zeros(6)], axis=1)
+
+    @property
+    def force_scale(self) -> float:
+        """``EI / L^2`` [N]: scale of rod forces (residual and unknown scaling)."""
+        return self.E * math.pi * self.diameter**4 / 64 / self.L**2
+
+
+@dataclass
+class PCRState:
+    """A solved kinetostatic state of a :class:`PCR` (SI, base frame)."""
+
+    robot: PCR
+    q: np.ndarray  # (6,) actuator strokes [m]
+    w: np.ndarray  # (6, 6) base wrenches [n_i(0), m_i(0)] [N, N m]
+    p: np.ndarray  # (3,) plate centre [m]
+    R: np.ndarray  # (3, 3) plate orientation
+    F: np.ndarray  # (3,) external force on the plate [N]
+    M: np.ndarray  # (3,) external moment on the plate about p [N m]
+    tips: np.ndarray  # (6, 18) rod tip states
+    residual: float  # max |scaled residual|
+    iterations: int
+    converged: bool
+    steps: int = DEFAULT_STEPS
+    K_env: np.ndarray | None = None  # (3, 3) environment stiffness in the load model (FK_{q,F,M})
+    _lin: tuple | None = field(default=None, repr=False)
+
+    @property
+    def tau(self) -> np.ndarray:
+        """``(6,)`` load-cell forces ``n_i(0)·e3`` [N], positive in tension."""
+        return self.w[:, 2].copy()
+
+    @property
+    def g(self) -> np.ndarray:
+        """``(4, 4)`` plate pose."""
+        return se3(self.R, self.p)
+
+    def rods(self, steps: int | None = None):
+        """The six rods integrated at this state (a :class:`RodSolution`, B = 6)."""
+        return integrate(self.robot.rod, _y0(self.robot, self.q, self.w), (), steps or self.steps)
+
+
+# ---------------------------------------------------------------------------
+# residual pieces
+
+
+def _base_positions(robot: PCR, q) -> np.ndarray:
+    P = robot.base_points.copy()
+    P[:, 2] = q
+    return P
+
+
+def _y0(robot: PCR, q, w) -> np.ndarray:
+    """Base states ``(reps * 6, 18)`` for wrenches ``w (reps, 6, 6)`` (or ``(6, 6)``) at strokes ``q``."""
+    P = _base_positions(robot, np.asarray(q, float))
+    w = np.asarray(w, float).reshape(-1, 6, 6)
+    reps = w.shape[0]
+    P = np.broadcast_to(P, (reps, 6, 3)).reshape(-1, 3)
+    W = w.reshape(-1, 6)
+    return base_state(W[:, :3], W[:, 3:], P, None)
+
+
+def _pieces(tips, p, R, r):
+    """Per-rod constraint ``c`` (pos, rot) and equilibrium contribution ``e`` (force, moment).
+
+    ``tips (..., 6, 18)``; returns ``c, e`` of shape ``(..., 6, 6)`` (unscaled) and ``phi``.
+    """
+    pL = tips[..., 0:3]
+    RL = tips[..., 3:12].reshape(tips.shape[:-1] + (3, 3))
+    nL = tips[..., 12:15]
+    mL = tips[..., 15:18]
+    pos = pL - p - r @ R.T
+    phi = so3_log(np.einsum("ji,...jk->...ik", R, RL))
+    c = np.concatenate([pos, phi], axis=-1)
+    e = np.concatenate([nL, np.cross(pL - p, nL) + mL], axis=-1)
+    return c, e, phi
+
+
+class _Problem:
+    """Scaled residual and Jacobian of eqs. 2.3-2.5 for one robot and one set of knowns."""
+
+    def __init__(self, robot: PCR, q, *, mode: str, F=None, M=None, tau=None, K_env=None, p_env=None, steps=DEFAULT_STEPS):
+        self.robot = robot
+        self.rod = robot.rod
+        self.q = np.asarray(q, dtype=float).reshape(6)
+        self.mode = mode
+        self.steps = int(steps)
+        self.r = robot.plate_points
+        Fc = robot.force_scale
+        L = robot.L
+        self.L, self.Fc = L, Fc
+        self.wscale = np.array([Fc, Fc, Fc, Fc * L, Fc * L, Fc * L])
+        self.cscale = np.array([L, L, L, 1.0, 1.0, 1.0])
+        self.escale = np.array([Fc, Fc, Fc, Fc * L, Fc * L, Fc * L])
+        self.free = np.array([0, 1, 2, 3, 4, 5]) if mode == "FM" else np.array([0, 1, 3, 4, 5])
+        self.F = np.zeros(3) if F is None else np.asarray(F, float).reshape(3)
+        self.M = np.zeros(3) if M is None else np.asarray(M, float).reshape(3)
+        self.tau = None if tau is None else np.asarray(tau, float).reshape(6)
+        self.K_env = None if K_env is None else np.asarray(K_env, float).reshape(3, 3)
+        self.p_env = np.zeros(3) if p_env is None else np.asarray(p_env, float).reshape(3)
+
+    def applied_force(self, p):
+        if self.K_env is None:
+            return self.F
+        return self.F - self.K_env @ (p - self.p_env)
+
+    # --- evaluation -------------------------------------------------------
+    def tips(self, w):
+        """Tip states ``(reps, 6, 18)`` for wrenches ``w (reps, 6, 6)`` in one batched call."""
+        reps = w.shape[0]
+        sol = integrate(self.rod, _y0(self.robot, self.q, w), (), self.steps)
+        return sol.y[:, -1, :].reshape(reps, 6, 18)
+
+    def residual(self, tips, p, R):
+        c, e, phi = _pieces(tips, p, R, self.r)
+        rc = (c / self.cscale).reshape(-1)
+        if self.mode == "FM":
+            req = (e.sum(axis=0) - np.concatenate([self.applied_force(p), self.M])) / self.escale
+            return np.concatenate([rc, req]), c, e, phi
+        return rc, c, e, phi
+
+    def jacobian(self, w, p, R, eps=1e-6, central=False):
+        """Scaled Jacobian over all 36 rod unknowns + pose: ``(n_res, 42)``, plus ``d r / d q (n_res, 6)``.
+
+        Rod columns: 6 perturbations per rod, all rods at once (forward: 42
+        rows, central: 72 rows); pose and ``q`` columns analytic.
+        """
+        k = np.arange(6)
+        if central:
+            Wp = np.repeat(w[None], 12, axis=0)
+            Wp[k, :, k] += eps * self.wscale[k, None]
+            Wp[6 + k, :, k] -= eps * self.wscale[k, None]
+            T = self.tips(Wp)
+            c, e, _ = _pieces(T, p, R, self.r)
+            dc = (c[:6] - c[6:]) / (2 * eps)
+            de = (e[:6] - e[6:]) / (2 * eps)
+            T0 = self.tips(w[None])[0]
+        else:
+            Wp = np.repeat(w[None], 7, axis=0)
+            Wp[1 + k, :, k] += eps * self.wscale[k, None]
+            T = self.tips(Wp)
+            c, e, _ = _pieces(T, p, R, self.r)
+            dc = (c[1:] - c[:1]) / eps
+            de = (e[1:] - e[:1]) / eps
+            T0 = T[0]
+        # dc[k, i, :]: d c_i / d (scaled) w_i[k]
+        dc = dc / self.cscale
+        de = de / self.escale
+        _, c0, e0, phi = self.residual(T0, p, R)
+        n_res = 42 if self.mode == "FM" else 36
+        J = np.zeros((n_res, 42))
+        for i in range(6):
+            J[6 * i : 6 * i + 6, 6 * i : 6 * i + 6] = dc[:, i, :].T
+            if self.mode == "FM":
+                J[36:42, 6 * i : 6 * i + 6] = de[:, i, :].T
+            # pose columns (p scaled by L, dtheta in rad)
+            J[6 * i : 6 * i + 3, 36:39] = -np.eye(3)
+            J[6 * i : 6 * i + 3, 39:42] = R @ hat(self.r[i]) / self.L
+            J[6 * i + 3 : 6 * i + 6, 39:42] = -so3_left_jacobian_inv(phi[i])
+        Dq = np.zeros((n_res, 6))
+        for i in range(6):
+            Dq[6 * i : 6 * i + 3, i] = _E3 / self.L
+        if self.mode == "FM":
+            nsum = T0[:, 12:15].sum(axis=0)
+            if self.K_env is not None:
+                J[36:39, 36:39] = self.K_env * self.L / self.Fc
+            J[39:42, 36:39] = hat(nsum) / self.Fc
+            for i in range(6):
+                Dq[39:42, i] = np.cross(_E3, T0[i, 12:15]) / (self.Fc * self.L)
+        return J, Dq, T0
+
+    # --- unknown packing ---------------------------------------------------
+    def cols(self):
+        idx = [6 * i + j for i in range(6) for j in self.free]
+        return np.array(idx + list(range(36, 42)))
+
+    def fix_known(self, w):
+        if self.mode == "tau":
+            w = w.copy()
+            w[:, 2] = self.tau
+        return w
+
+
+def _initial_guess(robot: PCR, q, F, tau):
+    """Guided-beam (fixed-fixed, parallel ends) base wrenches for the nominal plate pose."""
+    q = np.asarray(q, float)
+    rod = robot.rod
+    base = _base_positions(robot, q)
+    lateral = robot.plate_points[:, :2] - base[:, :2]
+    d2 = np.mean(np.sum(lateral**2, axis=1))
+    p = np.array([0.0, 0.0, np.mean(q) + robot.L - 0.6 * d2 / robot.L])
+    R = np.eye(3)
+    w = np.zeros((6, 6))
+    w[:, :2] = 12 * rod.EI / robot.L**3 * lateral
+    if tau is not None:
+        w[:, 2] = tau
+    elif F is not None:
+        w[:, :3] += np.asarray(F, float) / 6
+    w[:, 3:] = 0.5 * robot.L * np.cross(_E3, w[:, :3])
+    return w, p, R
+
+
+def _solve(prob: _Problem, guess, tol, max_iter, lam0):
+    robot = prob.robot
+    if guess is not None:
+        w = np.array(guess.w, dtype=float)
+        p = np.array(guess.p, dtype=float)
+        R = np.array(guess.R, dtype=float)
+        lam = 0.0
+    else:
+        w, p, R = _initial_guess(robot, prob.q, prob.F if prob.mode == "FM" else None, prob.tau)
+        lam = lam0
+    w = prob.fix_known(w)
+    cols = prob.cols()
+    sw = prob.wscale
+    T = prob.tips(w[None])[0]
+    r, *_ = prob.residual(T, p, R)
+    cost = float(r @ r)
+    it = 0
+    norm = float(np.max(np.abs(r)))
+    stalled = 0
+    while norm > tol and it < max_iter:
+        it += 1
+        J, _, _ = prob.jacobian(w, p, R)
+        A = J[:, cols]
+        accepted = False
+        for _ in range(16):
+            if lam == 0.0:
+                try:
+                    dx = -np.linalg.solve(A, r)
+                except np.linalg.LinAlgError:
+                    lam = 1e-6
+                    continue
+            else:
+                JtJ = A.T @ A
+                dx = -np.linalg.solve(JtJ + lam * np.diag(np.maximum(np.diag(JtJ), 1e-12)), A.T @ r)
+            dxf = np.zeros(42)
+            dxf[cols] = dx
+            wt = prob.fix_known(w + dxf[:36].reshape(6, 6) * sw)
+            pt = p + dxf[36:39] * robot.L
+            Rt = R @ so3_exp(dxf[39:42])
+            Tt = prob.tips(wt[None])[0]
+            if not np.all(np.isfinite(Tt)):
+                lam = max(10 * lam, 1e-4)
+                continue
+            rt, *_ = prob.residual(Tt, pt, Rt)
+            ct = float(rt @ rt)
+            if ct < cost:
+                w, p, R, T, r, cost = wt, pt, Rt, Tt, rt, ct
+                lam = 0.0 if lam < 1e-7 else lam / 10
+                accepted = True
+                break
+            lam = max(10 * lam, 1e-6)
+        new_norm = float(np.max(np.abs(r)))
+        if not accepted:
+            break
+        stalled = stalled + 1 if new_norm > 0.5 * norm else 0
+        norm = new_norm
+        if stalled >= 4 and norm < 1e3 * tol:
+            break  # at the round-off floor
+    return w, p, R, T, norm, it
+
+
+def _check_q(q):
+    q = np.asarray(q, dtype=float).reshape(-1)
+    if q.shape != (6,) or not np.all(np.isfinite(q)):
+        raise ValueError(f"q must be 6 finite actuator strokes [m], got {q!r}")
+    return q
+
+
+def _state(prob, w, p, R, T, norm, it, tol, F, M, K_env=None):
+    return PCRState(
+        robot=prob.robot, q=prob.q.copy(), w=w, p=p, R=R, F=np.asarray(F, float), M=np.asarray(M, float), tips=T,
+        residual=norm, iterations=it, converged=bool(norm <= tol), steps=prob.steps, K_env=K_env,
+    )
+
+
+def _fail(what, state, tol):
+    return KinetostaticsError(
+        f"{what} did not converge after {state.iterations} iterations: last residual {state.residual:.3g} "
+        f"(scaled; tolerance {tol:.0e}); the pose is unreachable or the load cannot be held",
+        residual=state.residual,
+        state=state,
+    )
+
+
+def forward_kinetostatics(
+    robot: PCR,
+    q,
+    F=(0.0, 0.0, 0.0),
+    M=(0.0, 0.0, 0.0),
+    *,
+    guess: PCRState | None = None,
+    K_env=None,
+    p_env=None,
+    steps: int = DEFAULT_STEPS,
+    tol: float = 1e-12,
+    max_iter: int = 60,
+    check: bool = True,
+) -> PCRState:
+    """``FK_{q,F,M}`` (eq. 2.6): plate pose and load-cell forces from strokes and tip wrench.
+
+    ``q`` (6,) actuator strokes [m]; ``F`` [N] and ``M`` [N m] external wrench on
+    the plate (base frame, ``M`` about the plate centre).  Optionally the
+    force depends on the plate position, ``F(p) = F - K_env (p - p_env)``
+    (a spring environment, ``K_env`` (3, 3) [N/m]).  ``guess``: a previous
+    state to warm-start from.  ``tol`` bounds the max scaled residual
+    (positions / L, forces / (EI/L^2)).  With ``check`` (default) a
+    non-converged or unstable (buckled) solution raises
+    :class:`KinetostaticsError` naming the last residual.
+    """
+    q = _check_q(q)
+    F = np.asarray(F, dtype=float).reshape(3)
+    M = np.asarray(M, dtype=float).reshape(3)
+    if not (np.all(np.isfinite(F)) and np.all(np.isfinite(M))):
+        raise ValueError("F and M must be finite")
+    prob = _Problem(robot, q, mode="FM", F=F, M=M, K_env=K_env, p_env=p_env, steps=steps)
+    w, p, R, T, norm, it = _solve(prob, guess, tol, max_iter, lam0=1e-3)
+    Fa = prob.applied_force(p)
+    st = _state(prob, w, p, R, T, norm, it, tol, Fa, M, K_env=prob.K_env)
+    if check:
+        if not st.converged or not np.all(np.isfinite(w)):
+            raise _fail("forward kinetostatics FK_{q,F,M}", st, tol)
+        _check_stable(st)
+    return st
+
+
+def sense_tip_wrench(
+    robot: PCR,
+    q,
+    tau,
+    *,
+    guess: PCRState | None = None,
+    steps: int = DEFAULT_STEPS,
+    tol: float = 1e-12,
+    max_iter: int = 60,
+    check: bool = True,
+) -> PCRState:
+    """``FK_{q,tau}`` (eq. 2.7): plate pose and tip wrench from strokes and load-cell forces.
+
+    ``tau`` (6,) [N] are the axial forces ``n_i(0)·e3`` (tension positive).
+    Returns a state whose ``F``, ``M`` are the estimated external wrench
+    (from eq. 2.3 at the solved tips).  Warm-start with ``guess``.
+    """
+    q = _check_q(q)
+    tau = np.asarray(tau, dtype=float).reshape(-1)
+    if tau.shape != (6,) or not np.all(np.isfinite(tau)):
+        raise ValueError(f"tau must be 6 finite load-cell forces [N], got {tau!r}")
+    prob = _Problem(robot, q, mode="tau", tau=tau, steps=steps)
+    w, p, R, T, norm, it = _solve(prob, guess, tol, max_iter, lam0=1e-3)
+    _, _, e, _ = prob.residual(T, p, R)
+    wrench = e.sum(axis=0)
+    st = _state(prob, w, p, R, T, norm, it, tol, wrench[:3], wrench[3:])
+    if check and (not st.converged or not np.all(np.isfinite(w))):
+        raise _fail("tip-wrench sensing FK_{q,tau}", st, tol)
+    return st
+
+
+def _linearize(state: PCRState):
+    """Fresh central-difference Jacobian at ``state`` in the FK_{q,F,M} formulation (cached)."""
+    if state._lin is None:
+        prob = _Problem(state.robot, state.q, mode="FM", F=state.F, M=state.M, K_env=state.K_env, p_env=state.p, steps=state.steps)
+        J, Dq, _ = prob.jacobian(state.w, state.p, state.R, eps=1e-5, central=True)
+        state._lin = (J, Dq, prob)
+    return state._lin
+
+
+def actuation_jacobian(state: PCRState) -> np.ndarray:
+    """``J (6, 6)``: body twist ``[R^T dp, dtheta]`` of the plate per unit stroke [m/m, rad/m].
+
+    Holds the external wrench (and any environment spring of the state) constant.
+    """
+    J, Dq, prob = _linearize(state)
+    dx = -np.linalg.solve(J, Dq)  # scaled unknowns per metre of stroke
+    dp = dx[36:39] * prob.L
+    return np.vstack([state.R.T @ dp, dx[39:42]])
+
+
+def tip_compliance(state: PCRState) -> np.ndarray:
+    """``C (6, 6)``: ``[dp, R dtheta]`` (base frame) per ``[dF, dM]`` at constant strokes [m/N, ...].
+
+    Includes the environment spring if the state was solved with one.  The
+    plate's natural translational stiffness is ``inv(C[:3, :3])``.
+    """
+    J, _, prob = _linearize(state)
+    Dw = np.zeros((42, 6))
+    Dw[36:42, :] = -np.diag(1.0 / prob.escale)  # d r_eq / d [F, M]
+    dx = -np.linalg.solve(J, Dw)
+    return np.vstack([dx[36:39] * prob.L, state.R @ dx[39:42]])
+
+
+def _check_stable(state: PCRState):
+    """Raise if the equilibrium is unstable: the plate compliance is not positive definite."""
+    C = tip_compliance(state)
+    # symmetric part in consistent units (moments per metre of the rod length)
+    L = state.robot.L
+    D = np.diag([1, 1, 1, L, L, L])  # [dp, L dtheta] per [F, M / L]: congruent, same inertia
+    Cs = D @ C @ D * (state.robot.force_scale / L)
+    ev = np.linalg.eigvalsh(0.5 * (Cs + Cs.T))
+    if not np.all(ev > 0):
+        raise KinetostaticsError(
+            f"the robot cannot hold this load: the equilibrium found is unstable (rods buckle; smallest compliance "
+            f"eigenvalue {ev.min():.3g}), last residual {state.residual:.3g}",
+            residual=state.residual,
+            state=state,
+        )
+
+
+def inverse_kinetostatics(
+    robot: PCR,
+    g_target,
+    F=(0.0, 0.0, 0.0),
+    M=(0.0, 0.0, 0.0),
+    *,
+    q0=None,
+    guess: PCRState | None = None,
+    steps: int = DEFAULT_STEPS,
+    tol: float = 1e-10,
+    max_iter: int = 30,
+) -> PCRState:
+    """Strokes ``q`` that put the plate at ``g_target`` (4x4) under the wrench ``F, M``.
+
+    Newton on ``q`` with :func:`actuation_jacobian`; ``tol`` is on the pose
+    error twist (metres and radians).  Raises :class:`KinetostaticsError` with
+    the last pose error when the pose is unreachable.
+    """
+    g_target = np.asarray(g_target, dtype=float)
+    q = np.zeros(6) if q0 is None else _check_q(q0)
+    st = forward_kinetostatics(robot, q, F, M, guess=guess, steps=steps)
+    err = se3_log(se3_inv(st.g) @ g_target)
+    for it in range(max_iter):
+        e = float(np.max(np.abs(err)))
+        if e <= tol:
+            return st
+        Jq = actuation_jacobian(st)
+        dq = np.linalg.solve(Jq, err)
+        # keep steps moderate (a fraction of the rod length) so FK stays near its branch
+        s = min(1.0, 0.05 * robot.L / max(np.max(np.abs(dq)), 1e-300))
+        try:
+            st = forward_kinetostatics(robot, st.q + s * dq, F, M, guess=st, steps=steps)
+        except KinetostaticsError as ex:
+            raise KinetostaticsError(f"inverse kinetostatics: target pose unreachable ({ex}); last pose error {e:.3g}", residual=e) from None
+        err = se3_log(se3_inv(st.g) @ g_target)
+    e = float(np.max(np.abs(err)))
+    if e <= tol:
+        return st
+    raise KinetostaticsError(f"inverse kinetostatics did not reach the pose after {max_iter} iterations: last pose error {e:.3g} (m, rad)", residual=e, state=st)
+
+
+def nominal_pose(robot: PCR, q=None) -> np.ndarray:
+    """The unloaded plate pose at strokes ``q`` (default all zero), ``(4, 4)``."""
+    return forward_kinetostatics(robot, np.zeros(6) if q is None else q).g
