@@ -1,0 +1,186 @@
+"""Image of a painted rod -> ordered sub-pixel centreline points with arc lengths (pixel units)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._arc import chord_length, resample_even, smooth_curve
+from ._profile import DT, coverage, edges, end_offset, paint_direction, profiles, sample, unmix_weights
+from ._threshold import LazyMask
+from ._track import SegmentError, Track, track_rod
+
+#: the dissertation's window advance: N_p = 98 for 200 mm at 0.15 mm/px, 134 for 300 mm at ~0.164 mm/px
+DEFAULT_STEP_PX = 13.75
+SECTION_STEP = 3.0  # px between refined cross-sections
+_U = np.array([-1.0, 0.0, 1.0])  # px, along-tangent samples averaged per section
+
+
+@dataclass
+class RodShape:
+    """Result of :func:`segment_rod`; positions are pixel ``(column, row)``."""
+
+    points: np.ndarray  # (N, 2) evenly spaced in arc length, points[0] at the base, points[-1] at the tip
+    s: np.ndarray  # (N,) arc length [px], s[0] = 0, s[-1] = length
+    length: float  # recovered rod length [px]
+    width: float  # mean rod width [px] over the valid cross-sections
+    centres: np.ndarray  # (K, 2) refined cross-section centres (before smoothing)
+    track: Track  # the sliding-window path
+    rise: float  # median 10-90 % edge rise [px] (blur)
+
+
+def _sections(curve, lam0, lam1, step):
+    lam = np.arange(lam0, lam1 + 1e-9, step)
+    c = curve(lam)
+    d = curve(lam, 1)
+    return lam, c, d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def _measure(bgr, c, tau, half_w, zone, paint=None):
+    """Edges of the sections at ``c`` (n, 2) across ``tau``; ``zone=None``: first pass (wide, unknown blur).
+
+    The first pass measures each side's background at the far ends of a wide
+    profile; later passes, centred on the rod, just outside the edge's
+    transition zone, so what lies behind the rod a few pixels further away
+    (a pegboard hole, a peg) does not enter.
+    """
+    if zone is None:
+        T = 2 * half_w + 2.75
+        lo = T - 2.0
+    else:
+        lo = half_w + zone + 0.25
+        T = lo + 1.5
+    t = np.arange(-np.ceil(T / DT), np.ceil(T / DT) + 1) * DT
+    prof = profiles(bgr, c, tau, t, _U)
+    if paint is None:
+        paint = paint_direction(prof, t, half_w)
+    a = coverage(prof, t, lo, paint)
+    e = edges(a, t, half_w, zone)
+    return e, paint
+
+
+def _valid(e, width_px):
+    w = e.width
+    return np.isfinite(w) & (np.abs(w - width_px) <= 0.25 * width_px) & (np.abs(e.centre) <= 0.5 * width_px)
+
+
+def segment_rod(
+    bgr: np.ndarray,
+    base_px,
+    direction_deg: float,
+    width_px: float,
+    length_px: float,
+    hsv_low=(35, 60, 40),
+    hsv_high=(90, 255, 255),
+    spacing_px: float = DEFAULT_STEP_PX,
+    step_px: float = DEFAULT_STEP_PX,
+) -> RodShape:
+    """Centreline of the rod in ``bgr`` (H, W, 3) uint8, from the base to the tip.
+
+    ``base_px``: (column, row) of the clamped end; ``direction_deg``: on-screen
+    direction of the base tangent, counter-clockwise from +column; ``width_px``
+    and ``length_px``: the rod's expected diameter and length in pixels;
+    ``spacing_px``: arc-length spacing of the output points; ``step_px``: the
+    tracker's window advance.  Raises :class:`SegmentError` (one-line reason)
+    when there is no rod at the base, the rod cannot be followed, or it runs
+    off the image before its tip.
+    """
+    if bgr.ndim != 3 or bgr.shape[2] != 3 or bgr.dtype != np.uint8:
+        raise SegmentError(f"expected an 8-bit colour image, got shape {bgr.shape} {bgr.dtype}")
+    h, w = bgr.shape[:2]
+    base = np.asarray(base_px, float)
+    if not (0 <= base[0] <= w - 1 and 0 <= base[1] <= h - 1):
+        raise SegmentError(f"the base pixel ({base[0]:g}, {base[1]:g}) is outside the {w}x{h} image")
+    th = np.deg2rad(direction_deg)
+    tau0 = np.array([np.cos(th), -np.sin(th)])
+    half_w = 0.5 * width_px
+
+    mask = LazyMask(bgr, hsv_low, hsv_high)
+    tr = track_rod(mask, base, tau0, width_px, step_px, length_px)
+    if tr.end == "frame":
+        got = float(chord_length(np.vstack([base, tr.points]))[-1])
+        raise SegmentError(
+            f"the rod runs off the image near pixel ({tr.frame_exit[0]:.0f}, {tr.frame_exit[1]:.0f}) after {got:.0f} px "
+            f"of {length_px:.0f} px: the tip is not visible"
+        )
+    coarse = np.vstack([base, tr.points])
+    if len(coarse) < 4:
+        raise SegmentError(f"cannot follow the rod: it ends {chord_length(coarse)[-1]:.0f} px from the base (expected {length_px:.0f} px)")
+
+    # pass 1: sections along the coarse path (extended one window past its end)
+    lam = chord_length(coarse)
+    end = lam[-1] + step_px
+    ext = np.vstack([coarse, coarse[-1] + step_px * (coarse[-1] - coarse[-2]) / np.linalg.norm(coarse[-1] - coarse[-2])])
+    curve = smooth_curve(ext, np.append(lam, end), 0.0, end, 2 * step_px)
+    _, c, tau = _sections(curve, 2.0, end, SECTION_STEP)
+    e, paint = _measure(bgr, c, tau, half_w, None)
+    ok = _valid(e, width_px)
+    zone = float(np.clip(0.75 + 1.0 * e.rise, 1.5, max(half_w - 0.25, 1.5)))
+    if ok.sum() < 4:
+        raise SegmentError("cannot follow the rod: its edges are not found along the track (is it the rod's colour and width?)")
+    nu = np.stack([-tau[:, 1], tau[:, 0]], axis=1)
+    cen = c[ok] + e.centre[ok][:, None] * nu[ok]
+
+    # pass 2: sections along the refined centreline, then the tip along its end tangent
+    for _ in range(1):
+        lam = chord_length(cen)
+        l0 = -float(np.dot(cen[0] - base, tau0))
+        curve = smooth_curve(cen, lam, min(l0, 0.0), lam[-1], 4 * SECTION_STEP)
+        lam_s, c, tau = _sections(curve, lam[0], lam[-1], SECTION_STEP)
+        e, _ = _measure(bgr, c, tau, half_w, zone, paint)
+        keep = _valid(e, width_px)
+        nu = np.stack([-tau[:, 1], tau[:, 0]], axis=1)
+        cen = c[keep] + e.centre[keep][:, None] * nu[keep]
+    if len(cen) < 4:
+        raise SegmentError("cannot follow the rod: too few cross-sections are rod-like")
+    width = float(np.mean(e.width[keep]))
+    tip_u = _tip(bgr, mask, cen[-1], tau[keep][-1], half_w, e.rise, paint, 3 * step_px)
+    lam = chord_length(cen)
+    l0 = -float(np.dot(cen[0] - base, tau0))
+    l1 = lam[-1] + tip_u
+    # drop sections that overlap the tip (their along-window straddles the end)
+    sel = lam <= l1 - 2.0
+    curve = smooth_curve(cen[sel], lam[sel], l0, l1, 4 * SECTION_STEP)
+    s, pts = resample_even(curve, l0, l1, spacing_px)
+    return RodShape(points=pts, s=s, length=float(s[-1]), width=width, centres=cen, track=tr, rise=e.rise)
+
+
+def _tip(bgr, mask: LazyMask, c, tau, half_w, rise, paint, reach):
+    """Distance [px] from ``c`` along ``tau`` to the rod's end.
+
+    The colour along the axis (averaged over the inner part of the section,
+    so constant on the rod) is projected in the chromaticity plane, where
+    greys, glare and shading drop out, onto the line from the background
+    *beyond* the end to the rod's colour before it; that fraction is the
+    rod's coverage, integrated across the end (area method).
+    """
+    u = np.arange(-8.0 - 2 * rise, reach + DT, DT)
+    t = np.arange(-np.floor((half_w - 0.75) / DT), np.floor((half_w - 0.75) / DT) + 1) * DT
+    cs = c[None, :] + u[:, None] * tau[None, :]
+    lo, hi = np.floor(cs.min(axis=0) - half_w - 2).astype(int), np.ceil(cs.max(axis=0) + half_w + 2).astype(int)
+    m, (ox, oy) = mask.crop(lo[0], lo[1], hi[0] + 1, hi[1] + 1)
+    nu = np.array([-tau[1], tau[0]])
+    px = cs[:, None, 0] + t[None, :] * nu[0]
+    py = cs[:, None, 1] + t[None, :] * nu[1]
+    M = sample(m, px - ox, py - oy)[..., 0].mean(axis=1) / 255.0
+    P = sample(bgr, px, py).mean(axis=1)
+    below = np.nonzero((M < 0.5) & (u > -2.0))[0]
+    if below.size == 0:
+        raise SegmentError(f"cannot locate the tip: the rod continues {reach:.0f} px past the end of the track")
+    u0 = u[below[0]]
+    z = 0.5 + rise  # the end's transition (anti-aliasing, blur) lies within u0 +- z
+    far = (u >= u0 + z) & (u <= u0 + z + 1.5)
+    near = (u >= u0 - z - 3.0) & (u <= u0 - z)
+    if not far.any() or not near.any():
+        raise SegmentError("cannot locate the tip of the rod")
+    # chromaticity plane (greys, glare and shading-free): linear in the pixel, so mixing stays linear
+    C = np.stack([P[:, 1] - 0.5 * (P[:, 0] + P[:, 2]), 0.8660254 * (P[:, 2] - P[:, 0])], axis=1)
+    cf, cn = C[far].mean(axis=0), C[near].mean(axis=0)
+    d = cn - cf
+    ref = float(d @ d)
+    if not ref > 25.0:  # < 5 grey levels of chroma contrast
+        raise SegmentError("cannot locate the tip: the rod and what lies beyond it have the same colour")
+    f = (C - cf) @ d / ref
+    sel = (u >= u0 - z) & (u <= u0 + z)
+    return end_offset(f[sel], u[sel], u[sel][0])

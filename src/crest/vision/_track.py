@@ -1,0 +1,123 @@
+"""Sliding-window centroid tracker (dissertation ch. 3.2.1).
+
+A window of pixels starts at the base and moves along the approximate tangent:
+at each step the centroid of the rod pixels in the window is a shape point and
+the window advances a fixed distance toward it, until the rod ends.  The
+window is a rectangle aligned with the current tangent (``step`` long, two rod
+widths across), so rod pixels near but not on the path do not pull it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._threshold import LazyMask
+
+
+class SegmentError(ValueError):
+    """The rod cannot be segmented in this image (the message says why, in one line)."""
+
+
+@dataclass
+class Track:
+    """Coarse window centroids, pixel ``(column, row)``, base end first."""
+
+    points: np.ndarray  # (M, 2) window centroids
+    windows: np.ndarray  # (M, 2) centres of the windows that produced them
+    end: str  # "tip" (rod ended inside the image) or "frame" (it ran off the image)
+    frame_exit: np.ndarray | None = None  # (2,) last window centre when end == "frame"
+
+
+def _window(mask: LazyMask, q, tau, half_len, half_wid):
+    """Mask weight and centroid in the oriented window centred at ``q``; ``inside`` = fully in the image."""
+    rx = abs(tau[0]) * half_len + abs(tau[1]) * half_wid
+    ry = abs(tau[1]) * half_len + abs(tau[0]) * half_wid
+    x0, y0 = int(np.floor(q[0] - rx)), int(np.floor(q[1] - ry))
+    x1, y1 = int(np.ceil(q[0] + rx)) + 1, int(np.ceil(q[1] + ry)) + 1
+    h, w = mask.shape
+    inside = x0 >= 0 and y0 >= 0 and x1 <= w and y1 <= h
+    m, (ox, oy) = mask.crop(x0, y0, x1, y1)
+    if m.size == 0:
+        return 0.0, None, inside
+    ys, xs = np.nonzero(m)
+    if xs.size == 0:
+        return 0.0, None, inside
+    dx = xs + (ox - q[0])
+    dy = ys + (oy - q[1])
+    u = dx * tau[0] + dy * tau[1]
+    t = -dx * tau[1] + dy * tau[0]
+    sel = (np.abs(u) <= half_len) & (np.abs(t) <= half_wid)
+    n = int(sel.sum())
+    if n == 0:
+        return 0.0, None, inside
+    c = np.array([q[0] + dx[sel].mean(), q[1] + dy[sel].mean()])
+    return float(n), c, inside
+
+
+def track_rod(
+    mask: LazyMask,
+    base_px,
+    direction,
+    width_px: float,
+    step_px: float,
+    max_length_px: float,
+    max_gap_px: float | None = None,
+) -> Track:
+    """Follow the rod from ``base_px`` heading ``direction`` (unit (2,), image coordinates).
+
+    ``width_px``: expected rod width; ``step_px``: window advance; the track is
+    abandoned beyond ``max_length_px``.  Gaps in the mask (glare, a peg's
+    shadow) up to ``max_gap_px`` (default 3 rod widths) are bridged along the
+    current tangent.  Raises :class:`SegmentError` when no rod is at the base.
+    """
+    p = np.asarray(base_px, float)
+    tau = np.asarray(direction, float) / np.linalg.norm(direction)
+    half_len = 0.5 * step_px
+    half_wid = max(width_px, 3.0)
+    full = 2 * half_len * width_px  # mask pixels of a window fully on the rod
+    gap = 3 * width_px if max_gap_px is None else max_gap_px
+    q = p + (half_len + 1.0) * tau
+    n, c, inside = _window(mask, q, tau, half_len, half_wid)
+    if not inside:
+        raise SegmentError(f"the window at the base pixel ({p[0]:.1f}, {p[1]:.1f}) is not inside the {mask.shape[1]}x{mask.shape[0]} image")
+    if n < 0.5 * full:
+        raise SegmentError(
+            f"no rod at the base pixel ({p[0]:.1f}, {p[1]:.1f}): {n / full:.0%} of the first window is rod-coloured "
+            "(check [camera] base_px, base_direction_deg and the [segment] HSV range)"
+        )
+    pts, wins = [c], [q]
+    p = c
+    max_steps = int(1.3 * max_length_px / step_px) + 5
+    for _ in range(max_steps):
+        q = p + step_px * tau
+        n, c, inside = _window(mask, q, tau, half_len, half_wid)
+        if not inside:
+            if n > 0.1 * full:  # rod pixels up to the border: it runs off the image
+                return Track(np.array(pts), np.array(wins), "frame", q)
+            return Track(np.array(pts), np.array(wins), "tip")
+        if n < 0.5 * full:
+            # a gap or the tip: look further along the tangent
+            found = False
+            k = 1
+            while k * step_px <= gap + half_len:
+                q2 = q + k * step_px * tau
+                n2, c2, inside2 = _window(mask, q2, tau, half_len, half_wid)
+                if not inside2:
+                    break
+                if n2 >= 0.5 * full:
+                    q, n, c, found = q2, n2, c2, True
+                    break
+                k += 1
+            if not found:
+                return Track(np.array(pts), np.array(wins), "tip")
+        d = c - p
+        nd = np.linalg.norm(d)
+        if nd < 0.25 * step_px:
+            return Track(np.array(pts), np.array(wins), "tip")
+        tau = d / nd
+        pts.append(c)
+        wins.append(q)
+        p = c
+    raise SegmentError(f"cannot follow the rod: the track is longer than 1.3 times the rod length ({max_length_px:.0f} px)")
