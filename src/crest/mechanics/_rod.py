@@ -12,6 +12,7 @@ within ~1e-7 L of the converged value over the dissertation's load range).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Sequence
 
 import numpy as np
@@ -55,8 +56,16 @@ class Rod:
     def EI(self) -> float:
         return self.E * self.I
 
+    @cached_property
+    def _inv(self):
+        return (
+            np.array([1 / (self.G * self.A), 1 / (self.G * self.A), 1 / (self.E * self.A)]),
+            np.array([1 / (self.E * self.I), 1 / (self.E * self.I), 1 / (self.G * self.J)]),
+        )
+
     def _inverses(self):
-        return 1.0 / np.diag(self.Kse), 1.0 / np.diag(self.Kbt)
+        """``(diag(Kse)^-1, diag(Kbt)^-1)`` as (3,) arrays (cached)."""
+        return self._inv
 
 
 Applied = tuple  # (parameterization, gamma)
