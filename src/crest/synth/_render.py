@@ -39,6 +39,8 @@ class RenderOptions:
     peg_radius_mm: float = 3.2
     distractor: bool = False  # a green object well away from the rod
     jpeg_quality: int | None = None  # None = lossless PNG
+    glints: int = 0  # specular gaps: near-white glare patches across the rod (0 = none)
+    glint_px: float = 4.0  # length of each glare patch along the rod [px]
 
 
 def _fp(pt):
@@ -110,6 +112,20 @@ def _rod(img, cam: CameraConfig, centre_px: np.ndarray, radius_px: float):
     img[r, cc] = img[r, cc] * (1 - a) + colr[sel].astype(np.float32) * a
 
 
+def _glints(img, centre_px: np.ndarray, width_px: float, opt: RenderOptions, rng):
+    """Near-white glare patches ``opt.glint_px`` long across the rod (specular gaps in the paint)."""
+    m = len(centre_px)
+    for j in rng.uniform(0.1, 0.9, opt.glints):
+        i = int(j * (m - 1))
+        t = centre_px[min(i + 1, m - 1)] - centre_px[max(i - 1, 0)]
+        t = t / np.linalg.norm(t)
+        n = np.array([-t[1], t[0]])
+        c = centre_px[i]
+        a, b = 0.5 * opt.glint_px * t, 0.5 * width_px * n
+        quad = [c - a - b, c + a - b, c + a + b, c - a + b]
+        cv2.fillConvexPoly(img, np.array([_fp(q) for q in quad], np.int32), (240.0, 242.0, 245.0), cv2.LINE_AA, _SHIFT)
+
+
 def render_rod_image(
     cam: CameraConfig,
     diameter: float,
@@ -133,6 +149,8 @@ def render_rod_image(
         # a green marker cap in the top-right quarter, far from a base at the left
         _disc(img, np.array([0.85 * WIDTH, 0.2 * HEIGHT]), 40.0, PAINT_BGR)
     _rod(img, cam, pixel_from_base(cam, centreline), 0.5 * diameter * k)
+    if options.glints > 0:
+        _glints(img, pixel_from_base(cam, centreline), diameter * k, options, rng)
     # uneven lighting: a linear gradient plus vignette
     yy, xx = np.mgrid[0:HEIGHT, 0:WIDTH].astype(np.float32)
     g = options.light_gradient

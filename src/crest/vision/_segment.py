@@ -28,6 +28,9 @@ class RodShape:
     centres: np.ndarray  # (K, 2) refined cross-section centres (before smoothing)
     track: Track  # the sliding-window path
     rise: float  # median 10-90 % edge rise [px] (blur)
+    mask: np.ndarray  # (H, W) uint8 HSV mask (only the tiles the tracker visited are filled)
+    step: float  # the tracker's window advance [px]
+    expected_width: float  # the rod width it was told [px]
 
 
 def _sections(curve, lam0, lam1, step):
@@ -143,7 +146,7 @@ def segment_rod(
     sel = lam <= l1 - 2.0
     curve = smooth_curve(cen[sel], lam[sel], l0, l1, 4 * SECTION_STEP)
     s, pts = resample_even(curve, l0, l1, spacing_px)
-    return RodShape(points=pts, s=s, length=float(s[-1]), width=width, centres=cen, track=tr, rise=e.rise)
+    return RodShape(points=pts, s=s, length=float(s[-1]), width=width, centres=cen, track=tr, rise=e.rise, mask=mask.mask, step=step_px, expected_width=width_px)
 
 
 def _tip(bgr, mask: LazyMask, c, tau, half_w, rise, paint, reach):

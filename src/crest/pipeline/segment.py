@@ -1,0 +1,214 @@
+"""``crest segment``: camera images of a painted rod -> ``shapes.parquet`` (kind ``rod-image``).
+
+Reads ``DATASET/crest.toml`` and every image in ``DATASET/images/`` (the case
+id is the file stem), runs :func:`crest.vision.segment_rod` on each, converts
+the points to millimetres in the base frame and writes, atomically,
+``DIR/shapes.parquet`` (contract columns) and one QA overlay per case,
+``DIR/segment/<case>.png``.  A case that fails is recorded in
+``DIR/failures.parquet`` and does not stop the others.
+"""
+
+from __future__ import annotations
+
+import os
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+
+from ..schemas import SHAPES_COLUMNS, CrestInputError, base_from_pixel, check_case_id, load_config, typed_frame
+from ..vision import DEFAULT_STEP_PX, RodShape, SegmentError, segment_rod
+from ._io import atomic_write_bytes, atomic_write_parquet, output_dir, record_failures
+
+STAGE = "segment"
+IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
+#: recovered length differing from ``[rod] length_mm`` by more than this is reported
+LENGTH_WARN = 0.01
+
+
+@dataclass
+class CaseSummary:
+    case: str
+    n_points: int
+    length_mm: float
+    length_error: float  # relative to [rod] length_mm
+    width_px: float
+    width_mm: float
+
+    def line(self, rod_length_mm: float) -> str:
+        msg = (
+            f"{self.case}: {self.n_points} points, length {self.length_mm:.2f} mm "
+            f"({100 * self.length_error:+.2f} % of {rod_length_mm:g} mm), "
+            f"width {self.width_px:.2f} px ({self.width_mm:.3f} mm)"
+        )
+        if abs(self.length_error) > LENGTH_WARN:
+            msg += f"; warning: length differs from [rod] length_mm by more than {100 * LENGTH_WARN:g} %"
+        return msg
+
+
+@contextmanager
+def _quiet_stderr():
+    """Silence C libraries (libpng, libjpeg) that print to fd 2 while decoding a bad file."""
+    try:
+        saved = os.dup(2)
+    except OSError:
+        yield
+        return
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 2)
+            yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
+def read_image(path: Path) -> np.ndarray:
+    """8-bit BGR image (H, W, 3); grey images are expanded.  Raises ``SegmentError`` with the reason."""
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise SegmentError(f"cannot read the file: {e.strerror or e}") from None
+    if not data:
+        raise SegmentError("the image file is empty")
+    ext = path.suffix.lower()
+    if ext == ".png" and data.startswith(b"\x89PNG") and b"IEND" not in data[-32:]:
+        raise SegmentError("truncated PNG (no IEND chunk at the end)")
+    if ext in (".jpg", ".jpeg") and data.startswith(b"\xff\xd8") and b"\xff\xd9" not in data[-16:]:
+        raise SegmentError("truncated JPEG (no end-of-image marker)")
+    with _quiet_stderr():
+        img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    if img is None:
+        raise SegmentError(f"cannot decode the file as an image (corrupt, truncated, or not a {ext[1:].upper()} image)")
+    return img
+
+
+def find_images(images_dir: Path):
+    """``[(case, path)]`` sorted by case, and ``[(case, reason)]`` for unusable file names."""
+    if not images_dir.is_dir():
+        raise CrestInputError(images_dir, "folder not found (kind rod-image needs DATASET/images/ with one image per case)")
+    found, bad = {}, []
+    for p in sorted(images_dir.iterdir()):
+        if not p.is_file() or p.suffix.lower() not in IMAGE_EXTENSIONS or p.name.startswith("."):
+            continue
+        case = p.stem
+        try:
+            check_case_id(case, p)
+        except CrestInputError as e:
+            bad.append((case, str(e)))
+            continue
+        found.setdefault(case, []).append(p)
+    cases = []
+    for case, paths in sorted(found.items()):
+        if len(paths) > 1:
+            bad.append((case, f"{images_dir.as_posix()}: case {case!r}: more than one image: {', '.join(q.name for q in paths)}"))
+        else:
+            cases.append((case, paths[0]))
+    if not cases and not bad:
+        raise CrestInputError(images_dir, f"no images ({' '.join(IMAGE_EXTENSIONS)})")
+    return cases, bad
+
+
+def overlay(img: np.ndarray, shape: RodShape, margin: int = 40) -> np.ndarray:
+    """QA picture: the image around the rod with the mask outline (yellow), the window path
+    (cyan rectangles), the refined centreline (blue) and the output points (red, tip and base white)."""
+    pts = np.vstack([shape.points, shape.track.windows])
+    h, w = img.shape[:2]
+    x0, y0 = (np.floor(pts.min(axis=0)) - margin).astype(int).clip(0)
+    x1, y1 = (np.ceil(pts.max(axis=0)) + margin).astype(int)
+    x1, y1 = min(x1, w), min(y1, h)
+    out = img[y0:y1, x0:x1].copy()
+    S = 4  # cv2 sub-pixel bits
+    off = np.array([x0, y0], float)
+
+    def fp(p):
+        return np.round((np.asarray(p) - off) * (1 << S)).astype(np.int32)
+
+    contours, _ = cv2.findContours(np.ascontiguousarray(shape.mask[y0:y1, x0:x1]), cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+    cv2.drawContours(out, contours, -1, (0, 230, 255), 1)
+    half_len, half_wid = 0.5 * shape.step, max(shape.expected_width, 3.0)
+    prev = shape.track.points[0] - (shape.track.windows[0] - shape.track.points[0])
+    for q, c in zip(shape.track.windows, shape.track.points):
+        d = q - prev
+        tau = d / max(np.linalg.norm(d), 1e-9)
+        nu = np.array([-tau[1], tau[0]])
+        quad = [q - half_len * tau - half_wid * nu, q + half_len * tau - half_wid * nu, q + half_len * tau + half_wid * nu, q - half_len * tau + half_wid * nu]
+        cv2.polylines(out, [np.array([fp(v) for v in quad])], True, (255, 255, 0), 1, cv2.LINE_AA, S)
+        prev = c
+    cv2.polylines(out, [fp(shape.centres)], False, (255, 80, 0), 1, cv2.LINE_AA, S)
+    for p in shape.points[1:-1]:
+        cv2.circle(out, tuple(fp(p)), 2 << S, (0, 0, 255), -1, cv2.LINE_AA, S)
+    for p in (shape.points[0], shape.points[-1]):
+        cv2.circle(out, tuple(fp(p)), 3 << S, (255, 255, 255), 1, cv2.LINE_AA, S)
+    return out
+
+
+def segment_case(img: np.ndarray, cfg, spacing_mm: float | None = None, hsv_low=None, hsv_high=None) -> RodShape:
+    """:func:`crest.vision.segment_rod` with the dataset's camera, rod and [segment] settings."""
+    cam = cfg.camera
+    h, w = img.shape[:2]
+    bx, by = cam.base_px
+    if not (0 <= bx <= w - 1 and 0 <= by <= h - 1):
+        raise SegmentError(f"{cfg.path.as_posix()}: field '[camera] base_px': ({bx:g}, {by:g}) is outside the {w}x{h} image")
+    k = 1e3 / cam.mm_per_px  # px per metre
+    spacing_px = DEFAULT_STEP_PX if spacing_mm is None else spacing_mm / cam.mm_per_px
+    return segment_rod(
+        img,
+        cam.base_px,
+        cam.base_direction_deg,
+        cfg.rod.diameter * k,
+        cfg.rod.length * k,
+        hsv_low=cfg.segment.hsv_low if hsv_low is None else hsv_low,
+        hsv_high=cfg.segment.hsv_high if hsv_high is None else hsv_high,
+        spacing_px=spacing_px,
+    )
+
+
+def shape_frame(case: str, shape: RodShape, cam) -> pd.DataFrame:
+    """Contract rows of one case: millimetres in the base frame (image x-z plane, y = 0)."""
+    p = base_from_pixel(cam, shape.points) * 1e3
+    return pd.DataFrame(
+        {"case": case, "point": np.arange(len(p)), "s_mm": shape.s * cam.mm_per_px, "x_mm": p[:, 0], "y_mm": p[:, 1], "z_mm": p[:, 2]}
+    )
+
+
+def segment(dataset, out=None, *, spacing_mm: float | None = None, overlays: bool = True, log=print):
+    """Segment every image of ``dataset``; returns ``(shapes DataFrame, [(case, reason)] failures)``."""
+    dataset = Path(dataset)
+    cfg = load_config(dataset / "crest.toml")
+    if cfg.kind != "rod-image":
+        raise CrestInputError(cfg.path, f"crest segment needs kind rod-image, got {cfg.kind!r}", field="[dataset] kind")
+    if spacing_mm is not None and not (np.isfinite(spacing_mm) and spacing_mm > 0):
+        raise CrestInputError(None, f"--spacing-mm must be a positive number, got {spacing_mm!r}")
+    out_dir = output_dir(dataset, out)
+    cases, failures = find_images(dataset / "images")
+    for case, reason in failures:
+        log(f"segment: {case}: {reason}")
+    frames = []
+    L_mm = cfg.rod.length * 1e3
+    for case, path in cases:
+        try:
+            img = read_image(path)
+            shape = segment_case(img, cfg, spacing_mm)
+        except SegmentError as e:
+            reason = str(e) if str(e).startswith(cfg.path.as_posix()) else f"{path.as_posix()}: {e}"
+            failures.append((case, reason))
+            log(f"segment: {case}: {reason}")
+            (out_dir / STAGE / f"{case}.png").unlink(missing_ok=True)
+            continue
+        df = shape_frame(case, shape, cfg.camera)
+        frames.append(df)
+        length = float(df["s_mm"].iloc[-1])
+        summary = CaseSummary(case, len(df), length, length / L_mm - 1.0, shape.width, shape.width * cfg.camera.mm_per_px)
+        log(f"segment: {summary.line(L_mm)}")
+        if overlays:
+            ok, buf = cv2.imencode(".png", overlay(img, shape), [cv2.IMWRITE_PNG_COMPRESSION, 1])
+            if ok:
+                atomic_write_bytes(out_dir / STAGE / f"{case}.png", buf.tobytes())
+    shapes = typed_frame(pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=list(SHAPES_COLUMNS)), SHAPES_COLUMNS)
+    atomic_write_parquet(shapes[list(SHAPES_COLUMNS)], out_dir / "shapes.parquet")
+    record_failures(out_dir, STAGE, failures)
+    return shapes, failures
