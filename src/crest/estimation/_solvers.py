@@ -121,6 +121,7 @@ def levenberg_marquardt(
     dof=None,
     lower=None,
     upper=None,
+    decrement_tol: float | None = None,
 ) -> LeastSquaresResult:
     """Levenberg-Marquardt on a batched residual ``fun((B, n)) -> (B, m)``.
 
@@ -164,6 +165,11 @@ def levenberg_marquardt(
         if np.max(np.abs(g)) <= gtol * (1.0 + cost):
             converged, message = True, "gradient below tolerance"
             break
+        if decrement_tol is not None and it > 0:
+            dec = 0.5 * float(g @ np.linalg.lstsq(A, g, rcond=1e-12)[0])
+            if dec <= decrement_tol:
+                converged, message = True, "Gauss-Newton decrement below tolerance"
+                break
         it += 1
         # a small line of dampings, evaluated in one batched call
         H = []

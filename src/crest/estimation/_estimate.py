@@ -1,0 +1,404 @@
+"""Estimate the loads on a cantilevered rod from its measured centreline.
+
+:func:`fit_rod` runs one parameterization with one K; :func:`estimate_rod`
+adds the choice of K (``n_loads="auto"``).  Everything is SI; the pipeline
+converts at the file boundary.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..mechanics import DEFAULT_STEPS, Rod
+from ._init import AngleData, fourier_start, point_load_starts
+from ._rod_problem import DiracModel, FourierModel, GaussianModel, RodShapeProblem
+from ._solvers import gauss_newton_covariance, iterated_ekf, levenberg_marquardt
+
+METHODS = ("fourier", "dirac", "gaussian")
+SOLVERS = ("lm", "ekf")
+#: RK4 steps between load knots for point/Gaussian loads and over the whole rod for
+#: Fourier (no knots); see benchmarks/bench_estimate.py for the convergence study.
+STEPS = {"dirac": DEFAULT_STEPS, "gaussian": DEFAULT_STEPS, "fourier": 160}
+#: Gaussian widths [m]: narrow enough for a peg contact, wide enough to be resolved by the grid
+GAUSSIAN_WIDTHS = (0.25e-3, 0.05)
+#: Fourier prior: coefficients ~ N(0, tau^2), tau = FOURIER_PRIOR * EI / L^3 [N/m]
+FOURIER_PRIOR = 1.0
+
+
+@dataclass
+class LoadRow:
+    """One estimated load: location ``s`` [m], ``magnitude`` [N], ``F`` (3,) base-frame force [N], 1-sigma stds."""
+
+    s: float
+    magnitude: float
+    F: np.ndarray
+    s_std: float
+    magnitude_std: float
+
+
+@dataclass
+class RodFit:
+    """Result of fitting one parameterization with K loads to one shape."""
+
+    method: str
+    solver: str
+    K: int
+    problem: RodShapeProblem
+    x: np.ndarray  # free unknowns
+    rms: float  # RMS distance of the points to the model curve [m]
+    sigma: float  # noise level estimated from the residuals [m]
+    n0: np.ndarray  # (3,) base force, base frame [N]
+    m0: np.ndarray  # (3,) base moment [N m]
+    resultant_std: float  # 1-sigma of |n0| [N]
+    loads: list  # LoadRow, in report order
+    cov_phys: np.ndarray  # covariance of the free physical parameters
+    iterations: int
+    solver_converged: bool
+    message: str
+    bic: float
+    converged: bool = False
+    extra: dict = field(default_factory=dict)
+
+    def curve(self, s):
+        """Fitted centreline at ``s`` (M,) [m] in the base frame, (M, 3) [m]."""
+        return self.problem.model_curve(self.x, s)
+
+    def distribution(self, s):
+        """Fourier/Gaussian: ``(M, 3)`` force per length [N/m] in the base frame at ``s``."""
+        P = self.problem
+        F = P.full(self.x)[0]
+        ev = P.evaluate(self.x[None, :])
+        sol, inv = ev.solution
+        s = np.asarray(s, dtype=float)
+        fl = P.load.distributed(F[None, : P.n_gamma], s[None, :])[0]
+        # orientation along the rod: the reversed solution's R at L - s, flipped back
+        s_rev = sol.s[inv[0]]
+        R = sol.R[inv[0]]
+        idx = np.clip(np.searchsorted(s_rev, P.rod.L - s), 0, len(s_rev) - 1)
+        Rf = R[idx] * np.array([1.0, -1.0, -1.0])[None, None, :]
+        return np.einsum("ij,mjk,mk->mi", ev.R_T[0], Rf, fl)
+
+
+def noise_from_data(q, s, window=9):
+    """Model-free estimate [m] of the per-point noise normal to a planar (x-z) shape.
+
+    Fits a cubic in ``s`` to ``x`` and ``z`` over sliding windows of ``window``
+    points and takes the centre residuals, corrected for the fit's leverage.
+    Curvature varies slowly over ~16 mm of a rod, so the cubic's bias is far
+    below the noise.
+    """
+    q = np.asarray(q, dtype=float)
+    s = np.asarray(s, dtype=float)
+    n = len(s)
+    h = window // 2
+    if n < window + 2:
+        return np.nan
+    res = []
+    for i in range(h, n - h):
+        sl = slice(i - h, i + h + 1)
+        t = s[sl] - s[i]
+        V = np.vander(t / (t[-1] - t[0]), 4)
+        P = V @ np.linalg.pinv(V)
+        lev = P[h, h]
+        ex = q[i, 0] - P[h] @ q[sl, 0]
+        ez = q[i, 2] - P[h] @ q[sl, 2]
+        d = q[i + 1] - q[i - 1]
+        nu = np.array([d[2], -d[0]]) / np.hypot(d[0], d[2])
+        res.append((ex * nu[0] + ez * nu[1]) / np.sqrt(1.0 - lev))
+    return float(np.sqrt(np.mean(np.square(res))))
+
+
+def _model_for(method, L, K, n_terms):
+    if method == "dirac":
+        return DiracModel(L, K)
+    if method == "gaussian":
+        return GaussianModel(L, K, *GAUSSIAN_WIDTHS)
+    if method == "fourier":
+        return FourierModel(L, n_terms)
+    raise ValueError(f"unknown method {method!r} (choose {', '.join(METHODS)})")
+
+
+def _starts(problem: RodShapeProblem, method, K, data: AngleData, n_starts):
+    """Free-unknown start vectors from the linear angle fit."""
+    P = problem
+    L = P.rod.L
+    out = []
+    base = np.zeros(P.n_full)
+    if method == "fourier":
+        tau = P.prior_tau[0] if P.prior_tau is not None else np.inf
+        ax, bx, th0 = fourier_start(data, L, P.model.N, ridge=(1e-2 / tau) ** 2)
+        N = P.model.N
+        g = np.zeros(P.n_gamma)
+        g[: N + 1] = ax
+        g[2 * N + 2 : 3 * N + 2] = bx
+        full = base.copy()
+        full[: P.n_gamma] = g
+        full[P.n_gamma + 4] = th0
+        return [P.free_part(full)[0]]
+    if K == 0:
+        return [P.free_part(base)[0]]
+    for mu, a, th0, _ in point_load_starts(data, L, K, n_starts=n_starts):
+        mu = np.clip(mu, 0.0, L * (1 - 1e-6))  # the sine bound is flat at L: start just inside
+        if method == "dirac":
+            phys = np.concatenate([a, np.zeros(K), mu])
+        else:
+            phys = np.concatenate([a, np.zeros(K), mu, np.full(K, 2 * GAUSSIAN_WIDTHS[0])])
+        full = base.copy()
+        full[: P.n_gamma] = P.model.from_phys(phys[None, :])[0]
+        full[P.n_gamma + 4] = th0
+        out.append(P.free_part(full)[0])
+    return out
+
+
+def _uncertainty(P: RodShapeProblem, x):
+    """Covariance in physical coordinates by one batched FD, and d n0 / d phys.
+
+    ``cov = (J_d^T J_d / s^2 + J_p^T J_p)^-1`` with ``J_d`` the data rows,
+    ``J_p`` the prior rows (if any) and ``s`` the residual noise level (in
+    units of ``sigma_ref``) over the effective degrees of freedom
+    ``m - tr(hat)``; without a prior this is ``s^2 (J^T J)^-1``, the
+    Gauss-Newton covariance.  Returns ``(cov, dn0, phys, idx, J, sigma [m])``.
+    """
+    F = P.full(x)[0]
+    Ph = P.phys_full(F)[0]
+    h = P.phys_steps(Ph)
+    idx = np.flatnonzero(P.free)
+    rows = np.repeat(Ph[None, :], len(idx) + 1, axis=0)
+    rows[1 + np.arange(len(idx)), idx] += h[idx]
+    X = P.free_part(P.full_from_phys(rows))
+    ev = P.evaluate(X)
+    J = (ev.r[1:] - ev.r[0]).T / h[idx]
+    dn0 = (ev.n0[1:] - ev.n0[0]).T / h[idx]  # (3, n)
+    md = P.m_data
+    Jd, Jp = J[:md], J[md:]
+    rss = float(np.sum(ev.r[0, :md] ** 2))
+    A = Jd.T @ Jd
+    Pp = Jp.T @ Jp
+    n_eff = float(len(idx))
+    for _ in range(3 if len(Jp) else 1):
+        s2 = rss / max(P.m_eff - n_eff, 1.0)
+        cov = np.linalg.pinv(A / s2 + Pp, rcond=1e-13, hermitian=True)
+        n_eff = float(np.trace(A @ cov) / s2)
+    return cov, dn0, Ph[idx], idx, J, float(np.sqrt(s2)) * P.sigma_ref
+
+
+def _fourier_peaks(P, phys_free, cov, idx, n_peaks, L):
+    """Peaks of the in-plane distribution: location [m], lobe integral [N], their 1-sigmas."""
+    N = P.model.N
+    s = np.linspace(0.0, L, 2001)
+    k = np.arange(1, N + 1)
+    # in-plane shape functions for the free coefficients (a^x then b^x)
+    basis_full = np.zeros((P.n_full, s.size))
+    basis_full[0] = 1.0
+    basis_full[1 : N + 1] = np.sin(np.pi / L * k[:, None] * s)
+    basis_full[2 * N + 2 : 3 * N + 2] = np.cos(np.pi / L * k[:, None] * s)
+    # first derivatives of the shape functions (for the location's delta method)
+    d1 = np.zeros_like(basis_full)
+    d1[1 : N + 1] = (np.pi / L * k)[:, None] * np.cos(np.pi / L * k[:, None] * s)
+    d1[2 * N + 2 : 3 * N + 2] = -(np.pi / L * k)[:, None] * np.sin(np.pi / L * k[:, None] * s)
+    d2 = np.zeros_like(basis_full)
+    d2[1 : N + 1] = -((np.pi / L * k) ** 2)[:, None] * np.sin(np.pi / L * k[:, None] * s)
+    d2[2 * N + 2 : 3 * N + 2] = -((np.pi / L * k) ** 2)[:, None] * np.cos(np.pi / L * k[:, None] * s)
+    B, B1, B2 = basis_full[idx], d1[idx], d2[idx]
+    c = phys_free
+    f = c @ B
+    fp = c @ B1
+    fpp = c @ B2
+    sign = np.sign(f)
+    # lobes: maximal runs of one sign
+    edges = np.flatnonzero(np.diff(sign) != 0) + 1
+    bounds = np.concatenate([[0], edges, [s.size]])
+    lobes = []
+    ds = s[1] - s[0]
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        seg = slice(a, b)
+        j = a + int(np.argmax(np.abs(f[seg])))
+        w = np.full(b - a, ds)
+        w[0] = w[-1] = ds / 2
+        integ = float(np.sum(f[seg] * w))
+        g_int = B[:, seg] @ w  # d integral / d c
+        var_m = float(g_int @ cov @ g_int)
+        # location: refine the extremum, delta method through f'(mu) = 0
+        mu = s[j]
+        if 0 < j < s.size - 1 and fpp[j] != 0:
+            mu = float(np.clip(s[j] - fp[j] / fpp[j], s[max(j - 1, 0)], s[min(j + 1, s.size - 1)]))
+            g_mu = -B1[:, j] / fpp[j]
+            var_mu = float(g_mu @ cov @ g_mu)
+        else:  # a peak at the rod's end: its location is as uncertain as the lobe is wide
+            var_mu = ((s[b - 1] - s[a]) / 2) ** 2
+        lobes.append((abs(f[j]), mu, abs(integ), np.sqrt(max(var_mu, 0.0)), np.sqrt(max(var_m, 0.0)), np.sign(integ)))
+    lobes.sort(key=lambda t: -t[0])
+    return lobes[:n_peaks], s, f
+
+
+def fit_rod(
+    rod: Rod,
+    points,
+    s,
+    *,
+    method: str = "dirac",
+    K: int = 1,
+    solver: str = "lm",
+    fourier_terms: int = 21,
+    n_starts: int = 3,
+    max_iter: int = 200,
+    max_rms: float = 0.25e-3,
+    noise_factor: float = 2.0,
+    steps: int | None = None,
+) -> RodFit:
+    """Fit ``method`` with ``K`` loads (Fourier: K = number of peaks reported).
+
+    ``points`` (N, 3) [m] base frame, base to tip; ``s`` (N,) their arc lengths [m].
+    ``converged`` needs the solver's step/gradient test, an RMS below ``max_rms``
+    [m], and a residual noise level within ``noise_factor`` of the model-free
+    noise estimate of the data (:func:`noise_from_data`).
+    """
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}")
+    if solver not in SOLVERS:
+        raise ValueError(f"unknown solver {solver!r}")
+    q = np.asarray(points, dtype=float)
+    s = np.asarray(s, dtype=float)
+    L = rod.L
+    Kp = 0 if method == "fourier" else K
+    model = _model_for(method, L, max(Kp, 1), fourier_terms) if (Kp > 0 or method == "fourier") else None
+    if model is None:
+        model = DiracModel(L, 1)  # K = 0: one load fixed at zero amplitude
+    P = RodShapeProblem(rod, model, q, s, steps=steps or STEPS[method])
+    if method == "fourier":
+        P.set_prior(FOURIER_PRIOR * rod.EI / L**3)
+    if method != "fourier" and Kp == 0:
+        P.free[: P.n_gamma] = False
+        P.x_scale = P.scale_full[P.free]
+        P.n = int(P.free.sum())
+    data = AngleData(q, s, rod.EI)
+    starts = _starts(P, method, Kp, data, n_starts)
+    dof = P.m_eff - P.n
+    noise = noise_from_data(q, s)
+    if not np.isfinite(noise):
+        noise = np.inf
+    best = None
+    for x0 in starts:
+        P._last_s = None
+        if solver == "lm":
+            res = levenberg_marquardt(P.residuals, x0, x_scale=P.x_scale, max_iter=max_iter, dof=dof, decrement_tol=1e-6)
+        else:
+            n = len(x0)
+            res = iterated_ekf(P.residuals, x0, x_scale=P.x_scale, Q=1e-2 * np.eye(n), max_iter=max_iter, dof=dof)
+        if best is None or res.cost < best.cost:
+            best = res
+        # the other starts only matter when this one does not explain the data
+        if best.converged and np.sqrt(2 * best.cost / max(dof, 1)) * P.sigma_ref <= 1.3 * noise:
+            break
+    res = best
+    x = res.x
+    ev = P.evaluate(x[None, :])
+    r_m = ev.r[0] * P.sigma_ref
+    nq = len(q) - 2
+    rms = float(np.sqrt(np.mean(r_m[:nq] ** 2))) if P.planar else float(np.sqrt(np.mean(np.sum(r_m[: 3 * nq].reshape(-1, 3) ** 2, axis=1))))
+    cov, dn0, phys, idx, Jp, sigma = _uncertainty(P, x)
+    n0 = ev.n0[0]
+    m0 = ev.m0[0]
+    n0n = float(np.linalg.norm(n0))
+    g = (n0 / n0n) @ dn0 if n0n > 0 else np.zeros(len(idx))
+    res_std = float(np.sqrt(max(g @ cov @ g, 0.0)))
+    loads = []
+    if method == "fourier":
+        lobes, _, _ = _fourier_peaks(P, phys, cov, idx, K, L)
+        for height, mu, mag, mu_sd, mag_sd, sgn in lobes:
+            Fv = sgn * mag * _local_x_at(P, x, mu)
+            loads.append(LoadRow(s=mu, magnitude=mag, F=Fv, s_std=mu_sd, magnitude_std=mag_sd))
+    elif Kp > 0:
+        Kc = P.model.K
+        full_phys = P.phys_full(P.full(x))[0]
+        Fw = P.load_vectors(x[None, :])
+        pos = {j: i for i, j in enumerate(idx)}
+        for k in range(Kc):
+            ax, ay, mu = full_phys[k], full_phys[Kc + k], full_phys[2 * Kc + k]
+            mag = float(np.hypot(ax, ay))
+            ia, iy, im = pos.get(k), pos.get(Kc + k), pos.get(2 * Kc + k)
+            gm = np.zeros(len(idx))
+            if mag > 0:
+                if ia is not None:
+                    gm[ia] = ax / mag
+                if iy is not None:
+                    gm[iy] = ay / mag
+            else:
+                gm[ia] = 1.0
+            loads.append(
+                LoadRow(
+                    s=float(mu),
+                    magnitude=mag,
+                    F=Fw[k],
+                    s_std=float(np.sqrt(max(cov[im, im], 0.0))),
+                    magnitude_std=float(np.sqrt(max(gm @ cov @ gm, 0.0))),
+                )
+            )
+        loads.sort(key=lambda r: r.s)
+    m_eff = P.m_eff
+    rss = float(np.sum(r_m[: P.m_data] ** 2))
+    bic = m_eff * np.log(max(rss, 1e-300) / m_eff) + P.n * np.log(m_eff)
+    fit = RodFit(
+        method=method,
+        solver=solver,
+        K=K,
+        problem=P,
+        x=x,
+        rms=rms,
+        sigma=sigma,
+        n0=n0,
+        m0=m0,
+        resultant_std=res_std,
+        loads=loads,
+        cov_phys=cov,
+        iterations=res.iterations,
+        solver_converged=res.converged,
+        message=res.message,
+        bic=float(bic),
+        extra={"J_phys": Jp, "idx": idx, "phys": phys},
+    )
+    fit.extra["noise_data"] = noise
+    ok_noise = not np.isfinite(noise) or sigma <= noise_factor * noise + 1e-6 * P.sigma_ref
+    fit.converged = bool(res.converged and rms <= max_rms and ok_noise)
+    if not fit.converged:
+        if not res.converged:
+            fit.message = f"{res.message}, rms {rms * 1e3:.3g} mm"
+        elif rms > max_rms:
+            fit.message = f"rms {rms * 1e3:.3g} mm above the limit {max_rms * 1e3:.3g} mm"
+        else:
+            fit.message = f"residual noise {sigma * 1e3:.3g} mm is {sigma / noise:.1f}x the data's own ({noise * 1e3:.3g} mm): the model does not explain the shape"
+    return fit
+
+
+def _local_x_at(P, x, mu):
+    """Unit base-frame direction of the local x axis at arc length ``mu``."""
+    ev = P.evaluate(np.atleast_2d(x))
+    sol, inv = ev.solution
+    s_rev = sol.s[inv[0]]
+    j = int(np.argmin(np.abs(s_rev - (P.rod.L - mu))))
+    R = sol.R[inv[0], j] * np.array([1.0, -1.0, -1.0])[None, :]
+    return ev.R_T[0] @ R[:, 0]
+
+
+def estimate_rod(rod, points, s, *, method="dirac", n_loads=1, solver="lm", fourier_terms=21, max_k=3, **kw) -> RodFit:
+    """Fit with ``n_loads`` loads, or choose K in ``0..max_k`` when ``n_loads == "auto"``.
+
+    Auto rule: fit sliding point loads for every K and take the K with the
+    lowest BIC, ``m ln(RSS/m) + n ln m`` (m independent residual components,
+    n unknowns; the noise level is profiled out).  For ``fourier`` and
+    ``gaussian`` the K chosen by the point-load fits is then used.
+    """
+    if n_loads == "auto":
+        fits = [fit_rod(rod, points, s, method="dirac", K=k, solver=solver, **kw) for k in range(0, max_k + 1)]
+        bics = [f.bic for f in fits]
+        k_best = int(np.argmin(bics))
+        if method == "dirac":
+            out = fits[k_best]
+        else:
+            out = fit_rod(rod, points, s, method=method, K=max(k_best, 1), solver=solver, fourier_terms=fourier_terms, **kw)
+        out.extra["bic"] = dict(zip(range(0, max_k + 1), bics))
+        out.extra["auto_K"] = k_best
+        return out
+    return fit_rod(rod, points, s, method=method, K=int(n_loads), solver=solver, fourier_terms=fourier_terms, **kw)

@@ -1,0 +1,409 @@
+"""The shape-fitting problem of eqs. 3.1-3.3 / 4.1 for a cantilevered rod.
+
+Formulation (and why)
+---------------------
+*Free-tip conditions eliminated exactly.*  With loads given in the rod's local
+frame (eq. 3.7, no gravity), the static solution is equivariant under rigid
+motions.  So the rod is integrated **from the tip** (``n(L) = m(L) = 0`` as the
+initial condition, tip pose the identity) to the base, and the resulting curve
+is placed rigidly so that its base has the registration pose ``(p0, R0)``.
+Neither the base wrench nor the tip conditions are unknowns: ``n0, m0`` come
+out of the integration, ``c(x) = 0`` holds to integration accuracy, and there
+is no stiff penalty weight or inner shooting loop.  (Dissertation eq. 3.3's
+``[n0, m0]`` and constraint ``c`` are thus replaced by an exact elimination; the
+minimum is the same.)
+
+*Registration.*  ``U = [p0 (3), R0]`` with ``R0 = Rx(alpha) Ry(beta)``: the base
+rotation about the rod's own axis is an exact gauge against the direction of
+local loads, so it is not an unknown.
+
+*Arc lengths by variable projection.*  Instead of one unknown arc length per
+point (eq. 3.12), each interior point's residual is its offset from the
+*closest point* of the model curve (the per-point arc lengths are eliminated
+exactly; since the offset is normal to the curve there, the Jacobian is the
+normal-projected one).  The two end points keep full vector residuals at
+``s = 0`` and at their measured arc length (the tip): without them the load
+locations are not identifiable (estimation notes: sliding all loads along the
+rod and the base against them gives the same curve).
+
+*Planar data* (all ``y = 0``, as from one camera) is fitted in the x-z plane:
+the out-of-plane unknowns are fixed at zero (they are exactly decoupled at a
+planar solution) and an interior residual is the signed in-plane normal
+distance; this halves the cost and makes the degrees of freedom of the
+noise estimate exact.
+
+Residuals are whitened by ``sigma_ref`` and unknowns scaled to order one
+(forces by ``EI/L^2``; positions by 0.1 mm; angles by 1 mrad).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..mechanics import DEFAULT_STEPS, Dirac, Fourier, Gaussian, Rod, integrate
+from ..mechanics._loads import sigmoid_bound, sigmoid_bound_inverse, sine_bound, sine_bound_inverse
+from ._closest import closest_points
+
+_D = np.array([1.0, -1.0, -1.0])  # diag of the frame flip between s and L - s
+
+
+class _Reversed:
+    """A load parameterization seen from the tip: arc length ``L - s``, frame flipped by ``D``."""
+
+    def __init__(self, load, L):
+        self.load, self.L = load, L
+        self.frame = load.frame
+        self.n_params = load.n_params
+
+    def knots(self, gamma):
+        return self.L - self.load.knots(gamma)
+
+    def knot_forces(self, gamma):
+        return self.load.knot_forces(gamma) * _D
+
+    def distributed(self, gamma, s):
+        return self.load.distributed(gamma, self.L - np.asarray(s)) * _D
+
+
+def _rot_x(a):
+    c, s = np.cos(a), np.sin(a)
+    R = np.zeros(np.shape(a) + (3, 3))
+    R[..., 0, 0] = 1
+    R[..., 1, 1], R[..., 1, 2], R[..., 2, 1], R[..., 2, 2] = c, -s, s, c
+    return R
+
+
+def _rot_y(b):
+    c, s = np.cos(b), np.sin(b)
+    R = np.zeros(np.shape(b) + (3, 3))
+    R[..., 1, 1] = 1
+    R[..., 0, 0], R[..., 0, 2], R[..., 2, 0], R[..., 2, 2] = c, s, -s, c
+    return R
+
+
+# --------------------------------------------------------------------------- loads
+
+
+class LoadModel:
+    """Adapter between a parameterization's ``gamma`` and the estimator.
+
+    ``phys`` are the physical parameters the uncertainty is reported in
+    (forces in N, locations and widths in m); the solver works on ``gamma``
+    (bounded reparameterizations).  Subclasses define the maps.
+    """
+
+    load = None
+
+    def y_mask(self):
+        """Boolean mask over ``gamma``: out-of-plane (local y) amplitude entries."""
+        raise NotImplementedError
+
+    def scales(self, Fc, L):
+        raise NotImplementedError
+
+    def to_phys(self, gamma):
+        return np.array(gamma, dtype=float)
+
+    def from_phys(self, phys):
+        return np.array(phys, dtype=float)
+
+    def phys_steps(self, phys, L):
+        """Signed FD steps in ``phys`` (one-sided inward at bounds)."""
+        raise NotImplementedError
+
+
+class DiracModel(LoadModel):
+    """K sliding point loads; ``phys = [a^x (K), a^y (K), mu (K)]``."""
+
+    def __init__(self, L, K):
+        self.load = Dirac(L, K=K)
+        self.K, self.L = K, L
+
+    def y_mask(self):
+        m = np.zeros(3 * self.K, bool)
+        m[self.K : 2 * self.K] = True
+        return m
+
+    def scales(self, Fc, L):
+        return np.concatenate([np.full(2 * self.K, Fc), np.ones(self.K)])
+
+    def to_phys(self, gamma):
+        g = np.array(gamma, dtype=float)
+        g[..., 2 * self.K :] = sine_bound(g[..., 2 * self.K :], self.L)
+        return g
+
+    def from_phys(self, phys):
+        g = np.array(phys, dtype=float)
+        g[..., 2 * self.K :] = sine_bound_inverse(g[..., 2 * self.K :], self.L)
+        return g
+
+    def phys_steps(self, phys, L, Fc):
+        h = np.concatenate([np.full(2 * self.K, 1e-6 * Fc), np.full(self.K, 1e-7 * L)])
+        mu = phys[2 * self.K :]
+        h[2 * self.K :] *= np.where(mu + h[2 * self.K :] > L, -1.0, 1.0)
+        return h
+
+
+class GaussianModel(LoadModel):
+    """K Gaussian loads; ``phys = [F^x (K), F^y (K), mu (K), w (K)]``.
+
+    ``F`` is the force the Gaussian applies *on the rod*, ``a sqrt(2 pi) w`` (eq.
+    4.5) times the fraction of the bell within ``[0, L]`` (a load centred at
+    the tip puts half of its eq. 4.5 resultant on the rod).
+    """
+
+    def __init__(self, L, K, w_min=1e-3, w_max=0.05):
+        self.load = Gaussian(L, K=K, w_min=w_min, w_max=w_max)
+        self.K, self.L = K, L
+
+    def y_mask(self):
+        m = np.zeros(4 * self.K, bool)
+        m[self.K : 2 * self.K] = True
+        return m
+
+    def scales(self, Fc, L):
+        # amplitudes [N/m] of a ~5 mm wide load of force Fc
+        return np.concatenate([np.full(2 * self.K, Fc / (np.sqrt(2 * np.pi) * 5e-3)), np.ones(2 * self.K)])
+
+    def _on_rod(self, mu, w):
+        from scipy.special import ndtr
+
+        return np.sqrt(2 * np.pi) * w * (ndtr((self.L - mu) / w) - ndtr(-mu / w))
+
+    def to_phys(self, gamma):
+        g = np.atleast_2d(np.array(gamma, dtype=float))
+        K = self.K
+        w = self.load.width(g)
+        mu = self.load.mu(g)
+        out = g.copy()
+        out[:, : 2 * K] = g[:, : 2 * K] * np.tile(self._on_rod(mu, w), 2)
+        out[:, 2 * K : 3 * K] = mu
+        out[:, 3 * K :] = w
+        return out.reshape(np.shape(gamma))
+
+    def from_phys(self, phys):
+        p = np.atleast_2d(np.array(phys, dtype=float))
+        K = self.K
+        mu, w = p[:, 2 * K : 3 * K], p[:, 3 * K :]
+        out = p.copy()
+        out[:, : 2 * K] = p[:, : 2 * K] / np.tile(self._on_rod(mu, w), 2)
+        out[:, 2 * K : 3 * K] = sigmoid_bound_inverse(mu, self.L, self.load.eps)
+        lo, hi = self.load.w_min, self.load.w_max
+        out[:, 3 * K :] = np.arctanh(np.clip(2.0 * (w - lo) / (hi - lo) - 1.0, -1 + 1e-15, 1 - 1e-15))
+        return out.reshape(np.shape(phys))
+
+    def phys_steps(self, phys, L, Fc):
+        K = self.K
+        h = np.concatenate([np.full(2 * K, 1e-6 * Fc), np.full(K, 1e-7 * L), np.full(K, 1e-8)])
+        mu, w = phys[2 * K : 3 * K], phys[3 * K :]
+        h[2 * K : 3 * K] *= np.where(mu + h[2 * K : 3 * K] >= L, -1.0, 1.0)
+        h[3 * K :] *= np.where(w + h[3 * K :] >= self.load.w_max, -1.0, 1.0)
+        return h
+
+
+class FourierModel(LoadModel):
+    """The eq. 3.8 series; ``phys = gamma`` (coefficients in N/m)."""
+
+    def __init__(self, L, n_terms=21):
+        self.load = Fourier(L, n_terms=n_terms)
+        self.N, self.L = n_terms, L
+
+    def y_mask(self):
+        N = self.N
+        m = np.zeros(self.load.n_params, bool)
+        m[N + 1 : 2 * N + 2] = True
+        m[3 * N + 2 :] = True
+        return m
+
+    def scales(self, Fc, L):
+        return np.full(self.load.n_params, Fc / L)
+
+    def phys_steps(self, phys, L, Fc):
+        return np.full(self.load.n_params, 1e-6 * Fc / L)
+
+
+# --------------------------------------------------------------------------- problem
+
+
+@dataclass
+class Evaluation:
+    """Model quantities for B parameter rows (world = the data's base frame)."""
+
+    r: np.ndarray  # (B, m) whitened residuals
+    n0: np.ndarray  # (B, 3) base force [N]
+    m0: np.ndarray  # (B, 3) base moment [N m]
+    s_closest: np.ndarray  # (B, Q) arc length of each interior point's closest model point [m]
+    solution: object  # the reversed RodSolution
+    R_T: np.ndarray  # (B, 3, 3) model -> world rotation
+    t_T: np.ndarray  # (B, 3) model -> world translation
+
+
+class RodShapeProblem:
+    """Fit ``load`` (a :class:`LoadModel`) to centreline ``points`` of a cantilever.
+
+    ``points`` (N, 3) [m] in the base frame, ordered base to tip, with arc
+    lengths ``s`` (N,) [m] (the first at the base, the last at the tip).
+    Unknowns (full vector): ``[gamma, p0 (3), alpha, beta]``; ``free`` marks
+    those being estimated (planar data fixes the out-of-plane ones at zero).
+    Residuals: interior points' offsets from the model curve, then the base
+    and tip points' full offsets, all divided by ``sigma_ref`` [m].
+    """
+
+    def __init__(self, rod: Rod, load: LoadModel, points, s, *, planar=None, sigma_ref=2e-5, steps=DEFAULT_STEPS, tip_s=None):
+        self.rod, self.model, self.load = rod, load, load.load
+        self.rev = _Reversed(self.load, rod.L)
+        q = np.asarray(points, dtype=float)
+        self.q = q
+        self.s_data = np.asarray(s, dtype=float)
+        self.planar = bool(np.all(np.abs(q[:, 1]) <= 1e-9)) if planar is None else bool(planar)
+        self.sigma_ref = float(sigma_ref)
+        self.steps = int(steps)
+        self.tip_s = float(min(self.s_data[-1], rod.L) if tip_s is None else tip_s)
+        L = rod.L
+        self.Fc = rod.EI / L**2
+        ng = self.load.n_params
+        self.n_gamma = ng
+        self.n_full = ng + 5
+        free = np.ones(self.n_full, bool)
+        if self.planar:
+            free[:ng] = ~load.y_mask()
+            free[ng + 1] = False  # p0 y
+            free[ng + 3] = False  # alpha (about x)
+        self.free = free
+        self.scale_full = np.concatenate([load.scales(self.Fc, L), [1e-4, 1e-4, 1e-4, 1e-3, 1e-3]])
+        self.x_scale = self.scale_full[free]
+        self.n = int(free.sum())
+        self.interior = q[1:-1]
+        self.s_interior = self.s_data[1:-1]
+        nq = len(self.interior)
+        self.m = nq + 4 if self.planar else 3 * nq + 6
+        self.m_eff = nq + 4 if self.planar else 2 * nq + 6  # independent residual components
+        self._last_s = None
+        self.prior_tau = None
+        self.m_data = self.m
+
+    def set_prior(self, tau):
+        """Gaussian prior ``gamma ~ N(0, tau^2)`` on the free load parameters (Tikhonov rows ``gamma / tau``)."""
+        self.prior_rows = np.flatnonzero(self.free[: self.n_gamma])
+        self.prior_tau = np.broadcast_to(np.asarray(tau, dtype=float), (len(self.prior_rows),)).copy()
+        self.m = self.m_data + len(self.prior_rows)
+
+    # -- parameter vectors --------------------------------------------------------------
+    def full(self, X):
+        X = np.atleast_2d(X)
+        F = np.zeros((X.shape[0], self.n_full))
+        F[:, self.free] = X
+        return F
+
+    def free_part(self, F):
+        return np.atleast_2d(F)[:, self.free]
+
+    # -- model -----------------------------------------------------------------------------
+    def _integrate(self, gammas):
+        B = gammas.shape[0]
+        y0 = np.zeros((B, 18))
+        y0[:, 3:12] = np.eye(3).ravel()
+        return integrate(self.rod, y0, [(self.rev, gammas)], self.steps)
+
+    def evaluate(self, X) -> Evaluation:
+        """Residuals and model quantities for parameter rows ``X`` (B, n) (free unknowns)."""
+        F = self.full(X)
+        B = F.shape[0]
+        ng = self.n_gamma
+        gam = F[:, :ng]
+        # rows differing only in registration share one integration
+        uniq, inv = np.unique(gam, axis=0, return_inverse=True)
+        inv = np.ravel(inv)
+        sol = self._integrate(uniq)
+        L = self.rod.L
+        # reversed grid s' ascending -> forward s = L - s' ascending after flipping
+        s_f = np.ascontiguousarray((L - sol.s)[:, ::-1])
+        p_f = np.ascontiguousarray(sol.p[:, ::-1])
+        dp_f = np.ascontiguousarray(-sol.dp_ds()[:, ::-1])
+        R_end = sol.R[:, -1] * _D[None, None, :]  # base orientation in the model frame (R~ D)
+        p_end = sol.p[:, -1]
+        n_end = -sol.n[:, -1]
+        m_end = -sol.m[:, -1]
+        p0 = F[:, ng : ng + 3]
+        R0 = _rot_x(F[:, ng + 3]) @ _rot_y(F[:, ng + 4])
+        R_T = R0 @ np.transpose(R_end[inv], (0, 2, 1))
+        t_T = p0 - np.einsum("bij,bj->bi", R_T, p_end[inv])
+        # interior points into each row's model frame
+        qm = np.einsum("bji,bkj->bki", R_T, self.interior[None, :, :] - t_T[:, None, :])
+        nq = qm.shape[1]
+        guess = np.broadcast_to(self.s_interior if self._last_s is None else self._last_s, (B, nq)).copy()
+        s_out = np.empty((B, nq))
+        d_out = np.empty((B, nq, 3))
+        t_out = np.empty((B, nq, 3))
+        closest_points(s_f[inv], p_f[inv], dp_f[inv], np.ascontiguousarray(qm), guess, s_out, d_out, t_out)
+        d_w = np.einsum("bij,bkj->bki", R_T, d_out)
+        # tip anchor at its measured arc length
+        tip_m = sol.positions_at(np.full((uniq.shape[0], 1), L - self.tip_s))[:, 0]
+        tip_w = np.einsum("bij,bj->bi", R_T, tip_m[inv]) + t_T
+        base_r = p0 - self.q[0]
+        tip_r = tip_w - self.q[-1]
+        if self.planar:
+            t_w = np.einsum("bij,bkj->bki", R_T, t_out)
+            nu = np.stack([t_w[..., 2], -t_w[..., 0]], axis=-1)
+            nu /= np.linalg.norm(nu, axis=-1, keepdims=True)
+            r_int = d_w[..., 0] * nu[..., 0] + d_w[..., 2] * nu[..., 1]
+            r = np.concatenate([r_int, base_r[:, [0, 2]], tip_r[:, [0, 2]]], axis=1)
+        else:
+            r = np.concatenate([d_w.reshape(B, -1), base_r, tip_r], axis=1)
+        if self.prior_tau is not None:
+            r = np.concatenate([r, (F[:, self.prior_rows] / self.prior_tau) * self.sigma_ref], axis=1)
+        n0 = np.einsum("bij,bj->bi", R_T, n_end[inv])
+        m0 = np.einsum("bij,bj->bi", R_T, m_end[inv])
+        return Evaluation(r=r / self.sigma_ref, n0=n0, m0=m0, s_closest=s_out, solution=(sol, inv), R_T=R_T, t_T=t_T)
+
+    def residuals(self, X):
+        """Batched whitened residuals ``(B, n) -> (B, m)`` for the generic solvers."""
+        ev = self.evaluate(X)
+        return ev.r
+
+    def warm(self, X):
+        """Start the next closest-point searches from the solution at ``X`` (one row)."""
+        ev = self.evaluate(np.atleast_2d(X))
+        self._last_s = ev.s_closest[0].copy()
+
+    # -- physical coordinates ----------------------------------------------------------------
+    def phys_full(self, F):
+        F = np.atleast_2d(F).copy()
+        F[:, : self.n_gamma] = self.model.to_phys(F[:, : self.n_gamma])
+        return F
+
+    def full_from_phys(self, P):
+        P = np.atleast_2d(P).copy()
+        P[:, : self.n_gamma] = self.model.from_phys(P[:, : self.n_gamma])
+        return P
+
+    def phys_steps(self, P):
+        P = np.ravel(P)
+        h = self.model.phys_steps(P[: self.n_gamma], self.rod.L, self.Fc)
+        return np.concatenate([h, [1e-8, 1e-8, 1e-8, 1e-7, 1e-7]])
+
+    def model_curve(self, x, s):
+        """Fitted centreline at arc lengths ``s`` (M,) [m], world frame, (M, 3)."""
+        ev = self.evaluate(np.atleast_2d(x))
+        sol, inv = ev.solution
+        pm = sol.positions_at(self.rod.L - np.asarray(s, dtype=float)[None, :])[inv[0]]
+        return pm @ ev.R_T[0].T + ev.t_T[0]
+
+    def load_vectors(self, x):
+        """Dirac/Gaussian: ``(K, 3)`` world force of each load from the local amplitudes [N]."""
+        ev = self.evaluate(np.atleast_2d(x))
+        sol, inv = ev.solution
+        F = self.full(x)[0]
+        P = self.phys_full(F)[0]
+        K = self.model.K
+        mu = P[2 * K : 3 * K]
+        Fl = np.stack([P[:K], P[K : 2 * K], np.zeros(K)], axis=1)
+        s_rev = sol.s[inv[0]]
+        out = np.empty((K, 3))
+        for k in range(K):
+            j = int(np.argmin(np.abs(s_rev - (self.rod.L - mu[k]))))
+            Rk = sol.R[inv[0], j] * _D[None, :]
+            out[k] = ev.R_T[0] @ (Rk @ Fl[k])
+        return out

@@ -1,0 +1,358 @@
+"""Load estimation for tendon-driven robots from tracked disks (dissertation sec. 4.1-4.2).
+
+The single weighted least-squares problem of eq. 4.1: unknowns
+``x = [alpha (6), gamma (4 K), zeta (6)]`` -- the base wrench of eq. 4.8, the
+Gaussian loads of eq. 4.3 (:class:`crest.mechanics.Gaussian`) and the
+registration twist -- and whitened residuals
+
+* marker residuals ``(T(zeta) p_hat_k(x) - p_k) / sigma`` for the D disks,
+  with ``T(zeta) p = exp(omega^) p + t`` mapping the model's base frame into
+  the tracker frame (``zeta = [omega, t]``);
+* the distal boundary conditions ``c(x)`` of eq. 4.7, ``[nb(L+), mb(L+)] /
+  (bc_tol EI/L^2, bc_tol EI/L)`` -- weighted so heavily that they hold to
+  round-off at the solution;
+* a Gaussian prior on ``zeta`` (registration is small: a few mm, a few
+  degrees) and a weak one on each Gaussian's width parameter (9 markers
+  cannot resolve a load's width; without the prior it is a null direction).
+
+Solved by the iterated EKF of eq. 4.2 (default) or Levenberg-Marquardt, both
+from :mod:`crest.estimation._solvers`, on a batched residual: one Jacobian is
+one call of the compiled tendon kernel with ``n + 1`` robots.  The starting
+point comes from a linearized scan: the sensitivities of the unloaded robot to
+a unit Gaussian at every candidate location (one batched integration), then a
+linear least-squares fit per candidate location (or pair of locations) picks
+the start -- the nonlinear solver never has to search along the robot.
+
+:func:`calibrate_density` fits the linear density ``rho`` (eq. 4.9) over many
+gravity-only poses at once (sec. 4.2.1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from itertools import combinations
+
+import numpy as np
+from scipy.special import erf
+
+from ..mechanics import Gaussian
+from ..mechanics._tendon import TENDON_STEPS, TendonRobot, integrate_tendon, solve_tendon, wrench_scale
+from ._solvers import iterated_ekf, levenberg_marquardt
+
+#: boundary-condition residual scale, relative to EI/L^2 and EI/L
+BC_TOL = 1e-7
+
+
+def rotation(omega) -> np.ndarray:
+    """Rodrigues ``exp(omega^)`` for ``omega`` (B, 3) -> (B, 3, 3)."""
+    w = np.atleast_2d(np.asarray(omega, dtype=float))
+    th = np.linalg.norm(w, axis=1)
+    small = th < 1e-8
+    a = np.where(small, 1.0 - th**2 / 6, np.sin(th) / np.where(small, 1.0, th))
+    b = np.where(small, 0.5 - th**2 / 24, (1 - np.cos(th)) / np.where(small, 1.0, th) ** 2)
+    W = np.zeros((len(w), 3, 3))
+    W[:, 0, 1], W[:, 0, 2], W[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
+    W[:, 1, 0], W[:, 2, 0], W[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
+    return np.eye(3) + a[:, None, None] * W + b[:, None, None] * (W @ W)
+
+
+def register(P, zeta) -> np.ndarray:
+    """``T(zeta) P``: points (B, D, 3) of the base frame in the tracker frame."""
+    zeta = np.atleast_2d(zeta)
+    return np.einsum("bij,bdj->bdi", rotation(zeta[:, :3]), P) + zeta[:, None, 3:6]
+
+
+def gaussian_magnitude(g: Gaussian, gamma, L) -> np.ndarray:
+    """``(B, K)`` resultant magnitude [N] of each Gaussian, integrated over [0, L].
+
+    Eq. 4.5, ``sqrt(pi/sigma) |a|``, for a load away from the ends; near an end
+    only the part on the robot counts (error functions).
+    """
+    gamma = np.atleast_2d(gamma)
+    K = g.K
+    amp = np.hypot(gamma[:, :K], gamma[:, K : 2 * K])
+    mu, sig = g.mu(gamma), g.sigma(gamma)
+    rs = np.sqrt(sig)
+    frac = 0.5 * (erf(rs * (L - mu)) + erf(rs * mu))
+    return amp * np.sqrt(np.pi / sig) * frac
+
+
+@dataclass
+class TendonProblem:
+    """One case of eq. 4.1: a robot, its measured tensions and marker positions.
+
+    Unknowns of the outer solver: ``u = [gamma (4 K), zeta (6), tau (T)]``;
+    the base wrench ``alpha`` of eq. 4.8 is eliminated: every residual
+    evaluation solves the boundary conditions ``c(alpha; u) = 0`` (eq. 4.7) for
+    its rows by chord-Newton, warm-started from the last solution.  This is
+    eq. 4.1 with ``W_c -> infinity`` made well-conditioned (with ``alpha`` left
+    free and a large ``W_c``, LM and the EKF crawl along the constraint).  The
+    measured tensions enter with their noise (``tau`` unknowns with a
+    Gaussian prior of ``sigma_tau`` around the measurement).
+    """
+
+    robot: TendonRobot
+    tau: np.ndarray  # (T,) N, measured
+    rho: float  # kg/m
+    markers: np.ndarray  # (D, 3) m, tracker frame
+    n_loads: int = 1
+    sigma: float = 0.2e-3  # m, marker noise
+    sigma_tau: float = 0.05  # N, tension noise
+    registration: float = 5e-3  # m, prior sigma of t
+    registration_angle: float = np.radians(2.0)  # rad, prior sigma of omega
+    width_prior: float = 1.0  # prior sigma of each Gaussian's width parameter (tanh argument)
+    steps: int = TENDON_STEPS
+    gauss: Gaussian = field(init=False)
+
+    def __post_init__(self):
+        L = self.robot.L
+        self.gauss = Gaussian(L, self.n_loads, w_min=2e-3, w_max=0.04)
+        self.tau = np.asarray(self.tau, dtype=float)
+        self.markers = np.asarray(self.markers, dtype=float)
+        self._alpha = None  # warm start of the boundary-condition solve (scaled)
+        self._Jinv = None
+
+    @property
+    def T(self) -> int:
+        return self.tau.size
+
+    @property
+    def n(self) -> int:
+        return 4 * self.n_loads + 6 + self.T
+
+    def split(self, X):
+        X = np.atleast_2d(X)
+        k = 4 * self.n_loads
+        return X[:, :k], X[:, k : k + 6], X[:, k + 6 :]
+
+    def x_scale(self) -> np.ndarray:
+        K = self.n_loads
+        w_mid = 0.5 * (self.gauss.w_min + self.gauss.w_max)
+        amp = 1.0 / (np.sqrt(2 * np.pi) * w_mid)  # N/m of a 1 N Gaussian
+        return np.concatenate([np.full(2 * K, amp), np.ones(2 * K), np.full(3, 1e-2), np.full(3, 1e-3), np.full(self.T, self.sigma_tau)])
+
+    def _integrate(self, alpha_scaled, gamma, tau):
+        sc = wrench_scale(self.robot)
+        sol = integrate_tendon(self.robot, alpha_scaled * sc, np.maximum(tau, 0.0), self.rho, [(self.gauss, gamma)], steps=self.steps)
+        return sol, sol.tip_wrench / sc
+
+    def _jacobian_alpha(self, alpha, gamma, tau):
+        eps = 1e-7
+        A = np.repeat(alpha[None], 7, axis=0)
+        A[1:] += eps * np.eye(6)
+        _, c = self._integrate(A, np.repeat(gamma[None], 7, axis=0), np.repeat(tau[None], 7, axis=0))
+        J = ((c[1:] - c[0]) / eps).T
+        return np.linalg.inv(J)
+
+    def solve_alpha(self, gamma, tau, tol=1e-11, max_iter=30):
+        """Base wrench (scaled, (B, 6)) satisfying eq. 4.7 for each row; returns ``(sol, alpha, converged)``."""
+        B = gamma.shape[0]
+        if self._alpha is None:
+            self._alpha = solve_tendon(self.robot, self.tau, self.rho, steps=self.steps).alpha[0] / wrench_scale(self.robot)
+        alpha = np.repeat(self._alpha[None], B, axis=0)
+        if self._Jinv is None:
+            self._Jinv = self._jacobian_alpha(self._alpha, gamma[0], tau[0])
+        sol, c = self._integrate(alpha, gamma, tau)
+        norm = np.max(np.abs(c), axis=1)
+        prev = norm.copy()
+        for it in range(max_iter):
+            if np.all(norm <= tol):
+                break
+            if it in (3, 10) and np.any(norm > 1e-4 * np.maximum(prev, 1e-300)):
+                # slow chord contraction: refresh the Jacobian at the worst row
+                b = int(np.argmax(norm))
+                self._Jinv = self._jacobian_alpha(alpha[b], gamma[b], tau[b])
+                prev = norm.copy()
+            alpha = alpha - c @ self._Jinv.T
+            sol, c = self._integrate(alpha, gamma, tau)
+            norm = np.max(np.abs(c), axis=1)
+        ok = norm <= max(tol * 100, 1e-9)
+        if ok[0]:
+            self._alpha = alpha[0].copy()
+        return sol, alpha, ok
+
+    def model(self, X):
+        gamma, zeta, tau = self.split(X)
+        if not np.all(np.isfinite(X)):
+            raise FloatingPointError("non-finite unknowns")
+        sol, alpha, ok = self.solve_alpha(gamma, tau)
+        return sol, register(sol.disk_positions(), zeta), alpha, ok
+
+    def residuals(self, X) -> np.ndarray:
+        """Whitened residuals ``(B, 3 D + 6 + K + T)``: markers, then priors."""
+        X = np.atleast_2d(X)
+        gamma, zeta, tau = self.split(X)
+        B = X.shape[0]
+        try:
+            sol, P, alpha, ok = self.model(X)
+        except (FloatingPointError, ValueError, np.linalg.LinAlgError):
+            return np.full((B, 3 * len(self.markers) + 6 + self.n_loads + self.T), np.inf)
+        rm = ((P - self.markers[None]) / self.sigma).reshape(B, -1)
+        rm[~ok] = np.inf
+        rz = np.concatenate([zeta[:, :3] / self.registration_angle, zeta[:, 3:] / self.registration], axis=1)
+        rw = gamma[:, 3 * self.n_loads :] / self.width_prior
+        rt = (tau - self.tau[None]) / self.sigma_tau
+        return np.concatenate([rm, rz, rw, rt], axis=1)
+
+    @property
+    def dof(self) -> int:
+        return 3 * len(self.markers) - (4 * self.n_loads + 6)
+
+    def start(self, mus) -> np.ndarray:
+        """Unknowns for zero loads at centres ``mus`` (K,), mid width, no registration, measured tensions."""
+        g = self.gauss
+        w_mid = 0.5 * (g.w_min + g.w_max)
+        K = self.n_loads
+        return np.concatenate([g.pack(np.zeros(K), np.zeros(K), np.asarray(mus, float), np.full(K, w_mid)), np.zeros(6), self.tau])
+
+
+@dataclass
+class TendonEstimate:
+    """Result for one case: loads in physical units, one-sigma errors, fit quality."""
+
+    x: np.ndarray
+    cov: np.ndarray
+    s: np.ndarray  # (K,) m, load centres
+    s_std: np.ndarray
+    magnitude: np.ndarray  # (K,) N
+    magnitude_std: np.ndarray
+    force: np.ndarray  # (K, 3) N, base frame (resultant direction at the centre)
+    resultant: np.ndarray  # (3,) N, sum of the loads, base frame
+    resultant_std: float
+    rms: float  # m, marker RMS of the fit
+    converged: bool
+    iterations: int
+    message: str
+
+
+def _derived(problem: TendonProblem, X):
+    """(B, 2K + 3): centres, magnitudes and the resultant (base frame) of each row of X."""
+    alpha, gamma, zeta = problem.split(X)
+    g, K, L = problem.gauss, problem.n_loads, problem.robot.L
+    mu = g.mu(gamma)
+    mag = gaussian_magnitude(g, gamma, L)
+    return mu, mag
+
+
+def _loads_in_base(problem: TendonProblem, x):
+    sol, _ = problem.model(x[None])
+    alpha, gamma, _ = problem.split(x[None])
+    g, K = problem.gauss, problem.n_loads
+    mu = g.mu(gamma)[0]
+    mag = gaussian_magnitude(g, gamma, problem.robot.L)[0]
+    F = np.zeros((K, 3))
+    for k in range(K):
+        j = min(np.searchsorted(sol.s[0], mu[k]), sol.s.shape[1] - 1)
+        d = np.array([gamma[0, k], gamma[0, K + k], 0.0])
+        nd = np.linalg.norm(d)
+        F[k] = sol.R[0, j] @ (d / nd * mag[k]) if nd > 0 else 0.0
+    return mu, mag, F
+
+
+def estimate_case(problem: TendonProblem, *, solver: str = "ekf", x0=None, max_iter: int = 60) -> TendonEstimate:
+    """Solve eq. 4.1 for one case; ``x0`` warm-starts (tracking), else a linearized scan."""
+    if x0 is None:
+        x0 = problem.initial_guess()
+    xs = problem.x_scale()
+    fun = problem.residuals
+    if solver == "ekf":
+        res = iterated_ekf(fun, x0, x_scale=xs, max_iter=max_iter, xtol=1e-7, dof=problem.dof)
+    elif solver == "lm":
+        res = levenberg_marquardt(fun, x0, x_scale=xs, max_iter=max_iter, xtol=1e-9, dof=problem.dof)
+    else:
+        raise ValueError(f"solver must be ekf or lm, got {solver!r}")
+    x = res.x
+    cov = res.cov
+    mu, mag, F = _loads_in_base(problem, x)
+    # one-sigma errors by first-order propagation through x -> (mu, |F|)
+    K = problem.n_loads
+    h = 1e-6 * xs
+    Xp = x[None] + np.diag(h)
+    mu_p, mag_p = _derived(problem, Xp)
+    Gmu = (mu_p - mu[None]) / h[:, None]  # (n, K)
+    Gmag = (mag_p - mag[None]) / h[:, None]
+    s_std = np.sqrt(np.maximum(np.einsum("ik,ij,jk->k", Gmu, cov, Gmu), 0.0))
+    m_std = np.sqrt(np.maximum(np.einsum("ik,ij,jk->k", Gmag, cov, Gmag), 0.0))
+    # resultant magnitude std: magnitudes only (directions are well determined by the shape)
+    resultant = F.sum(axis=0)
+    nr = np.linalg.norm(resultant)
+    if K == 1:
+        r_std = float(m_std[0])
+    else:
+        u = [F[k] @ resultant / (np.linalg.norm(F[k]) * nr) if nr > 0 and np.linalg.norm(F[k]) > 0 else 0.0 for k in range(K)]
+        Gr = Gmag @ np.array(u)
+        r_std = float(np.sqrt(max(Gr @ cov @ Gr, 0.0)))
+    rm = res.r[: 3 * len(problem.markers)] * problem.sigma
+    rms = float(np.sqrt(np.mean(np.sum(rm.reshape(-1, 3) ** 2, axis=1))))
+    bc = np.max(np.abs(res.r[3 * len(problem.markers) : 3 * len(problem.markers) + 6])) * BC_TOL
+    ok = bool(np.all(np.isfinite(x)) and bc < 1e-6)
+    return TendonEstimate(
+        x=x, cov=cov, s=mu, s_std=s_std, magnitude=mag, magnitude_std=m_std, force=F, resultant=resultant,
+        resultant_std=r_std, rms=rms, converged=ok, iterations=res.iterations, message=res.message,
+    )
+
+
+def track(problems, *, solver: str = "ekf", max_iter: int = 4):
+    """Tracking mode: estimate a sequence of frames, each warm-started from the last.
+
+    The first frame is solved fully; later ones take at most ``max_iter``
+    solver iterations from the previous solution.  Yields :class:`TendonEstimate`.
+    """
+    x = None
+    for k, pb in enumerate(problems):
+        est = estimate_case(pb, solver=solver, x0=x, max_iter=60 if x is None else max_iter)
+        x = est.x
+        yield est
+
+
+# --- calibration of the linear density (sec. 4.2.1) -------------------------
+
+
+@dataclass
+class DensityCalibration:
+    rho: float  # kg/m
+    rho_std: float
+    rms: float  # m, marker RMS over all cases
+    per_case_rms: np.ndarray
+    converged: bool
+    iterations: int
+
+
+def calibrate_density(robot: TendonRobot, tensions, markers, *, sigma=0.2e-3, registration=5e-3, registration_angle=np.radians(2.0), rho0=None, steps=TENDON_STEPS) -> DensityCalibration:
+    """Fit ``rho`` to C gravity-only poses at once (eq. 4.1 with ``gamma = rho``), by LM.
+
+    ``tensions`` (C, T) [N], ``markers`` (C, D, 3) [m].  Unknowns:
+    ``[rho, alpha_1..C (6 each), zeta_1..C (6 each)]``; residuals: every
+    case's markers, boundary conditions and registration prior.
+    """
+    tau = np.asarray(tensions, dtype=float)
+    Pm = np.asarray(markers, dtype=float)
+    C, D = Pm.shape[0], Pm.shape[1]
+    sc = wrench_scale(robot)
+    if rho0 is None:
+        rho0 = 0.1
+    alpha0 = solve_tendon(robot, tau, np.full(C, rho0), steps=steps).alpha  # (C, 6)
+    x0 = np.concatenate([[rho0], alpha0.reshape(-1), np.zeros(6 * C)])
+    xs = np.concatenate([[0.05], np.tile(sc, C), np.tile(np.concatenate([np.full(3, 1e-2), np.full(3, 1e-3)]), C)])
+
+    def fun(X):
+        X = np.atleast_2d(X)
+        B = X.shape[0]
+        rho = np.repeat(X[:, 0], C)
+        alpha = X[:, 1 : 1 + 6 * C].reshape(B * C, 6)
+        zeta = X[:, 1 + 6 * C :].reshape(B * C, 6)
+        sol = integrate_tendon(robot, alpha, np.tile(tau, (B, 1)), rho, steps=steps)
+        P = register(sol.disk_positions(), zeta)
+        rm = ((P - np.tile(Pm, (B, 1, 1))) / sigma).reshape(B, -1)
+        rc = (sol.tip_wrench / (BC_TOL * sc)).reshape(B, -1)
+        rz = np.concatenate([zeta[:, :3] / registration_angle, zeta[:, 3:] / registration], axis=1).reshape(B, -1)
+        return np.concatenate([rm, rc, rz], axis=1)
+
+    dof = 3 * D * C - (1 + 6 * C)
+    res = levenberg_marquardt(fun, x0, x_scale=xs, max_iter=100, dof=dof)
+    rm = res.r[: 3 * D * C].reshape(C, D, 3) * sigma
+    per = np.sqrt(np.mean(np.sum(rm**2, axis=2), axis=1))
+    return DensityCalibration(
+        rho=float(res.x[0]), rho_std=float(np.sqrt(max(res.cov[0, 0], 0.0))), rms=float(np.sqrt(np.mean(per**2))),
+        per_case_rms=per, converged=bool(res.converged and np.max(np.abs(res.r[3 * D * C : 3 * D * C + 6 * C])) * BC_TOL < 1e-6), iterations=res.iterations,
+    )
