@@ -77,14 +77,24 @@ class Fourier(_NoPointForces):
         N = self.n_terms
         return g[:, : N + 1], g[:, N + 1 : 2 * N + 2], g[:, 2 * N + 2 : 3 * N + 2], g[:, 3 * N + 2 :]
 
+    def basis(self, s):
+        """``(..., 2N + 1)`` values of ``[1, sin(k pi s / L), cos(k pi s / L)]`` at ``s``."""
+        s = np.asarray(s, dtype=float)
+        phase = np.pi / self.L * s[..., None] * np.arange(1, self.n_terms + 1)
+        return np.concatenate([np.ones(s.shape + (1,)), np.sin(phase), np.cos(phase)], axis=-1)
+
     def distributed(self, gamma, s):
         ax, ay, bx, by = self.split(gamma)
         s = np.asarray(s, dtype=float)
-        k = np.arange(1, self.n_terms + 1)
-        phase = np.pi / self.L * s[..., None] * k  # (B, M, N)
-        sn, cs = np.sin(phase), np.cos(phase)
-        fx = ax[:, None, 0] + np.einsum("bmk,bk->bm", sn, ax[:, 1:]) + np.einsum("bmk,bk->bm", cs, bx)
-        fy = ay[:, None, 0] + np.einsum("bmk,bk->bm", sn, ay[:, 1:]) + np.einsum("bmk,bk->bm", cs, by)
+        cx = np.concatenate([ax, bx], axis=1)  # (B, 2N + 1), matching basis()
+        cy = np.concatenate([ay, by], axis=1)
+        if s.ndim == 2 and s.shape[0] > 1 and np.array_equal(s, np.broadcast_to(s[0], s.shape)):
+            phi = self.basis(s[0])  # one grid for all rows (no knots): one basis
+            fx, fy = cx @ phi.T, cy @ phi.T
+        else:
+            phi = self.basis(s)  # (B, M, 2N + 1)
+            fx = np.einsum("bmk,bk->bm", phi, cx)
+            fy = np.einsum("bmk,bk->bm", phi, cy)
         return np.stack([fx, fy, np.zeros_like(fx)], axis=-1)
 
 
