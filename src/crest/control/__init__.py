@@ -8,11 +8,12 @@ quasi-static closed-loop simulation with a "true" robot, an environment
 >>> from crest.mechanics import PCR, nominal_pose
 >>> from crest.control import StiffnessController, HangingMass, SensorNoise, simulate_closed_loop
 >>> robot = PCR()
->>> ctl = StiffnessController(robot, K_d=500.0, g_r=nominal_pose(robot))
+>>> g_r = nominal_pose(robot)
+>>> ctl = StiffnessController(robot, K_d=500.0, g_r=g_r)
 >>> run = simulate_closed_loop(robot, ctl, HangingMass(0.2), np.zeros(6), 4, noise=SensorNoise.none())
->>> drop_mm = (run.p[0, 2] - run.p[-1, 2]) * 1e3   # about 0.2 kg * 9.81 / 500 N/m = 3.9 mm
->>> bool(abs(drop_mm - 0.2 * 9.80665 / 500 * 1e3) < 0.01)
-True
+>>> drop_mm = (g_r[2, 3] - run.p[-1, 2]) * 1e3   # 0.2 kg * 9.81 m/s^2 / 500 N/m = 3.92 mm
+>>> print(f"{drop_mm:.4f}")
+3.9227
 """
 
 from ._law import commanded_pose, damped_step, stiffness_matrix, stiffness_target

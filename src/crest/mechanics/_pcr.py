@@ -40,6 +40,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from numba import njit
 
 from ._lie import hat, se3, se3_inv, se3_log, so3_exp, so3_left_jacobian_inv, so3_log
 from ._rod import DEFAULT_STEPS, Rod, base_state, integrate
@@ -167,9 +168,10 @@ def _base_positions(robot: PCR, q) -> np.ndarray:
     return P
 
 
-def _y0(robot: PCR, q, w) -> np.ndarray:
+def _y0(robot: PCR, q, w, P=None) -> np.ndarray:
     """Base states ``(reps * 6, 18)`` for wrenches ``w (reps, 6, 6)`` (or ``(6, 6)``) at strokes ``q``."""
-    P = _base_positions(robot, np.asarray(q, float))
+    if P is None:
+        P = _base_positions(robot, np.asarray(q, float))
     w = np.asarray(w, float).reshape(-1, 6, 6)
     reps = w.shape[0]
     P = np.broadcast_to(P, (reps, 6, 3)).reshape(-1, 3)
@@ -177,20 +179,63 @@ def _y0(robot: PCR, q, w) -> np.ndarray:
     return base_state(W[:, :3], W[:, 3:], P, None)
 
 
+@njit(cache=True)
+def _pieces_kernel(tips, p, R, r, c, e):
+    """Compiled body of :func:`_pieces` over rows ``(N, 6 rods, 18)``; returns False if an angle is near pi."""
+    ok = True
+    N = tips.shape[0]
+    for k in range(N):
+        for i in range(6):
+            y = tips[k, i]
+            # pos = p_L - p - R r_i
+            for a in range(3):
+                c[k, i, a] = y[a] - p[a] - (R[a, 0] * r[i, 0] + R[a, 1] * r[i, 1] + R[a, 2] * r[i, 2])
+            # E = R^T R_L  (R_L row-major in y[3:12])
+            E = np.empty((3, 3))
+            for a in range(3):
+                for b in range(3):
+                    E[a, b] = R[0, a] * y[3 + b] + R[1, a] * y[6 + b] + R[2, a] * y[9 + b]
+            v0 = 0.5 * (E[2, 1] - E[1, 2])
+            v1 = 0.5 * (E[0, 2] - E[2, 0])
+            v2 = 0.5 * (E[1, 0] - E[0, 1])
+            sn = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+            cs = 0.5 * (E[0, 0] + E[1, 1] + E[2, 2] - 1.0)
+            th = np.arctan2(sn, cs)
+            if th > 3.0:
+                ok = False
+            f = 1.0 + th * th / 6.0 if sn < 1e-8 else th / sn
+            c[k, i, 3] = f * v0
+            c[k, i, 4] = f * v1
+            c[k, i, 5] = f * v2
+            # e = [n_L, (p_L - p) x n_L + m_L]
+            d0 = y[0] - p[0]
+            d1 = y[1] - p[1]
+            d2 = y[2] - p[2]
+            e[k, i, 0] = y[12]
+            e[k, i, 1] = y[13]
+            e[k, i, 2] = y[14]
+            e[k, i, 3] = d1 * y[14] - d2 * y[13] + y[15]
+            e[k, i, 4] = d2 * y[12] - d0 * y[14] + y[16]
+            e[k, i, 5] = d0 * y[13] - d1 * y[12] + y[17]
+    return ok
+
+
 def _pieces(tips, p, R, r):
     """Per-rod constraint ``c`` (pos, rot) and equilibrium contribution ``e`` (force, moment).
 
-    ``tips (..., 6, 18)``; returns ``c, e`` of shape ``(..., 6, 6)`` (unscaled) and ``phi``.
+    ``tips (..., 6, 18)``; returns ``c, e`` of shape ``(..., 6, 6)`` (unscaled) and
+    ``phi = log(R^T R_i(L))^v`` (the rotation part of ``c``).
     """
-    pL = tips[..., 0:3]
-    RL = tips[..., 3:12].reshape(tips.shape[:-1] + (3, 3))
-    nL = tips[..., 12:15]
-    mL = tips[..., 15:18]
-    pos = pL - p - r @ R.T
-    phi = so3_log(np.einsum("ji,...jk->...ik", R, RL))
-    c = np.concatenate([pos, phi], axis=-1)
-    e = np.concatenate([nL, np.cross(pL - p, nL) + mL], axis=-1)
-    return c, e, phi
+    lead = tips.shape[:-2]
+    T = np.ascontiguousarray(tips.reshape(-1, 6, 18))
+    c = np.empty((T.shape[0], 6, 6))
+    e = np.empty((T.shape[0], 6, 6))
+    if not _pieces_kernel(T, np.ascontiguousarray(p, dtype=float), np.ascontiguousarray(R, dtype=float), np.ascontiguousarray(r), c, e):
+        RL = T[..., 3:12].reshape(T.shape[:2] + (3, 3))
+        c[..., 3:] = so3_log(np.einsum("ji,...jk->...ik", R, RL))  # robust near pi
+    c = c.reshape(lead + (6, 6))
+    e = e.reshape(lead + (6, 6))
+    return c, e, c[..., 3:]
 
 
 class _Problem:
@@ -203,6 +248,7 @@ class _Problem:
         self.mode = mode
         self.steps = int(steps)
         self.r = robot.plate_points
+        self.P0 = _base_positions(robot, self.q)
         Fc = robot.force_scale
         L = robot.L
         self.L, self.Fc = L, Fc
@@ -225,7 +271,7 @@ class _Problem:
     def tips(self, w):
         """Tip states ``(reps, 6, 18)`` for wrenches ``w (reps, 6, 6)`` in one batched call."""
         reps = w.shape[0]
-        sol = integrate(self.rod, _y0(self.robot, self.q, w), (), self.steps)
+        sol = integrate(self.rod, _y0(self.robot, self.q, w, self.P0), (), self.steps)
         return sol.y[:, -1, :].reshape(reps, 6, 18)
 
     def residual(self, tips, p, R):
@@ -266,14 +312,16 @@ class _Problem:
         _, c0, e0, phi = self.residual(T0, p, R)
         n_res = 42 if self.mode == "FM" else 36
         J = np.zeros((n_res, 42))
+        Jl = so3_left_jacobian_inv(phi)
+        RrL = R @ hat(self.r) / self.L
         for i in range(6):
             J[6 * i : 6 * i + 6, 6 * i : 6 * i + 6] = dc[:, i, :].T
             if self.mode == "FM":
                 J[36:42, 6 * i : 6 * i + 6] = de[:, i, :].T
             # pose columns (p scaled by L, dtheta in rad)
             J[6 * i : 6 * i + 3, 36:39] = -np.eye(3)
-            J[6 * i : 6 * i + 3, 39:42] = R @ hat(self.r[i]) / self.L
-            J[6 * i + 3 : 6 * i + 6, 39:42] = -so3_left_jacobian_inv(phi[i])
+            J[6 * i : 6 * i + 3, 39:42] = RrL[i]
+            J[6 * i + 3 : 6 * i + 6, 39:42] = -Jl[i]
         Dq = np.zeros((n_res, 6))
         for i in range(6):
             Dq[6 * i : 6 * i + 3, i] = _E3 / self.L
@@ -290,6 +338,16 @@ class _Problem:
     def cols(self):
         idx = [6 * i + j for i in range(6) for j in self.free]
         return np.array(idx + list(range(36, 42)))
+
+    def toward(self, start: "PCRState", lam: float) -> "_Problem":
+        """The problem whose knowns are ``lam`` of the way from ``start``'s to this one's (homotopy)."""
+        q = start.q + lam * (self.q - start.q)
+        if self.mode == "tau":
+            return _Problem(self.robot, q, mode="tau", tau=start.tau + lam * (self.tau - start.tau), steps=self.steps)
+        F = (1 - lam) * start.F + lam * self.F
+        M = (1 - lam) * start.M + lam * self.M
+        K = None if self.K_env is None else lam * self.K_env
+        return _Problem(self.robot, q, mode="FM", F=F, M=M, K_env=K, p_env=self.p_env, steps=self.steps)
 
     def fix_known(self, w):
         if self.mode == "tau":
@@ -317,16 +375,8 @@ def _initial_guess(robot: PCR, q, F, tau):
     return w, p, R
 
 
-def _solve(prob: _Problem, guess, tol, max_iter, lam0):
-    robot = prob.robot
-    if guess is not None:
-        w = np.array(guess.w, dtype=float)
-        p = np.array(guess.p, dtype=float)
-        R = np.array(guess.R, dtype=float)
-        lam = 0.0
-    else:
-        w, p, R = _initial_guess(robot, prob.q, prob.F if prob.mode == "FM" else None, prob.tau)
-        lam = lam0
+def _newton(prob: _Problem, w, p, R, lam, tol, max_iter):
+    """Newton steps (LM-damped when a step does not reduce the residual) from ``(w, p, R)``."""
     w = prob.fix_known(w)
     cols = prob.cols()
     sw = prob.wscale
@@ -354,7 +404,7 @@ def _solve(prob: _Problem, guess, tol, max_iter, lam0):
             dxf = np.zeros(42)
             dxf[cols] = dx
             wt = prob.fix_known(w + dxf[:36].reshape(6, 6) * sw)
-            pt = p + dxf[36:39] * robot.L
+            pt = p + dxf[36:39] * prob.L
             Rt = R @ so3_exp(dxf[39:42])
             Tt = prob.tips(wt[None])[0]
             if not np.all(np.isfinite(Tt)):
@@ -376,6 +426,53 @@ def _solve(prob: _Problem, guess, tol, max_iter, lam0):
         if stalled >= 4 and norm < 1e3 * tol:
             break  # at the round-off floor
     return w, p, R, T, norm, it
+
+
+def _solve(prob: _Problem, guess, tol, max_iter):
+    """Direct Newton from ``guess``; on failure, a homotopy in the knowns from ``guess``.
+
+    Cold starts (``guess=None``) first solve the unloaded robot at the same
+    strokes from a guided-beam guess, then continue the load from there.
+    """
+    if guess is None:
+        w, p, R = _initial_guess(prob.robot, prob.q, None, None)
+        free = _Problem(prob.robot, prob.q, mode="FM", steps=prob.steps)
+        w, p, R, T, norm, it = _newton(free, w, p, R, 1e-3, tol, max_iter)
+        if norm > tol:
+            return w, p, R, T, norm, it
+        guess = _state(free, w, p, R, T, norm, it, tol, np.zeros(3), np.zeros(3))
+        total = it
+    else:
+        total = 0
+        w, p, R, T, norm, it = _newton(prob, prob.fix_known(np.array(guess.w, float)), np.array(guess.p, float), np.array(guess.R, float), 0.0, tol, min(max_iter, 20))
+        total += it
+        if norm <= tol:
+            return w, p, R, T, norm, total
+    lam, h = 0.0, 1.0
+    start = guess
+    best = (w, p, R, T, norm)
+    while lam < 1.0 and total < 4 * max_iter:
+        trial = min(1.0, lam + h)
+        sub = prob.toward(guess, trial)
+        w, p, R, T, norm, it = _newton(sub, sub.fix_known(np.array(start.w, float)), np.array(start.p, float), np.array(start.R, float), 0.0, tol, 15)
+        total += it
+        if norm <= tol and np.all(np.isfinite(w)):
+            lam = trial
+            F = sub.applied_force(p) if sub.mode == "FM" else np.zeros(3)
+            start = _state(sub, w, p, R, T, norm, it, tol, F, sub.M)
+            best = (w, p, R, T, norm)
+            h = min(2 * h, 1.0)
+        else:
+            h /= 2
+            if h < 1 / 256:
+                break
+    if lam < 1.0:  # report the target problem's residual at the furthest point reached
+        w, p, R, T, _ = best
+        w = prob.fix_known(w)
+        T = prob.tips(w[None])[0]
+        r, *_ = prob.residual(T, p, R)
+        norm = float(np.max(np.abs(r))) if np.all(np.isfinite(r)) else float("inf")
+    return w, p, R, T, norm, total
 
 
 def _check_q(q):
@@ -432,7 +529,7 @@ def forward_kinetostatics(
     if not (np.all(np.isfinite(F)) and np.all(np.isfinite(M))):
         raise ValueError("F and M must be finite")
     prob = _Problem(robot, q, mode="FM", F=F, M=M, K_env=K_env, p_env=p_env, steps=steps)
-    w, p, R, T, norm, it = _solve(prob, guess, tol, max_iter, lam0=1e-3)
+    w, p, R, T, norm, it = _solve(prob, guess, tol, max_iter)
     Fa = prob.applied_force(p)
     st = _state(prob, w, p, R, T, norm, it, tol, Fa, M, K_env=prob.K_env)
     if check:
@@ -464,7 +561,7 @@ def sense_tip_wrench(
     if tau.shape != (6,) or not np.all(np.isfinite(tau)):
         raise ValueError(f"tau must be 6 finite load-cell forces [N], got {tau!r}")
     prob = _Problem(robot, q, mode="tau", tau=tau, steps=steps)
-    w, p, R, T, norm, it = _solve(prob, guess, tol, max_iter, lam0=1e-3)
+    w, p, R, T, norm, it = _solve(prob, guess, tol, max_iter)
     _, _, e, _ = prob.residual(T, p, R)
     wrench = e.sum(axis=0)
     st = _state(prob, w, p, R, T, norm, it, tol, wrench[:3], wrench[3:])
@@ -477,7 +574,7 @@ def _linearize(state: PCRState):
     """Fresh central-difference Jacobian at ``state`` in the FK_{q,F,M} formulation (cached)."""
     if state._lin is None:
         prob = _Problem(state.robot, state.q, mode="FM", F=state.F, M=state.M, K_env=state.K_env, p_env=state.p, steps=state.steps)
-        J, Dq, _ = prob.jacobian(state.w, state.p, state.R, eps=1e-5, central=True)
+        J, Dq, _ = prob.jacobian(state.w, state.p, state.R, eps=1e-3, central=True)
         state._lin = (J, Dq, prob)
     return state._lin
 
