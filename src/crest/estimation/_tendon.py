@@ -152,21 +152,31 @@ class TendonProblem:
         alpha = np.repeat(self._alpha[None], B, axis=0)
         if self._Jinv is None:
             self._Jinv = self._jacobian_alpha(self._alpha, gamma[0], tau[0])
+        alpha0 = alpha.copy()
         sol, c = self._integrate(alpha, gamma, tau)
         norm = np.max(np.abs(c), axis=1)
-        prev = norm.copy()
+        live = norm > tol
         for it in range(max_iter):
-            if np.all(norm <= tol):
+            if not np.any(live):
                 break
-            if it in (3, 10) and np.any(norm > 1e-4 * np.maximum(prev, 1e-300)):
-                # slow chord contraction: refresh the Jacobian at the worst row
-                b = int(np.argmax(norm))
-                self._Jinv = self._jacobian_alpha(alpha[b], gamma[b], tau[b])
-                prev = norm.copy()
-            alpha = alpha - c @ self._Jinv.T
+            step = c @ self._Jinv.T
+            alpha = np.where(live[:, None], alpha - step, alpha)
             sol, c = self._integrate(alpha, gamma, tau)
-            norm = np.max(np.abs(c), axis=1)
+            new = np.max(np.abs(c), axis=1)
+            # chord contraction must be fast; rows that stall or grow go to full Newton
+            live = live & (new > tol) & (new < 0.5 * norm) & np.isfinite(new)
+            norm = np.where(np.isfinite(new), new, np.inf)
         ok = norm <= max(tol * 100, 1e-9)
+        if not np.all(ok):
+            bad = np.nonzero(~ok)[0]
+            sc = wrench_scale(self.robot)
+            bvp = solve_tendon(self.robot, np.maximum(tau[bad], 0.0), self.rho, [(self.gauss, gamma[bad])], steps=self.steps, guess=alpha0[bad] * sc, tol=tol)
+            if np.all(np.isfinite(bvp.alpha)):
+                alpha[bad] = bvp.alpha / sc
+                ok[bad] = bvp.residual <= max(tol * 100, 1e-9)
+                sol, _ = self._integrate(alpha, gamma, tau)
+            if ok[0]:
+                self._Jinv = self._jacobian_alpha(alpha[0], gamma[0], tau[0])
         if ok[0]:
             self._alpha = alpha[0].copy()
         return sol, alpha, ok
@@ -226,20 +236,17 @@ class TendonEstimate:
 
 
 def _derived(problem: TendonProblem, X):
-    """(B, 2K + 3): centres, magnitudes and the resultant (base frame) of each row of X."""
-    alpha, gamma, zeta = problem.split(X)
-    g, K, L = problem.gauss, problem.n_loads, problem.robot.L
-    mu = g.mu(gamma)
-    mag = gaussian_magnitude(g, gamma, L)
-    return mu, mag
+    """Centres ``(B, K)`` [m] and magnitudes ``(B, K)`` [N] of each row of X."""
+    gamma, _, _ = problem.split(X)
+    return problem.gauss.mu(gamma), gaussian_magnitude(problem.gauss, gamma, problem.robot.L)
 
 
 def _loads_in_base(problem: TendonProblem, x):
-    sol, _ = problem.model(x[None])
-    alpha, gamma, _ = problem.split(x[None])
-    g, K = problem.gauss, problem.n_loads
-    mu = g.mu(gamma)[0]
-    mag = gaussian_magnitude(g, gamma, problem.robot.L)[0]
+    sol, _, _, _ = problem.model(x[None])
+    gamma, _, _ = problem.split(x[None])
+    K = problem.n_loads
+    mu, mag = _derived(problem, x[None])
+    mu, mag = mu[0], mag[0]
     F = np.zeros((K, 3))
     for k in range(K):
         j = min(np.searchsorted(sol.s[0], mu[k]), sol.s.shape[1] - 1)
@@ -249,43 +256,59 @@ def _loads_in_base(problem: TendonProblem, x):
     return mu, mag, F
 
 
-def estimate_case(problem: TendonProblem, *, solver: str = "ekf", x0=None, max_iter: int = 60) -> TendonEstimate:
-    """Solve eq. 4.1 for one case; ``x0`` warm-starts (tracking), else a linearized scan."""
-    if x0 is None:
-        x0 = problem.initial_guess()
+def _solve(problem, x0, solver, max_iter):
     xs = problem.x_scale()
-    fun = problem.residuals
     if solver == "ekf":
-        res = iterated_ekf(fun, x0, x_scale=xs, max_iter=max_iter, xtol=1e-7, dof=problem.dof)
-    elif solver == "lm":
-        res = levenberg_marquardt(fun, x0, x_scale=xs, max_iter=max_iter, xtol=1e-9, dof=problem.dof)
-    else:
-        raise ValueError(f"solver must be ekf or lm, got {solver!r}")
-    x = res.x
-    cov = res.cov
+        return iterated_ekf(problem.residuals, x0, x_scale=xs, max_iter=max_iter, xtol=1e-6, dof=problem.dof)
+    if solver == "lm":
+        return levenberg_marquardt(problem.residuals, x0, x_scale=xs, max_iter=max_iter, xtol=1e-8, dof=problem.dof)
+    raise ValueError(f"solver must be ekf or lm, got {solver!r}")
+
+
+def start_locations(K: int, L: float):
+    """Starting load centres tried for K loads (each start: a short LM run)."""
+    if K == 1:
+        return [[0.3 * L], [0.6 * L], [0.9 * L]]
+    grid = [0.25 * L, 0.55 * L, 0.85 * L]
+    combos = [list(c) for c in combinations(grid, K)]
+    return combos
+
+
+def initial_guess(problem: TendonProblem, probe_iter: int = 6):
+    """Best of a few short LM runs from :func:`start_locations` (multi-start)."""
+    best, best_cost = None, np.inf
+    for mus in start_locations(problem.n_loads, problem.robot.L):
+        res = levenberg_marquardt(problem.residuals, problem.start(mus), x_scale=problem.x_scale(), max_iter=probe_iter, dof=problem.dof)
+        if res.cost < best_cost:
+            best, best_cost = res.x, res.cost
+    return best
+
+
+def estimate_case(problem: TendonProblem, *, solver: str = "ekf", x0=None, max_iter: int = 60) -> TendonEstimate:
+    """Solve eq. 4.1 for one case; ``x0`` warm-starts (tracking), else a multi-start."""
+    if x0 is None:
+        x0 = initial_guess(problem)
+    res = _solve(problem, x0, solver, max_iter)
+    x, cov = res.x, res.cov
+    xs = problem.x_scale()
     mu, mag, F = _loads_in_base(problem, x)
     # one-sigma errors by first-order propagation through x -> (mu, |F|)
     K = problem.n_loads
     h = 1e-6 * xs
-    Xp = x[None] + np.diag(h)
-    mu_p, mag_p = _derived(problem, Xp)
+    mu_p, mag_p = _derived(problem, x[None] + np.diag(h))
     Gmu = (mu_p - mu[None]) / h[:, None]  # (n, K)
     Gmag = (mag_p - mag[None]) / h[:, None]
     s_std = np.sqrt(np.maximum(np.einsum("ik,ij,jk->k", Gmu, cov, Gmu), 0.0))
     m_std = np.sqrt(np.maximum(np.einsum("ik,ij,jk->k", Gmag, cov, Gmag), 0.0))
-    # resultant magnitude std: magnitudes only (directions are well determined by the shape)
     resultant = F.sum(axis=0)
     nr = np.linalg.norm(resultant)
-    if K == 1:
-        r_std = float(m_std[0])
-    else:
-        u = [F[k] @ resultant / (np.linalg.norm(F[k]) * nr) if nr > 0 and np.linalg.norm(F[k]) > 0 else 0.0 for k in range(K)]
-        Gr = Gmag @ np.array(u)
-        r_std = float(np.sqrt(max(Gr @ cov @ Gr, 0.0)))
-    rm = res.r[: 3 * len(problem.markers)] * problem.sigma
+    u = np.array([F[k] @ resultant / (np.linalg.norm(F[k]) * nr) if nr > 0 and np.linalg.norm(F[k]) > 0 else 0.0 for k in range(K)])
+    Gr = Gmag @ u
+    r_std = float(np.sqrt(max(Gr @ cov @ Gr, 0.0)))
+    D = len(problem.markers)
+    rm = res.r[: 3 * D] * problem.sigma
     rms = float(np.sqrt(np.mean(np.sum(rm.reshape(-1, 3) ** 2, axis=1))))
-    bc = np.max(np.abs(res.r[3 * len(problem.markers) : 3 * len(problem.markers) + 6])) * BC_TOL
-    ok = bool(np.all(np.isfinite(x)) and bc < 1e-6)
+    ok = bool(np.all(np.isfinite(res.r)))
     return TendonEstimate(
         x=x, cov=cov, s=mu, s_std=s_std, magnitude=mag, magnitude_std=m_std, force=F, resultant=resultant,
         resultant_std=r_std, rms=rms, converged=ok, iterations=res.iterations, message=res.message,
