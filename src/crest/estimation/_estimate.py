@@ -152,6 +152,19 @@ def _starts(problem: RodShapeProblem, method, K, data: AngleData, n_starts):
     return out
 
 
+def _inverse(M):
+    """Inverse of a symmetric positive (semi)definite matrix; unresolvable directions get infinite variance.
+
+    A pseudo-inverse would report *zero* variance along directions the data
+    cannot see (e.g. a load pressed against the clamp), the opposite of the truth.
+    """
+    d = np.sqrt(np.clip(np.diag(M), 1e-300, None))
+    Ms = M / d[:, None] / d[None, :]
+    w, V = np.linalg.eigh(Ms)
+    w = np.where(w > 1e-15 * max(w.max(), 1e-300), w, 1e-300)
+    return (V / w) @ V.T / d[:, None] / d[None, :]
+
+
 def _uncertainty(P: RodShapeProblem, x):
     """Covariance in physical coordinates by one batched FD, and d n0 / d phys.
 
@@ -179,7 +192,7 @@ def _uncertainty(P: RodShapeProblem, x):
     n_eff = float(len(idx))
     for _ in range(3 if len(Jp) else 1):
         s2 = rss / max(P.m_eff - n_eff, 1.0)
-        cov = np.linalg.pinv(A / s2 + Pp, rcond=1e-13, hermitian=True)
+        cov = _inverse(A / s2 + Pp)
         n_eff = float(np.trace(A @ cov) / s2)
     return cov, dn0, Ph[idx], idx, J, float(np.sqrt(s2)) * P.sigma_ref
 
@@ -382,17 +395,25 @@ def _local_x_at(P, x, mu):
     return ev.R_T[0] @ R[:, 0]
 
 
+def _significant(fit, z=3.0):
+    """Every load of ``fit`` is at least ``z`` standard deviations from zero."""
+    return all(np.isfinite(ld.magnitude_std) and ld.magnitude > z * ld.magnitude_std for ld in fit.loads)
+
+
 def estimate_rod(rod, points, s, *, method="dirac", n_loads=1, solver="lm", fourier_terms=21, max_k=3, **kw) -> RodFit:
     """Fit with ``n_loads`` loads, or choose K in ``0..max_k`` when ``n_loads == "auto"``.
 
     Auto rule: fit sliding point loads for every K and take the K with the
     lowest BIC, ``m ln(RSS/m) + n ln m`` (m independent residual components,
-    n unknowns; the noise level is profiled out).  For ``fourier`` and
+    n unknowns; the noise level is profiled out), among the fits whose every
+    load is significant (magnitude above 3 sigma; K = 0 always qualifies) --
+    a load the data cannot distinguish from zero (e.g. a huge force pressed
+    against the clamp fitting a few pixels there) is not counted as a load.  For ``fourier`` and
     ``gaussian`` the K chosen by the point-load fits is then used.
     """
     if n_loads == "auto":
         fits = [fit_rod(rod, points, s, method="dirac", K=k, solver=solver, **kw) for k in range(0, max_k + 1)]
-        bics = [f.bic for f in fits]
+        bics = [f.bic if _significant(f) else np.inf for f in fits]
         k_best = int(np.argmin(bics))
         if method == "dirac":
             out = fits[k_best]

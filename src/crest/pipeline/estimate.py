@@ -1,0 +1,197 @@
+"""``crest estimate`` for kind rod-image: shapes.parquet -> estimates, fits, distributions.
+
+Reads ``DIR/shapes.parquet`` (running ``crest segment`` first when it is
+missing or older than the images or ``crest.toml``), fits every case with
+:func:`crest.estimation.estimate_rod` and writes, atomically:
+
+* ``DIR/estimates.parquet`` -- load rows ``1..K`` and the base resultant (``load = 0``);
+* ``DIR/fits.parquet`` -- the fitted model centreline (``case, s_mm, x_mm, y_mm, z_mm``, 0.5 mm apart);
+* ``DIR/distribution.parquet`` -- distributed methods (fourier, gaussian): force per length
+  on a 1 mm grid, base frame.
+
+A case that cannot be fitted never stops the others: it is recorded in
+``DIR/failures.parquet`` (stage ``estimate``); a fit that does not converge keeps its
+rows with ``converged = false`` and gets a failure row with the reason.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..schemas import CrestInputError, load_config, read_csv, typed_frame
+from ._io import atomic_write_parquet, output_dir, record_failures
+
+STAGE = "estimate"
+ESTIMATES_COLUMNS = {
+    "case": "string",
+    "method": "string",
+    "load": "int64",
+    "s_mm": "float64",
+    "magnitude_N": "float64",
+    "fx_N": "float64",
+    "fy_N": "float64",
+    "fz_N": "float64",
+    "s_std_mm": "float64",
+    "magnitude_std_N": "float64",
+    "rms_mm": "float64",
+    "converged": "bool",
+}
+FITS_COLUMNS = {"case": "string", "s_mm": "float64", "x_mm": "float64", "y_mm": "float64", "z_mm": "float64"}
+DISTRIBUTION_COLUMNS = {"case": "string", "s_mm": "float64", "fx_N_per_mm": "float64", "fy_N_per_mm": "float64", "fz_N_per_mm": "float64"}
+#: fewest centreline points a fit accepts (the unknowns number up to ~50 for Fourier)
+MIN_POINTS = 12
+#: a measured shape may exceed the rod length by this fraction (extraction error) before it is refused
+LENGTH_TOLERANCE = 0.03
+
+
+def _case_n_loads(dataset: Path):
+    """Per-case ``n_loads`` from ``cases.csv`` (optional file and column)."""
+    path = dataset / "cases.csv"
+    if not path.exists():
+        return {}
+    df = read_csv(path, {"case": "str"}, what="cases file")
+    if "n_loads" not in df.columns:
+        return {}
+    out = {}
+    for i, (case, v) in enumerate(zip(df["case"], df["n_loads"])):
+        v = str(v).strip()
+        if v == "":
+            continue
+        if v == "auto":
+            out[str(case)] = "auto"
+            continue
+        try:
+            k = int(v)
+        except ValueError:
+            raise CrestInputError(path, f"must be a non-negative integer or auto, got {v!r}", case=str(case), row=i + 2, field="n_loads") from None
+        if k < 0:
+            raise CrestInputError(path, f"must be a non-negative integer or auto, got {v!r}", case=str(case), row=i + 2, field="n_loads")
+        out[str(case)] = k
+    return out
+
+
+def _stale(shapes: Path, dataset: Path) -> bool:
+    if not shapes.exists():
+        return True
+    t = shapes.stat().st_mtime
+    deps = [dataset / "crest.toml"] + sorted((dataset / "images").glob("*")) if (dataset / "images").is_dir() else [dataset / "crest.toml"]
+    return any(p.stat().st_mtime > t for p in deps if p.exists())
+
+
+def read_shapes(path: Path) -> dict:
+    """``shapes.parquet`` -> ``{case: (points (N, 3) [m], s (N,) [m])}``, validated column-wise."""
+    try:
+        df = pd.read_parquet(path)
+    except Exception as e:  # pyarrow raises many types for a corrupt file
+        raise CrestInputError(path, f"cannot read Parquet: {type(e).__name__}") from None
+    for col in ("case", "point", "s_mm", "x_mm", "y_mm", "z_mm"):
+        if col not in df.columns:
+            raise CrestInputError(path, "missing column", field=col)
+    out = {}
+    for case, g in df.groupby("case", sort=False):
+        g = g.sort_values("point")
+        q = g[["x_mm", "y_mm", "z_mm"]].to_numpy(float) * 1e-3
+        s = g["s_mm"].to_numpy(float) * 1e-3
+        out[str(case)] = (q, s)
+    return out
+
+
+def check_shape(q, s, L):
+    """Reason a shape cannot be fitted, or None."""
+    if len(s) < MIN_POINTS:
+        return f"too few centreline points ({len(s)}; at least {MIN_POINTS} needed)"
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(s))):
+        bad = int(np.flatnonzero(~(np.all(np.isfinite(q), axis=1) & np.isfinite(s)))[0])
+        return f"non-finite value at point {bad}"
+    if np.any(np.diff(s) <= 0):
+        return "arc length s_mm is not increasing from base to tip"
+    if s[-1] > L * (1 + LENGTH_TOLERANCE):
+        return f"shape is {s[-1] * 1e3:.1f} mm long, longer than the {L * 1e3:g} mm rod (wrong scale or rod length?)"
+    return None
+
+
+def fit_rows(case, fit, L):
+    """Contract rows (estimates, fits, distribution) of one fitted case, in mm and N."""
+    rows = []
+    ok = bool(fit.converged)
+    rms = fit.rms * 1e3
+    n0 = fit.n0
+    rows.append(dict(case=case, method=fit.method, load=0, s_mm=np.nan, magnitude_N=float(np.linalg.norm(n0)), fx_N=n0[0], fy_N=n0[1], fz_N=n0[2], s_std_mm=np.nan, magnitude_std_N=fit.resultant_std, rms_mm=rms, converged=ok))
+    for k, ld in enumerate(fit.loads, start=1):
+        rows.append(dict(case=case, method=fit.method, load=k, s_mm=ld.s * 1e3, magnitude_N=ld.magnitude, fx_N=ld.F[0], fy_N=ld.F[1], fz_N=ld.F[2], s_std_mm=ld.s_std * 1e3, magnitude_std_N=ld.magnitude_std, rms_mm=rms, converged=ok))
+    s_fit = np.linspace(0.0, L, int(round(L / 0.5e-3)) + 1)
+    c = fit.curve(s_fit) * 1e3
+    fits = pd.DataFrame({"case": case, "s_mm": s_fit * 1e3, "x_mm": c[:, 0], "y_mm": c[:, 1], "z_mm": c[:, 2]})
+    dist = None
+    if fit.method in ("fourier", "gaussian"):
+        s_d = np.linspace(0.0, L, int(round(L / 1e-3)) + 1)
+        f = fit.distribution(s_d) * 1e-3  # N/m -> N/mm
+        dist = pd.DataFrame({"case": case, "s_mm": s_d * 1e3, "fx_N_per_mm": f[:, 0], "fy_N_per_mm": f[:, 1], "fz_N_per_mm": f[:, 2]})
+    return rows, fits, dist
+
+
+def estimate(dataset, out=None, *, method=None, n_loads=None, solver="lm", fourier_terms=None, log=print):
+    """Run the stage; returns ``(estimates DataFrame, [(case, reason)] failures)``."""
+    from ..estimation import METHODS, SOLVERS, estimate_rod
+
+    dataset = Path(dataset)
+    cfg = load_config(dataset / "crest.toml")
+    if cfg.kind != "rod-image":
+        raise CrestInputError(cfg.path, f"crest estimate for rods needs kind rod-image, got {cfg.kind!r}", field="[dataset] kind")
+    method = method or cfg.estimate.method
+    if method not in METHODS:
+        raise CrestInputError(None, f"--method must be one of {', '.join(METHODS)}, got {method!r}")
+    if solver not in SOLVERS:
+        raise CrestInputError(None, f"--solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
+    terms = fourier_terms or cfg.estimate.fourier_terms
+    out_dir = output_dir(dataset, out)
+    shapes_path = out_dir / "shapes.parquet"
+    if _stale(shapes_path, dataset):
+        from .segment import segment
+
+        log("estimate: shapes.parquet is missing or stale; running crest segment first")
+        segment(dataset, out, log=log)
+    shapes = read_shapes(shapes_path)
+    per_case = _case_n_loads(dataset) if n_loads is None else {}
+    rod = cfg.rod.rod()
+    L = rod.L
+    failures, est_rows, fit_frames, dist_frames = [], [], [], []
+    for case, (q, s) in shapes.items():
+        reason = check_shape(q, s, L)
+        if reason:
+            failures.append((case, reason))
+            log(f"estimate: {case}: {reason}")
+            continue
+        K = n_loads if n_loads is not None else per_case.get(case, cfg.estimate.n_loads)
+        try:
+            fit = estimate_rod(rod, q, s, method=method, n_loads=K, solver=solver, fourier_terms=terms)
+        except (np.linalg.LinAlgError, ValueError, FloatingPointError) as e:
+            reason = f"fit failed: {e}"
+            failures.append((case, reason))
+            log(f"estimate: {case}: {reason}")
+            continue
+        rows, fits, dist = fit_rows(case, fit, L)
+        est_rows += rows
+        fit_frames.append(fits)
+        if dist is not None:
+            dist_frames.append(dist)
+        loads = ", ".join(f"{ld.magnitude:.3f}±{ld.magnitude_std:.3f} N at {ld.s * 1e3:.1f}±{ld.s_std * 1e3:.1f} mm" for ld in fit.loads)
+        kk = f" (K = {fit.extra['auto_K']} by BIC)" if "auto_K" in fit.extra else ""
+        log(f"estimate: {case}: {method}{kk}: {loads or 'no loads'}; |n0| {np.linalg.norm(fit.n0):.3f} N; rms {fit.rms * 1e3:.3f} mm")
+        if not fit.converged:
+            failures.append((case, fit.message))
+            log(f"estimate: {case}: {fit.message}")
+    est = typed_frame(pd.DataFrame(est_rows, columns=list(ESTIMATES_COLUMNS)), ESTIMATES_COLUMNS)
+    fits = typed_frame(pd.concat(fit_frames, ignore_index=True) if fit_frames else pd.DataFrame(columns=list(FITS_COLUMNS)), FITS_COLUMNS)
+    atomic_write_parquet(est, out_dir / "estimates.parquet")
+    atomic_write_parquet(fits, out_dir / "fits.parquet")
+    dist_path = out_dir / "distribution.parquet"
+    if dist_frames:
+        atomic_write_parquet(typed_frame(pd.concat(dist_frames, ignore_index=True), DISTRIBUTION_COLUMNS), dist_path)
+    elif dist_path.exists():
+        dist_path.unlink()  # a previous distributed run's file would describe other estimates
+    record_failures(out_dir, STAGE, failures)
+    return est, failures
