@@ -261,6 +261,7 @@ class _Problem:
         self.tau = None if tau is None else np.asarray(tau, float).reshape(6)
         self.K_env = None if K_env is None else np.asarray(K_env, float).reshape(3, 3)
         self.p_env = np.zeros(3) if p_env is None else np.asarray(p_env, float).reshape(3)
+        self.last_J = None
 
     def applied_force(self, p):
         if self.K_env is None:
@@ -309,7 +310,7 @@ class _Problem:
         # dc[k, i, :]: d c_i / d (scaled) w_i[k]
         dc = dc / self.cscale
         de = de / self.escale
-        _, c0, e0, phi = self.residual(T0, p, R)
+        r0, c0, e0, phi = self.residual(T0, p, R)
         n_res = 42 if self.mode == "FM" else 36
         J = np.zeros((n_res, 42))
         Jl = so3_left_jacobian_inv(phi)
@@ -332,7 +333,7 @@ class _Problem:
             J[39:42, 36:39] = hat(nsum) / self.Fc
             for i in range(6):
                 Dq[39:42, i] = np.cross(_E3, T0[i, 12:15]) / (self.Fc * self.L)
-        return J, Dq, T0
+        return J, Dq, T0, r0
 
     # --- unknown packing ---------------------------------------------------
     def cols(self):
@@ -376,22 +377,29 @@ def _initial_guess(robot: PCR, q, F, tau):
 
 
 def _newton(prob: _Problem, w, p, R, lam, tol, max_iter):
-    """Newton steps (LM-damped when a step does not reduce the residual) from ``(w, p, R)``."""
+    """Newton steps (LM-damped when a step does not reduce the residual) from ``(w, p, R)``.
+
+    An undamped step is tried together with the finite differences at the
+    trial point (one 42-row batch): when it is accepted, as it nearly always
+    is from a warm start, the next Jacobian comes with it.
+    """
     w = prob.fix_known(w)
     cols = prob.cols()
     sw = prob.wscale
+    J = None
     T = prob.tips(w[None])[0]
     r, *_ = prob.residual(T, p, R)
     cost = float(r @ r)
     it = 0
-    norm = float(np.max(np.abs(r)))
+    norm = float(np.max(np.abs(r))) if np.all(np.isfinite(r)) else float("inf")
     stalled = 0
     while norm > tol and it < max_iter:
         it += 1
-        J, _, _ = prob.jacobian(w, p, R)
+        if J is None:
+            J, _, T, r = prob.jacobian(w, p, R)
         A = J[:, cols]
         accepted = False
-        for _ in range(16):
+        for attempt in range(16):
             if lam == 0.0:
                 try:
                     dx = -np.linalg.solve(A, r)
@@ -406,25 +414,30 @@ def _newton(prob: _Problem, w, p, R, lam, tol, max_iter):
             wt = prob.fix_known(w + dxf[:36].reshape(6, 6) * sw)
             pt = p + dxf[36:39] * prob.L
             Rt = R @ so3_exp(dxf[39:42])
-            Tt = prob.tips(wt[None])[0]
-            if not np.all(np.isfinite(Tt)):
+            if attempt == 0 and lam == 0.0:
+                Jt, _, Tt, rt = prob.jacobian(wt, pt, Rt)
+            else:
+                Jt = None
+                Tt = prob.tips(wt[None])[0]
+                rt = prob.residual(Tt, pt, Rt)[0] if np.all(np.isfinite(Tt)) else None
+            if rt is None or not np.all(np.isfinite(rt)):
                 lam = max(10 * lam, 1e-4)
                 continue
-            rt, *_ = prob.residual(Tt, pt, Rt)
             ct = float(rt @ rt)
             if ct < cost:
-                w, p, R, T, r, cost = wt, pt, Rt, Tt, rt, ct
+                w, p, R, T, r, cost, J = wt, pt, Rt, Tt, rt, ct, Jt
                 lam = 0.0 if lam < 1e-7 else lam / 10
                 accepted = True
                 break
             lam = max(10 * lam, 1e-6)
-        new_norm = float(np.max(np.abs(r)))
         if not accepted:
             break
+        new_norm = float(np.max(np.abs(r)))
         stalled = stalled + 1 if new_norm > 0.5 * norm else 0
         norm = new_norm
         if stalled >= 4 and norm < 1e3 * tol:
             break  # at the round-off floor
+    prob.last_J = J  # forward-difference Jacobian at the returned point (or None)
     return w, p, R, T, norm, it
 
 
@@ -460,6 +473,7 @@ def _solve(prob: _Problem, guess, tol, max_iter):
             lam = trial
             F = sub.applied_force(p) if sub.mode == "FM" else np.zeros(3)
             start = _state(sub, w, p, R, T, norm, it, tol, F, sub.M)
+            prob.last_J = sub.last_J if trial == 1.0 else None
             best = (w, p, R, T, norm)
             h = min(2 * h, 1.0)
         else:
@@ -535,7 +549,7 @@ def forward_kinetostatics(
     if check:
         if not st.converged or not np.all(np.isfinite(w)):
             raise _fail("forward kinetostatics FK_{q,F,M}", st, tol)
-        _check_stable(st)
+        _check_stable(st, prob.last_J)
     return st
 
 
@@ -574,7 +588,7 @@ def _linearize(state: PCRState):
     """Fresh central-difference Jacobian at ``state`` in the FK_{q,F,M} formulation (cached)."""
     if state._lin is None:
         prob = _Problem(state.robot, state.q, mode="FM", F=state.F, M=state.M, K_env=state.K_env, p_env=state.p, steps=state.steps)
-        J, Dq, _ = prob.jacobian(state.w, state.p, state.R, eps=1e-3, central=True)
+        J, Dq, _, _ = prob.jacobian(state.w, state.p, state.R, eps=1e-3, central=True)
         state._lin = (J, Dq, prob)
     return state._lin
 
@@ -597,16 +611,25 @@ def tip_compliance(state: PCRState) -> np.ndarray:
     plate's natural translational stiffness is ``inv(C[:3, :3])``.
     """
     J, _, prob = _linearize(state)
+    return _compliance(J, prob, state.R)
+
+
+def _compliance(J, prob, R):
     Dw = np.zeros((42, 6))
     Dw[36:42, :] = -np.diag(1.0 / prob.escale)  # d r_eq / d [F, M]
     dx = -np.linalg.solve(J, Dw)
-    return np.vstack([dx[36:39] * prob.L, state.R @ dx[39:42]])
+    return np.vstack([dx[36:39] * prob.L, R @ dx[39:42]])
 
 
-def _check_stable(state: PCRState):
-    """Raise if the equilibrium is unstable: the plate compliance is not positive definite."""
-    C = tip_compliance(state)
-    # symmetric part in consistent units (moments per metre of the rod length)
+def _check_stable(state: PCRState, J=None):
+    """Raise if the equilibrium is unstable: the plate compliance is not positive definite.
+
+    ``J``: the solver's last (forward-difference) Jacobian at ``state``, if any.
+    """
+    if J is None:
+        C = tip_compliance(state)
+    else:
+        C = _compliance(J, _Problem(state.robot, state.q, mode="FM"), state.R)
     L = state.robot.L
     D = np.diag([1, 1, 1, L, L, L])  # [dp, L dtheta] per [F, M / L]: congruent, same inertia
     Cs = D @ C @ D * (state.robot.force_scale / L)
