@@ -29,7 +29,7 @@ def estimate(
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output folder DIR (default DATASET/crest-out)."),
     method: Optional[str] = typer.Option(None, "--method", "-m", help="fourier | dirac | gaussian (default: crest.toml [estimate] method, else dirac)."),
     n_loads: Optional[str] = typer.Option(None, "--n-loads", "-k", help="Number of loads K, or auto (BIC). Default: cases.csv n_loads, else crest.toml."),
-    solver: str = typer.Option("lm", "--solver", help="lm (Levenberg-Marquardt) | ekf (iterated EKF, eq. 4.2)."),
+    solver: Optional[str] = typer.Option(None, "--solver", help="lm (Levenberg-Marquardt) | ekf (iterated EKF, eq. 4.2). Default: lm for rods, ekf for tendon robots."),
     fourier_terms: Optional[int] = typer.Option(None, "--fourier-terms", min=1, help="Fourier series terms N (default 21)."),
 ):
     """Estimate the loads that bent each rod from its shape, with 1-sigma uncertainty.

@@ -139,6 +139,11 @@ def estimate(dataset, out=None, *, method=None, n_loads=None, solver="lm", fouri
 
     dataset = Path(dataset)
     cfg = load_config(dataset / "crest.toml")
+    if cfg.kind == "tendon-tracker":
+        from .estimate_tendon import estimate_tendon
+
+        return estimate_tendon(cfg, dataset, out, n_loads=n_loads, solver=solver, log=log)
+    solver = solver or "lm"
     if cfg.kind != "rod-image":
         raise CrestInputError(cfg.path, f"crest estimate for rods needs kind rod-image, got {cfg.kind!r}", field="[dataset] kind")
     method = method or cfg.estimate.method

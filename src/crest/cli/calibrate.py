@@ -1,0 +1,36 @@
+"""``crest calibrate``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from ._app import app
+from ._common import EXIT_FAILED, err, user_errors
+
+
+@app.command(no_args_is_help=True)
+def calibrate(
+    dataset: Path = typer.Argument(..., help="Dataset folder with role = calibration cases in cases.csv."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output folder DIR (default DATASET/crest-out)."),
+):
+    """Fit the model parameters a kind needs from its calibration cases.
+
+    Kind tendon-tracker: the backbone's linear density rho (eq. 4.9), fitted to
+    all role = calibration (gravity-only) poses at once, with its 1-sigma error.
+    Writes DIR/calibration.parquet (parameter, value, std, unit); crest estimate
+    uses it when crest.toml gives no linear_density_kg_per_m.
+
+    Example: crest calibrate sample_data/tendon-1dof
+    """
+    from ..pipeline._io import output_dir
+    from ..pipeline.calibrate import calibrate as run
+
+    with user_errors():
+        _, failures = run(dataset, out, log=lambda m: typer.echo(m, err=True))
+    typer.echo(f"wrote {output_dir(dataset, out) / 'calibration.parquet'}")
+    if failures:
+        err(f"{len(failures)} problem(s) (see failures.parquet)")
+        raise typer.Exit(EXIT_FAILED)

@@ -1,0 +1,28 @@
+"""``crest calibrate``: kind-specific calibration -> DIR/calibration.parquet (``parameter, value, std, unit``).
+
+Each kind registers ``CALIBRATORS[kind] = function(dataset, out=None, *, log=print) -> (table, failures)``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..schemas import CrestInputError, load_config
+
+
+def _tendon(dataset, out=None, *, log=print):
+    from .estimate_tendon import calibrate_tendon
+
+    return calibrate_tendon(dataset, out, log=log)
+
+
+#: kind -> calibrator
+CALIBRATORS = {"tendon-tracker": _tendon}
+
+
+def calibrate(dataset, out=None, *, log=print):
+    """Run the calibrator of the dataset's kind; returns ``(table, [(case, reason)])``."""
+    cfg = load_config(Path(dataset) / "crest.toml")
+    if cfg.kind not in CALIBRATORS:
+        raise CrestInputError(cfg.path, f"crest calibrate has nothing to calibrate for kind {cfg.kind!r} (kinds: {', '.join(CALIBRATORS)})", field="[dataset] kind")
+    return CALIBRATORS[cfg.kind](dataset, out, log=log)

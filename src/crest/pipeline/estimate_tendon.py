@@ -1,0 +1,155 @@
+"""``crest estimate`` and ``crest calibrate`` for kind ``tendon-tracker``.
+
+estimate: DIR/shapes.parquet + tensions.parquet (``crest ingest`` is run first
+if they are missing or stale) -> DIR/estimates.parquet (contract columns; the
+load rows per Gaussian, ``load = 0`` the resultant of the estimated loads).
+The linear density comes from crest.toml, else from DIR/calibration.parquet
+(``crest calibrate``).  calibrate: the ``role = calibration`` cases of
+cases.csv -> DIR/calibration.parquet (``parameter, value, std, unit``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..schemas import CrestInputError, load_config, read_csv
+from ._io import atomic_write_parquet, output_dir, record_failures
+from .ingest import ensure_ingested, read_ingested
+
+ESTIMATE_COLUMNS = {
+    "case": "string", "method": "string", "load": "int64", "s_mm": "float64", "magnitude_N": "float64",
+    "fx_N": "float64", "fy_N": "float64", "fz_N": "float64", "s_std_mm": "float64", "magnitude_std_N": "float64",
+    "rms_mm": "float64", "converged": "bool",
+}
+CALIBRATION_COLUMNS = {"parameter": "string", "value": "float64", "std": "float64", "unit": "string"}
+#: a fit whose marker RMS exceeds this many times the nominal noise (x sqrt 3) is not accepted
+RMS_FACTOR = 4.0
+
+
+def _cases_table(dataset) -> pd.DataFrame:
+    path = Path(dataset) / "cases.csv"
+    if not path.exists():
+        return pd.DataFrame({"case": pd.Series(dtype="string"), "role": pd.Series(dtype="string")})
+    df = read_csv(path, {"case": "str"}, what="cases file")
+    if "role" not in df:
+        df["role"] = "test"
+    df["role"] = df["role"].fillna("test").replace("", "test")
+    bad = df[~df["role"].isin(["test", "calibration"])]
+    if len(bad):
+        raise CrestInputError(path, f"role must be test or calibration, got {bad['role'].iloc[0]!r}", case=str(bad["case"].iloc[0]), field="role")
+    return df
+
+
+def linear_density(cfg, out_dir) -> float:
+    """The config's linear density, else DIR/calibration.parquet's; else a clear error."""
+    if cfg.robot.linear_density is not None:
+        return cfg.robot.linear_density
+    path = Path(out_dir) / "calibration.parquet"
+    if path.exists():
+        cal = pd.read_parquet(path)
+        row = cal[cal["parameter"] == "linear_density"]
+        if len(row):
+            return float(row["value"].iloc[0])
+    raise CrestInputError(cfg.path, "not given and no calibration.parquet in DIR: run crest calibrate first", field="[robot] linear_density_kg_per_m")
+
+
+def _problem(cfg, tau, markers, rho, n_loads):
+    from ..estimation._tendon import TendonProblem
+
+    tr = cfg.tracker
+    return TendonProblem(cfg.robot.robot(), tau, rho, markers, n_loads=n_loads, sigma=tr.sigma, registration=tr.registration, registration_angle=tr.registration_angle)
+
+
+def estimate_tendon(cfg, dataset, out=None, *, n_loads=None, solver=None, log=print):
+    """Run the stage; returns ``(estimates DataFrame, [(case, reason)] failures)``."""
+    from ..estimation._tendon import estimate_case
+
+    solver = solver or cfg.estimate.solver
+    if solver not in ("ekf", "lm"):
+        raise CrestInputError(None, f"--solver must be ekf or lm, got {solver!r}")
+    if n_loads == "auto":
+        raise CrestInputError(None, "--n-loads auto is not available for kind tendon-tracker; give a number")
+    out_dir = ensure_ingested(dataset, out, log=log)
+    rho = linear_density(cfg, out_dir)
+    shapes, tensions = read_ingested(out_dir)
+    cases = _cases_table(dataset)
+    role = dict(zip(cases["case"].astype(str), cases["role"].astype(str)))
+    per_case_k = {}
+    if "n_loads" in cases:
+        for c, k in zip(cases["case"].astype(str), cases["n_loads"]):
+            if str(k).strip():
+                try:
+                    per_case_k[c] = int(float(k))
+                except ValueError:
+                    raise CrestInputError(Path(dataset) / "cases.csv", f"n_loads must be an integer, got {k!r}", case=c, field="n_loads") from None
+    rows, failures = [], []
+    for case, markers in shapes.items():
+        if role.get(case, "test") == "calibration":
+            continue
+        K = int(n_loads) if n_loads is not None else per_case_k.get(case, cfg.estimate.n_loads)
+        if K < 1:
+            continue
+        try:
+            pb = _problem(cfg, tensions[case], markers, rho, K)
+            est = estimate_case(pb, solver=solver, max_iter=30)
+        except (ValueError, np.linalg.LinAlgError, FloatingPointError) as e:
+            failures.append((case, f"estimation failed: {e}"))
+            log(f"estimate: {case}: {failures[-1][1]}")
+            continue
+        zeta = pb.split(est.x[None])[1][0]
+        limit = RMS_FACTOR * pb.sigma * np.sqrt(3)
+        reason = None
+        if not est.converged:
+            reason = f"did not converge ({est.message})"
+        elif est.rms > limit:
+            reason = f"marker RMS {est.rms * 1e3:.2f} mm exceeds {limit * 1e3:.2f} mm: the model cannot explain the shape (tracker frame far from the base frame, wrong tensions or density?)"
+        elif np.linalg.norm(zeta[3:]) > 5 * pb.registration or np.linalg.norm(zeta[:3]) > 5 * pb.registration_angle:
+            reason = f"registration of {np.linalg.norm(zeta[3:]) * 1e3:.1f} mm / {np.degrees(np.linalg.norm(zeta[:3])):.1f} deg is beyond 5 sigma of its prior (tracker frame far from the base frame)"
+        ok = reason is None
+        if reason:
+            failures.append((case, reason))
+            log(f"estimate: {case}: {reason}")
+        order = np.argsort(est.s)
+        for k, j in enumerate(order, start=1):
+            F = est.force[j]
+            rows.append((case, "gaussian", k, est.s[j] * 1e3, est.magnitude[j], *F, est.s_std[j] * 1e3, est.magnitude_std[j], est.rms * 1e3, ok))
+        R = est.resultant
+        rows.append((case, "gaussian", 0, np.nan, float(np.linalg.norm(R)), *R, np.nan, est.resultant_std, est.rms * 1e3, ok))
+    df = pd.DataFrame(rows, columns=list(ESTIMATE_COLUMNS))
+    for c, t in ESTIMATE_COLUMNS.items():
+        df[c] = df[c].astype(t)
+    atomic_write_parquet(df, out_dir / "estimates.parquet")
+    record_failures(out_dir, "estimate", failures)
+    return df, failures
+
+
+def calibrate_tendon(dataset, out=None, *, log=print):
+    """Fit the linear density over all role = calibration cases; returns ``(table, failures)``."""
+    from ..estimation._tendon import calibrate_density
+
+    dataset = Path(dataset)
+    cfg = load_config(dataset / "crest.toml")
+    out_dir = ensure_ingested(dataset, out, log=log)
+    shapes, tensions = read_ingested(out_dir)
+    cases = _cases_table(dataset)
+    cal = [str(c) for c, r in zip(cases["case"], cases["role"]) if r == "calibration"]
+    if not cal:
+        raise CrestInputError(dataset / "cases.csv", "no case has role = calibration (gravity-only poses)", field="role")
+    failures = [(c, "calibration case not ingested (see the ingest failures)") for c in cal if c not in shapes]
+    use = [c for c in cal if c in shapes]
+    if not use:
+        raise CrestInputError(dataset / "cases.csv", "none of the calibration cases could be ingested", field="role")
+    tr = cfg.tracker
+    res = calibrate_density(cfg.robot.robot(), np.array([tensions[c] for c in use]), np.array([shapes[c] for c in use]), sigma=tr.sigma, registration=tr.registration, registration_angle=tr.registration_angle)
+    if not res.converged:
+        failures.append(("*", f"density fit did not converge (marker RMS {res.rms * 1e3:.2f} mm)"))
+    table = pd.DataFrame({"parameter": ["linear_density"], "value": [res.rho], "std": [res.rho_std], "unit": ["kg/m"]})
+    for c, t in CALIBRATION_COLUMNS.items():
+        table[c] = table[c].astype(t)
+    atomic_write_parquet(table, out_dir / "calibration.parquet")
+    record_failures(out_dir, "calibrate", failures)
+    log(f"calibrate: linear density {res.rho:.5f} +- {res.rho_std:.5f} kg/m from {len(use)} case(s), marker RMS {res.rms * 1e3:.3f} mm")
+    return table, failures
