@@ -94,7 +94,7 @@ def track_rod(
         q = p + step_px * tau
         n, c, inside = _window(mask, q, tau, half_len, half_wid)
         if not inside:
-            if n > 0.1 * full:  # rod pixels up to the border: it runs off the image
+            if n >= 0.5 * width_px:  # rod pixels up to the border: it runs off the image
                 return Track(np.array(pts), np.array(wins), "frame", q)
             return Track(np.array(pts), np.array(wins), "tip")
         if n < 0.5 * full:
