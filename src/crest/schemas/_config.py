@@ -191,6 +191,8 @@ def _parse_rod_image(file, data, name) -> Config:
 KIND_PARSERS = {"rod-image": _parse_rod_image}
 from ._tendon_config import parse_tendon_tracker  # noqa: E402  (imports this module's helpers)
 KIND_PARSERS["tendon-tracker"] = parse_tendon_tracker
+from ._pcr_config import parse_pcr  # noqa: E402
+KIND_PARSERS["pcr"] = parse_pcr
 
 
 def parse_config(data: dict, file="crest.toml"):
