@@ -152,11 +152,11 @@ def render_rod_image(
     if options.glints > 0:
         _glints(img, pixel_from_base(cam, centreline), diameter * k, options, rng)
     # uneven lighting: a linear gradient plus vignette
-    yy, xx = np.mgrid[0:HEIGHT, 0:WIDTH].astype(np.float32)
+    xx = np.arange(WIDTH, dtype=np.float32)[None, :]
+    yy = np.arange(HEIGHT, dtype=np.float32)[:, None]
     g = options.light_gradient
-    illum = (1.0 - g / 2) + g * (xx / WIDTH * 0.7 + (1 - yy / HEIGHT) * 0.3)
-    r2 = ((xx - WIDTH / 2) ** 2 + (yy - HEIGHT / 2) ** 2) / (WIDTH / 2) ** 2
-    illum *= 1.0 - 0.15 * r2
+    illum = ((1.0 - g / 2) + g * (xx / WIDTH * 0.7)) + g * (1 - yy / HEIGHT) * 0.3
+    illum *= 1.0 - 0.15 * (((xx - WIDTH / 2) ** 2 + (yy - HEIGHT / 2) ** 2) / (WIDTH / 2) ** 2)
     img *= illum[..., None]
     if options.blur_px > 0:
         img = cv2.GaussianBlur(img, (0, 0), options.blur_px)
@@ -171,7 +171,7 @@ def encode_image(img: np.ndarray, options: RenderOptions) -> tuple[bytes, str]:
         ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(options.jpeg_quality)])
         ext = ".jpg"
     else:
-        ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 6])
+        ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 3])
         ext = ".png"
     if not ok:
         raise RuntimeError("image encoding failed")
