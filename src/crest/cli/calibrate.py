@@ -13,7 +13,7 @@ from ._common import EXIT_FAILED, err, user_errors
 
 @app.command(no_args_is_help=True)
 def calibrate(
-    dataset: Path = typer.Argument(..., help="Dataset folder with role = calibration cases in cases.csv."),
+    dataset: Path = typer.Argument(..., help="Dataset folder: role = calibration cases in cases.csv (tendon-tracker) or calibration.csv (pcr)."),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output folder DIR (default DATASET/crest-out)."),
 ):
     """Fit the model parameters a kind needs from its calibration cases.
@@ -23,7 +23,13 @@ def calibrate(
     Writes DIR/calibration.parquet (parameter, value, std, unit); crest estimate
     uses it when crest.toml gives no linear_density_kg_per_m.
 
+    Kind pcr: Young's modulus E of the rods from calibration.csv (known loads
+    on the plate, measured deflections), by bounded scalar minimisation like
+    fminbnd, with its 1-sigma error (see docs/pcr.md); crest stiffness
+    --use-calibration uses it.
+
     Example: crest calibrate sample_data/tendon-1dof
+             crest calibrate my-pcr-data --out results/
     """
     from ..pipeline._io import output_dir
     from ..pipeline.calibrate import calibrate as run

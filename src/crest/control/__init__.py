@@ -16,6 +16,21 @@ quasi-static closed-loop simulation with a "true" robot, an environment
 3.9227
 """
 
+from ._experiment import (
+    AXIAL,
+    DISSERTATION_KD,
+    TRANSVERSE,
+    ModulusFit,
+    Series,
+    dissertation_series,
+    expected_stiffness,
+    experiment_poses,
+    fit_stiffness,
+    fit_youngs_modulus,
+    model_deflections,
+    run_series,
+    simulate_calibration,
+)
 from ._law import commanded_pose, damped_step, stiffness_matrix, stiffness_target
 from ._loop import (
     G_STANDARD,
@@ -30,6 +45,19 @@ from ._loop import (
 )
 
 __all__ = [
+    "AXIAL",
+    "DISSERTATION_KD",
+    "TRANSVERSE",
+    "ModulusFit",
+    "Series",
+    "dissertation_series",
+    "expected_stiffness",
+    "experiment_poses",
+    "fit_stiffness",
+    "fit_youngs_modulus",
+    "model_deflections",
+    "run_series",
+    "simulate_calibration",
     "G_STANDARD",
     "ClosedLoopResult",
     "Estimate",

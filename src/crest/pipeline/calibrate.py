@@ -16,8 +16,14 @@ def _tendon(dataset, out=None, *, log=print):
     return calibrate_tendon(dataset, out, log=log)
 
 
+def _pcr(dataset, out=None, *, log=print):
+    from .calibrate_pcr import calibrate_pcr
+
+    return calibrate_pcr(dataset, out, log=log)
+
+
 #: kind -> calibrator
-CALIBRATORS = {"tendon-tracker": _tendon}
+CALIBRATORS = {"tendon-tracker": _tendon, "pcr": _pcr}
 
 
 def calibrate(dataset, out=None, *, log=print):
