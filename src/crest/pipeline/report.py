@@ -1,0 +1,120 @@
+"""``crest report``: whatever intermediates exist in DIR -> DIR/report/index.html, PNGs, CSVs.
+
+The report folder is built beside its target and renamed into place (never left
+half written).  Nothing in the dataset folder outside DIR is touched.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import shlex
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .. import __version__
+from ..report import Figure, Page, ReportInputs, dataset_page, iter_blocks, render_html, save_png, table_csvs
+from ..schemas import TRUTH_COLUMNS, CrestInputError, load_config, pixel_from_base, read_csv
+from ._io import atomic_write_text, output_dir, staged_directory
+
+IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
+_SETUP_STAGE = {"rod-image": "segment", "tendon-tracker": "ingest"}
+
+
+@dataclass
+class ReportResult:
+    index: Path
+    n_cases: int
+    n_failures: int
+
+
+def provenance(config_path=None, command=None) -> dict:
+    """The footer: crest version, config hash (SHA-256 of crest.toml, first 16 hex), command line."""
+    out = {"crest": __version__}
+    if config_path is not None:
+        out["config"] = f"{Path(config_path).name} sha256:{hashlib.sha256(Path(config_path).read_bytes()).hexdigest()[:16]}"
+    out["command"] = command if command is not None else shlex.join(["crest", *sys.argv[1:]])
+    return out
+
+
+def _parquet(path: Path):
+    if not path.exists():
+        return None
+    try:
+        return pd.read_parquet(path)
+    except Exception as e:  # corrupt or foreign file: one line, not a traceback
+        raise CrestInputError(path, f"cannot read Parquet: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from None
+
+
+def _read_image(folder: Path, case: str):
+    import cv2
+
+    for ext in IMAGE_EXTS:
+        for p in (folder / f"{case}{ext}", folder / f"{case}{ext.upper()}"):
+            if p.exists():
+                img = cv2.imread(str(p), cv2.IMREAD_COLOR)
+                return None if img is None else img[:, :, ::-1]
+    return None
+
+
+def read_inputs(dataset, out=None) -> ReportInputs:
+    """Load everything a report can show from DATASET and DIR (missing pieces stay None)."""
+    dataset = Path(dataset)
+    cfg = load_config(dataset / "crest.toml")
+    d = output_dir(dataset, out)
+    est = _parquet(d / "estimates.parquet")
+    failures = _parquet(d / "failures.parquet")
+    if est is None and (failures is None or not (failures["stage"] == "estimate").any()):
+        setup = _SETUP_STAGE.get(cfg.kind, "segment")
+        first = "" if (d / "shapes.parquet").exists() else f"`crest {setup} {dataset}` then "
+        raise CrestInputError(d / "estimates.parquet", f"no estimates yet: run {first}`crest estimate {dataset}` (or `crest run {dataset}`)")
+    cases = read_csv(dataset / "cases.csv", {"case": "str"}, what="cases file") if (dataset / "cases.csv").exists() else None
+    truth = read_csv(dataset / "truth.csv", {"case": "str", "load": "int", "s_mm": "float?", "magnitude_N": "float?"}, what="truth file") if (dataset / "truth.csv").exists() else None
+    if truth is not None:
+        truth = truth[list(TRUTH_COLUMNS)]
+    inp = ReportInputs(
+        kind=cfg.kind, name=cfg.name, length_mm=cfg.rod.length * 1e3, estimates=est,
+        shapes=_parquet(d / "shapes.parquet"), fits=_parquet(d / "fits.parquet"),
+        distribution=_parquet(d / "distribution.parquet"), calibration=_parquet(d / "calibration.parquet"),
+        failures=failures, truth=truth, cases=cases, true_shapes=_parquet(dataset / "true_shapes.parquet"),
+    )
+    if est is not None and cfg.kind == "rod-image" and getattr(cfg, "camera", None) is not None:
+        cam = cfg.camera
+        inp.to_px = lambda p_mm: pixel_from_base(cam, np.asarray(p_mm, float) * 1e-3)
+        for case in dict.fromkeys(est["case"].astype(str)):
+            img = _read_image(dataset / "images", case)
+            if img is not None:
+                inp.images[case] = img
+    inp.provenance = provenance(dataset / "crest.toml")
+    return inp
+
+
+def write_page(page: Page, figures: dict, report_dir, *, dpi: int | None = None) -> Path:
+    """Render figures and page into ``report_dir`` (built beside it, replaced on success)."""
+    report_dir = Path(report_dir)
+    with staged_directory(report_dir, overwrite=True) as stage:
+        sizes = {}
+        for name, make in figures.items():
+            sizes[name] = save_png(make(), stage / name, **({"dpi": dpi} if dpi else {}))
+        for b in iter_blocks(page):
+            if isinstance(b, Figure) and b.file in sizes:
+                b.width, b.height = sizes[b.file]
+        for name, text in table_csvs(page).items():
+            atomic_write_text(stage / name, text)
+        atomic_write_text(stage / "index.html", render_html(page))
+    return report_dir / "index.html"
+
+
+def report(dataset, out=None, *, command=None, log=print) -> ReportResult:
+    """Write DIR/report/; returns where and how many cases / failures it shows."""
+    inp = read_inputs(dataset, out)
+    if command is not None:
+        inp.provenance["command"] = command
+    page, figures = dataset_page(inp)
+    index = write_page(page, figures, output_dir(dataset, out) / "report")
+    n = 0 if inp.estimates is None else inp.estimates["case"].nunique()
+    nf = 0 if inp.failures is None else len(inp.failures)
+    return ReportResult(index=index, n_cases=int(n), n_failures=int(nf))

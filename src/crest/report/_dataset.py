@@ -1,0 +1,212 @@
+"""The report of one dataset, as a :class:`~crest.report._html.Page` plus figure makers (no I/O).
+
+:func:`dataset_page` takes the dataset's frames (see :class:`ReportInputs`) and returns
+the page and ``{png name: callable -> matplotlib figure}``; the pipeline renders the
+figures, fills in their pixel sizes and writes everything.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from ._html import Figure, Page, Section, Table, Text
+from ._tables import error_summary, extra_case_columns, methods_of, rod_tables, tendon_table
+
+METHOD_NAMES = {"fourier": "Fourier series", "dirac": "Sliding Dirac delta", "gaussian": "Gaussian"}
+
+
+def method_name(m: str) -> str:
+    return METHOD_NAMES.get(m, m)
+
+
+@dataclass
+class ReportInputs:
+    """Everything a report can show; only ``kind`` and ``name`` are required.
+
+    Frames use the contract's columns (``estimates``, ``shapes``, ``distribution``,
+    ``calibration``, ``failures``, ``truth``, ``cases``, ``true_shapes``); ``fits`` is
+    the fitted model curve per case and method (``case, method, s_mm, x_mm, y_mm, z_mm``).
+    ``images`` maps case -> RGB array and ``to_px`` maps base-frame mm to pixels.
+    """
+
+    kind: str
+    name: str
+    length_mm: float = float("nan")
+    estimates: pd.DataFrame | None = None
+    shapes: pd.DataFrame | None = None
+    fits: pd.DataFrame | None = None
+    distribution: pd.DataFrame | None = None
+    calibration: pd.DataFrame | None = None
+    failures: pd.DataFrame | None = None
+    truth: pd.DataFrame | None = None
+    cases: pd.DataFrame | None = None
+    true_shapes: pd.DataFrame | None = None
+    images: dict = field(default_factory=dict)
+    to_px: object = None
+    provenance: dict = field(default_factory=dict)
+    notes: list = field(default_factory=list)
+
+
+def _group_labels(df: pd.DataFrame, methods, extras) -> tuple[dict, dict]:
+    """(labels, pm) for a result table with the dissertation's grouped headers."""
+    labels, pm = {"case": (None, "case"), "load": (None, "load")}, {}
+    for x in extras:
+        labels[x] = (None, x)
+    for c in df.columns:
+        for m in methods:
+            std = c.replace(f"_{m}_", f"_{m}_std_")
+            if std != c and std in df.columns:
+                pm[c] = std
+    for c in df.columns:
+        if c in labels or c in pm.values():
+            continue
+        parts = c.split("_")
+        head, who = parts[0], parts[1] if len(parts) > 1 else ""
+        name = "ground truth" if who == "true" else method_name(who)
+        if head == "rms":
+            labels[c] = ("RMS shape error (mm)", name)
+        elif head.startswith("s"):
+            k = head[1:]
+            labels[c] = (f"Arc-length location{(' ' + k) if k else ''} (mm)", name)
+        elif head == "magnitude":
+            labels[c] = ("Magnitude (N)", name)
+    return labels, pm
+
+
+def digits_for(df: pd.DataFrame) -> dict:
+    """Decimals per column: 0.1 mm for locations, 1 um for RMS, 1 mN for forces."""
+    out = {}
+    for c in df.columns:
+        if c.endswith("_mm") and not c.startswith("rms"):
+            out[c] = 1
+    return out
+
+
+def _curves(frame, case, cols=("s_mm", "x_mm", "y_mm", "z_mm")):
+    """{method: (M, 4)} of a per-method long frame for one case (or {} if none)."""
+    if frame is None or not len(frame):
+        return {}
+    g = frame[frame["case"].astype(str) == case]
+    out = {}
+    for m, gm in g.groupby("method", sort=False):
+        out[str(m)] = gm.sort_values(cols[0])[list(cols)].to_numpy(float)
+    return out
+
+
+def with_method(frame: pd.DataFrame | None, estimates: pd.DataFrame | None):
+    """``frame`` with a ``method`` column: a stage run writes one method, so per-case curves
+    (fits, distribution) without one take their case's method from ``estimates``."""
+    if frame is None or "method" in frame.columns or estimates is None or not len(estimates):
+        return frame
+    by_case = estimates.drop_duplicates("case").set_index(estimates.drop_duplicates("case")["case"].astype(str))["method"]
+    return frame.assign(method=frame["case"].astype(str).map(by_case)).dropna(subset=["method"])
+
+
+def dataset_page(inp: ReportInputs) -> tuple[Page, dict]:
+    est = inp.estimates
+    inp.fits = with_method(inp.fits, est)
+    inp.distribution = with_method(inp.distribution, est)
+    page = Page(title=f"crest report: {inp.name}", provenance=inp.provenance)
+    figures = {}
+    page.intro.append(Text(f"Dataset {inp.name!s} (kind {inp.kind}). Tables below are also written as CSV files beside this page."))
+    for n in inp.notes:
+        page.intro.append(n if isinstance(n, Text) else Text(str(n), "note"))
+    extras = extra_case_columns(inp.cases)
+    results = Section("Results", id="results")
+    if est is not None and len(est):
+        methods = methods_of(est)
+        has_truth = inp.truth is not None and len(inp.truth)
+        if inp.kind == "rod-image":
+            tabs = rod_tables(est, inp.truth, inp.cases)
+            for key, title, ref in (("single", "Single-load cases", "Table 3.2"), ("multi", "Multi-load cases", "Table 3.3")):
+                if key in tabs:
+                    labels, pm = _group_labels(tabs[key], methods, extras)
+                    results.blocks.append(Table(f"{key}_load", tabs[key], f"{title} (layout of the dissertation's {ref}; ± one standard deviation)", labels, pm, digits_for(tabs[key])))
+            subsets = {k: tabs[k]["case"] for k in tabs}
+            base_force = True
+        else:
+            tab = tendon_table(est, inp.truth, inp.cases)
+            labels, pm = _group_labels(tab, methods, extras)
+            results.blocks.append(Table("loads", tab, "Estimated loads (layout of the dissertation's Tables 4.2-4.4; ± one standard deviation)", labels, pm, digits_for(tab)))
+            subsets = {"all": None}
+            base_force = False
+        if has_truth:
+            rows = []
+            for key, sub in subsets.items():
+                s = error_summary(est, inp.truth, base_force=base_force, cases_subset=sub)
+                s.insert(0, "cases_set", {"single": "single-load", "multi": "multi-load"}.get(key, key))
+                rows.append(s)
+            summ = pd.concat(rows, ignore_index=True)
+            summ["method"] = summ["method"].map(method_name)
+            mag = "base-force magnitude" if base_force else "load magnitude"
+            results.blocks.append(Table("summary", summ, f"Mean absolute errors (location over all loads; {mag}), as quoted in the dissertation's text", {
+                "cases_set": (None, "cases"), "method": (None, "method"), "cases": (None, "n"),
+                "location_error_mm": ("Mean error", "location (mm)"), "magnitude_error_N": ("Mean error", "magnitude (N)"),
+                "rms_mm": ("Mean error", "RMS shape (mm)"), "unmatched_loads": (None, "loads not found")}))
+        else:
+            results.blocks.append(Text("No truth.csv: estimates are listed without ground truth.", "note"))
+        bad = est.groupby(["case", "method"], sort=False)["converged"].all()
+        bad = bad[~bad]
+        if len(bad):
+            results.blocks.append(Text("Not converged (the estimate did not reach the noise level): " + ", ".join(f"{c} ({m})" for c, m in bad.index), "warn"))
+    else:
+        results.blocks.append(Text("No estimates: every case failed (see Failures).", "warn"))
+    page.sections.append(results)
+
+    if inp.calibration is not None and len(inp.calibration):
+        cal = inp.calibration.copy()
+        page.sections.append(Section("Calibration", [Table("calibration", cal, "crest calibrate (± one standard deviation)", pm={"value": "std"} if "std" in cal else {}, digits={"value": 4, "std": 4})], id="calibration"))
+
+    fails = inp.failures
+    fsec = Section("Failures", id="failures")
+    if fails is not None and len(fails):
+        fsec.blocks.append(Text(f"{len(fails)} case(s) could not be processed; the other cases are reported above.", "warn"))
+        fsec.blocks.append(Table("failures", fails[["case", "stage", "reason"]].astype(str).reset_index(drop=True), "Failures (failures.parquet)"))
+    else:
+        fsec.blocks.append(Text("No failures."))
+    page.sections.append(fsec)
+
+    if est is not None and len(est):
+        fig_sec = Section("Cases", id="cases")
+        fig_sec.blocks.append(Text(
+            "Per case, in the style of the dissertation's Fig. 3.7: the extracted points, the fitted model curve of each method, "
+            "the estimated loads (arrows for point and Gaussian loads, drawn at their arc length, labelled with the magnitude; "
+            "the force distribution as thin lines for Fourier) and the true load locations (X) where truth.csv exists. "
+            "Arrow lengths and distribution lines are scaled for visibility and not comparable between methods."))
+        for case in dict.fromkeys(est["case"].astype(str)):
+            fname = f"case-{case}.png"
+            figures[fname] = _case_maker(inp, case)
+            fig_sec.blocks.append(Figure(fname, f"{case}: extracted points, fitted model, estimated loads, truth"))
+        page.sections.append(fig_sec)
+    return page, figures
+
+
+def _case_maker(inp: ReportInputs, case: str):
+    from ._figures import rod_case_figure, tracker_case_figure
+
+    def make():
+        est = inp.estimates
+        e = est[(est["case"].astype(str) == case) & (est["load"] > 0)]
+        loads = {str(m): g for m, g in e.groupby("method", sort=False)}
+        pts = None
+        if inp.shapes is not None and len(inp.shapes):
+            sh = inp.shapes[inp.shapes["case"].astype(str) == case].sort_values("point")
+            pts = sh[["x_mm", "y_mm", "z_mm"]].to_numpy(float)
+        fits = _curves(inp.fits, case)
+        truth = None
+        if inp.truth is not None and len(inp.truth):
+            truth = inp.truth[(inp.truth["case"].astype(str) == case) & (inp.truth["load"] > 0)]
+        ts = None
+        if inp.true_shapes is not None and len(inp.true_shapes):
+            g = inp.true_shapes[inp.true_shapes["case"].astype(str) == case].sort_values("s_mm")
+            ts = g[["s_mm", "x_mm", "y_mm", "z_mm"]].to_numpy(float) if len(g) else None
+        if inp.kind == "rod-image":
+            dist = _curves(inp.distribution, case, ("s_mm", "fx_N_per_mm", "fy_N_per_mm", "fz_N_per_mm"))
+            img = inp.images.get(case)
+            return rod_case_figure(case, length_mm=inp.length_mm, points=pts, fits=fits, loads=loads, distributions=dist, truth=truth, true_shape=ts, image=img, to_px=inp.to_px if img is not None else None)
+        return tracker_case_figure(case, length_mm=inp.length_mm, points=pts, fits=fits, loads=loads, truth=truth, true_shape=ts)
+
+    return make
