@@ -194,7 +194,33 @@ def _uncertainty(P: RodShapeProblem, x):
         s2 = rss / max(P.m_eff - n_eff, 1.0)
         cov = _inverse(A / s2 + Pp)
         n_eff = float(np.trace(A @ cov) / s2)
-    return cov, dn0, Ph[idx], idx, J, float(np.sqrt(s2)) * P.sigma_ref
+    infl = correlation_inflation(ev.r[0, : P.interior.shape[0] * (1 if P.planar else 3)])
+    return cov * infl, dn0, Ph[idx], idx, J, float(np.sqrt(s2)) * P.sigma_ref, infl
+
+
+def correlation_inflation(r, max_lag=None):
+    """Variance inflation ``1 + 2 sum_k rho_k`` for residuals correlated along the rod.
+
+    Image-based centrelines have errors that are correlated over neighbouring
+    points (the extraction window overlaps), so ``sigma^2 (J^T J)^-1`` assumes
+    more independent data than there is.  ``rho_k`` is the lag-k
+    autocorrelation of the interior residuals (ordered base to tip), summed over
+    the initial positive sequence (Geyer); the factor is at least 1.
+    """
+    r = np.asarray(r, dtype=float)
+    r = r - r.mean()
+    n = r.size
+    v = float(r @ r)
+    if n < 8 or v <= 0:
+        return 1.0
+    max_lag = max_lag or n // 4
+    total = 0.0
+    for k in range(1, max_lag):
+        rho = float(r[:-k] @ r[k:]) / v
+        if rho <= 0:
+            break
+        total += rho
+    return 1.0 + 2.0 * total
 
 
 def _fourier_peaks(P, phys_free, cov, idx, n_peaks, L):
@@ -258,7 +284,7 @@ def fit_rod(
     n_starts: int = 3,
     max_iter: int = 200,
     max_rms: float = 0.25e-3,
-    noise_factor: float = 2.0,
+    noise_factor: float = 3.0,
     steps: int | None = None,
 ) -> RodFit:
     """Fit ``method`` with ``K`` loads (Fourier: K = number of peaks reported).
@@ -299,7 +325,7 @@ def fit_rod(
             res = levenberg_marquardt(P.residuals, x0, x_scale=P.x_scale, max_iter=max_iter, dof=dof, decrement_tol=1e-6)
         else:
             n = len(x0)
-            res = iterated_ekf(P.residuals, x0, x_scale=P.x_scale, Q=1e-2 * np.eye(n), max_iter=max_iter, dof=dof)
+            res = iterated_ekf(P.residuals, x0, x_scale=P.x_scale, Q=1e-2 * np.eye(n), max_iter=max_iter, dof=dof, decrement_tol=1e-6)
         if best is None or res.cost < best.cost:
             best = res
         # the other starts only matter when this one does not explain the data
@@ -311,7 +337,7 @@ def fit_rod(
     r_m = ev.r[0] * P.sigma_ref
     nq = len(q) - 2
     rms = float(np.sqrt(np.mean(r_m[:nq] ** 2))) if P.planar else float(np.sqrt(np.mean(np.sum(r_m[: 3 * nq].reshape(-1, 3) ** 2, axis=1))))
-    cov, dn0, phys, idx, Jp, sigma = _uncertainty(P, x)
+    cov, dn0, phys, idx, Jp, sigma, infl = _uncertainty(P, x)
     n0 = ev.n0[0]
     m0 = ev.m0[0]
     n0n = float(np.linalg.norm(n0))
@@ -370,7 +396,7 @@ def fit_rod(
         solver_converged=res.converged,
         message=res.message,
         bic=float(bic),
-        extra={"J_phys": Jp, "idx": idx, "phys": phys},
+        extra={"J_phys": Jp, "idx": idx, "phys": phys, "inflation": infl},
     )
     fit.extra["noise_data"] = noise
     ok_noise = not np.isfinite(noise) or sigma <= noise_factor * noise + 1e-6 * P.sigma_ref

@@ -238,6 +238,7 @@ def iterated_ekf(
     max_iter: int = 200,
     xtol: float = 1e-9,
     dof=None,
+    decrement_tol: float | None = None,
 ) -> LeastSquaresResult:
     """The iterated extended Kalman filter of eq. 4.2 on time-invariant data.
 
@@ -260,6 +261,12 @@ def iterated_ekf(
     linearization, with ``W`` rescaled by the residual-estimated noise:
     ``(Sigma0^-1 + H^T H / sigma^2)^-1`` -- with a diffuse prior this is the
     Gauss-Newton covariance.
+
+    Stops when the scaled step is below ``xtol``, or (``decrement_tol``, whitened
+    residuals) when the undamped Gauss-Newton step would lower the cost by
+    less than ``decrement_tol``: the filter's damping makes its last steps
+    geometric, so a step test alone needs many iterations for digits that are
+    statistically meaningless.
     """
     xs = np.broadcast_to(np.asarray(x_scale, dtype=float), np.shape(x0)).copy()
     f = _scaled(fun, xs)
@@ -277,6 +284,11 @@ def iterated_ekf(
         rows += n + (1 if it == 0 else 0)
         Wm = np.eye(r.size) if W is None else W
         HtW = H.T * np.diag(Wm)[None, :] if np.ndim(Wm) == 2 and np.allclose(Wm, np.diag(np.diag(Wm))) else H.T @ Wm
+        if decrement_tol is not None:
+            g = HtW @ r
+            if 0.5 * float(g @ np.linalg.lstsq(HtW @ H, g, rcond=1e-12)[0]) <= decrement_tol:
+                converged, message = True, "Gauss-Newton decrement below tolerance"
+                break
         Sbar = Sigma + Qm
         info = np.linalg.inv(Sbar) + HtW @ H
         Sigma = np.linalg.inv(info)

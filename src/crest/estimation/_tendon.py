@@ -39,8 +39,13 @@ from ..mechanics import Gaussian
 from ..mechanics._tendon import TENDON_STEPS, TendonRobot, integrate_tendon, solve_tendon, wrench_scale
 from ._solvers import iterated_ekf, levenberg_marquardt
 
-#: boundary-condition residual scale, relative to EI/L^2 and EI/L
-BC_TOL = 1e-7
+#: forward-difference step in the scaled unknowns; the nested boundary-condition
+#: solve is exact to ~1e-12, so derivatives carry ~1e-7 relative noise
+FD_STEP = 1e-5
+#: stop when a step changes the scaled unknowns by less than this (relative) ...
+XTOL = 1e-5
+#: ... or an accepted LM step lowers the cost (a chi^2 / 2) by less than this, relative
+FTOL = 1e-6
 
 
 def rotation(omega) -> np.ndarray:
@@ -81,14 +86,15 @@ def gaussian_magnitude(g: Gaussian, gamma, L) -> np.ndarray:
 class TendonProblem:
     """One case of eq. 4.1: a robot, its measured tensions and marker positions.
 
-    Unknowns of the outer solver: ``u = [gamma (4 K), zeta (6), tau (T)]``;
+    Unknowns of the outer solver: ``u = [gamma (4 K), zeta (6), dtau (T)]``
+    (``dtau``: tension minus its measurement);
     the base wrench ``alpha`` of eq. 4.8 is eliminated: every residual
     evaluation solves the boundary conditions ``c(alpha; u) = 0`` (eq. 4.7) for
     its rows by chord-Newton, warm-started from the last solution.  This is
     eq. 4.1 with ``W_c -> infinity`` made well-conditioned (with ``alpha`` left
     free and a large ``W_c``, LM and the EKF crawl along the constraint).  The
-    measured tensions enter with their noise (``tau`` unknowns with a
-    Gaussian prior of ``sigma_tau`` around the measurement).
+    measured tensions enter with their noise (``dtau`` unknowns with a
+    Gaussian prior of ``sigma_tau``).
     """
 
     robot: TendonRobot
@@ -121,9 +127,10 @@ class TendonProblem:
         return 4 * self.n_loads + 6 + self.T
 
     def split(self, X):
+        """``(gamma, zeta, tau)`` of each row (``tau`` = measurement + ``dtau``)."""
         X = np.atleast_2d(X)
         k = 4 * self.n_loads
-        return X[:, :k], X[:, k : k + 6], X[:, k + 6 :]
+        return X[:, :k], X[:, k : k + 6], self.tau[None] + X[:, k + 6 :]
 
     def x_scale(self) -> np.ndarray:
         K = self.n_loads
@@ -131,29 +138,39 @@ class TendonProblem:
         amp = 1.0 / (np.sqrt(2 * np.pi) * w_mid)  # N/m of a 1 N Gaussian
         return np.concatenate([np.full(2 * K, amp), np.ones(2 * K), np.full(3, 1e-2), np.full(3, 1e-3), np.full(self.T, self.sigma_tau)])
 
-    def _integrate(self, alpha_scaled, gamma, tau):
+    def _loads(self, gamma):
+        return [(self.gauss, gamma)] if self.n_loads else []
+
+    def _rho(self, rho, B):
+        return np.broadcast_to(np.asarray(self.rho if rho is None else rho, dtype=float).reshape(-1), (B,))
+
+    def _integrate(self, alpha_scaled, gamma, tau, rho=None):
         sc = wrench_scale(self.robot)
-        sol = integrate_tendon(self.robot, alpha_scaled * sc, np.maximum(tau, 0.0), self.rho, [(self.gauss, gamma)], steps=self.steps)
+        sol = integrate_tendon(self.robot, alpha_scaled * sc, np.maximum(tau, 0.0), self._rho(rho, len(alpha_scaled)), self._loads(gamma), steps=self.steps)
         return sol, sol.tip_wrench / sc
 
-    def _jacobian_alpha(self, alpha, gamma, tau):
+    def _jacobian_alpha(self, alpha, gamma, tau, rho):
         eps = 1e-7
         A = np.repeat(alpha[None], 7, axis=0)
         A[1:] += eps * np.eye(6)
-        _, c = self._integrate(A, np.repeat(gamma[None], 7, axis=0), np.repeat(tau[None], 7, axis=0))
+        _, c = self._integrate(A, np.repeat(gamma[None], 7, axis=0), np.repeat(tau[None], 7, axis=0), np.repeat(np.reshape(rho, (1,)), 7))
         J = ((c[1:] - c[0]) / eps).T
         return np.linalg.inv(J)
 
-    def solve_alpha(self, gamma, tau, tol=1e-11, max_iter=30):
-        """Base wrench (scaled, (B, 6)) satisfying eq. 4.7 for each row; returns ``(sol, alpha, converged)``."""
+    def solve_alpha(self, gamma, tau, rho=None, tol=1e-12, max_iter=30):
+        """Base wrench (scaled, (B, 6)) satisfying eq. 4.7 for each row; returns ``(sol, alpha, converged)``.
+
+        ``rho`` (B,) overrides the problem's density per row (calibration).
+        """
         B = gamma.shape[0]
+        rho = self._rho(rho, B)
         if self._alpha is None:
-            self._alpha = solve_tendon(self.robot, self.tau, self.rho, steps=self.steps).alpha[0] / wrench_scale(self.robot)
+            self._alpha = solve_tendon(self.robot, self.tau, rho[0], steps=self.steps).alpha[0] / wrench_scale(self.robot)
         alpha = np.repeat(self._alpha[None], B, axis=0)
         if self._Jinv is None:
-            self._Jinv = self._jacobian_alpha(self._alpha, gamma[0], tau[0])
+            self._Jinv = self._jacobian_alpha(self._alpha, gamma[0], tau[0], rho[0])
         alpha0 = alpha.copy()
-        sol, c = self._integrate(alpha, gamma, tau)
+        sol, c = self._integrate(alpha, gamma, tau, rho)
         norm = np.max(np.abs(c), axis=1)
         live = norm > tol
         for it in range(max_iter):
@@ -161,22 +178,22 @@ class TendonProblem:
                 break
             step = c @ self._Jinv.T
             alpha = np.where(live[:, None], alpha - step, alpha)
-            sol, c = self._integrate(alpha, gamma, tau)
+            sol, c = self._integrate(alpha, gamma, tau, rho)
             new = np.max(np.abs(c), axis=1)
             # chord contraction must be fast; rows that stall or grow go to full Newton
-            live = live & (new > tol) & (new < 0.5 * norm) & np.isfinite(new)
+            live = live & (new > tol) & (new < 0.8 * norm) & np.isfinite(new)
             norm = np.where(np.isfinite(new), new, np.inf)
         ok = norm <= max(tol * 100, 1e-9)
         if not np.all(ok):
             bad = np.nonzero(~ok)[0]
             sc = wrench_scale(self.robot)
-            bvp = solve_tendon(self.robot, np.maximum(tau[bad], 0.0), self.rho, [(self.gauss, gamma[bad])], steps=self.steps, guess=alpha0[bad] * sc, tol=tol)
+            bvp = solve_tendon(self.robot, np.maximum(tau[bad], 0.0), rho[bad], self._loads(gamma[bad]), steps=self.steps, guess=alpha0[bad] * sc, tol=tol, max_iter=12)
             if np.all(np.isfinite(bvp.alpha)):
                 alpha[bad] = bvp.alpha / sc
                 ok[bad] = bvp.residual <= max(tol * 100, 1e-9)
-                sol, _ = self._integrate(alpha, gamma, tau)
+                sol, _ = self._integrate(alpha, gamma, tau, rho)
             if ok[0]:
-                self._Jinv = self._jacobian_alpha(alpha[0], gamma[0], tau[0])
+                self._Jinv = self._jacobian_alpha(alpha[0], gamma[0], tau[0], rho[0])
         if ok[0]:
             self._alpha = alpha[0].copy()
         return sol, alpha, ok
@@ -213,7 +230,7 @@ class TendonProblem:
         g = self.gauss
         w_mid = 0.5 * (g.w_min + g.w_max)
         K = self.n_loads
-        return np.concatenate([g.pack(np.zeros(K), np.zeros(K), np.asarray(mus, float), np.full(K, w_mid)), np.zeros(6), self.tau])
+        return np.concatenate([g.pack(np.zeros(K), np.zeros(K), np.asarray(mus, float), np.full(K, w_mid)), np.zeros(6), np.zeros(self.T)])
 
 
 @dataclass
@@ -259,9 +276,9 @@ def _loads_in_base(problem: TendonProblem, x):
 def _solve(problem, x0, solver, max_iter):
     xs = problem.x_scale()
     if solver == "ekf":
-        return iterated_ekf(problem.residuals, x0, x_scale=xs, max_iter=max_iter, xtol=1e-6, dof=problem.dof)
+        return iterated_ekf(problem.residuals, x0, x_scale=xs, max_iter=max_iter, xtol=XTOL, step=FD_STEP, dof=problem.dof)
     if solver == "lm":
-        return levenberg_marquardt(problem.residuals, x0, x_scale=xs, max_iter=max_iter, xtol=1e-8, dof=problem.dof)
+        return levenberg_marquardt(problem.residuals, x0, x_scale=xs, max_iter=max_iter, xtol=XTOL, ftol=FTOL, step=FD_STEP, dof=problem.dof)
     raise ValueError(f"solver must be ekf or lm, got {solver!r}")
 
 
@@ -278,7 +295,7 @@ def initial_guess(problem: TendonProblem, probe_iter: int = 6):
     """Best of a few short LM runs from :func:`start_locations` (multi-start)."""
     best, best_cost = None, np.inf
     for mus in start_locations(problem.n_loads, problem.robot.L):
-        res = levenberg_marquardt(problem.residuals, problem.start(mus), x_scale=problem.x_scale(), max_iter=probe_iter, dof=problem.dof)
+        res = levenberg_marquardt(problem.residuals, problem.start(mus), x_scale=problem.x_scale(), max_iter=probe_iter, ftol=FTOL, step=FD_STEP, dof=problem.dof)
         if res.cost < best_cost:
             best, best_cost = res.x, res.cost
     return best
@@ -339,43 +356,55 @@ class DensityCalibration:
     per_case_rms: np.ndarray
     converged: bool
     iterations: int
+    zeta: np.ndarray = field(default_factory=lambda: np.zeros(6))  # shared registration [omega rad, t m]
+    zeta_std: np.ndarray = field(default_factory=lambda: np.zeros(6))
 
 
-def calibrate_density(robot: TendonRobot, tensions, markers, *, sigma=0.2e-3, registration=5e-3, registration_angle=np.radians(2.0), rho0=None, steps=TENDON_STEPS) -> DensityCalibration:
-    """Fit ``rho`` to C gravity-only poses at once (eq. 4.1 with ``gamma = rho``), by LM.
+def calibrate_density(robot: TendonRobot, tensions, markers, *, sigma=0.2e-3, sigma_tau=0.05, registration=5e-3, registration_angle=np.radians(2.0), rho0=0.1, steps=TENDON_STEPS, max_iter=40) -> DensityCalibration:
+    """Fit ``rho`` to C gravity-only poses at once (eq. 4.1 with ``gamma = rho``), by LM as in sec. 4.2.1.
 
-    ``tensions`` (C, T) [N], ``markers`` (C, D, 3) [m].  Unknowns:
-    ``[rho, alpha_1..C (6 each), zeta_1..C (6 each)]``; residuals: every
-    case's markers, boundary conditions and registration prior.
+    ``tensions`` (C, T) [N], ``markers`` (C, D, 3) [m].  Unknowns
+    ``[rho, zeta (6), dtau (C T)]`` (the measured tensions carry noise
+    ``sigma_tau``: a prior, as in :class:`TendonProblem`); each pose's base wrench is eliminated by its
+    boundary conditions as in :class:`TendonProblem`.  The tracker and the
+    robot's base do not move between poses, so one registration ``zeta`` is
+    shared by all of them (6 unknowns instead of 6 C: the density is then not
+    traded against per-pose rigid motions).  Residuals: every pose's markers and
+    the registration prior.  ``rho_std`` is the Gauss-Newton
+    one-sigma error (noise level estimated from the residuals).
     """
     tau = np.asarray(tensions, dtype=float)
     Pm = np.asarray(markers, dtype=float)
     C, D = Pm.shape[0], Pm.shape[1]
-    sc = wrench_scale(robot)
-    if rho0 is None:
-        rho0 = 0.1
-    alpha0 = solve_tendon(robot, tau, np.full(C, rho0), steps=steps).alpha  # (C, 6)
-    x0 = np.concatenate([[rho0], alpha0.reshape(-1), np.zeros(6 * C)])
-    xs = np.concatenate([[0.05], np.tile(sc, C), np.tile(np.concatenate([np.full(3, 1e-2), np.full(3, 1e-3)]), C)])
+    probs = [TendonProblem(robot, tau[c], rho0, Pm[c], n_loads=0, sigma=sigma, registration=registration, registration_angle=registration_angle, steps=steps) for c in range(C)]
+    T = tau.shape[1]
+    x0 = np.concatenate([[rho0], np.zeros(6 + C * T)])
+    xs = np.concatenate([[0.05], np.full(3, 1e-2), np.full(3, 1e-3), np.full(C * T, sigma_tau)])
 
     def fun(X):
         X = np.atleast_2d(X)
         B = X.shape[0]
-        rho = np.repeat(X[:, 0], C)
-        alpha = X[:, 1 : 1 + 6 * C].reshape(B * C, 6)
-        zeta = X[:, 1 + 6 * C :].reshape(B * C, 6)
-        sol = integrate_tendon(robot, alpha, np.tile(tau, (B, 1)), rho, steps=steps)
-        P = register(sol.disk_positions(), zeta)
-        rm = ((P - np.tile(Pm, (B, 1, 1))) / sigma).reshape(B, -1)
-        rc = (sol.tip_wrench / (BC_TOL * sc)).reshape(B, -1)
-        rz = np.concatenate([zeta[:, :3] / registration_angle, zeta[:, 3:] / registration], axis=1).reshape(B, -1)
-        return np.concatenate([rm, rc, rz], axis=1)
+        rho = X[:, 0]
+        if not np.all(np.isfinite(X)) or np.any(rho < 0):
+            return np.full((B, C * 3 * D + 6 + C * T), np.inf)
+        out = []
+        zeta = X[:, 1:7]
+        for c, pb in enumerate(probs):
+            dtau = X[:, 7 + c * T : 7 + (c + 1) * T]
+            sol, _, ok = pb.solve_alpha(np.zeros((B, 0)), pb.tau[None] + dtau, rho)
+            rm = ((register(sol.disk_positions(), zeta) - Pm[c][None]) / sigma).reshape(B, -1)
+            rm[~ok] = np.inf
+            out.append(rm)
+        out.append(np.concatenate([zeta[:, :3] / registration_angle, zeta[:, 3:] / registration], axis=1))
+        out.append(X[:, 7:] / sigma_tau)
+        return np.concatenate(out, axis=1)
 
-    dof = 3 * D * C - (1 + 6 * C)
-    res = levenberg_marquardt(fun, x0, x_scale=xs, max_iter=100, dof=dof)
-    rm = res.r[: 3 * D * C].reshape(C, D, 3) * sigma
-    per = np.sqrt(np.mean(np.sum(rm**2, axis=2), axis=1))
+    dof = 3 * D * C - 7
+    res = levenberg_marquardt(fun, x0, x_scale=xs, max_iter=max_iter, ftol=FTOL, xtol=XTOL, step=FD_STEP, dof=dof)
+    r = res.r[: 3 * D * C].reshape(C, D, 3) * sigma
+    per = np.sqrt(np.mean(np.sum(r**2, axis=2), axis=1))
     return DensityCalibration(
         rho=float(res.x[0]), rho_std=float(np.sqrt(max(res.cov[0, 0], 0.0))), rms=float(np.sqrt(np.mean(per**2))),
-        per_case_rms=per, converged=bool(res.converged and np.max(np.abs(res.r[3 * D * C : 3 * D * C + 6 * C])) * BC_TOL < 1e-6), iterations=res.iterations,
+        per_case_rms=per, converged=bool(np.all(np.isfinite(res.r))), iterations=res.iterations,
+        zeta=res.x[1:7], zeta_std=np.sqrt(np.maximum(np.diag(res.cov)[1:7], 0.0)),
     )

@@ -1,0 +1,268 @@
+"""Benchmark and virtual bench of ``crest estimate`` (issue 4).
+
+Builds the dissertation's 24 cases (Tables 3.2 and 3.3, crest.pipeline.bench),
+renders them with ``crest simulate``, runs images -> ``crest segment`` ->
+``crest estimate`` for every method, and prints markdown tables: accuracy
+against the truth, calibration of the 1-sigma, lm/ekf agreement, auto-K hits,
+median time per case, and the ratio to a direct port of the dissertation's
+fmincon approach (solve_ivp + SLSQP with finite differences).
+
+    python benchmarks/bench_estimate.py [--work DIR] [--no-port]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from crest.estimation import fit_rod
+from crest.pipeline.bench import rod_for, write_bench
+from crest.pipeline.estimate import estimate, read_shapes
+from crest.pipeline.segment import segment
+from crest.pipeline.simulate import simulate
+
+
+def build(work: Path):
+    folders = write_bench(work / "spec")
+    data = {}
+    for L, d in folders.items():
+        ds = work / f"rod-{L}"
+        if not (ds / "truth.csv").exists():
+            simulate(d / "LOADS.csv", d / "crest.toml", ds, seed=1, overwrite=True, log=lambda m: None)
+        segment(ds, log=lambda m: None)
+        data[L] = ds
+    return data
+
+
+def score(est: pd.DataFrame, truth: pd.DataFrame):
+    """Per-case errors: single cases compare load 1; double cases both locations and the resultant."""
+    rows = []
+    for case, t in truth.groupby("case"):
+        e = est[est["case"] == case]
+        tl = t[t["load"] > 0].sort_values("s_mm")
+        el = e[e["load"] > 0].sort_values("s_mm")
+        t0 = t[t["load"] == 0].iloc[0]
+        e0 = e[e["load"] == 0]
+        double = len(tl) == 2
+        r = {"case": case, "double": double, "K_est": len(el), "rms_mm": e["rms_mm"].iloc[0] if len(e) else np.nan, "converged": bool(e["converged"].all()) if len(e) else False}
+        if len(el) == len(tl) and len(el):
+            r["loc_err"] = float(np.mean(np.abs(el["s_mm"].to_numpy() - tl["s_mm"].to_numpy())))
+            r["loc_in"] = list(np.abs(el["s_mm"].to_numpy() - tl["s_mm"].to_numpy()) <= el["s_std_mm"].to_numpy())
+            r["mag_in"] = list(np.abs(el["magnitude_N"].to_numpy() - tl["magnitude_N"].to_numpy()) <= el["magnitude_std_N"].to_numpy())
+            r["mag1_err"] = float(np.mean(np.abs(el["magnitude_N"].to_numpy() - tl["magnitude_N"].to_numpy())))
+        else:
+            r["loc_err"] = np.nan
+            r["loc_in"] = []
+            r["mag_in"] = []
+            r["mag1_err"] = np.nan
+        if len(e0):
+            r["res_err"] = float(abs(e0["magnitude_N"].iloc[0] - t0["magnitude_N"]))
+            r["res_in"] = bool(r["res_err"] <= e0["magnitude_std_N"].iloc[0])
+        rows.append(r)
+    return pd.DataFrame(rows)
+
+
+def shape_rms(ds: Path, out: Path):
+    """RMS distance [mm] between fits.parquet and the true shape, per case."""
+    fits = pd.read_parquet(out / "fits.parquet")
+    true = pd.read_parquet(ds / "true_shapes.parquet")
+    res = {}
+    for case, f in fits.groupby("case"):
+        t = true[true["case"] == case]
+        p = np.stack([np.interp(t["s_mm"], f["s_mm"], f[c]) for c in ("x_mm", "y_mm", "z_mm")], axis=1)
+        q = t[["x_mm", "y_mm", "z_mm"]].to_numpy()
+        res[case] = float(np.sqrt(np.mean(np.sum((p - q) ** 2, axis=1))))
+    return res
+
+
+def run_all(data, configs):
+    results = {}
+    for name, kw in configs.items():
+        frames, scores, rms = [], [], {}
+        t0 = time.perf_counter()
+        for L, ds in data.items():
+            out = ds / f"out-{name}"
+            out.mkdir(exist_ok=True)
+            (out / "shapes.parquet").write_bytes((ds / "crest-out" / "shapes.parquet").read_bytes())
+            est, _ = estimate(ds, out, log=lambda m: None, **kw)
+            truth = pd.read_csv(ds / "truth.csv")
+            sc = score(est, truth)
+            sc["L"] = L
+            scores.append(sc)
+            frames.append(est.assign(L=L))
+            rms.update(shape_rms(ds, out))
+        sc = pd.concat(scores, ignore_index=True)
+        sc["true_rms_mm"] = sc["case"].map(rms) if len(set(sc["case"])) == len(sc) else np.nan
+        sc["true_rms_mm"] = [rms.get(c) for c in sc["case"]]
+        results[name] = (sc, pd.concat(frames, ignore_index=True), time.perf_counter() - t0)
+    return results
+
+
+def summary_table(results):
+    lines = [
+        "| run | single loc err (mm) | single mag err (N) | double loc err (mm) | double resultant err (N) | fit-vs-truth shape RMS (mm) | locations within 1σ | magnitudes within 1σ | converged |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, (sc, _, _) in results.items():
+        s, d = sc[~sc["double"]], sc[sc["double"]]
+        loc_in = [v for l in sc["loc_in"] for v in l]
+        mag_in = [v for l in sc["mag_in"] for v in l] + [v for v in sc.get("res_in", []) if isinstance(v, (bool, np.bool_))]
+        lines.append(
+            f"| {name} | {s['loc_err'].mean():.2f} | {s['mag1_err'].mean():.3f} | {d['loc_err'].mean():.2f} | {d['res_err'].mean():.3f} | "
+            f"{np.nanmean(sc['true_rms_mm']):.4f} | {np.mean(loc_in) * 100:.0f} % ({len(loc_in)}) | {np.mean(mag_in) * 100:.0f} % ({len(mag_in)}) | {int(sc['converged'].sum())}/{len(sc)} |"
+        )
+    return "\n".join(lines)
+
+
+def agreement(results, a="dirac-lm", b="dirac-ekf"):
+    ea, eb = results[a][1], results[b][1]
+    m = ea.merge(eb, on=["case", "load"], suffixes=("_a", "_b"))
+    ok_s = (np.abs(m["s_mm_a"] - m["s_mm_b"]) <= m["s_std_mm_a"]) | m["s_mm_a"].isna()
+    ok_m = np.abs(m["magnitude_N_a"] - m["magnitude_N_b"]) <= m["magnitude_std_N_a"]
+    return float(np.mean(ok_s & ok_m)), len(m), float(np.nanmax(np.abs(m["s_mm_a"] - m["s_mm_b"]) / m["s_std_mm_a"])), float(np.nanmax(np.abs(m["magnitude_N_a"] - m["magnitude_N_b"]) / m["magnitude_std_N_a"]))
+
+
+def timing(data, reps=3):
+    """Median time per case of the core fit on the 300 mm rod's segmented shapes."""
+    ds = data[300]
+    shapes = read_shapes(ds / "crest-out" / "shapes.parquet")
+    rod = rod_for(300)
+    rows = []
+    for label, method, cases, K in [
+        ("dirac K=1", "dirac", [c for c in shapes if c.startswith("single")], 1),
+        ("dirac K=2", "dirac", [c for c in shapes if c.startswith("double")], 2),
+        ("gaussian K=1", "gaussian", [c for c in shapes if c.startswith("single")], 1),
+        ("fourier N=21", "fourier", [c for c in shapes if c.startswith("single")], 1),
+        ("dirac K=1, ekf", "dirac", [c for c in shapes if c.startswith("single")], 1),
+    ]:
+        solver = "ekf" if "ekf" in label else "lm"
+        ts = []
+        npts = []
+        for c in cases:
+            q, s = shapes[c]
+            npts.append(len(s))
+            best = np.inf
+            for _ in range(reps):
+                t = time.perf_counter()
+                fit_rod(rod, q, s, method=method, K=K, solver=solver)
+                best = min(best, time.perf_counter() - t)
+            ts.append(best)
+        rows.append((label, float(np.median(ts)), int(np.median(npts)), len(cases)))
+    return rows
+
+
+def direct_port(q, s, rod, K=1):
+    """The dissertation's approach as a direct port: solve_ivp shooting per evaluation, SLSQP with FD.
+
+    Unknowns ``[n0x, n0z, m0y, a_k, mu_k, theta0, p0x, p0z]`` (planar; the per-point
+    arc lengths of eq. 3.12 are left out, which only makes the port faster);
+    objective: RMS of model minus measured points at the measured arc lengths;
+    constraints ``n(L) = m(L) = 0`` as SLSQP equalities.  Returns (seconds, result).
+    """
+    from scipy.integrate import solve_ivp
+    from scipy.optimize import minimize
+
+    EI, L = rod.EI, rod.L
+    EA, GA = rod.E * rod.A, rod.G * rod.A
+
+    def shoot(x):
+        n0x, n0z, m0y = x[:3]
+        a = x[3 : 3 + K]
+        mu = np.sort(np.clip(x[3 + K : 3 + 2 * K], 1e-4, L))
+        th0, p0x, p0z = x[3 + 2 * K :]
+        y = np.array([p0x, p0z, th0, n0x, n0z, m0y])
+        knots = np.concatenate([[0.0], mu, [L]])
+        pts = []
+
+        def f(_, y):
+            px, pz, th, nx, nz, my = y
+            c, sn = np.cos(th), np.sin(th)
+            # local: shear/extension strains from n
+            nl_x = c * nx - sn * nz
+            nl_z = sn * nx + c * nz
+            vx, vz = nl_x / GA, 1 + nl_z / EA
+            dpx = c * vx + sn * vz
+            dpz = -sn * vx + c * vz
+            return [dpx, dpz, my / EI, 0.0, 0.0, -(dpz * nx - dpx * nz)]
+
+        sol_s, sol_y = [], []
+        for i in range(len(knots) - 1):
+            r = solve_ivp(f, (knots[i], knots[i + 1]), y, rtol=1e-6, atol=1e-9, dense_output=True)
+            sel = (s >= knots[i]) & ((s < knots[i + 1]) | (i == len(knots) - 2))
+            if np.any(sel):
+                pts.append(r.sol(s[sel]).T)
+            y = r.y[:, -1].copy()
+            if i < K:
+                th = y[2]
+                y[3] -= a[i] * np.cos(th)
+                y[4] -= -a[i] * np.sin(th)
+        P = np.concatenate(pts)
+        return P, y
+
+    def obj(x):
+        P, _ = shoot(x)
+        return 1e3 * np.sqrt(np.mean((P[:, 0] - q[:, 0]) ** 2 + (P[:, 1] - q[:, 2]) ** 2))
+
+    def cons(x):
+        _, y = shoot(x)
+        return np.array([y[3], y[4], y[5] * 10])
+
+    x0 = np.zeros(6 + 2 * K)
+    x0[3 : 3 + K] = 1.0
+    x0[3 + K : 3 + 2 * K] = np.linspace(0.5, 0.9, K) * L
+    x0[0] = K
+    x0[2] = 0.5 * K * L
+    t = time.perf_counter()
+    res = minimize(obj, x0, method="SLSQP", constraints=[{"type": "eq", "fun": cons}], options={"maxiter": 300})
+    return time.perf_counter() - t, res
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--work", type=Path, default=None)
+    ap.add_argument("--no-port", action="store_true")
+    args = ap.parse_args()
+    work = args.work or Path(tempfile.mkdtemp(prefix="crest-bench-estimate-"))
+    work.mkdir(parents=True, exist_ok=True)
+    print(f"work folder: {work}\n")
+    data = build(work)
+    configs = {
+        "dirac-lm": dict(method="dirac", solver="lm"),
+        "dirac-ekf": dict(method="dirac", solver="ekf"),
+        "gaussian-lm": dict(method="gaussian", solver="lm"),
+        "fourier-lm": dict(method="fourier", solver="lm"),
+        "dirac-auto": dict(method="dirac", solver="lm", n_loads="auto"),
+    }
+    results = run_all(data, configs)
+    print("## Accuracy on the virtual bench (24 cases, images -> segment -> estimate)\n")
+    print(summary_table(results))
+    sc = results["dirac-auto"][0]
+    true_k = np.where(sc["double"], 2, 1)
+    print(f"\n`--n-loads auto`: true K picked on {int(np.sum(sc['K_est'] == true_k))}/{len(sc)} cases")
+    frac, n, zs, zm = agreement(results)
+    print(f"\nlm vs ekf: {frac * 100:.0f} % of {n} rows agree within the reported 1σ (max |Δs|/σ = {zs:.3f}, max |ΔF|/σ = {zm:.3f})")
+    print("\n## Per-case (dirac-lm)\n")
+    print(results["dirac-lm"][0][["case", "L", "loc_err", "mag1_err", "res_err", "rms_mm", "true_rms_mm", "converged"]].to_string(index=False, float_format=lambda v: f"{v:.3f}"))
+    print("\n## Median time per case (core fit, 300 mm rod, best of 3)\n")
+    print("| fit | median s | points | cases |\n|---|---|---|---|")
+    rows = timing(data)
+    for label, t, npt, nc in rows:
+        print(f"| {label} | {t:.3f} | {npt} | {nc} |")
+    if not args.no_port:
+        ds = data[300]
+        shapes = read_shapes(ds / "crest-out" / "shapes.parquet")
+        q, s = shapes["single-14"]
+        t_port, res = direct_port(q, s, rod_for(300))
+        t_ours = [t for label, t, _, _ in rows if label == "dirac K=1"][0]
+        print(f"\nDirect port (solve_ivp + SLSQP, FD), single-14: {t_port:.1f} s, {res.nit} iterations, success={res.success}, "
+              f"RMS {res.fun:.3f} mm, load {res.x[3]:.3f} N at {res.x[4] * 1e3:.1f} mm (truth 0.99 N at 173 mm); "
+              f"ratio to crest dirac K=1: {t_port / t_ours:.0f}x")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,91 @@
+"""The estimator on shapes with known loads (unit level: solved shapes + i.i.d. noise).
+
+Tolerances: at sigma = 0.02 mm the Cramer-Rao bound on these cases is ~0.5 mm in
+location and ~1 % in magnitude (estimation notes); the bounds below are 2-4x
+that, or 4 reported sigmas, so a correct estimator passes and a biased one fails.
+"""
+
+import numpy as np
+import pytest
+
+from crest.estimation import estimate_rod, fit_rod
+
+
+def _check(fit, truth_s_mm, truth_F, loc_tol_mm, mag_tol_N):
+    assert fit.converged, fit.message
+    assert len(fit.loads) == len(truth_s_mm)
+    for ld, s0, F0 in zip(fit.loads, truth_s_mm, truth_F):
+        assert abs(ld.s * 1e3 - s0) < max(loc_tol_mm, 4 * ld.s_std * 1e3)
+        assert abs(ld.magnitude - abs(F0)) < max(mag_tol_N, 4 * ld.magnitude_std)
+
+
+def test_dirac_single_load(shape_factory):
+    rod, q, s, _ = shape_factory(0.2, [99.0], [4.29], 98, seed=1)  # Table 3.2 test 3
+    fit = fit_rod(rod, q, s, method="dirac", K=1)
+    _check(fit, [99.0], [4.29], 1.0, 0.05)
+    # RMS of the fit ~ the noise (0.02 mm) with 95 of 98 points' degrees of freedom left
+    assert fit.rms == pytest.approx(2e-5, rel=0.25)
+
+
+def test_dirac_double_load_and_resultant(shape_factory):
+    rod, q, s, R = shape_factory(0.3, [173.0, 275.0], [3.2, -0.6], 134, seed=2)
+    fit = fit_rod(rod, q, s, method="dirac", K=2)
+    _check(fit, [173.0, 275.0], [3.2, 0.6], 1.5, 0.05)
+    assert abs(np.linalg.norm(fit.n0) - R) < max(0.02, 4 * fit.resultant_std)
+
+
+def test_gaussian_matches_the_point_load(shape_factory):
+    rod, q, s, _ = shape_factory(0.2, [133.0], [3.15], 98, seed=3)
+    fit = fit_rod(rod, q, s, method="gaussian", K=1)
+    _check(fit, [133.0], [3.15], 1.5, 0.08)
+
+
+def test_fourier_peak_and_resultant(shape_factory):
+    """N = 21 cannot represent a point load; its peak lands near it (dissertation: 6 mm, 0.30 N)."""
+    rod, q, s, R = shape_factory(0.3, [182.0], [1.35], 134, seed=4)
+    fit = fit_rod(rod, q, s, method="fourier", K=1)
+    assert fit.solver_converged
+    assert abs(fit.loads[0].s * 1e3 - 182.0) < 6.0
+    assert abs(np.linalg.norm(fit.n0) - R) < 0.3
+
+
+def test_lm_and_ekf_agree_within_sigma(shape_factory):
+    rod, q, s, _ = shape_factory(0.2, [123.0], [2.32], 98, seed=6)
+    lm = fit_rod(rod, q, s, method="dirac", K=1, solver="lm")
+    ekf = fit_rod(rod, q, s, method="dirac", K=1, solver="ekf")
+    assert lm.converged and ekf.converged
+    a, b = lm.loads[0], ekf.loads[0]
+    # the same least-squares minimum: far closer than one sigma (0.1 sigma allowed)
+    assert abs(a.s - b.s) < 0.1 * a.s_std
+    assert abs(a.magnitude - b.magnitude) < 0.1 * a.magnitude_std
+    assert b.s_std == pytest.approx(a.s_std, rel=0.05)
+
+
+@pytest.mark.parametrize("s_mm,F,K", [([171.0], [0.88], 1), ([92.0, 168.0], [6.3, -1.5], 2)])
+def test_auto_k(shape_factory, s_mm, F, K):
+    L = 0.2
+    rod, q, s, _ = shape_factory(L, s_mm, F, 98, seed=7)
+    fit = estimate_rod(rod, q, s, method="dirac", n_loads="auto")
+    assert fit.extra["auto_K"] == K
+    assert len(fit.loads) == K
+
+
+def test_uncertainty_is_calibrated_over_noise_draws(shape_factory):
+    """With i.i.d. noise the reported 1-sigma covers the truth ~68 % of the time."""
+    inside = []
+    for seed in range(16):
+        rod, q, s, _ = shape_factory(0.3, [100.0], [4.43], 134, seed=100 + seed)
+        fit = fit_rod(rod, q, s, method="dirac", K=1)
+        ld = fit.loads[0]
+        inside += [abs(ld.s * 1e3 - 100.0) <= ld.s_std * 1e3, abs(ld.magnitude - 4.43) <= ld.magnitude_std]
+    # 32 Bernoulli(0.68) draws: mean 0.68, sd 0.08; 0.40-0.93 is +-3.5 sd
+    assert 0.40 <= np.mean(inside) <= 0.93
+
+
+def test_near_base_load_reports_large_sigma(shape_factory):
+    """A load 8 mm from the clamp bends only the first points: its sigma must say so."""
+    rod, q, s, _ = shape_factory(0.2, [8.0], [2.0], 98, seed=9)
+    near = fit_rod(rod, q, s, method="dirac", K=1).loads[0]
+    rod, q, s, _ = shape_factory(0.2, [150.0], [2.0], 98, seed=9)
+    far = fit_rod(rod, q, s, method="dirac", K=1).loads[0]
+    assert near.magnitude_std > 10 * far.magnitude_std
