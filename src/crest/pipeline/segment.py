@@ -11,6 +11,8 @@ the points to millimetres in the base frame and writes, atomically,
 from __future__ import annotations
 
 import os
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -175,8 +177,33 @@ def shape_frame(case: str, shape: RodShape, cam) -> pd.DataFrame:
     )
 
 
+def _process(img, cfg, spacing_mm, case, overlay_path):
+    """Worker: segment one decoded image, write its overlay; returns ``(RodShape, rows)``."""
+    try:
+        shape = segment_case(img, cfg, spacing_mm)
+    except SegmentError:
+        raise
+    except (ValueError, np.linalg.LinAlgError) as e:  # numerical dead ends on a strange image
+        raise SegmentError(f"cannot follow the rod: {e}") from None
+    rows = shape_frame(case, shape, cfg.camera)
+    if overlay_path is not None:
+        ok, buf = cv2.imencode(".png", overlay(img, shape), _PNG_FAST)
+        if ok:
+            atomic_write_bytes(overlay_path, buf.tobytes())
+    return shape, rows
+
+
+#: fast lossless PNG for the overlays (noisy photos: SUB filter + Huffman only is 3x faster than level 1)
+_PNG_FAST = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY]
+
+
 def segment(dataset, out=None, *, spacing_mm: float | None = None, overlays: bool = True, log=print):
-    """Segment every image of ``dataset``; returns ``(shapes DataFrame, [(case, reason)] failures)``."""
+    """Segment every image of ``dataset``; returns ``(shapes DataFrame, [(case, reason)] failures)``.
+
+    Images are decoded in this thread while a worker thread segments the
+    previous one (decoding a PNG costs more than segmenting it); results,
+    messages and files are in case order and do not depend on the timing.
+    """
     dataset = Path(dataset)
     cfg = load_config(dataset / "crest.toml")
     if cfg.kind != "rod-image":
@@ -189,25 +216,37 @@ def segment(dataset, out=None, *, spacing_mm: float | None = None, overlays: boo
         log(f"segment: {case}: {reason}")
     frames = []
     L_mm = cfg.rod.length * 1e3
-    for case, path in cases:
+
+    def finish(case, path, job):
         try:
-            img = read_image(path)
-            shape = segment_case(img, cfg, spacing_mm)
+            if isinstance(job, SegmentError):
+                raise job
+            shape, df = job.result()
         except SegmentError as e:
             reason = str(e) if str(e).startswith(cfg.path.as_posix()) else f"{path.as_posix()}: {e}"
             failures.append((case, reason))
             log(f"segment: {case}: {reason}")
             (out_dir / STAGE / f"{case}.png").unlink(missing_ok=True)
-            continue
-        df = shape_frame(case, shape, cfg.camera)
+            return
         frames.append(df)
         length = float(df["s_mm"].iloc[-1])
         summary = CaseSummary(case, len(df), length, length / L_mm - 1.0, shape.width, shape.width * cfg.camera.mm_per_px)
         log(f"segment: {summary.line(L_mm)}")
-        if overlays:
-            ok, buf = cv2.imencode(".png", overlay(img, shape), [cv2.IMWRITE_PNG_COMPRESSION, 1])
-            if ok:
-                atomic_write_bytes(out_dir / STAGE / f"{case}.png", buf.tobytes())
+
+    pending = deque()
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        for case, path in cases:
+            try:
+                img = read_image(path)
+            except SegmentError as e:
+                job = e
+            else:
+                job = pool.submit(_process, img, cfg, spacing_mm, case, out_dir / STAGE / f"{case}.png" if overlays else None)
+            pending.append((case, path, job))
+            while len(pending) > 1:  # keep one image in flight
+                finish(*pending.popleft())
+        while pending:
+            finish(*pending.popleft())
     shapes = typed_frame(pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=list(SHAPES_COLUMNS)), SHAPES_COLUMNS)
     atomic_write_parquet(shapes[list(SHAPES_COLUMNS)], out_dir / "shapes.parquet")
     record_failures(out_dir, STAGE, failures)

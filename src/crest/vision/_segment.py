@@ -14,6 +14,7 @@ from ._track import SegmentError, Track, track_rod
 #: the dissertation's window advance: N_p = 98 for 200 mm at 0.15 mm/px, 134 for 300 mm at ~0.164 mm/px
 DEFAULT_STEP_PX = 13.75
 SECTION_STEP = 3.0  # px between refined cross-sections
+_PASS1_STEP = 12.0  # px between the first, rough cross-sections
 _U = np.array([-1.0, 0.0, 1.0])  # px, along-tangent samples averaged per section
 
 
@@ -33,11 +34,16 @@ class RodShape:
     expected_width: float  # the rod width it was told [px]
 
 
-def _sections(curve, lam0, lam1, step):
-    lam = np.arange(lam0, lam1 + 1e-9, step)
-    c = curve(lam)
-    d = curve(lam, 1)
-    return lam, c, d / np.linalg.norm(d, axis=1, keepdims=True)
+def _sections(curve, lam0, lam1, step, beyond=0.0):
+    """Section centres and unit tangents every ``step`` on ``curve`` from ``lam0`` to ``lam1``,
+    continued straight along the end tangent for ``beyond`` px."""
+    lam = np.arange(lam0, lam1 + beyond + 1e-9, step)
+    inner = np.minimum(lam, lam1)
+    c = curve(inner)
+    d = curve(inner, 1)
+    d = d / np.linalg.norm(d, axis=1, keepdims=True)
+    c = c + (lam - inner)[:, None] * d
+    return lam, c, d
 
 
 def _measure(bgr, c, tau, half_w, zone, paint=None):
@@ -111,12 +117,12 @@ def segment_rod(
     if len(coarse) < 4:
         raise SegmentError(f"cannot follow the rod: it ends {chord_length(coarse)[-1]:.0f} px from the base (expected {length_px:.0f} px)")
 
-    # pass 1: sections along the coarse path (extended one window past its end)
+    # pass 1 (sparse): rough centres, the paint colour and the edge blur, along the coarse path
     lam = chord_length(coarse)
     end = lam[-1] + step_px
     ext = np.vstack([coarse, coarse[-1] + step_px * (coarse[-1] - coarse[-2]) / np.linalg.norm(coarse[-1] - coarse[-2])])
     curve = smooth_curve(ext, np.append(lam, end), 0.0, end, 2 * step_px)
-    _, c, tau = _sections(curve, 2.0, end, SECTION_STEP)
+    _, c, tau = _sections(curve, 2.0, end, _PASS1_STEP)
     e, paint = _measure(bgr, c, tau, half_w, None)
     ok = _valid(e, width_px)
     zone = float(np.clip(0.75 + 1.0 * e.rise, 1.5, max(half_w - 0.25, 1.5)))
@@ -125,16 +131,15 @@ def segment_rod(
     nu = np.stack([-tau[:, 1], tau[:, 0]], axis=1)
     cen = c[ok] + e.centre[ok][:, None] * nu[ok]
 
-    # pass 2: sections along the refined centreline, then the tip along its end tangent
-    for _ in range(1):
-        lam = chord_length(cen)
-        l0 = -float(np.dot(cen[0] - base, tau0))
-        curve = smooth_curve(cen, lam, min(l0, 0.0), lam[-1], 4 * SECTION_STEP)
-        lam_s, c, tau = _sections(curve, lam[0], lam[-1], SECTION_STEP)
-        e, _ = _measure(bgr, c, tau, half_w, zone, paint)
-        keep = _valid(e, width_px)
-        nu = np.stack([-tau[:, 1], tau[:, 0]], axis=1)
-        cen = c[keep] + e.centre[keep][:, None] * nu[keep]
+    # pass 2 (dense): sections every SECTION_STEP along the rough centreline, backgrounds next to the edges
+    lam = chord_length(cen)
+    l0 = -float(np.dot(cen[0] - base, tau0))
+    curve = smooth_curve(cen, lam, min(l0, 0.0), lam[-1], 3 * _PASS1_STEP)
+    lam_s, c, tau = _sections(curve, lam[0], lam[-1], SECTION_STEP, beyond=1.5 * _PASS1_STEP)
+    e, _ = _measure(bgr, c, tau, half_w, zone, paint)
+    keep = _valid(e, width_px)
+    nu = np.stack([-tau[:, 1], tau[:, 0]], axis=1)
+    cen = c[keep] + e.centre[keep][:, None] * nu[keep]
     if len(cen) < 4:
         raise SegmentError("cannot follow the rod: too few cross-sections are rod-like")
     width = float(np.mean(e.width[keep]))

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from ._threshold import LazyMask
@@ -31,29 +32,39 @@ class Track:
 
 
 def _window(mask: LazyMask, q, tau, half_len, half_wid):
-    """Mask weight and centroid in the oriented window centred at ``q``; ``inside`` = fully in the image."""
+    """Mask weight and centroid in the oriented window centred at ``q``; ``inside`` = fully in the image.
+
+    The window is resampled on a grid aligned with ``tau`` (1 px, bilinear, so
+    the weights are the mask's coverage of each sample) and its centroid taken
+    from the image moments.
+    """
     rx = abs(tau[0]) * half_len + abs(tau[1]) * half_wid
     ry = abs(tau[1]) * half_len + abs(tau[0]) * half_wid
-    x0, y0 = int(np.floor(q[0] - rx)), int(np.floor(q[1] - ry))
-    x1, y1 = int(np.ceil(q[0] + rx)) + 1, int(np.ceil(q[1] + ry)) + 1
+    x0, y0 = int(np.floor(q[0] - rx)) - 1, int(np.floor(q[1] - ry)) - 1
+    x1, y1 = int(np.ceil(q[0] + rx)) + 2, int(np.ceil(q[1] + ry)) + 2
     h, w = mask.shape
-    inside = x0 >= 0 and y0 >= 0 and x1 <= w and y1 <= h
+    inside = x0 + 1 >= 0 and y0 + 1 >= 0 and x1 - 1 <= w and y1 - 1 <= h
     m, (ox, oy) = mask.crop(x0, y0, x1, y1)
     if m.size == 0:
         return 0.0, None, inside
-    ys, xs = np.nonzero(m)
-    if xs.size == 0:
+    nu_ = int(np.floor(half_len)) * 2 + 1
+    nt_ = int(np.floor(half_wid)) * 2 + 1
+    # affine map window (i along, j across) -> crop pixel: p = q + (i - cu) tau + (j - ct) nu
+    cu, ct = (nu_ - 1) / 2, (nt_ - 1) / 2
+    nu = np.array([-tau[1], tau[0]])
+    A = np.array(
+        [
+            [tau[0], nu[0], q[0] - ox - cu * tau[0] - ct * nu[0]],
+            [tau[1], nu[1], q[1] - oy - cu * tau[1] - ct * nu[1]],
+        ]
+    )
+    win = cv2.warpAffine(m, A, (nu_, nt_), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    mo = cv2.moments(win)
+    if mo["m00"] <= 0:
         return 0.0, None, inside
-    dx = xs + (ox - q[0])
-    dy = ys + (oy - q[1])
-    u = dx * tau[0] + dy * tau[1]
-    t = -dx * tau[1] + dy * tau[0]
-    sel = (np.abs(u) <= half_len) & (np.abs(t) <= half_wid)
-    n = int(sel.sum())
-    if n == 0:
-        return 0.0, None, inside
-    c = np.array([q[0] + dx[sel].mean(), q[1] + dy[sel].mean()])
-    return float(n), c, inside
+    n = mo["m00"] / 255.0
+    i, j = mo["m10"] / mo["m00"] - cu, mo["m01"] / mo["m00"] - ct
+    return float(n), q + i * tau + j * nu, inside
 
 
 def track_rod(
