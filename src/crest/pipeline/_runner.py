@@ -1,0 +1,891 @@
+"""The batch engine: one per-case runner for every stage (see docs/engine.md).
+
+A stage hands :func:`run_stage` its cases -- ``{case id: Case(fingerprint, payload)}``,
+in the order the outputs should list them -- the effective settings and a
+top-level worker ``payload -> {table: DataFrame}``.  The runner
+
+* skips every case whose key (stage, crest version, settings, input fingerprint)
+  matches a committed result in ``DIR/.crest-cache/<stage>/<case>/``;
+* runs the others serially, in a process pool (``jobs``) or on a dask.distributed
+  cluster (``scheduler``), committing each finished case atomically (a staged
+  folder renamed into place), so a run killed at any instant resumes where it
+  stopped;
+* assembles the stage's tables (``DIR/<table>.parquet``) in case order, writes
+  them atomically, merges failures into ``DIR/failures.parquet`` and records
+  the run in ``DIR/manifest.json``.
+
+Nothing read from disk is ever unpickled or evaluated: the cache holds Parquet
+tables, raw bytes of declared side files and JSON markers.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import sys
+import tempfile
+import time
+import traceback
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from .. import __version__
+from ..schemas import CrestInputError, check_case_id, typed_frame
+from ._io import atomic_write_bytes, atomic_write_parquet, record_failures
+
+#: cache folder inside DIR
+CACHE_DIR = ".crest-cache"
+MANIFEST = "manifest.json"
+#: bump when the cache layout or key recipe changes (old entries are then recomputed)
+ENGINE_FORMAT = 1
+_MARKER = "case.json"
+
+QUIET, NORMAL, VERBOSE = 0, 1, 2
+
+
+class CaseFailed(Exception):
+    """Raise in a worker: this case cannot be processed (the message is the reason).
+
+    Like :class:`~crest.schemas.CrestInputError`, it is deterministic: the failure
+    is cached and not retried until the case's inputs or settings change.
+    """
+
+
+@dataclass(frozen=True)
+class Case:
+    """One unit of work: ``fingerprint`` is a content hash of everything the case reads
+    (see :func:`digest_bytes`, :func:`digest_file`, :func:`digest_frame`); ``payload`` is
+    what the worker gets (picklable, small: paths and numbers rather than images)."""
+
+    fingerprint: str
+    payload: object
+
+
+@dataclass
+class CaseOutput:
+    """A worker's full answer (a plain ``{table: DataFrame}`` dict is also accepted).
+
+    ``files``: raw bytes of declared side files (``run_stage(files=...)``);
+    ``failure``: a reason recorded in ``failures.parquet`` although the tables are kept
+    (e.g. a fit that did not converge); ``note``: a line shown for the case with ``--verbose``.
+    """
+
+    tables: dict = field(default_factory=dict)
+    files: dict = field(default_factory=dict)
+    failure: str | None = None
+    note: str | None = None
+
+
+@dataclass
+class StageResult:
+    """What :func:`run_stage` did.  ``outputs`` maps table names to the files in DIR."""
+
+    stage: str
+    out_dir: Path
+    outputs: dict
+    failures: list
+    computed: list
+    reused: list
+    elapsed: float
+
+    @property
+    def ok(self) -> bool:
+        return not self.failures
+
+    @property
+    def exit_code(self) -> int:
+        return 0 if not self.failures else 1
+
+    def read(self, table: str) -> pd.DataFrame:
+        """One combined output table as a DataFrame."""
+        return pd.read_parquet(self.outputs[table])
+
+
+# --------------------------------------------------------------------------- digests
+
+
+def digest_bytes(*chunks) -> str:
+    """SHA-256 hex digest of byte strings (or str, encoded UTF-8), length-prefixed."""
+    h = hashlib.sha256()
+    for c in chunks:
+        b = c.encode("utf-8") if isinstance(c, str) else bytes(c)
+        h.update(len(b).to_bytes(8, "little"))
+        h.update(b)
+    return h.hexdigest()
+
+
+def digest_file(path) -> str:
+    """SHA-256 of a file's bytes (``"missing"`` when it does not exist)."""
+    h = hashlib.sha256()
+    try:
+        with open(path, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                h.update(block)
+    except FileNotFoundError:
+        return "missing"
+    return h.hexdigest()
+
+
+def digest_frame(df: pd.DataFrame) -> str:
+    """Content hash of a DataFrame's rows (columns, dtypes and values; not the index)."""
+    h = hashlib.sha256()
+    h.update(json.dumps([[str(c), str(t)] for c, t in df.dtypes.items()]).encode())
+    h.update(pd.util.hash_pandas_object(df, index=False).to_numpy().tobytes())
+    return h.hexdigest()
+
+
+def _jsonable(obj):
+    if isinstance(obj, Path):
+        return obj.as_posix()
+    if isinstance(obj, (set, frozenset)):
+        return sorted(obj)
+    if hasattr(obj, "__dataclass_fields__"):
+        return {k: getattr(obj, k) for k in obj.__dataclass_fields__}
+    if hasattr(obj, "tolist"):  # numpy scalars and arrays
+        return obj.tolist()
+    return repr(obj)
+
+
+def digest_settings(settings: Mapping) -> str:
+    return digest_bytes(json.dumps(settings, sort_keys=True, default=_jsonable))
+
+
+def _case_key(stage: str, settings_digest: str, fingerprint: str) -> str:
+    return digest_bytes(str(ENGINE_FORMAT), stage, __version__, settings_digest, fingerprint)
+
+
+# --------------------------------------------------------------------------- worker side
+
+
+def _execute(worker, payload):
+    """Run one case; never raises (except for interrupts).  Top level so it pickles."""
+    t0 = time.perf_counter()
+    try:
+        out = worker(payload)
+    except (CrestInputError, CaseFailed) as e:
+        return ("failed", _one_line(e), None, time.perf_counter() - t0)
+    except Exception as e:  # a bug or an unexpected library error: recorded, never cached
+        return ("error", f"internal error: {type(e).__name__}: {_one_line(e)}", traceback.format_exc(), time.perf_counter() - t0)
+    dt = time.perf_counter() - t0
+    if isinstance(out, str):
+        return ("failed", _one_line(out), None, dt)
+    if isinstance(out, Mapping):
+        out = CaseOutput(tables=dict(out))
+    if not isinstance(out, CaseOutput):
+        return ("error", f"internal error: worker returned {type(out).__name__}, not a dict of DataFrames", None, dt)
+    return ("ok", out, None, dt)
+
+
+def _one_line(x) -> str:
+    return " ".join(str(x).split()) or type(x).__name__
+
+
+# --------------------------------------------------------------------------- progress
+
+
+class _Reporter:
+    """Progress on stderr: a rich bar on a terminal, plain lines otherwise."""
+
+    def __init__(self, stage: str, total: int, verbosity: int, stream=None):
+        self.stage, self.total, self.verbosity = stage, total, verbosity
+        self.stream = stream if stream is not None else sys.stderr
+        self.done = 0
+        self.t0 = time.perf_counter()
+        self._last = self.t0
+        self._bar = None
+        tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        if tty and verbosity >= NORMAL and total > 0 and os.environ.get("TERM") != "dumb":
+            from rich.console import Console
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+            self._bar = Progress(
+                TextColumn("{task.description}"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TextColumn("{task.fields[rate]}"),
+                TextColumn("ETA"),
+                TimeRemainingColumn(),
+                console=Console(file=self.stream),
+                transient=False,
+            )
+            self._task = self._bar.add_task(stage, total=total, rate="")
+            self._bar.start()
+
+    def line(self, msg: str, level: int = NORMAL) -> None:
+        if self.verbosity < level:
+            return
+        if self._bar is not None:
+            self._bar.console.print(msg, markup=False, highlight=False, emoji=False)
+        else:
+            print(msg, file=self.stream, flush=True)
+
+    def advance(self) -> None:
+        self.done += 1
+        now = time.perf_counter()
+        rate = self.done / max(now - self.t0, 1e-9)
+        if self._bar is not None:
+            self._bar.update(self._task, advance=1, rate=f"{rate:.2f} cases/s")
+        elif self.verbosity >= NORMAL and (now - self._last > 2.0 or self.done == self.total):
+            self._last = now
+            eta = (self.total - self.done) / rate
+            self.line(f"{self.stage}: {self.done}/{self.total} cases ({rate:.2f} cases/s, ETA {eta:.0f} s)")
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.stop()
+            self._bar = None
+
+
+def _show(case: str) -> str:
+    """A case id for a terminal line: as is when it is a safe id, else escaped."""
+    try:
+        return check_case_id(case, None)
+    except CrestInputError:
+        return repr(case)
+
+
+# --------------------------------------------------------------------------- cache
+
+
+def _mkdir(path: Path) -> Path:
+    """``mkdir -p`` whose failures are one-line input errors naming the path."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise CrestInputError(path, "cannot create the output folder: a file is in the way") from None
+    except NotADirectoryError:
+        raise CrestInputError(path, "cannot create the output folder: a file is in the way of one of its parents") from None
+    except PermissionError:
+        raise CrestInputError(path, "cannot create the output folder: permission denied") from None
+    except OSError as e:
+        raise CrestInputError(path, f"cannot create the output folder: {e.strerror or e}") from None
+    if not path.is_dir():
+        raise CrestInputError(path, "is not a folder")
+    return path
+
+
+class _Lock:
+    """An exclusive lock on a stage's cache, so two runs never write the same DIR at once."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.fd = None
+
+    def __enter__(self):
+        try:
+            import fcntl
+        except ImportError:  # not POSIX: no lock
+            return self
+        self.fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(self.fd)
+            self.fd = None
+            raise CrestInputError(self.path.parent.parent.parent, "another crest run is writing this stage here; wait for it or use another --out") from None
+        return self
+
+    def __exit__(self, *exc):
+        if self.fd is not None:
+            os.close(self.fd)  # closing releases the flock
+
+
+def _read_marker(case_dir: Path):
+    try:
+        with open(case_dir / _MARKER, "rb") as f:
+            m = json.loads(f.read())
+    except (OSError, ValueError):
+        return None
+    return m if isinstance(m, dict) else None
+
+
+def _to_arrow(df: pd.DataFrame) -> pa.Table:
+    return pa.Table.from_pandas(df, preserve_index=False)
+
+
+def _commit_case(stage_dir: Path, case: str, marker: dict, tables: dict, files: dict) -> None:
+    """Write one case's results to a staged folder and rename it into place."""
+    tmp = Path(tempfile.mkdtemp(prefix=f".{case}.", suffix=".tmp", dir=stage_dir))
+    try:
+        for name, tbl in tables.items():
+            pq.write_table(tbl, tmp / f"{name}.parquet")
+        for name, data in files.items():
+            with open(tmp / f"{name}.bin", "wb") as f:
+                f.write(data)
+        with open(tmp / _MARKER, "w", encoding="utf-8") as f:
+            json.dump(marker, f)
+        final = stage_dir / case
+        if final.exists():
+            old = stage_dir / f".{case}.{os.getpid()}.old"
+            os.replace(final, old)
+            os.replace(tmp, final)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, final)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def _clean_stale_temps(stage_dir: Path) -> None:
+    for p in stage_dir.iterdir():
+        if p.name.startswith(".") and (p.name.endswith(".tmp") or p.name.endswith(".old")):
+            shutil.rmtree(p, ignore_errors=True)
+
+
+# --------------------------------------------------------------------------- manifest
+
+
+def read_manifest(out_dir) -> dict:
+    """``DIR/manifest.json`` as a dict (empty when missing or unreadable)."""
+    try:
+        m = json.loads((Path(out_dir) / MANIFEST).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    return m if isinstance(m, dict) else {}
+
+
+def _write_manifest_entry(out_dir: Path, stage: str, entry: dict) -> None:
+    m = read_manifest(out_dir)
+    m["format"] = ENGINE_FORMAT
+    m.setdefault("stages", {})
+    if not isinstance(m["stages"], dict):
+        m["stages"] = {}
+    m["stages"][stage] = entry
+    atomic_write_bytes(out_dir / MANIFEST, (json.dumps(m, indent=1, sort_keys=False, default=_jsonable) + "\n").encode("utf-8"))
+
+
+def _failures_on_disk(out_dir: Path, stage: str):
+    path = out_dir / "failures.parquet"
+    if not path.exists():
+        return []
+    try:
+        df = pd.read_parquet(path)
+    except Exception:
+        return None
+    df = df[df["stage"] == stage]
+    return [(str(c), str(r)) for c, r in zip(df["case"], df["reason"])]
+
+
+def _normal_failures(failures):
+    return [(str(c), " ".join(str(r).split())) for c, r in failures]
+
+
+# --------------------------------------------------------------------------- the runner
+
+
+def _backend(jobs: int, scheduler):
+    if scheduler:
+        return "dask"
+    return "pool" if jobs > 1 else "serial"
+
+
+def _iter_serial(worker, todo, cases):
+    for case in todo:
+        yield case, _execute(worker, cases[case].payload)
+
+
+_BLAS_SETTERS = ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads", "openblas_set_num_threads64_", "openblas_set_num_threads", "MKL_Set_Num_Threads")
+
+
+def _single_thread_blas() -> None:
+    """Pool-worker initializer: one BLAS thread per process (``jobs`` processes share the cores).
+
+    Threaded OpenBLAS on small matrices with N processes oversubscribes the CPU and can
+    make a pool slower than serial; this is what threadpoolctl does, without the dependency.
+    """
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[var] = "1"  # for libraries loaded later in this process
+    try:
+        import ctypes
+
+        with open("/proc/self/maps") as f:
+            libs = {line.split()[-1] for line in f if "blas" in line.lower() or "mkl" in line.lower()}
+    except OSError:
+        return
+    for lib in sorted(libs):
+        try:
+            dll = ctypes.CDLL(lib)
+        except OSError:
+            continue
+        for name in _BLAS_SETTERS:
+            fn = getattr(dll, name, None)
+            if fn is not None:
+                fn(1)
+                break
+
+
+def _iter_pool(worker, todo, cases, jobs):
+    import multiprocessing as mp
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
+
+    method = os.environ.get("CREST_START_METHOD") or ("fork" if sys.platform.startswith("linux") else "spawn")
+    ex = ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context(method), initializer=_single_thread_blas)
+    pending = {}
+    rank = {c: i for i, c in enumerate(todo)}
+    queue = list(reversed(todo))
+    window = 4 * jobs
+    try:
+        while queue or pending:
+            while queue and len(pending) < window:
+                c = queue.pop()
+                pending[ex.submit(_execute, worker, cases[c].payload)] = c
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in sorted(done, key=lambda f: rank[pending[f]]):
+                c = pending.pop(fut)
+                try:
+                    yield c, fut.result()
+                except BrokenProcessPool:
+                    yield c, ("error", "internal error: a worker process died (out of memory?); rerun to retry", None, 0.0)
+    finally:
+        ex.shutdown(wait=True, cancel_futures=True)
+
+
+def _iter_dask(worker, todo, cases, scheduler, stage):
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise CrestInputError(None, "--scheduler needs dask.distributed: pip install 'crest-continuum[dask]'") from None
+    try:
+        client = Client(scheduler, timeout="10s", set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as e:
+        raise CrestInputError(None, f"--scheduler {scheduler}: cannot connect: {_one_line(e)}") from None
+    try:
+        futures = {}
+        for c in todo:
+            f = client.submit(_execute, worker, cases[c].payload, key=f"crest-{stage}-{digest_bytes(c)[:16]}-{time.time_ns()}", pure=False)
+            futures[f] = c
+        for fut in as_completed(list(futures)):
+            c = futures[fut]
+            try:
+                yield c, fut.result()
+            except Exception as e:  # the worker died or the cluster lost the task
+                yield c, ("error", f"internal error: dask: {type(e).__name__}: {_one_line(e)}", None, 0.0)
+    finally:
+        client.close()
+
+
+def run_stage(
+    stage: str,
+    out_dir,
+    cases: Mapping,
+    worker: Callable,
+    *,
+    tables: Mapping,
+    settings: Mapping | None = None,
+    inputs: Mapping | None = None,
+    files: Mapping | None = None,
+    failures: list | None = None,
+    force: bool = False,
+    jobs: int = 1,
+    scheduler: str | None = None,
+    verbosity: int = NORMAL,
+    stream=None,
+) -> StageResult:
+    """Run ``worker`` over ``cases`` with caching, atomic commits, failures, progress, parallelism.
+
+    Parameters
+    ----------
+    stage : name (``"segment"``); names the cache folder, the manifest entry and failure rows.
+    out_dir : DIR.
+    cases : ``{case id: Case | (fingerprint, payload)}`` in output order.  Ids are checked
+        with :func:`crest.schemas.check_case_id` before they name anything; a bad id is a
+        failed case, never a path.
+    worker : a *top-level* function ``payload -> {table: DataFrame}`` (or :class:`CaseOutput`,
+        or a ``str`` reason); it may raise :class:`CaseFailed` / ``CrestInputError`` for a
+        failed case.  Any other exception is recorded as an internal error and retried next run.
+    tables : ``{table: columns}`` it produces (``columns`` as for :func:`crest.schemas.typed_frame`,
+        or None); each is written to ``DIR/<table>.parquet``, rows in case order.  A ``case``
+        column in ``columns`` is filled with the case id when the worker leaves it out.
+    settings : the effective settings (JSON-able); any change recomputes every case.
+    inputs : ``{name: digest}`` of whole-dataset inputs, recorded in the manifest.
+    files : ``{name: "template/{case}.png"}`` side files (paths relative to DIR) the worker
+        may return as bytes in ``CaseOutput.files``.
+    failures : ``[(case, reason)]`` found before the run (e.g. unreadable names), merged in.
+    force : recompute every case.
+    jobs : worker processes (1 = serial, in this process).
+    scheduler : a dask.distributed scheduler address (``tcp://host:8786``); overrides ``jobs``.
+    verbosity : 0 quiet (errors only), 1 normal (progress, failures, summary), 2 verbose (a line per case).
+
+    Returns a :class:`StageResult`; its ``exit_code`` is 1 when any case failed.
+    """
+    t_start = time.perf_counter()
+    started = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    out_dir = Path(out_dir)
+    settings = dict(settings or {})
+    inputs = dict(inputs or {})
+    files = dict(files or {})
+    tables = dict(tables)
+    if jobs < 1:
+        raise CrestInputError(None, f"--jobs must be at least 1, got {jobs}")
+    sdig = digest_settings(settings)
+    pre_failures = _normal_failures(failures or [])
+    bad_ids = []
+    keys = {}
+    norm = {}
+    for cid, c in cases.items():
+        if not isinstance(c, Case):
+            c = Case(*c)
+        try:
+            check_case_id(cid, None)
+        except CrestInputError as e:
+            bad_ids.append((str(cid), _one_line(e)))
+            continue
+        norm[cid] = c
+        keys[cid] = _case_key(stage, sdig, str(c.fingerprint))
+    cases = norm
+    order = list(cases)
+    _mkdir(out_dir)
+    outputs = {name: out_dir / f"{name}.parquet" for name in tables}
+    # ---- fast path: the manifest says everything is current and the outputs are intact
+    entry = read_manifest(out_dir).get("stages", {}).get(stage) if not force else None
+    if isinstance(entry, dict) and _entry_current(entry, order, keys, outputs, out_dir, files, pre_failures + bad_ids):
+        report = _Reporter(stage, 0, verbosity, stream)
+        fails = [tuple(f) for f in entry.get("failures", [])]
+        if _failures_on_disk(out_dir, stage) != fails:
+            record_failures(out_dir, stage, fails)
+        for c, r in fails:
+            report.line(f"{stage}: {_show(c)}: {r}", QUIET)
+        entry["last_run"] = {"started_utc": started, "computed": 0, "reused": len(order), "elapsed_s": round(time.perf_counter() - t_start, 4)}
+        _write_manifest_entry(out_dir, stage, entry)
+        report.line(f"{stage}: {len(order)} case(s) up to date, nothing to do")
+        report.close()
+        return StageResult(stage, out_dir, outputs, fails, [], list(order), time.perf_counter() - t_start)
+
+    stage_dir = _mkdir(out_dir / CACHE_DIR / stage)
+    with _Lock(stage_dir / ".lock"):
+        _clean_stale_temps(stage_dir)
+        report = _Reporter(stage, len(order), verbosity, stream)
+        results = {}  # case -> (status, marker, arrow tables | None)
+        todo = []
+        for c in order:
+            m = None if force else _read_marker(stage_dir / c)
+            if m is not None and m.get("key") == keys[c] and m.get("status") in ("ok", "failed") and _cached_complete(stage_dir / c, m):
+                results[c] = (m, None)
+            else:
+                todo.append(c)
+        reused = [c for c in order if c in results]
+        reused_set = set(reused)
+        n_reused = len(reused)
+        report.line(f"{stage}: {len(order)} case(s): {n_reused} up to date, {len(todo)} to compute ({_describe(jobs, scheduler)})", VERBOSE if not todo else NORMAL)
+        for _ in range(n_reused):
+            report.advance()
+        backend = _backend(jobs, scheduler)
+        if backend == "serial":
+            stream_results = _iter_serial(worker, todo, cases)
+        elif backend == "pool":
+            stream_results = _iter_pool(worker, todo, cases, min(jobs, max(len(todo), 1)))
+        else:
+            stream_results = _iter_dask(worker, todo, cases, scheduler, stage)
+        try:
+            for c, (status, out, tb, dt) in stream_results:
+                marker = {"key": keys[c], "case": c, "input": cases[c].fingerprint, "status": status, "elapsed_s": round(dt, 6)}
+                arrow = None
+                if status == "ok":
+                    try:
+                        arrow, blobs = _normalize(c, out, tables, files)
+                    except CaseFailed as e:
+                        status, marker["status"], out = "error", "error", f"internal error: {e}"
+                if status == "ok":
+                    if out.failure:
+                        marker["reason"] = _one_line(out.failure)
+                    marker["tables"] = sorted(arrow)
+                    marker["files"] = sorted(blobs)
+                    _commit_case(stage_dir, c, marker, arrow, blobs)
+                    if out.note:
+                        report.line(f"{stage}: {_show(c)}: {_one_line(out.note)}", VERBOSE)
+                    else:
+                        report.line(f"{stage}: {_show(c)}: done in {dt:.3f} s", VERBOSE)
+                else:
+                    marker["reason"] = out
+                    if status == "failed":
+                        _commit_case(stage_dir, c, marker, {}, {})
+                    elif tb and verbosity >= VERBOSE:
+                        report.line(tb.rstrip(), VERBOSE)
+                if marker.get("reason"):
+                    report.line(f"{stage}: {_show(c)}: {marker['reason']}", QUIET)
+                results[c] = (marker, arrow)
+                report.advance()
+        finally:
+            stream_results.close()
+            report.close()
+
+        # ---- assemble the stage's tables in case order
+        frames = {name: [] for name in tables}
+        all_failures = list(pre_failures) + bad_ids
+        case_entries = {}
+        for c in order:
+            marker, arrow = results[c]
+            case_entries[c] = {
+                "input": cases[c].fingerprint,
+                "key": keys[c],
+                "status": marker["status"],
+                "elapsed_s": marker.get("elapsed_s"),
+                "computed": c not in reused_set,
+                "files": marker.get("files", []),
+            }
+            if marker.get("reason"):
+                all_failures.append((c, marker["reason"]))
+                case_entries[c]["reason"] = marker["reason"]
+            if marker["status"] != "ok":
+                continue
+            for name in tables:
+                if arrow is not None:
+                    tbl = arrow.get(name)
+                elif name in marker.get("tables", []):
+                    tbl = pq.read_table(stage_dir / c / f"{name}.parquet")
+                else:
+                    tbl = None
+                if tbl is not None:
+                    frames[name].append(tbl)
+        for c, r in pre_failures + bad_ids:
+            report.line(f"{stage}: {_show(c)}: {r}", QUIET)
+        out_digests = {}
+        for name, parts in frames.items():
+            df = _combine(parts, tables[name])
+            try:
+                atomic_write_parquet(df, outputs[name])
+            except IsADirectoryError:
+                raise CrestInputError(outputs[name], "cannot write: a folder is in the way") from None
+            out_digests[name] = {"file": outputs[name].name, "rows": len(df), "sha256": digest_file(outputs[name])}
+        for name, template in files.items():
+            _place_files(out_dir, stage_dir, name, template, order, results)
+        all_failures = _normal_failures(all_failures)
+        record_failures(out_dir, stage, all_failures)
+        elapsed = time.perf_counter() - t_start
+        computed = [c for c in order if c not in reused_set]
+        cacheable = all(case_entries[c]["status"] in ("ok", "failed") for c in order)
+        entry = {
+            "crest_version": __version__,
+            "engine_format": ENGINE_FORMAT,
+            "settings": json.loads(json.dumps(settings, default=_jsonable)),
+            "settings_digest": sdig,
+            "inputs": inputs,
+            "started_utc": started,
+            "elapsed_s": round(elapsed, 4),
+            "backend": _describe(jobs, scheduler),
+            "counts": {"cases": len(order), "computed": len(computed), "reused": len(reused), "failed": len(all_failures)},
+            "complete": cacheable,
+            "pre_failures": pre_failures + bad_ids,
+            "failures": all_failures,
+            "outputs": out_digests,
+            "files": {name: template for name, template in files.items()},
+            "cases": case_entries,
+            "last_run": {"started_utc": started, "computed": len(computed), "reused": len(reused), "elapsed_s": round(elapsed, 4)},
+        }
+        _write_manifest_entry(out_dir, stage, entry)
+    n_fail = len(all_failures)
+    report.line(f"{stage}: {len(order)} case(s): {len(computed)} computed, {len(reused)} reused, {n_fail} failed, {elapsed:.2f} s")
+    return StageResult(stage, out_dir, outputs, all_failures, computed, reused, elapsed)
+
+
+def _describe(jobs, scheduler) -> str:
+    if scheduler:
+        return f"dask {scheduler}"
+    return f"{jobs} processes" if jobs > 1 else "serial"
+
+
+def _cached_complete(case_dir: Path, marker: dict) -> bool:
+    return all((case_dir / f"{t}.parquet").is_file() for t in marker.get("tables", [])) and all(
+        (case_dir / f"{f}.bin").is_file() for f in marker.get("files", [])
+    )
+
+
+def _entry_current(entry, order, keys, outputs, out_dir, files, pre_failures) -> bool:
+    cases = entry.get("cases")
+    if not entry.get("complete") or not isinstance(cases, dict) or list(cases) != order:
+        return False
+    if any(not isinstance(cases[c], dict) or cases[c].get("key") != keys[c] for c in order):
+        return False
+    if [tuple(f) for f in entry.get("pre_failures", [])] != _normal_failures(pre_failures):
+        return False
+    if entry.get("files", {}) != dict(files):
+        return False
+    outs = entry.get("outputs", {})
+    if set(outs) != set(outputs):
+        return False
+    for name, path in outputs.items():
+        if digest_file(path) != outs[name].get("sha256"):
+            return False
+    for name, template in files.items():
+        for c in order:
+            if cases[c].get("status") == "ok" and not (out_dir / template.format(case=c)).exists() and name in cases[c].get("files", []):
+                return False
+    return True
+
+
+def _normalize(case: str, out: CaseOutput, tables: Mapping, files: Mapping):
+    unknown = set(out.tables) - set(tables)
+    if unknown:
+        raise CaseFailed(f"worker returned undeclared table(s) {', '.join(sorted(unknown))}")
+    unknown = set(out.files) - set(files)
+    if unknown:
+        raise CaseFailed(f"worker returned undeclared file(s) {', '.join(sorted(unknown))}")
+    arrow = {}
+    for name, df in out.tables.items():
+        if not isinstance(df, pd.DataFrame):
+            raise CaseFailed(f"table {name} is a {type(df).__name__}, not a DataFrame")
+        cols = tables[name]
+        if cols and "case" in cols and "case" not in df.columns:
+            df = df.assign(case=case)
+        if cols:
+            df = typed_frame(df, cols)
+        arrow[name] = _to_arrow(df.reset_index(drop=True))
+    blobs = {}
+    for name, data in out.files.items():
+        if not isinstance(data, (bytes, bytearray, memoryview)):
+            raise CaseFailed(f"file {name} is a {type(data).__name__}, not bytes")
+        blobs[name] = bytes(data)
+    return arrow, blobs
+
+
+def _combine(parts, cols) -> pd.DataFrame:
+    frames = [t.to_pandas() for t in parts]
+    frames = [f for f in frames if len(f)] or frames[:1]
+    if frames:
+        df = pd.concat(frames, ignore_index=True) if len(frames) > 1 else frames[0].reset_index(drop=True)
+    else:
+        df = pd.DataFrame(columns=list(cols or []))
+    return typed_frame(df, cols) if cols else df
+
+
+def _place_files(out_dir, stage_dir, name, template, order, results) -> None:
+    """Copy each case's side file from its cache entry to ``DIR/template``; remove stale ones."""
+    for c in order:
+        marker, _ = results[c]
+        target = out_dir / template.format(case=c)
+        if not target.resolve().is_relative_to(out_dir.resolve()):
+            continue  # cannot happen for a checked id; never write outside DIR
+        src = stage_dir / c / f"{name}.bin"
+        if marker["status"] == "ok" and name in marker.get("files", []):
+            data = src.read_bytes()
+            try:
+                if target.is_file() and target.stat().st_size == len(data) and target.read_bytes() == data:
+                    continue
+            except OSError:
+                pass
+            try:
+                atomic_write_bytes(target, data)
+            except (IsADirectoryError, NotADirectoryError, FileExistsError):
+                raise CrestInputError(target, "cannot write: a file or folder is in the way") from None
+        elif target.is_file():
+            target.unlink()
+
+
+# --------------------------------------------------------------------------- whole-stage memo
+
+
+def digest_paths(paths, memo: dict | None = None) -> dict:
+    """``{path: sha256}`` of files (``"missing"`` for absent ones).
+
+    ``memo`` ``{path: [size, mtime_ns, sha256]}`` (updated in place) skips re-hashing files
+    whose size and modification time did not change -- how a no-work rerun over a folder
+    of large images stays well under a second.
+    """
+    out = {}
+    for p in paths:
+        key = Path(p).as_posix()
+        try:
+            st = os.stat(p)
+        except OSError:
+            out[key] = "missing"
+            continue
+        m = memo.get(key) if memo is not None else None
+        if m and m[0] == st.st_size and m[1] == st.st_mtime_ns:
+            out[key] = m[2]
+            continue
+        out[key] = digest_file(p)
+        if memo is not None:
+            memo[key] = [st.st_size, st.st_mtime_ns, out[key]]
+    return out
+
+
+def memo_current(out_dir, stage: str, key: str, outputs) -> dict | None:
+    """The manifest entry of a whole-stage run with this ``key`` whose ``outputs`` are unchanged, else None."""
+    m = read_manifest(out_dir)
+    entry = m.get("stages", {}).get(stage)
+    if not isinstance(entry, dict) or entry.get("memo_key") != key:
+        return None
+    memo = m.get("file_digests", {})
+    if not isinstance(memo, dict) or digest_paths(outputs, memo) != entry.get("outputs"):
+        return None
+    return entry
+
+
+def memo_record(out_dir, stage: str, key: str, *, inputs: dict, outputs, settings: Mapping, failures, elapsed: float, digest_memo: dict | None = None) -> None:
+    """Record a whole-stage run (a stage not on the per-case engine) in the manifest."""
+    out_dir = Path(out_dir)
+    m = read_manifest(out_dir)
+    memo = m.get("file_digests", {}) if isinstance(m.get("file_digests"), dict) else {}
+    memo.update(digest_memo or {})
+    entry = {
+        "crest_version": __version__,
+        "engine_format": ENGINE_FORMAT,
+        "whole_stage": True,
+        "memo_key": key,
+        "settings": json.loads(json.dumps(dict(settings), default=_jsonable)),
+        "inputs": inputs,
+        "outputs": digest_paths(outputs, memo),
+        "failures": _normal_failures(failures),
+        "elapsed_s": round(elapsed, 4),
+        "finished_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "last_run": {"computed": "all", "elapsed_s": round(elapsed, 4)},
+    }
+    m["file_digests"] = memo
+    if not isinstance(m.get("stages"), dict):
+        m["stages"] = {}
+    m["stages"][stage] = entry
+    m["format"] = ENGINE_FORMAT
+    _mkdir(out_dir)
+    atomic_write_bytes(out_dir / MANIFEST, (json.dumps(m, indent=1, default=_jsonable) + "\n").encode("utf-8"))
+
+
+def memo_touch(out_dir, stage: str, elapsed: float) -> None:
+    """Note in the manifest that a whole-stage run was skipped (nothing changed)."""
+    m = read_manifest(out_dir)
+    entry = m.get("stages", {}).get(stage)
+    if isinstance(entry, dict):
+        entry["last_run"] = {"computed": 0, "skipped": True, "elapsed_s": round(elapsed, 4), "started_utc": datetime.now(timezone.utc).isoformat(timespec="seconds")}
+        atomic_write_bytes(Path(out_dir) / MANIFEST, (json.dumps(m, indent=1, default=_jsonable) + "\n").encode("utf-8"))
+
+
+def file_digest_memo(out_dir) -> dict:
+    m = read_manifest(out_dir).get("file_digests", {})
+    return m if isinstance(m, dict) else {}
+
+
+def engine_kwargs(force: bool = False, jobs: int = 1, scheduler: str | None = None, verbosity: int = NORMAL) -> dict:
+    """The engine options as keyword arguments of :func:`run_stage` (for stage functions)."""
+    return {"force": force, "jobs": jobs, "scheduler": scheduler, "verbosity": verbosity}
+
+
+__all__ = [
+    "CACHE_DIR",
+    "MANIFEST",
+    "NORMAL",
+    "QUIET",
+    "VERBOSE",
+    "Case",
+    "CaseFailed",
+    "CaseOutput",
+    "StageResult",
+    "digest_bytes",
+    "digest_file",
+    "digest_frame",
+    "digest_paths",
+    "memo_current",
+    "memo_record",
+    "digest_settings",
+    "engine_kwargs",
+    "read_manifest",
+    "run_stage",
+]

@@ -1,0 +1,234 @@
+"""``crest run``: every stage that applies to a dataset's kind, in order.
+
+The stage registry :data:`STAGES` names each stage's function by module path, so a
+stage that is not (yet) part of this installation is simply skipped, and a stage
+module is imported only when it runs.  Each stage reads what the previous ones
+wrote to DIR; stages built on the engine (:mod:`crest.pipeline._runner`) recompute
+only cases whose inputs or settings changed, so a second ``crest run`` does no work.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import inspect
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from .. import __version__
+from ..schemas import CrestInputError, load_config, read_csv
+from ._io import output_dir
+from ._runner import NORMAL, QUIET, digest_bytes, digest_paths, file_digest_memo, memo_current, memo_record, memo_touch
+
+
+def _always(dataset: Path, cfg) -> bool:
+    return True
+
+
+def has_calibration_cases(dataset: Path, cfg) -> bool:
+    """True when ``cases.csv`` has a case with ``role = calibration``."""
+    path = Path(dataset) / "cases.csv"
+    if not path.exists():
+        return False
+    df = read_csv(path, {"case": "str"}, what="cases file")
+    return "role" in df.columns and bool((df["role"].str.strip() == "calibration").any())
+
+
+@dataclass(frozen=True)
+class Stage:
+    """A registry entry: ``module.function(dataset, out, **options)`` runs the stage.
+
+    ``inputs`` (``DATASET/...`` or ``DIR/...`` glob patterns) and ``outputs`` (DIR-relative
+    patterns) let ``crest run`` skip a stage that is not on the per-case engine when none
+    of its inputs, options or outputs changed since its last run (a whole-stage memo).
+    """
+
+    name: str
+    module: str
+    function: str
+    kinds: tuple
+    applies: Callable = _always
+    inputs: tuple = ()
+    outputs: tuple = ()
+    options: tuple = ()  # the `crest run` options this stage takes (part of its memo key)
+
+    def available(self) -> bool:
+        """Whether the stage's module is installed (found without importing it)."""
+        try:
+            return importlib.util.find_spec(self.module) is not None
+        except ModuleNotFoundError:
+            return False
+
+    def load(self):
+        """The stage function, or None when its module or function is not installed."""
+        try:
+            mod = importlib.import_module(self.module)
+        except ModuleNotFoundError as e:
+            if e.name and (self.module == e.name or self.module.startswith(e.name + ".")):
+                return None
+            raise
+        return getattr(mod, self.function, None)
+
+
+ROD, TENDON = "rod-image", "tendon-tracker"
+
+#: in run order; a kind runs the entries listing it whose function exists
+_TOML, _CASES = "DATASET/crest.toml", "DATASET/cases.csv"
+STAGES: tuple = (
+    Stage("segment", "crest.pipeline.segment", "segment", (ROD,), inputs=(_TOML, "DATASET/images/*"), outputs=("shapes.parquet", "segment/*"), options=("spacing_mm", "overlays")),
+    Stage(
+        "ingest", "crest.pipeline.ingest", "ingest", (TENDON,),
+        inputs=(_TOML, _CASES, "DATASET/tracker.csv", "DATASET/tensions.csv"), outputs=("shapes.parquet", "tensions.parquet"),
+    ),
+    Stage(
+        "calibrate", "crest.pipeline.calibrate", "calibrate", (TENDON,), has_calibration_cases,
+        inputs=(_TOML, _CASES, "DIR/shapes.parquet", "DIR/tensions.parquet"), outputs=("calibration.parquet",),
+    ),
+    Stage(
+        "estimate", "crest.pipeline.estimate", "estimate", (ROD, TENDON),
+        inputs=(_TOML, _CASES, "DIR/shapes.parquet", "DIR/tensions.parquet", "DIR/calibration.parquet"),
+        outputs=("estimates.parquet", "fits.parquet", "distribution.parquet"),
+        options=("method", "n_loads", "solver", "fourier_terms"),
+    ),
+    Stage(
+        "report", "crest.pipeline.report", "report", (ROD, TENDON),
+        inputs=(_TOML, _CASES, "DATASET/truth.csv", "DATASET/true_shapes.parquet", "DATASET/images/*", "DIR/*.parquet"),
+        outputs=("report/**/*",),
+    ),
+)
+
+
+def _expand(base: Path, pattern: str) -> list:
+    if not any(ch in pattern for ch in "*?["):
+        return [base / pattern]
+    return sorted(p for p in base.glob(pattern) if p.is_file() and not p.name.startswith("."))
+
+
+def _paths(st: Stage, which: str, dataset: Path, out_dir: Path) -> list:
+    out = []
+    for pat in getattr(st, which):
+        if which == "outputs":
+            out += _expand(out_dir, pat)
+        elif pat.startswith("DATASET/"):
+            out += _expand(dataset, pat[len("DATASET/"):])
+        elif pat.startswith("DIR/"):
+            out += _expand(out_dir, pat[len("DIR/"):])
+    return out
+
+
+def _accepted(st: Stage, options: dict) -> dict:
+    """The given options that ``st`` takes (its memo key; engine options never change results)."""
+    return {k: v for k, v in sorted(options.items()) if v is not None and k in st.options}
+
+
+@dataclass
+class StageRun:
+    name: str
+    failures: list
+    elapsed: float
+    computed: int | None = None  # None: the stage does not report it (not on the engine)
+
+
+def stages_for(kind: str, dataset=None, cfg=None, *, upto: str | None = None) -> list:
+    """The :class:`Stage` entries that apply to ``kind`` and are installed, in order (stopping before ``upto``).
+
+    Modules are not imported here: a stage found up to date never pays for its imports.
+    """
+    out = []
+    for st in STAGES:
+        if st.name == upto:
+            break
+        if kind not in st.kinds or not st.available():
+            continue
+        if dataset is not None and not st.applies(Path(dataset), cfg):
+            continue
+        out.append(st)
+    return out
+
+
+def call_stage(fn, dataset, out, options: dict, *, log=print):
+    """Call a stage function with the options its signature accepts; ``(failures, computed)``."""
+    params = inspect.signature(fn).parameters
+    takes_all = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
+    kw = {k: v for k, v in options.items() if v is not None and (takes_all or k in params)}
+    if "log" in params or takes_all:
+        kw["log"] = log
+    res = fn(dataset, out, **kw)
+    if hasattr(res, "failures"):
+        return list(res.failures), len(res.computed)
+    if isinstance(res, tuple) and len(res) == 2 and isinstance(res[1], list):
+        res = res[1]
+    if isinstance(res, tuple) and res and all(hasattr(r, "failures") for r in res):
+        return [f for r in res for f in r.failures], sum(len(r.computed) for r in res)
+    if isinstance(res, list):
+        return res, None
+    return [], None  # e.g. report: it shows the earlier stages' failures, it adds none
+
+
+def run(dataset, out=None, *, verbosity: int = NORMAL, echo=print, upto: str | None = None, **options) -> list:
+    """Run every applicable stage of ``dataset`` in order; returns ``[StageRun]``.
+
+    ``options`` go to the stages that accept them (``method``, ``n_loads``, ``force``,
+    ``jobs``, ``scheduler`` ...; None means the stage's default).  A stage that fails as
+    a whole (bad input: CrestInputError) stops the chain, since later stages need its
+    output.  ``upto``: stop before the stage of that name (used by a stage to bring
+    its inputs up to date).
+    """
+    dataset = Path(dataset)
+    cfg = load_config(dataset / "crest.toml")
+    plan = stages_for(cfg.kind, dataset, cfg, upto=upto)
+    if not plan and upto is None:
+        raise CrestInputError(dataset / "crest.toml", f"no stage of this crest installation processes kind {cfg.kind!r}", field="[dataset] kind")
+    def log(msg):
+        if verbosity >= NORMAL:
+            echo(msg)
+
+    out_dir = output_dir(dataset, out)
+    runs = []
+    for st in plan:
+        t = time.perf_counter()
+        memo = None
+        if st.inputs or st.outputs:
+            opts = _accepted(st, options)
+            digest_memo = file_digest_memo(out_dir)
+            inputs = digest_paths(_paths(st, "inputs", dataset, out_dir), digest_memo)
+            key = digest_bytes(json.dumps([st.name, st.module, st.function, __version__, opts, inputs], sort_keys=True, default=str))
+            entry = None if options.get("force") else memo_current(out_dir, st.name, key, _paths(st, "outputs", dataset, out_dir))
+            if entry is not None:
+                failures = [tuple(f) for f in entry.get("failures", [])]
+                memo_touch(out_dir, st.name, time.perf_counter() - t)
+                if verbosity >= NORMAL:
+                    echo(f"run: {st.name}: up to date, nothing to do")
+                for case, reason in failures:
+                    echo(f"{st.name}: {case}: {reason}")
+                runs.append(StageRun(st.name, failures, time.perf_counter() - t, 0))
+                continue
+            memo = (key, inputs, opts, digest_memo)
+        fn = st.load()
+        if fn is None:
+            if verbosity >= NORMAL:
+                echo(f"run: {st.name}: {st.module}.{st.function} not found; skipped")
+            continue
+        if verbosity >= NORMAL:
+            echo(f"run: {st.name} ({st.module})")
+        failures, computed = call_stage(fn, dataset, out, dict(options, verbosity=verbosity), log=log)
+        elapsed = time.perf_counter() - t
+        if memo is not None:
+            key, inputs, opts, digest_memo = memo
+            memo_record(out_dir, st.name, key, inputs=inputs, outputs=_paths(st, "outputs", dataset, out_dir), settings=opts, failures=failures, elapsed=elapsed, digest_memo=digest_memo)
+        runs.append(StageRun(st.name, failures, elapsed, computed))
+        if verbosity < NORMAL and computed is None:  # a stage off the engine logs its failures via `log`
+            for case, reason in failures:
+                echo(f"{st.name}: {case}: {reason}")
+    return runs
+
+
+def run_upstream(stage: str, dataset, out=None, **options) -> list:
+    """Bring the inputs of ``stage`` up to date: run the stages before it (cheap when current)."""
+    return run(dataset, out, upto=stage, **options)
+
+
+__all__ = ["QUIET", "STAGES", "Stage", "StageRun", "call_stage", "has_calibration_cases", "run", "run_upstream", "stages_for"]
