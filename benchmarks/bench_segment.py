@@ -1,12 +1,17 @@
 """Benchmark of ``crest segment``: median wall time per 1920x1080 image.
 
     /tmp/venv/bin/python benchmarks/bench_segment.py [--cases 8] [--repeat 3] [--keep DIR]
+    /tmp/venv/bin/python benchmarks/bench_segment.py --accuracy [--keep DIR]
 
 Renders a small dataset with ``crest simulate`` (PNG and JPEG 90), then times,
 per image: decoding alone, the segmentation core alone (threshold, tracker,
 sub-pixel sections, tip, arc length) and both together, and the whole stage
 (``crest.pipeline.segment.segment``: decode, segment, QA overlay, Parquet) per
 image.  Prints a markdown table.
+
+``--accuracy`` instead renders the issue's conditions (clean, noise 8, JPEG 60,
+blur 2 px, light gradient, glare gaps, distractor, four directions) and prints
+the distance of the points to the true centreline, the length and tip errors.
 """
 
 from __future__ import annotations
@@ -27,12 +32,65 @@ def _loads(n):
     return "\n".join(rows) + "\n"
 
 
+def accuracy_table(root: Path):
+    import dataclasses
+
+    import cv2
+
+    from crest.pipeline.segment import segment_case
+    from crest.schemas import base_from_pixel, load_config
+    from crest.synth import RenderOptions
+
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from _support.rod_images import LOADS_150, accuracy, make_dataset, true_centreline
+
+    d = RenderOptions()
+    conds = [
+        ("clean (noise 0, even light)", RenderOptions(noise=0.0, light_gradient=0.0), {}),
+        ("clean, 8x8 supersampled rod edges", RenderOptions(noise=0.0, light_gradient=0.0, supersample=8), {}),
+        ("default (noise 3, gradient 0.35)", d, {}),
+        ("noise sigma 8", dataclasses.replace(d, noise=8.0), {}),
+        ("JPEG quality 60", dataclasses.replace(d, jpeg_quality=60), {}),
+        ("blur sigma 2 px", dataclasses.replace(d, blur_px=2.0), {}),
+        ("light gradient 1.2", dataclasses.replace(d, light_gradient=1.2), {}),
+        ("4 glare gaps of 4 px", dataclasses.replace(d, glints=4), {}),
+        ("distractor", dataclasses.replace(d, distractor=True), {}),
+        ("pointing left", d, dict(base=(1800.0, 540.3), deg=180.0)),
+        ("pointing up (150 mm)", d, dict(loads=LOADS_150, length=150.0, base=(960.3, 1050.0), deg=90.0)),
+        ("pointing down (150 mm)", d, dict(loads=LOADS_150, length=150.0, base=(960.3, 30.0), deg=270.0)),
+    ]
+    print("| condition | cases | mean dist [mm] (worst case) | max dist [mm] | length err [%] (worst) | tip err [mm] (worst) |")
+    print("|---|---|---|---|---|---|")
+    for i, (name, opts, kw) in enumerate(conds):
+        ds = root / f"acc{i}" / "ds"
+        if not (ds / "images").is_dir():
+            ds = make_dataset(ds.parent, opts, **kw)
+        cfg = load_config(ds / "crest.toml")
+        ms = []
+        for p in sorted((ds / "images").iterdir()):
+            shape = segment_case(cv2.imread(str(p)), cfg)
+            xz = (base_from_pixel(cfg.camera, shape.points) * 1e3)[:, [0, 2]]
+            ms.append(accuracy(xz, shape.length * cfg.camera.mm_per_px, true_centreline(ds, p.stem), cfg.rod.length * 1e3))
+        mean = np.mean([m["mean"] for m in ms])
+        print(
+            f"| {name} | {len(ms)} | {mean:.4f} ({max(m['mean'] for m in ms):.4f}) | {max(m['max'] for m in ms):.3f} | "
+            f"{100 * np.mean([m['length_rel'] for m in ms]):.3f} ({100 * max(m['length_rel'] for m in ms):.3f}) | "
+            f"{np.mean([m['tip'] for m in ms]):.3f} ({max(m['tip'] for m in ms):.3f}) |"
+        )
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", type=int, default=8)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--keep", type=Path, default=None, help="reuse/keep the rendered datasets here")
+    ap.add_argument("--accuracy", action="store_true", help="print the accuracy table instead of timings")
     args = ap.parse_args()
+    if args.accuracy:
+        accuracy_table(args.keep or Path(tempfile.mkdtemp(prefix="bench_segment.")))
+        return
 
     import cv2
 

@@ -99,6 +99,9 @@ def _bad_dataset(dataset, tmp_path):
     cv2.rectangle(blob, (120, 500), (200, 580), (45, 165, 60), -1)  # green, but 80 px wide: not a rod
     cv2.imwrite(str(img / "blob.png"), blob)
     (img / "notes.txt").write_text("ignored: not an image extension")
+    # a rod bent so far that its tip leaves the top of the frame (same camera as the dataset)
+    off = make_dataset(tmp_path / "off", RenderOptions(), loads="case,load,s_mm,fx_N,fy_N\noffframe,1,150,4.0,0\n")
+    shutil.copy(off / "images" / "offframe.png", img / "offframe.png")
     return ds
 
 
@@ -108,6 +111,7 @@ EXPECTED = {
     "text": "cannot decode",
     "norod": "no rod at the base pixel",
     "blob": "cannot follow the rod",
+    "offframe": "the tip is not visible",
 }
 
 

@@ -41,6 +41,7 @@ class RenderOptions:
     jpeg_quality: int | None = None  # None = lossless PNG
     glints: int = 0  # specular gaps: near-white glare patches across the rod (0 = none)
     glint_px: float = 4.0  # length of each glare patch along the rod [px]
+    supersample: int = 3  # rod coverage from n x n sub-samples per pixel (3: edges quantised to 1/3 px)
 
 
 def _fp(pt):
@@ -73,8 +74,8 @@ def _disc(img, centre_px, radius_px, colour):
     cv2.circle(img, _fp(centre_px), int(round(0.85 * radius_px * (1 << _SHIFT))), colour.tolist(), -1, cv2.LINE_AA, _SHIFT)
 
 
-def _rod(img, cam: CameraConfig, centre_px: np.ndarray, radius_px: float):
-    """Composite the anti-aliased, shaded rod whose centreline is ``centre_px`` (M, 2)."""
+def _rod(img, cam: CameraConfig, centre_px: np.ndarray, radius_px: float, ss: int = 3):
+    """Composite the anti-aliased, shaded rod whose centreline is ``centre_px`` (M, 2); ``ss`` x ``ss`` sub-samples per pixel."""
     band = np.zeros((HEIGHT, WIDTH), np.uint8)
     pts = np.round(centre_px * (1 << _SHIFT)).astype(np.int32)
     cv2.polylines(band, [pts], False, 255, int(np.ceil(2 * radius_px + 6)), cv2.LINE_8, _SHIFT)
@@ -82,7 +83,7 @@ def _rod(img, cam: CameraConfig, centre_px: np.ndarray, radius_px: float):
     if rows.size == 0:
         return
     tree = cKDTree(centre_px)
-    sub = (np.arange(3) + 0.5) / 3 - 0.5
+    sub = (np.arange(ss) + 0.5) / ss - 0.5
     su, sv = np.meshgrid(sub, sub)
     # pixel (col, row) covers [col-0.5, col+0.5]; sub-sample positions
     qx = cols[:, None] + su.ravel()[None, :]
@@ -103,9 +104,9 @@ def _rod(img, cam: CameraConfig, centre_px: np.ndarray, radius_px: float):
     lam = np.clip(c * light[0] + nz * light[1], 0, 1)
     spec = np.clip(c * 0.2 + nz * 0.98, 0, 1) ** 30
     col = PAINT_BGR[None, :] * (0.38 + 0.62 * lam[:, None]) + 0.45 * spec[:, None] * (255 - PAINT_BGR[None, :])
-    inside = inside.reshape(-1, 9)
+    inside = inside.reshape(-1, ss * ss)
     cov = inside.mean(axis=1)
-    colr = (col.reshape(-1, 9, 3) * inside[..., None]).sum(axis=1) / np.maximum(inside.sum(axis=1), 1)[:, None]
+    colr = (col.reshape(-1, ss * ss, 3) * inside[..., None]).sum(axis=1) / np.maximum(inside.sum(axis=1), 1)[:, None]
     sel = cov > 0
     r, cc = rows[sel], cols[sel]
     a = cov[sel, None].astype(np.float32)
@@ -148,7 +149,7 @@ def render_rod_image(
     if options.distractor:
         # a green marker cap in the top-right quarter, far from a base at the left
         _disc(img, np.array([0.85 * WIDTH, 0.2 * HEIGHT]), 40.0, PAINT_BGR)
-    _rod(img, cam, pixel_from_base(cam, centreline), 0.5 * diameter * k)
+    _rod(img, cam, pixel_from_base(cam, centreline), 0.5 * diameter * k, options.supersample)
     if options.glints > 0:
         _glints(img, pixel_from_base(cam, centreline), diameter * k, options, rng)
     # uneven lighting: a linear gradient plus vignette
