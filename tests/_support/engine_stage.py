@@ -59,10 +59,10 @@ def run(out, n=12, *, steps=200, sleep=0.0, fail=(), **kw):
     return run_stage("osc", out, make_cases(n, steps=steps, sleep=sleep, fail=fail), oscillator, tables=TABLES, settings={"steps": steps}, **kw)
 
 
-if __name__ == "__main__":  # used by the kill test: python engine_stage.py OUT N SLEEP [jobs]
+if __name__ == "__main__":  # the kill test: python engine_stage.py OUT N SLEEP [JOBS] (case c004 fails, as in the tests)
     import sys
 
     out, n, sleep = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
     jobs = int(sys.argv[4]) if len(sys.argv) > 4 else 1
-    res = run(out, n, sleep=sleep, jobs=jobs, verbosity=1)
+    res = run(out, n, sleep=sleep, jobs=jobs, fail=("c004",), verbosity=1)
     sys.exit(res.exit_code)

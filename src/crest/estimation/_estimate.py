@@ -110,6 +110,18 @@ def noise_from_data(q, s, window=9):
     return float(np.sqrt(np.mean(np.square(res))))
 
 
+#: prior roll-off: tau_k = tau_0 / (1 + (k / FOURIER_K0) ** FOURIER_P)
+FOURIER_K0 = 1e9
+FOURIER_P = 4.0
+
+
+def fourier_prior_tau(model, EI, L):
+    """Prior standard deviation [N/m] of every Fourier coefficient (length ``n_params``)."""
+    N = model.N
+    k = np.concatenate([np.arange(N + 1), np.arange(N + 1), np.arange(1, N + 1), np.arange(1, N + 1)])
+    return FOURIER_PRIOR * EI / L**3 / (1.0 + (k / FOURIER_K0) ** FOURIER_P)
+
+
 def _model_for(method, L, K, n_terms):
     if method == "dirac":
         return DiracModel(L, K)
@@ -190,9 +202,15 @@ def _uncertainty(P: RodShapeProblem, x):
     A = Jd.T @ Jd
     Pp = Jp.T @ Jp
     n_eff = float(len(idx))
+    # unknowns at an active bound (a Gaussian as narrow as allowed: the data say
+    # "a point", and the width cannot go below zero) are held fixed in the
+    # covariance, the usual convention of bounded least squares
+    active = P.model.active_bounds(Ph[: P.n_gamma]) if hasattr(P.model, "active_bounds") else np.zeros(P.n_gamma, bool)
+    keep = ~np.concatenate([active, np.zeros(P.n_full - P.n_gamma, bool)])[idx]
     for _ in range(3 if len(Jp) else 1):
         s2 = rss / max(P.m_eff - n_eff, 1.0)
-        cov = _inverse(A / s2 + Pp)
+        cov = np.zeros((len(idx), len(idx)))
+        cov[np.ix_(keep, keep)] = _inverse((A / s2 + Pp)[np.ix_(keep, keep)])
         n_eff = float(np.trace(A @ cov) / s2)
     infl = correlation_inflation(ev.r[0, : P.interior.shape[0] * (1 if P.planar else 3)])
     return cov * infl, dn0, Ph[idx], idx, J, float(np.sqrt(s2)) * P.sigma_ref, infl
@@ -268,8 +286,11 @@ def _fourier_peaks(P, phys_free, cov, idx, n_peaks, L):
         else:  # a peak at the rod's end: its location is as uncertain as the lobe is wide
             var_mu = ((s[b - 1] - s[a]) / 2) ** 2
         lobes.append((abs(f[j]), mu, abs(integ), np.sqrt(max(var_mu, 0.0)), np.sqrt(max(var_m, 0.0)), np.sign(integ)))
-    lobes.sort(key=lambda t: -t[0])
-    return lobes[:n_peaks], s, f
+    # the K most significant lobes (|integral| / sigma): a tall lobe the data cannot
+    # see (pressed against the clamp) is prior noise, not a load; reported highest first
+    lobes.sort(key=lambda t: -t[2] / max(t[4], 1e-300))
+    chosen = sorted(lobes[:n_peaks], key=lambda t: -t[0])
+    return chosen, s, f
 
 
 def fit_rod(
@@ -307,7 +328,7 @@ def fit_rod(
         model = DiracModel(L, 1)  # K = 0: one load fixed at zero amplitude
     P = RodShapeProblem(rod, model, q, s, steps=steps or STEPS[method])
     if method == "fourier":
-        P.set_prior(FOURIER_PRIOR * rod.EI / L**3)
+        P.set_prior(fourier_prior_tau(P.model, rod.EI, L)[P.free[: P.n_gamma]])
     if method != "fourier" and Kp == 0:
         P.free[: P.n_gamma] = False
         P.x_scale = P.scale_full[P.free]
@@ -366,12 +387,24 @@ def fit_rod(
                     gm[iy] = ay / mag
             else:
                 gm[ia] = 1.0
+            gs = np.zeros(len(idx))
+            gs[im] = 1.0
+            loc = float(mu)
+            if method == "gaussian":
+                # report the centroid of the force on the rod: a bell cut by the tip has
+                # its load centred inside the rod, and there mu trades exactly with the width
+                iw = pos.get(3 * Kc + k)
+                w = full_phys[3 * Kc + k]
+                loc, dc = P.model.centroid(mu, w)
+                gs[im] = dc[0]
+                if iw is not None:
+                    gs[iw] = dc[1]
             loads.append(
                 LoadRow(
-                    s=float(mu),
+                    s=loc,
                     magnitude=mag,
                     F=Fw[k],
-                    s_std=float(np.sqrt(max(cov[im, im], 0.0))),
+                    s_std=float(np.sqrt(max(gs @ cov @ gs, 0.0))),
                     magnitude_std=float(np.sqrt(max(gm @ cov @ gm, 0.0))),
                 )
             )

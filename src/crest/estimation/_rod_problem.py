@@ -194,6 +194,27 @@ class GaussianModel(LoadModel):
         out[:, 3 * K :] = np.arctanh(np.clip(2.0 * (w - lo) / (hi - lo) - 1.0, -1 + 1e-15, 1 - 1e-15))
         return out.reshape(np.shape(phys))
 
+    def centroid(self, mu, w):
+        """Centroid [m] of a bell ``(mu, w)`` truncated to ``[0, L]`` and its gradient ``(d/dmu, d/dw)``."""
+        from scipy.special import ndtr
+
+        def c(m, ww):
+            a, b = -m / ww, (self.L - m) / ww
+            phi = lambda z: np.exp(-0.5 * z * z) / np.sqrt(2 * np.pi)
+            Z = max(ndtr(b) - ndtr(a), 1e-300)
+            return m + ww * (phi(a) - phi(b)) / Z
+
+        h = 1e-9
+        c0 = float(c(mu, w))
+        return c0, np.array([(c(mu + h, w) - c(mu - h, w)) / (2 * h), (c(mu, w + h) - c(mu, w - h)) / (2 * h)])
+
+    def active_bounds(self, phys, rel=1.5):
+        """Mask over ``phys``: widths within ``rel`` of ``w_min`` (at the bound)."""
+        K = self.K
+        m = np.zeros(4 * K, bool)
+        m[3 * K :] = np.asarray(phys)[3 * K :] <= rel * self.load.w_min
+        return m
+
     def phys_steps(self, phys, L, Fc):
         K = self.K
         h = np.concatenate([np.full(2 * K, 1e-6 * Fc), np.full(K, 1e-7 * L), np.full(K, 1e-8)])
