@@ -459,6 +459,8 @@ def _iter_dask(worker, todo, cases, scheduler, stage):
         client = Client(scheduler, timeout="10s", set_as_default=False)
     except (OSError, TimeoutError, ValueError) as e:
         raise CrestInputError(None, f"--scheduler {scheduler}: cannot connect: {_one_line(e)}") from None
+    ctx = client.as_current()  # as_completed looks the client up
+    ctx.__enter__()
     try:
         futures = {}
         for c in todo:
@@ -471,6 +473,7 @@ def _iter_dask(worker, todo, cases, scheduler, stage):
             except Exception as e:  # the worker died or the cluster lost the task
                 yield c, ("error", f"internal error: dask: {type(e).__name__}: {_one_line(e)}", None, 0.0)
     finally:
+        ctx.__exit__(None, None, None)
         client.close()
 
 

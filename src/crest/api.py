@@ -1,0 +1,131 @@
+"""crest from Python: one function per command, returning DataFrames (for notebooks and scripts).
+
+Each function runs the same stage as the command of the same name -- same files in
+DIR (default ``DATASET/crest-out``), same caching -- and returns its main table.
+Bad input raises :class:`crest.schemas.CrestInputError` (one-line message naming the
+file, case and field); cases that fail are not raised but recorded: see
+:func:`failures`.  Messages are silent unless ``verbose=True``.
+
+Example::
+
+    import crest.api as crest
+
+    crest.simulate("sample_data/rod-200/loads.csv", config="sample_data/rod-200/crest.toml", out="/tmp/rod-200", overwrite=True)
+    shapes = crest.segment("/tmp/rod-200")             # case, point, s_mm, x_mm, y_mm, z_mm
+    est = crest.estimate("/tmp/rod-200", method="dirac", n_loads="auto")
+    est[est.load > 0][["case", "s_mm", "magnitude_N", "magnitude_std_N"]]
+    crest.failures("/tmp/rod-200")                      # empty when every case worked
+    tables = crest.run("/tmp/rod-200")                  # every stage; {"estimates": DataFrame, ...}
+
+Engine options (``force``, ``jobs``, ``scheduler``) are passed on to stages that run on
+the per-case engine and ignored by the others.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+
+from .pipeline._io import output_dir
+
+__all__ = ["calibrate", "estimate", "failures", "ingest", "read", "report", "run", "segment", "simulate", "stiffness"]
+
+
+def _log(verbose: bool):
+    return print if verbose else (lambda msg: None)
+
+
+def _stage(module: str, function: str, dataset, out, options: dict, verbose: bool):
+    import importlib
+
+    from .pipeline._runner import NORMAL, QUIET
+    from .pipeline.run import call_stage
+
+    fn = getattr(importlib.import_module(f"crest.pipeline.{module}"), function)
+    options = dict(options, verbosity=NORMAL if verbose else QUIET)
+    return call_stage(fn, dataset, out, options, log=_log(verbose))
+
+
+def read(dataset, table: str, out=None) -> pd.DataFrame:
+    """``DIR/<table>.parquet`` of ``dataset`` (e.g. ``read(ds, "fits")``)."""
+    return pd.read_parquet(output_dir(dataset, out) / f"{table}.parquet")
+
+
+def failures(dataset, out=None) -> pd.DataFrame:
+    """Every case a stage could not process: ``case, stage, reason`` (empty when none)."""
+    path = output_dir(dataset, out) / "failures.parquet"
+    if not path.exists():
+        from .schemas import FAILURES_COLUMNS, typed_frame
+
+        return typed_frame(pd.DataFrame(columns=list(FAILURES_COLUMNS)), FAILURES_COLUMNS)
+    return pd.read_parquet(path)
+
+
+def simulate(loads, config, out, *, seed: int = 0, overwrite: bool = False, verbose: bool = False, **options) -> pd.DataFrame:
+    """``crest simulate``: a synthetic dataset at ``out``; returns its ``true_shapes.parquet``.
+
+    ``options``: kind rod-image: the fields of :class:`crest.synth.RenderOptions` (``noise``,
+    ``blur_px``, ``jpeg_quality`` ...); kind tendon-tracker: ``tracker_noise_mm``, ``tension_noise_N``.
+    """
+    from .pipeline.simulate import simulate as run_sim
+    from .synth import RenderOptions
+
+    tendon = {k: options.pop(k) for k in ("tracker_noise_mm", "tension_noise_N") if k in options}
+    run_sim(loads, config, out, options=RenderOptions(**options), seed=seed, overwrite=overwrite, log=_log(verbose), **tendon)
+    return pd.read_parquet(Path(out) / "true_shapes.parquet")
+
+
+def segment(dataset, out=None, *, spacing_mm: float | None = None, overlays: bool = True, verbose: bool = False, **engine) -> pd.DataFrame:
+    """``crest segment`` (kind rod-image): returns ``shapes.parquet``."""
+    _stage("segment", "segment", dataset, out, dict(engine, spacing_mm=spacing_mm, overlays=overlays), verbose)
+    return read(dataset, "shapes", out)
+
+
+def ingest(dataset, out=None, *, verbose: bool = False, **engine) -> pd.DataFrame:
+    """``crest ingest`` (kind tendon-tracker): returns ``shapes.parquet`` (``read(ds, "tensions")`` has the tensions)."""
+    _stage("ingest", "ingest", dataset, out, engine, verbose)
+    return read(dataset, "shapes", out)
+
+
+def calibrate(dataset, out=None, *, verbose: bool = False, **engine) -> pd.DataFrame:
+    """``crest calibrate``: returns ``calibration.parquet`` (``parameter, value, std, unit``)."""
+    _stage("calibrate", "calibrate", dataset, out, engine, verbose)
+    return read(dataset, "calibration", out)
+
+
+def estimate(dataset, out=None, *, method=None, n_loads=None, solver=None, fourier_terms=None, verbose: bool = False, **engine) -> pd.DataFrame:
+    """``crest estimate``: returns ``estimates.parquet`` (one row per load, ``load = 0`` the base resultant).
+
+    ``None`` options take the dataset's defaults (crest.toml ``[estimate]``, ``cases.csv n_loads``).
+    """
+    opts = dict(engine, method=method, n_loads=n_loads, solver=solver, fourier_terms=fourier_terms)
+    _stage("estimate", "estimate", dataset, out, opts, verbose)
+    return read(dataset, "estimates", out)
+
+
+def stiffness(dataset=None, out=None, *, verbose: bool = False, **options) -> pd.DataFrame:
+    """``crest stiffness`` (kind pcr): the closed-loop stiffness experiment; returns ``stiffness_fit.parquet``.
+
+    ``options``: the fields of :class:`crest.pipeline.stiffness.StiffnessOptions`.
+    """
+    from .pipeline.stiffness import StiffnessOptions, stiffness_experiment
+
+    _points, fits, _failures = stiffness_experiment(dataset, out, StiffnessOptions(**options), log=_log(verbose))
+    return fits
+
+
+def report(dataset, out=None, *, verbose: bool = False) -> Path:
+    """``crest report``: writes ``DIR/report/`` and returns the path of its ``index.html``."""
+    _stage("report", "report", dataset, out, {}, verbose)
+    return output_dir(dataset, out) / "report" / "index.html"
+
+
+def run(dataset, out=None, *, verbose: bool = False, **options) -> dict:
+    """``crest run``: every stage that applies, in order; returns ``{table: DataFrame}`` of DIR's Parquet files."""
+    from .pipeline._runner import NORMAL, QUIET
+    from .pipeline.run import run as run_all
+
+    run_all(dataset, out, verbosity=NORMAL if verbose else QUIET, echo=_log(verbose) if verbose else (lambda m: None), **options)
+    d = output_dir(dataset, out)
+    return {p.stem: pd.read_parquet(p) for p in sorted(d.glob("*.parquet"))}
