@@ -37,13 +37,14 @@ analytic.  Newton steps with Levenberg-Marquardt fallback.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numba import njit
 
-from ._lie import hat, se3, se3_inv, se3_log, so3_exp, so3_left_jacobian_inv, so3_log
-from ._rod import DEFAULT_STEPS, Rod, base_state, integrate
+from ._lie import hat, se3, se3_inv, se3_log, so3_exp, so3_log
+from ._rod import DEFAULT_STEPS, Rod, base_state, discretize, integrate
 
 _E3 = np.array([0.0, 0.0, 1.0])
 
@@ -238,6 +239,12 @@ def _pieces(tips, p, R, r):
     return c, e, c[..., 3:]
 
 
+@lru_cache(maxsize=64)
+def _grid(rod: Rod, B: int, steps: int):
+    """The unloaded integration grid of ``B`` rods (what :func:`integrate` builds), built once."""
+    return discretize(rod, (), B, steps)
+
+
 class _Problem:
     """Scaled residual and Jacobian of eqs. 2.3-2.5 for one robot and one set of knowns."""
 
@@ -249,6 +256,10 @@ class _Problem:
         self.steps = int(steps)
         self.r = robot.plate_points
         self.P0 = _base_positions(robot, self.q)
+        self.hat_r = hat(self.r)
+        self.Dq_pos = np.zeros((36, 6))
+        for i in range(6):
+            self.Dq_pos[6 * i + 2, i] = 1.0 / robot.L
         Fc = robot.force_scale
         L = robot.L
         self.L, self.Fc = L, Fc
@@ -272,7 +283,7 @@ class _Problem:
     def tips(self, w):
         """Tip states ``(reps, 6, 18)`` for wrenches ``w (reps, 6, 6)`` in one batched call."""
         reps = w.shape[0]
-        sol = integrate(self.rod, _y0(self.robot, self.q, w, self.P0), (), self.steps)
+        sol = _grid(self.rod, 6 * reps, self.steps).run(self.rod, _y0(self.robot, self.q, w, self.P0))
         return sol.y[:, -1, :].reshape(reps, 6, 18)
 
     def residual(self, tips, p, R):
@@ -313,26 +324,27 @@ class _Problem:
         r0, c0, e0, phi = self.residual(T0, p, R)
         n_res = 42 if self.mode == "FM" else 36
         J = np.zeros((n_res, 42))
-        Jl = so3_left_jacobian_inv(phi)
-        RrL = R @ hat(self.r) / self.L
-        for i in range(6):
-            J[6 * i : 6 * i + 6, 6 * i : 6 * i + 6] = dc[:, i, :].T
-            if self.mode == "FM":
-                J[36:42, 6 * i : 6 * i + 6] = de[:, i, :].T
-            # pose columns (p scaled by L, dtheta in rad)
-            J[6 * i : 6 * i + 3, 36:39] = -np.eye(3)
-            J[6 * i : 6 * i + 3, 39:42] = RrL[i]
-            J[6 * i + 3 : 6 * i + 6, 39:42] = -Jl[i]
+        # rod blocks: dc[k, i, res] -> J[6 i + res, 6 i + k] (block diagonal)
+        blk = np.zeros((6, 6, 6, 6))
+        k6 = np.arange(6)
+        blk[k6, :, k6, :] = dc.transpose(1, 2, 0)
+        J[:36, :36] = blk.reshape(36, 36)
+        # pose columns (p scaled by L, dtheta in rad); J_l^-1(phi) to O(|phi|^4) (phi is a residual)
+        P = np.zeros((6, 6, 6))
+        P[:, :3, :3] = -np.eye(3)
+        P[:, :3, 3:] = R @ self.hat_r / self.L
+        Phi = hat(phi)
+        P[:, 3:, 3:] = -(np.eye(3) - 0.5 * Phi + (Phi @ Phi) / 12.0)
+        J[:36, 36:42] = P.reshape(36, 6)
         Dq = np.zeros((n_res, 6))
-        for i in range(6):
-            Dq[6 * i : 6 * i + 3, i] = _E3 / self.L
+        Dq[:36] = self.Dq_pos
         if self.mode == "FM":
-            nsum = T0[:, 12:15].sum(axis=0)
+            J[36:42, :36] = de.transpose(2, 1, 0).reshape(6, 36)
+            nL = T0[:, 12:15]
             if self.K_env is not None:
                 J[36:39, 36:39] = self.K_env * self.L / self.Fc
-            J[39:42, 36:39] = hat(nsum) / self.Fc
-            for i in range(6):
-                Dq[39:42, i] = np.cross(_E3, T0[i, 12:15]) / (self.Fc * self.L)
+            J[39:42, 36:39] = hat(nL.sum(axis=0)) / self.Fc
+            Dq[39:42, :] = np.cross(_E3, nL).T / (self.Fc * self.L)
         return J, Dq, T0, r0
 
     # --- unknown packing ---------------------------------------------------
