@@ -43,7 +43,7 @@ from ._solvers import iterated_ekf, levenberg_marquardt
 #: solve is exact to ~1e-12, so derivatives carry ~1e-7 relative noise
 FD_STEP = 1e-5
 #: stop when a step changes the scaled unknowns by less than this (relative) ...
-XTOL = 1e-5
+XTOL = 1e-3
 #: ... or an accepted LM step lowers the cost (a chi^2 / 2) by less than this, relative
 FTOL = 1e-6
 
@@ -172,7 +172,11 @@ class TendonProblem:
         alpha0 = alpha.copy()
         sol, c = self._integrate(alpha, gamma, tau, rho)
         norm = np.max(np.abs(c), axis=1)
+        if norm[0] > 1e-6:
+            # the warm start is far (a new region): a fresh chord Jacobian pays for itself
+            self._Jinv = self._jacobian_alpha(alpha[0], gamma[0], tau[0], rho[0])
         live = norm > tol
+        refreshed = norm[0] > 1e-6
         for it in range(max_iter):
             if not np.any(live):
                 break
@@ -180,6 +184,12 @@ class TendonProblem:
             alpha = np.where(live[:, None], alpha - step, alpha)
             sol, c = self._integrate(alpha, gamma, tau, rho)
             new = np.max(np.abs(c), axis=1)
+            if not refreshed and np.any(live & (new > 1e-3 * norm) & (new > tol)):
+                # slow contraction: the chord Jacobian is stale; refresh it once at row 0
+                self._Jinv = self._jacobian_alpha(alpha[0], gamma[0], tau[0], rho[0])
+                refreshed = True
+                norm = new
+                continue
             # chord contraction must be fast; rows that stall or grow go to full Newton
             live = live & (new > tol) & (new < 0.8 * norm) & np.isfinite(new)
             norm = np.where(np.isfinite(new), new, np.inf)
@@ -187,7 +197,7 @@ class TendonProblem:
         if not np.all(ok):
             bad = np.nonzero(~ok)[0]
             sc = wrench_scale(self.robot)
-            bvp = solve_tendon(self.robot, np.maximum(tau[bad], 0.0), rho[bad], self._loads(gamma[bad]), steps=self.steps, guess=alpha0[bad] * sc, tol=tol, max_iter=12)
+            bvp = solve_tendon(self.robot, np.maximum(tau[bad], 0.0), rho[bad], self._loads(gamma[bad]), steps=self.steps, guess=alpha0[bad] * sc, tol=tol, max_iter=40)
             if np.all(np.isfinite(bvp.alpha)):
                 alpha[bad] = bvp.alpha / sc
                 ok[bad] = bvp.residual <= max(tol * 100, 1e-9)
@@ -306,6 +316,11 @@ def estimate_case(problem: TendonProblem, *, solver: str = "ekf", x0=None, max_i
     if x0 is None:
         x0 = initial_guess(problem)
     res = _solve(problem, x0, solver, max_iter)
+    if solver == "ekf" and not (np.all(np.isfinite(res.x)) and np.all(np.isfinite(res.r))):
+        # the filter has no step control: a step into a region where the model
+        # has no static solution ends it; Levenberg-Marquardt takes over from x0
+        res = _solve(problem, x0, "lm", max_iter)
+        res.message = "ekf diverged; lm: " + res.message
     x, cov = res.x, res.cov
     xs = problem.x_scale()
     mu, mag, F = _loads_in_base(problem, x)

@@ -26,9 +26,9 @@ from ._rod import DEFAULT_STEPS, Applied, Rod, _hermite, discretize
 from ._tendon_kernel import STATE_SIZE, integrate_tendon_rk4
 
 #: RK4 steps between consecutive knots (disks, load knots) for estimation.
-#: The grid of a 9-disk robot then has ~10 * 12 steps; the tip position is
-#: converged to ~1e-9 L (see ``tests/mechanics/test_tendon.py``).
-TENDON_STEPS = 12
+#: The grid of a 9-disk robot then has ~10 * 8 steps; disk positions are
+#: converged to well below a micrometre (see ``tests/mechanics/test_tendon.py``).
+TENDON_STEPS = 8
 
 
 @dataclass(frozen=True)
@@ -299,7 +299,8 @@ def solve_tendon(
     lam = np.full(B, 1e-4)
     eps = 1e-7
     it = 0
-    while it < max_iter and np.any(norm > tol):
+    stuck = np.zeros(B, dtype=bool)
+    while it < max_iter and np.any((norm > tol) & ~stuck):
         it += 1
         X = np.repeat(x, 7, axis=0).reshape(B, 7, 6)
         X[:, 1:, :] += eps * np.eye(6)
@@ -308,7 +309,7 @@ def solve_tendon(
         J = (RX[:, 1:, :] - RX[:, :1, :]).transpose(0, 2, 1) / eps
         JtJ = J.transpose(0, 2, 1) @ J
         g = np.einsum("bji,bj->bi", J, RX[:, 0, :])
-        active = norm > tol
+        active = (norm > tol) & ~stuck
         for _ in range(12):
             dx = -np.linalg.solve(JtJ + lam[:, None, None] * np.eye(6), g[..., None])[..., 0]
             xt = np.where(active[:, None], x + dx, x)
@@ -320,7 +321,8 @@ def solve_tendon(
             lam = np.where(better, np.maximum(lam / 10, 1e-12), np.where(active & ~better, lam * 10, lam))
             if np.all(better | ~active):
                 break
-            active = active & ~better
+            stuck |= active & ~better & (lam >= 1e12)  # no descent left: at round-off
+            active = active & ~better & ~stuck
     sol, r = resid(x, 1)
     norm = np.max(np.abs(r), axis=1)
     return TendonBVPSolution(solution=sol, alpha=x * scale, residual=norm, iterations=it, converged=norm <= max(tol, 1e-9))

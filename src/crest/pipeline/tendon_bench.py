@@ -1,0 +1,156 @@
+"""The virtual bench of dissertation Tables 4.2-4.4: inputs for ``crest simulate`` (kind tendon-tracker).
+
+Load locations and magnitudes are the tables' (load-cell readings, true
+locations).  The tables give the actuation as an actuator *stroke* in cm with
+no published stroke-to-tension mapping, so each stroke is mapped to a tension
+by a documented linear law chosen to span small to large bends:
+
+* 1-DoF (40 cm, 1.4 mm backbone, tendon at 7 mm, rho = 0.144 kg/m): the
+  tendon moment that holds the robot straight against gravity at the base is
+  ``rho g L^2 / 2 / r = 16.1 N``; ``tau = 16 N + 1.2 N/cm x stroke`` maps the
+  tables' strokes -11.5 ... 14.5 cm to 2.2 ... 33.4 N, from sagging under its
+  own weight (~12 cm at the tip) to curled ~100 degrees up.
+* 2-DoF (55 cm, 2.0 mm backbone -- the dissertation does not give it --,
+  tendons at 25 mm on orthogonal sides, rho = 0.252 kg/m): ``tau1 = 5 N +
+  0.5 N/cm x stroke1`` (10-20 N for the tables' 10-30 cm) and ``tau2 = 0.4
+  N/cm x stroke2`` (0-8 N).
+
+In-plane loads push along -x (the plane of gravity, gravity along -x);
+out-of-plane loads along +y.  For the 2-DoF table (no plane given) the loads
+alternate in / out of plane.  Calibration poses are gravity-only cases with
+``role = calibration``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ._io import atomic_write_csv, atomic_write_text
+
+# (stroke cm, [(magnitude N, location cm), ...], plane)
+TABLE_4_2 = [
+    (-11.5, [(0.06, 30)], "in"), (-11.5, [(1.2, 10)], "in"), (-5, [(3.9, 10)], "in"),
+    (-5, [(0.5, 30)], "in"), (5, [(0.7, 10)], "in"), (5, [(2.5, 10)], "in"),
+    (-11.5, [(0.6, 30)], "out"), (-11.5, [(1.4, 10)], "out"), (0, [(4.2, 10)], "out"), (0, [(0.7, 30)], "out"),
+]
+TABLE_4_3 = [
+    (0, [(3.3, 20), (1.9, 30)], "in"), (0, [(5.0, 30), (2.9, 20)], "in"),
+    (5, [(2.2, 10), (1.6, 30)], "in"), (5, [(9.6, 10), (2.5, 30)], "in"),
+    (0, [(3.2, 25), (1.9, 40)], "out"), (0, [(1.52, 25), (0.72, 40)], "out"),
+    (5, [(5.6, 10), (0.9, 35)], "out"), (14.5, [(0.8, 40), (0.4, 25)], "out"),
+]
+# ((stroke1, stroke2) cm, loads)
+TABLE_4_4 = [
+    ((25, 0), [(1.17, 14)]), ((15, 5), [(1.39, 28)]), ((30, 0), [(5.21, 21)]), ((20, 20), [(1.59, 21)]),
+    ((30, 5), [(5.57, 21)]), ((20, 10), [(1.01, 21)]), ((30, 5), [(2.87, 21), (0.49, 52)]), ((10, 0), [(1.96, 35), (1.09, 55)]),
+]
+#: calibration tensions [N]; the first pose has the tendon(s) slack (gravity alone): a
+#: measured tension of 0 carries no tension noise, which pins rho (with tensions
+#: alone, rho trades against the 0.05 N tension noise by ~1 %)
+CAL_1DOF = [0.0, 2.0, 5.0, 9.0, 14.0, 20.0, 27.0]
+CAL_2DOF = [(0.0, 0.0), (5.0, 0.0), (10.0, 3.0), (15.0, 0.0), (12.0, 6.0), (18.0, 4.0), (20.0, 8.0)]
+
+
+def tension_1dof(stroke_cm):
+    return 16.0 + 1.2 * stroke_cm
+
+
+def tension_2dof(stroke1_cm, stroke2_cm):
+    return 5.0 + 0.5 * stroke1_cm, 0.4 * stroke2_cm
+
+
+def _disks(L_mm):
+    return [round(L_mm * k / 9, 4) for k in range(1, 10)]
+
+
+def config_text(robot: str) -> str:
+    if robot == "1dof":
+        L, d, rho, tendons = 400.0, 1.4, 0.144, [("t1", 7.0, 0.0, 400.0)]
+    elif robot == "2dof":
+        L, d, rho = 550.0, 2.0, 0.252
+        tendons = [("t1", 25.0, 0.0, 550.0), ("t2", 25.0, 90.0, _disks(550.0)[4])]
+    else:
+        raise ValueError(robot)
+    lines = [
+        "contract = 1", "", "[dataset]", 'kind = "tendon-tracker"', f'name = "tendon-{robot}"', "", "[robot]",
+        f"length_mm = {L}", f"backbone_diameter_mm = {d}", "youngs_modulus_gpa = 207.0", "shear_modulus_gpa = 79.0",
+        f"linear_density_kg_per_m = {rho}", "gravity_m_per_s2 = [-9.81, 0.0, 0.0]",
+        f"disks_mm = [{', '.join(f'{x:g}' for x in _disks(L))}]",
+    ]
+    for name, off, ang, end in tendons:
+        lines += ["", "[[robot.tendons]]", f'name = "{name}"', f"offset_mm = {off}", f"angle_deg = {ang}", f"end_mm = {end:g}"]
+    return "\n".join(lines) + "\n"
+
+
+def bench_inputs(robot: str, tables=None, calibration: bool = True):
+    """``(loads, tensions, cases)`` DataFrames for ``crest simulate``.
+
+    ``robot`` is ``"1dof"`` (``tables`` from ``"4.2", "4.3"``) or ``"2dof"`` (``"4.4"``).
+    """
+    loads, tens, cases = [], [], []
+    if robot == "1dof":
+        tables = tables or ("4.2", "4.3")
+        rows = []
+        if "4.2" in tables:
+            rows += [("single", r) for r in TABLE_4_2]
+        if "4.3" in tables:
+            rows += [("double", r) for r in TABLE_4_3]
+        counter = {}
+        for kind, (stroke, lds, plane) in rows:
+            counter[kind] = counter.get(kind, 0) + 1
+            case = f"{kind}-{plane}-{counter[kind]:02d}"
+            for k, (F, s_cm) in enumerate(lds, start=1):
+                loads.append((case, k, s_cm * 10.0, -F if plane == "in" else 0.0, F if plane == "out" else 0.0))
+            tens.append((case, "t1", tension_1dof(stroke)))
+            cases.append((case, "test", len(lds), kind, plane, stroke))
+        if calibration:
+            for i, t in enumerate(CAL_1DOF, start=1):
+                case = f"cal-{i:02d}"
+                loads.append((case, 0, np.nan, 0.0, 0.0))
+                tens.append((case, "t1", t))
+                cases.append((case, "calibration", 0, "calibration", "", np.nan))
+    elif robot == "2dof":
+        for i, ((a1, a2), lds) in enumerate(TABLE_4_4, start=1):
+            case = f"dof2-{i:02d}"
+            planes = []
+            for k, (F, s_cm) in enumerate(lds, start=1):
+                plane = "in" if (i + k) % 2 == 0 else "out"
+                planes.append(plane)
+                loads.append((case, k, s_cm * 10.0, -F if plane == "in" else 0.0, F if plane == "out" else 0.0))
+            t1, t2 = tension_2dof(a1, a2)
+            tens += [(case, "t1", t1), (case, "t2", t2)]
+            cases.append((case, "test", len(lds), "single" if len(lds) == 1 else "double", "/".join(planes), a1))
+        if calibration:
+            for i, (t1, t2) in enumerate(CAL_2DOF, start=1):
+                case = f"cal-{i:02d}"
+                loads.append((case, 0, np.nan, 0.0, 0.0))
+                tens += [(case, "t1", t1), (case, "t2", t2)]
+                cases.append((case, "calibration", 0, "calibration", "", np.nan))
+    else:
+        raise ValueError(robot)
+    return (
+        pd.DataFrame(loads, columns=["case", "load", "s_mm", "fx_N", "fy_N"]),
+        pd.DataFrame(tens, columns=["case", "tendon", "tension_N"]),
+        pd.DataFrame(cases, columns=["case", "role", "n_loads", "table_kind", "plane", "stroke_cm"]),
+    )
+
+
+def write_bench_inputs(folder, robot: str, tables=None, calibration: bool = True, only=None) -> Path:
+    """Write ``crest.toml``, ``LOADS.csv``, ``tensions.csv``, ``cases.csv`` into ``folder``; returns LOADS.csv.
+
+    ``only``: optional list of case ids to keep (plus the calibration cases).
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    loads, tens, cases = bench_inputs(robot, tables, calibration)
+    if only is not None:
+        keep = set(only) | set(cases["case"][cases["role"] == "calibration"])
+        loads, tens, cases = (df[df["case"].isin(keep)] for df in (loads, tens, cases))
+    atomic_write_text(folder / "crest.toml", config_text(robot))
+    atomic_write_csv(loads, folder / "LOADS.csv")
+    atomic_write_csv(tens, folder / "tensions.csv")
+    atomic_write_csv(cases, folder / "cases.csv")
+    return folder / "LOADS.csv"
