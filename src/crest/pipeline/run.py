@@ -87,6 +87,10 @@ STAGES: tuple = (
         "calibrate", "crest.pipeline.calibrate", "calibrate", (TENDON,), has_calibration_cases,
         inputs=(_TOML, _CASES, "DIR/shapes.parquet", "DIR/tensions.parquet"), outputs=("calibration.parquet",),
     ),
+    Stage(  # kind pcr: Young's modulus from calibration.csv (docs/pcr.md)
+        "calibrate", "crest.pipeline.calibrate", "calibrate", ("pcr",), lambda dataset, cfg: (Path(dataset) / "calibration.csv").exists(),
+        inputs=(_TOML, "DATASET/calibration.csv"), outputs=("calibration.parquet",),
+    ),
     Stage(
         "estimate", "crest.pipeline.estimate", "estimate", (ROD, TENDON),
         inputs=(_TOML, _CASES, "DIR/shapes.parquet", "DIR/tensions.parquet", "DIR/calibration.parquet"),
