@@ -22,10 +22,10 @@ def segment(
     ),
     overlays: bool = typer.Option(True, "--overlays/--no-overlays", help="Write the QA pictures DIR/segment/<case>.png."),
 ):
-    """Find the rod's centreline in each image: sub-pixel points with arc lengths, in mm in the base frame.
+    r"""Find the rod's centreline in each image: sub-pixel points with arc lengths, in mm in the base frame.
 
-    Thresholds the paint in HSV ([segment] hsv_low/hsv_high in crest.toml), follows the rod with a
-    sliding window from [camera] base_px along base_direction_deg to the tip, refines every point
+    Thresholds the paint in HSV (\[segment] hsv_low/hsv_high in crest.toml), follows the rod with a
+    sliding window from \[camera] base_px along base_direction_deg to the tip, refines every point
     across the rod to a fraction of a pixel, and writes DIR/shapes.parquet (case, point, s_mm, x_mm,
     y_mm, z_mm; the first point at the base, the last at the tip) and DIR/segment/<case>.png.
     Images that cannot be segmented are listed in DIR/failures.parquet; the others are still done.
