@@ -57,6 +57,23 @@ def main():
         actuation_jacobian(st)
 
     rows.append(("actuation Jacobian (central differences, 72 rods)", median_ms(jac, args.repeat), ""))
+    it2 = iter(noisy * 2)
+    rows.append(
+        (
+            "FK_{q,tau} warm at the controller's tolerance (1e-11)",
+            median_ms(lambda: sense_tip_wrench(robot, *next(it2), guess=st, tol=1e-11), args.repeat),
+            "",
+        )
+    )
+    ctl_only = StiffnessController(robot, K_d=500.0, g_r=nominal_pose(robot))
+    ctl_only.update(st.q, st.tau)
+    it3 = iter(noisy * 2)
+
+    def controller_update():
+        ctl_only.state = st  # each call: the same previous-cycle state, fresh noisy readings
+        ctl_only.update(*next(it3))
+
+    rows.append(("controller cycle (FK_{q,tau} + J + eqs. 2.9, 2.2, 2.8)", median_ms(controller_update, args.repeat), "<= 5"))
     g_r = nominal_pose(robot)
     ctl = StiffnessController(robot, K_d=500.0, g_r=g_r)
     run = simulate_closed_loop(robot, ctl, HangingMass(0.3, tuple(u)), np.zeros(6), 5, noise=SensorNoise())
@@ -66,7 +83,7 @@ def main():
         r = state["run"]
         state["run"] = simulate_closed_loop(robot, ctl, HangingMass(0.3, tuple(u)), r.q_next, 1, noise=SensorNoise(), true_state=r.true_state, rng=rng)
 
-    rows.append(("closed-loop cycle (true FK + sensing + Jacobian + law)", median_ms(cycle, max(20, args.repeat // 4)), ""))
+    rows.append(("simulated cycle (true robot FK_{q,F,M} + controller cycle)", median_ms(cycle, max(20, args.repeat // 4)), ""))
     print(f"PCR kinetostatics, 6 rods x {st.steps} RK4 steps, tol 1e-12 (scaled); FK_{{q,tau}} warm: median {np.median(iters):.0f} Newton iterations\n")
     print("| operation | median [ms] | target [ms] | rate [Hz] |")
     print("| --- | ---: | ---: | ---: |")
