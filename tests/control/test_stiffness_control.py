@@ -201,3 +201,17 @@ def test_noise_is_seeded_and_averages_out(robot, g0):
     k, k_std = fit_stiffness([r["force_N"] for r in a], [r["displacement_m"] for r in a])
     assert abs(k - 500.0) < 3 * k_std + 1e-9
     assert k_std < 0.1 * 500.0
+
+
+def test_rigid_contact_undamped_is_not_monotone(robot, g0):
+    """The same wall with alpha = 1 (far above the bound): the loop overshoots (the analysis is not vacuous)."""
+    from crest.mechanics import KinetostaticsError
+
+    wall = SpringEnvironment(1e5, anchor=tuple(g0[:3, 3] + [1e-3, 0, 0]), normal=(-1.0, 0.0, 0.0))
+    ctl = StiffnessController(robot, 500.0, se3(np.eye(3), g0[:3, 3] + [6e-3, 0, 0]), beta=1.0, alpha=1.0)
+    try:
+        run = simulate_closed_loop(robot, ctl, wall, np.zeros(6), 8, noise=NONE)
+    except KinetostaticsError:
+        return  # diverged until the robot could not hold the wall's force
+    Fx = -run.F[:, 0]
+    assert np.any(np.diff(Fx[Fx > 0]) < 0) or Fx.max() > 2 * 500.0 * 5e-3
