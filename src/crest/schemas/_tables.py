@@ -40,8 +40,10 @@ def read_csv(path, columns: dict, *, what: str = "file") -> pd.DataFrame:
         raise CrestInputError(path, f"{what} not found") from None
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, OSError) as e:
         raise CrestInputError(path, f"cannot parse CSV: {str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
+    # pandas renames a repeated header "x" to "x.1"; check the header as written
+    header = [str(c).strip() for c in pd.read_csv(path, header=None, nrows=1, dtype=str, keep_default_na=False).iloc[0]] if len(df.columns) else []
     df.columns = [c.strip() for c in df.columns]
-    dup = df.columns[df.columns.duplicated()]
+    dup = [c for i, c in enumerate(header) if c in header[:i]]
     if len(dup):
         raise CrestInputError(path, "duplicate column", field=dup[0])
     for col in columns:
