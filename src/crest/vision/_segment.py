@@ -130,20 +130,21 @@ def segment_rod(
         raise SegmentError("cannot follow the rod: its edges are not found along the track (is it the rod's colour and width?)")
     nu = np.stack([-tau[:, 1], tau[:, 0]], axis=1)
     cen = c[ok] + e.centre[ok][:, None] * nu[ok]
+    half_m = 0.5 * float(np.median(e.width[ok]))  # measured: places the background zones of pass 2
 
     # pass 2 (dense): sections every SECTION_STEP along the rough centreline, backgrounds next to the edges
     lam = chord_length(cen)
     l0 = -float(np.dot(cen[0] - base, tau0))
     curve = smooth_curve(cen, lam, min(l0, 0.0), lam[-1], 3 * _PASS1_STEP)
     lam_s, c, tau = _sections(curve, lam[0], lam[-1], SECTION_STEP, beyond=1.5 * _PASS1_STEP)
-    e, _ = _measure(bgr, c, tau, half_w, zone, paint)
+    e, _ = _measure(bgr, c, tau, half_m, zone, paint)
     keep = _valid(e, width_px)
     nu = np.stack([-tau[:, 1], tau[:, 0]], axis=1)
     cen = c[keep] + e.centre[keep][:, None] * nu[keep]
     if len(cen) < 4:
         raise SegmentError("cannot follow the rod: too few cross-sections are rod-like")
     width = float(np.mean(e.width[keep]))
-    tip_u = _tip(bgr, mask, cen[-1], tau[keep][-1], half_w, e.rise, paint, 3 * step_px)
+    tip_u = _tip(bgr, mask, cen[-1], tau[keep][-1], half_m, e.rise, paint, 3 * step_px)
     lam = chord_length(cen)
     l0 = -float(np.dot(cen[0] - base, tau0))
     l1 = lam[-1] + tip_u
