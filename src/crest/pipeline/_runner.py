@@ -788,27 +788,30 @@ def _place_files(out_dir, stage_dir, name, template, order, results) -> None:
 
 
 def digest_paths(paths, memo: dict | None = None) -> dict:
-    """``{path: sha256}`` of files (``"missing"`` for absent ones).
+    """``{name: sha256}`` of files (``"missing"`` for absent ones).
+
+    ``paths``: a list of paths (named by their POSIX form) or a ``{name: path}`` dict.
 
     ``memo`` ``{path: [size, mtime_ns, sha256]}`` (updated in place) skips re-hashing files
     whose size and modification time did not change -- how a no-work rerun over a folder
     of large images stays well under a second.
     """
+    named = paths if isinstance(paths, Mapping) else {Path(p).as_posix(): p for p in paths}
     out = {}
-    for p in paths:
-        key = Path(p).as_posix()
+    for name, p in named.items():
+        key = Path(p).resolve().as_posix()
         try:
             st = os.stat(p)
         except OSError:
-            out[key] = "missing"
+            out[name] = "missing"
             continue
         m = memo.get(key) if memo is not None else None
         if m and m[0] == st.st_size and m[1] == st.st_mtime_ns:
-            out[key] = m[2]
+            out[name] = m[2]
             continue
-        out[key] = digest_file(p)
+        out[name] = digest_file(p)
         if memo is not None:
-            memo[key] = [st.st_size, st.st_mtime_ns, out[key]]
+            memo[key] = [st.st_size, st.st_mtime_ns, out[name]]
     return out
 
 

@@ -111,15 +111,16 @@ def _expand(base: Path, pattern: str) -> list:
     return sorted(p for p in base.glob(pattern) if p.is_file() and not p.name.startswith("."))
 
 
-def _paths(st: Stage, which: str, dataset: Path, out_dir: Path) -> list:
-    out = []
+def _paths(st: Stage, which: str, dataset: Path, out_dir: Path) -> dict:
+    """``{"DATASET/x" | "DIR/x": path}`` of a stage's inputs or outputs (names independent of where they are)."""
+    out = {}
     for pat in getattr(st, which):
         if which == "outputs":
-            out += _expand(out_dir, pat)
-        elif pat.startswith("DATASET/"):
-            out += _expand(dataset, pat[len("DATASET/"):])
-        elif pat.startswith("DIR/"):
-            out += _expand(out_dir, pat[len("DIR/"):])
+            pat = "DIR/" + pat
+        base = dataset if pat.startswith("DATASET/") else out_dir
+        prefix, rest = pat.split("/", 1)
+        for p in _expand(base, rest):
+            out[f"{prefix}/{p.relative_to(base).as_posix()}"] = p
     return out
 
 
