@@ -37,7 +37,7 @@ from scipy.special import erf
 
 from ..mechanics import Gaussian
 from ..mechanics._tendon import TENDON_STEPS, TendonRobot, integrate_tendon, solve_tendon, wrench_scale
-from ._solvers import iterated_ekf, levenberg_marquardt
+from ._solvers import LeastSquaresResult, gauss_newton_covariance, levenberg_marquardt
 
 #: forward-difference step in the scaled unknowns; the nested boundary-condition
 #: solve is exact to ~1e-12, so derivatives carry ~1e-7 relative noise
@@ -117,6 +117,7 @@ class TendonProblem:
         self.markers = np.asarray(self.markers, dtype=float)
         self._alpha = None  # warm start of the boundary-condition solve (scaled)
         self._Jinv = None
+        self._last = None  # (x, alpha) of the last single-row evaluation
 
     @property
     def T(self) -> int:
@@ -157,10 +158,13 @@ class TendonProblem:
         J = ((c[1:] - c[0]) / eps).T
         return np.linalg.inv(J)
 
-    def solve_alpha(self, gamma, tau, rho=None, tol=1e-12, max_iter=30):
+    def solve_alpha(self, gamma, tau, rho=None, tol=1e-12, max_iter=15, rescue=False):
         """Base wrench (scaled, (B, 6)) satisfying eq. 4.7 for each row; returns ``(sol, alpha, converged)``.
 
         ``rho`` (B,) overrides the problem's density per row (calibration).
+        Rows where the chord iteration does not contract fast are given up
+        (a trial step too far: the caller rejects it) unless ``rescue``, which
+        re-solves them by damped Newton.
         """
         B = gamma.shape[0]
         rho = self._rho(rho, B)
@@ -191,10 +195,10 @@ class TendonProblem:
                 norm = new
                 continue
             # chord contraction must be fast; rows that stall or grow go to full Newton
-            live = live & (new > tol) & (new < 0.8 * norm) & np.isfinite(new)
+            live = live & (new > tol) & (new < 0.7 * norm) & np.isfinite(new)
             norm = np.where(np.isfinite(new), new, np.inf)
         ok = norm <= max(tol * 100, 1e-9)
-        if not np.all(ok):
+        if rescue and not np.all(ok):
             bad = np.nonzero(~ok)[0]
             sc = wrench_scale(self.robot)
             bvp = solve_tendon(self.robot, np.maximum(tau[bad], 0.0), rho[bad], self._loads(gamma[bad]), steps=self.steps, guess=alpha0[bad] * sc, tol=tol, max_iter=40)
@@ -212,13 +216,14 @@ class TendonProblem:
         gamma, zeta, tau = self.split(X)
         if not np.all(np.isfinite(X)):
             raise FloatingPointError("non-finite unknowns")
-        sol, alpha, ok = self.solve_alpha(gamma, tau)
+        sol, alpha, ok = self.solve_alpha(gamma, tau, rescue=X.shape[0] == 1)
+        if X.shape[0] == 1 and ok[0]:
+            self._last = (X[0].copy(), alpha[0].copy())
         return sol, register(sol.disk_positions(), zeta), alpha, ok
 
     def residuals(self, X) -> np.ndarray:
-        """Whitened residuals ``(B, 3 D + 6 + K + T)``: markers, then priors."""
+        """Whitened residuals ``(B, 3 D + 6 + K + T)``: markers, then priors (inf where no static solution)."""
         X = np.atleast_2d(X)
-        gamma, zeta, tau = self.split(X)
         B = X.shape[0]
         try:
             sol, P, alpha, ok = self.model(X)
@@ -226,6 +231,71 @@ class TendonProblem:
             return np.full((B, 3 * len(self.markers) + 6 + self.n_loads + self.T), np.inf)
         rm = ((P - self.markers[None]) / self.sigma).reshape(B, -1)
         rm[~ok] = np.inf
+        return self.residuals_from(rm, X)
+
+    def linearize(self, x):
+        """``(r, J)`` at ``x``: whitened residuals (m,) and their Jacobian (m, n) per *scaled* unknown.
+
+        One integration of ``7 + 4 K + T`` robots: the base point, the six
+        base-wrench perturbations and one per load/tension unknown; the base
+        wrench is then eliminated by the implicit-function theorem,
+        ``d alpha/du = -(dc/d alpha)^-1 dc/du``, and the registration part is
+        analytic-cheap (no integration).  Also refreshes the chord Jacobian.
+        """
+        xs = self.x_scale()
+        K, T = self.n_loads, self.T
+        ng = 4 * K
+        gamma, zeta, tau = self.split(x[None])
+        if self._last is not None and np.array_equal(self._last[0], x):
+            alpha = self._last[1][None]
+        else:
+            _, alpha, ok = self.solve_alpha(gamma, tau, rescue=True)
+            if not ok[0]:
+                raise FloatingPointError("no static solution at the current point")
+        eps = 1e-6
+        rows = 7 + ng + T
+        A = np.repeat(alpha, rows, axis=0)
+        A[1:7] += eps * np.eye(6)
+        G = np.repeat(gamma, rows, axis=0)
+        Tt = np.repeat(tau, rows, axis=0)
+        h = eps * xs
+        G[7 : 7 + ng] += np.diag(h[:ng])
+        Tt[7 + ng :] += np.diag(h[ng + 6 :])
+        sol, c = self._integrate(A, G, Tt)
+        P = sol.disk_positions()
+        D = P.shape[1]
+        Pr = register(P, np.repeat(zeta, rows, axis=0))
+        rm = ((Pr - self.markers[None]) / self.sigma).reshape(rows, -1)
+        dR_da = (rm[1:7] - rm[0]) / eps  # (6, 3D)
+        dc_da = (c[1:7] - c[0]) / eps  # (6, 6)
+        dR_du = (rm[7:] - rm[0]) / eps  # (ng + T, 3D), per scaled unit
+        dc_du = (c[7:] - c[0]) / eps
+        Jca = dc_da.T
+        Jinv = np.linalg.inv(Jca)
+        self._Jinv = Jinv
+        da_du = -Jinv @ dc_du.T  # (6, ng + T)
+        Jm_gt = dR_du.T + dR_da.T @ da_du  # (3D, ng + T)
+        # registration: perturb zeta on the base point's positions
+        Z = np.repeat(zeta, 6, axis=0) + np.diag(eps * xs[ng : ng + 6])
+        rz = ((register(np.repeat(P[:1], 6, axis=0), Z) - self.markers[None]) / self.sigma).reshape(6, -1)
+        Jm_z = ((rz - rm[0]) / eps).T  # (3D, 6)
+        n = self.n
+        Jm = np.zeros((3 * D, n))
+        Jm[:, :ng] = Jm_gt[:, :ng]
+        Jm[:, ng : ng + 6] = Jm_z
+        Jm[:, ng + 6 :] = Jm_gt[:, ng:]
+        # priors are linear in the unknowns
+        r_full = self.residuals_from(rm[0][None], x[None])[0]
+        Jp = np.zeros((6 + K + T, n))
+        Jp[np.arange(3), ng + np.arange(3)] = xs[ng : ng + 3] / self.registration_angle
+        Jp[3 + np.arange(3), ng + 3 + np.arange(3)] = xs[ng + 3 : ng + 6] / self.registration
+        Jp[6 + np.arange(K), 3 * K + np.arange(K)] = xs[3 * K : 4 * K] / self.width_prior
+        Jp[6 + K + np.arange(T), ng + 6 + np.arange(T)] = xs[ng + 6 :] / self.sigma_tau
+        return r_full, np.concatenate([Jm, Jp], axis=0)
+
+    def residuals_from(self, rm, X):
+        """Append the prior residuals to marker residuals ``rm`` (B, 3D)."""
+        gamma, zeta, tau = self.split(X)
         rz = np.concatenate([zeta[:, :3] / self.registration_angle, zeta[:, 3:] / self.registration], axis=1)
         rw = gamma[:, 3 * self.n_loads :] / self.width_prior
         rt = (tau - self.tau[None]) / self.sigma_tau
@@ -283,12 +353,99 @@ def _loads_in_base(problem: TendonProblem, x):
     return mu, mag, F
 
 
-def _solve(problem, x0, solver, max_iter):
+def _finite_cost(r):
+    return 0.5 * float(r @ r) if np.all(np.isfinite(r)) else np.inf
+
+
+def solve_lm(problem: TendonProblem, x0, *, max_iter: int = 30, xtol: float = XTOL, ftol: float = FTOL) -> LeastSquaresResult:
+    """Levenberg-Marquardt (Nielsen damping) with :meth:`TendonProblem.linearize` Jacobians."""
     xs = problem.x_scale()
+    u = np.asarray(x0, dtype=float) / xs
+    r, J = problem.linearize(u * xs)
+    cost = _finite_cost(r)
+    mu = 1e-3 * max(float(np.max(np.sum(J**2, axis=0))), 1e-12)
+    nu = 2.0
+    n = u.size
+    it, converged, message = 0, False, f"no convergence after {max_iter} iterations"
+    while it < max_iter:
+        g = J.T @ r
+        A = J.T @ J
+        if np.max(np.abs(g)) <= 1e-8 * (1.0 + cost):
+            converged, message = True, "gradient below tolerance"
+            break
+        it += 1
+        h = -np.linalg.solve(A + mu * np.eye(n), g)
+        rt = problem.residuals((u + h)[None] * xs)[0]
+        ct = _finite_cost(rt)
+        if ct < cost:
+            pred = -(g @ h) - 0.5 * h @ A @ h
+            rho = (cost - ct) / pred if pred > 0 else 1.0
+            mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+            nu = 2.0
+            small = (cost - ct) <= ftol * cost or np.linalg.norm(h) <= xtol * (xtol + np.linalg.norm(u))
+            u, cost = u + h, ct
+            r, J = problem.linearize(u * xs)
+            if small:
+                converged, message = True, "cost or step below tolerance"
+                break
+        else:
+            mu *= nu
+            nu *= 2.0
+            if mu > 1e30:
+                message = "damping diverged"
+                break
+    return _result(problem, u * xs, r, J / xs[None], cost, it, converged, message)
+
+
+def solve_ekf(problem: TendonProblem, x0, *, max_iter: int = 30, xtol: float = XTOL, Q: float = 1.0, Sigma0: float = 1e2) -> LeastSquaresResult:
+    """The iterated EKF of eq. 4.2 on time-invariant data (``W`` = whitening, ``Q`` = damping).
+
+    ``Sigma_bar = Sigma + Q;  K = Sigma_bar H^T (H Sigma_bar H^T + I)^-1;
+    x <- x + K z;  Sigma <- (I - K H) Sigma_bar``, in information form, in the
+    scaled unknowns, with ``H`` from :meth:`TendonProblem.linearize`.  The
+    filter has no step control; a step into a region without a static
+    solution is halved until the model solves.
+    """
+    xs = problem.x_scale()
+    u = np.asarray(x0, dtype=float) / xs
+    n = u.size
+    Sigma = Sigma0 * np.eye(n)
+    Qm = Q * np.eye(n)
+    r, H = problem.linearize(u * xs)
+    it, converged, message = 0, False, f"no convergence after {max_iter} iterations"
+    while it < max_iter:
+        it += 1
+        Sbar = Sigma + Qm
+        Sigma = np.linalg.inv(np.linalg.inv(Sbar) + H.T @ H)
+        Sigma = 0.5 * (Sigma + Sigma.T)
+        du = -Sigma @ (H.T @ r)
+        for _ in range(6):
+            rt = problem.residuals((u + du)[None] * xs)[0]
+            if np.all(np.isfinite(rt)):
+                break
+            du = 0.5 * du
+        else:
+            message = "no static solution along the filter step"
+            break
+        u = u + du
+        r, H = problem.linearize(u * xs)
+        if np.linalg.norm(du) <= xtol * (xtol + np.linalg.norm(u)):
+            converged, message = True, "step below tolerance"
+            break
+    return _result(problem, u * xs, r, H / xs[None], _finite_cost(r), it, converged, message)
+
+
+def _result(problem, x, r, J, cost, it, converged, message):
+    d = problem.dof
+    cov, sigma = gauss_newton_covariance(J, r, d) if d > 0 and np.all(np.isfinite(J)) else (np.full((x.size, x.size), np.nan), np.nan)
+    return LeastSquaresResult(x=x, r=r, J=J, cov=cov, sigma=sigma, cost=cost, iterations=it, n_rows=0, converged=converged, message=message)
+
+
+def _solve(problem, x0, solver, max_iter):
     if solver == "ekf":
-        return iterated_ekf(problem.residuals, x0, x_scale=xs, max_iter=max_iter, xtol=XTOL, step=FD_STEP, dof=problem.dof)
+        return solve_ekf(problem, x0, max_iter=max_iter)
     if solver == "lm":
-        return levenberg_marquardt(problem.residuals, x0, x_scale=xs, max_iter=max_iter, xtol=XTOL, ftol=FTOL, step=FD_STEP, dof=problem.dof)
+        return solve_lm(problem, x0, max_iter=max_iter)
     raise ValueError(f"solver must be ekf or lm, got {solver!r}")
 
 
@@ -301,11 +458,11 @@ def start_locations(K: int, L: float):
     return combos
 
 
-def initial_guess(problem: TendonProblem, probe_iter: int = 6):
+def initial_guess(problem: TendonProblem, probe_iter: int = 4):
     """Best of a few short LM runs from :func:`start_locations` (multi-start)."""
     best, best_cost = None, np.inf
     for mus in start_locations(problem.n_loads, problem.robot.L):
-        res = levenberg_marquardt(problem.residuals, problem.start(mus), x_scale=problem.x_scale(), max_iter=probe_iter, ftol=FTOL, step=FD_STEP, dof=problem.dof)
+        res = solve_lm(problem, problem.start(mus), max_iter=probe_iter)
         if res.cost < best_cost:
             best, best_cost = res.x, res.cost
     return best

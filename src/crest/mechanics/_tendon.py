@@ -22,7 +22,7 @@ from typing import Sequence
 import numpy as np
 
 from ._loads import Gravity, PointLoads
-from ._rod import DEFAULT_STEPS, Applied, Rod, _hermite, discretize
+from ._rod import Applied, Rod, _hermite, build_grid, discretize
 from ._tendon_kernel import STATE_SIZE, integrate_tendon_rk4
 
 #: RK4 steps between consecutive knots (disks, load knots) for estimation.
@@ -194,6 +194,38 @@ def tendon_base_state(robot: TendonRobot, alpha, p0=None, R0=None) -> np.ndarray
     return y0
 
 
+def _discretize_distributed(robot, rho, loads, B, steps):
+    """Lean :func:`discretize` for gravity plus purely distributed loads (the estimator's hot path).
+
+    Returns None when a load has point forces (then the general path is used).
+    """
+    gammas = []
+    for ld, g in loads:
+        g = np.broadcast_to(np.atleast_2d(np.asarray(g, dtype=float)), (B, ld.n_params))
+        if ld.knot_forces(g[:1]).size and np.any(ld.knot_forces(g)):
+            return None
+        gammas.append(g)
+    disks = np.broadcast_to(np.asarray(robot.disks, dtype=float), (B, len(robot.disks)))
+    knots = np.concatenate([disks] + [ld.knots(g) for (ld, _), g in zip(loads, gammas)], axis=1)
+    if not np.all(np.isfinite(knots)) or np.any(knots < 0) or np.any(knots > robot.L):
+        raise ValueError("load locations must lie within [0, L]")
+    s, _ = build_grid(robot.L, knots, steps)
+    s_mid = 0.5 * (s[:, 1:] + s[:, :-1])
+    N = s.shape[1] - 1
+    f_nodes = np.zeros((B, N + 1, 6))
+    f_mid = np.zeros((B, N, 6))
+    fg = rho[:, 0, None] * np.asarray(robot.a_g, dtype=float)  # (B, 3)
+    f_nodes[:, :, 3:6] = fg[:, None, :]
+    f_mid[:, :, 3:6] = fg[:, None, :]
+    for (ld, _), g in zip(loads, gammas):
+        c = 0 if ld.frame == "local" else 3
+        f_nodes[:, :, c : c + 3] += ld.distributed(g, s)
+        f_mid[:, :, c : c + 3] += ld.distributed(g, s_mid)
+    if not (np.all(np.isfinite(f_nodes)) and np.all(np.isfinite(f_mid))):
+        raise ValueError("non-finite load values")
+    return s, f_nodes, f_mid, np.zeros((B, N + 1, 6)), np.zeros(N + 1, dtype=np.bool_)
+
+
 def integrate_tendon(
     robot: TendonRobot,
     alpha,
@@ -222,11 +254,15 @@ def integrate_tendon(
         raise ValueError("tendon tensions must be finite and non-negative")
     rho = np.broadcast_to(np.asarray(rho, dtype=float).reshape(-1, 1), (B, 1))
     disks = np.asarray(robot.disks, dtype=float)
-    all_loads = [(PointLoads(s=disks, F=np.zeros((len(disks), 3)), frame="global"), np.zeros((B, 0)))]
-    if np.any(rho != 0):
-        all_loads.append((Gravity(a_g=tuple(robot.a_g)), rho))
-    all_loads += list(loads)
-    s, f_nodes, f_mid, F_nodes, has_jump = discretize(robot.rod, all_loads, B, int(steps))
+    fast = _discretize_distributed(robot, rho, loads, B, int(steps))
+    if fast is not None:
+        s, f_nodes, f_mid, F_nodes, has_jump = fast
+    else:
+        all_loads = [(PointLoads(s=disks, F=np.zeros((len(disks), 3)), frame="global"), np.zeros((B, 0)))]
+        if np.any(rho != 0):
+            all_loads.append((Gravity(a_g=tuple(robot.a_g)), rho))
+        all_loads += list(loads)
+        s, f_nodes, f_mid, F_nodes, has_jump = discretize(robot.rod, all_loads, B, int(steps))
     # first node at each disk's arc length: the state there is the proximal limit
     disk_node = np.empty((B, len(disks)), dtype=np.int64)
     for b in range(B):
