@@ -43,7 +43,7 @@ class CaseSummary:
     def line(self, rod_length_mm: float) -> str:
         msg = (
             f"{self.case}: {self.n_points} points, length {self.length_mm:.2f} mm "
-            f"({100 * self.length_error:+.2f} % of {rod_length_mm:g} mm), "
+            f"({100 * self.length_error + 0.0:+.2f} % of {rod_length_mm:g} mm), ".replace("-0.00 %", "+0.00 %")
             f"width {self.width_px:.2f} px ({self.width_mm:.3f} mm)"
         )
         if abs(self.length_error) > LENGTH_WARN:

@@ -16,6 +16,11 @@ DEFAULT_STEP_PX = 13.75
 SECTION_STEP = 3.0  # px between refined cross-sections
 _PASS1_STEP = 12.0  # px between the first, rough cross-sections
 _U = np.array([-1.0, 0.0, 1.0])  # px, along-tangent samples averaged per section
+#: knot spacing of the final least-squares cubic spline [px].  A point load makes a jump in the
+#: curvature's derivative; the spline's error there is ~ jump * h^3 / 100 ~ 1e-4 px for 1.5 N on the
+#: 1.4 mm rod, and on a bend of radius R ~ 5 h^4 / (384 R^3) (< 0.01 px for R > 90 px), while 8
+#: sections per knot interval halve the noise of the points.
+_KNOTS = 24.0
 
 
 @dataclass
@@ -150,7 +155,7 @@ def segment_rod(
     l1 = lam[-1] + tip_u
     # drop sections that overlap the tip (their along-window straddles the end)
     sel = lam <= l1 - 2.0
-    curve = smooth_curve(cen[sel], lam[sel], l0, l1, 4 * SECTION_STEP)
+    curve = smooth_curve(cen[sel], lam[sel], l0, l1, _KNOTS)
     s, pts = resample_even(curve, l0, l1, spacing_px)
     return RodShape(points=pts, s=s, length=float(s[-1]), width=width, centres=cen, track=tr, rise=e.rise, mask=mask.mask, step=step_px, expected_width=width_px)
 
