@@ -41,10 +41,10 @@ class CaseSummary:
     width_mm: float
 
     def line(self, rod_length_mm: float) -> str:
+        pct = f"{100 * self.length_error:+.2f}".replace("-0.00", "+0.00")
         msg = (
             f"{self.case}: {self.n_points} points, length {self.length_mm:.2f} mm "
-            f"({100 * self.length_error + 0.0:+.2f} % of {rod_length_mm:g} mm), ".replace("-0.00 %", "+0.00 %")
-            f"width {self.width_px:.2f} px ({self.width_mm:.3f} mm)"
+            f"({pct} % of {rod_length_mm:g} mm), width {self.width_px:.2f} px ({self.width_mm:.3f} mm)"
         )
         if abs(self.length_error) > LENGTH_WARN:
             msg += f"; warning: length differs from [rod] length_mm by more than {100 * LENGTH_WARN:g} %"
