@@ -20,13 +20,15 @@ from crest.mechanics import PCR, actuation_jacobian, forward_kinetostatics, nomi
 
 
 def median_ms(fn, repeat):
+    """``(median wall, mean CPU)`` per call [ms]; CPU time is robust to a loaded machine."""
     fn()  # compile / warm caches
-    ts = []
+    ts, cs = [], []
     for _ in range(repeat):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         fn()
         ts.append(time.perf_counter() - t)
-    return 1e3 * float(np.median(ts))
+        cs.append(time.process_time() - c)
+    return 1e3 * float(np.median(ts)), 1e3 * float(np.mean(cs))
 
 
 def main():
@@ -85,10 +87,10 @@ def main():
 
     rows.append(("simulated cycle (true robot FK_{q,F,M} + controller cycle)", median_ms(cycle, max(20, args.repeat // 4)), ""))
     print(f"PCR kinetostatics, 6 rods x {st.steps} RK4 steps, tol 1e-12 (scaled); FK_{{q,tau}} warm: median {np.median(iters):.0f} Newton iterations\n")
-    print("| operation | median [ms] | target [ms] | rate [Hz] |")
-    print("| --- | ---: | ---: | ---: |")
-    for name, ms, target in rows:
-        print(f"| {name} | {ms:.2f} | {target} | {1e3 / ms:.0f} |")
+    print("| operation | median wall [ms] | mean CPU [ms] | target [ms] | rate at wall time [Hz] |")
+    print("| --- | ---: | ---: | ---: | ---: |")
+    for name, (ms, cpu), target in rows:
+        print(f"| {name} | {ms:.2f} | {cpu:.2f} | {target} | {1e3 / ms:.0f} |")
 
 
 if __name__ == "__main__":

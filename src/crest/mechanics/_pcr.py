@@ -143,6 +143,7 @@ class PCRState:
     steps: int = DEFAULT_STEPS
     K_env: np.ndarray | None = None  # (3, 3) environment stiffness in the load model (FK_{q,F,M})
     _lin: tuple | None = field(default=None, repr=False)
+    _J: np.ndarray | None = field(default=None, repr=False)  # solver's last forward-difference Jacobian here
 
     @property
     def tau(self) -> np.ndarray:
@@ -273,6 +274,7 @@ class _Problem:
         self.K_env = None if K_env is None else np.asarray(K_env, float).reshape(3, 3)
         self.p_env = np.zeros(3) if p_env is None else np.asarray(p_env, float).reshape(3)
         self.last_J = None
+        self.n_res = 42 if mode == "FM" else 36
 
     def applied_force(self, p):
         if self.K_env is None:
@@ -388,17 +390,20 @@ def _initial_guess(robot: PCR, q, F, tau):
     return w, p, R
 
 
-def _newton(prob: _Problem, w, p, R, lam, tol, max_iter):
+def _newton(prob: _Problem, w, p, R, lam, tol, max_iter, J0=None):
     """Newton steps (LM-damped when a step does not reduce the residual) from ``(w, p, R)``.
 
     An undamped step is tried together with the finite differences at the
     trial point (one 42-row batch): when it is accepted, as it nearly always
-    is from a warm start, the next Jacobian comes with it.
+    is from a warm start, the next Jacobian comes with it.  ``J0``: a
+    Jacobian from a nearby point (the previous solution) for the first step;
+    if that step fails it is recomputed here.
     """
     w = prob.fix_known(w)
     cols = prob.cols()
     sw = prob.wscale
-    J = None
+    J = J0
+    stale = J0 is not None
     T = prob.tips(w[None])[0]
     r, *_ = prob.residual(T, p, R)
     cost = float(r @ r)
@@ -441,7 +446,13 @@ def _newton(prob: _Problem, w, p, R, lam, tol, max_iter):
                 lam = 0.0 if lam < 1e-7 else lam / 10
                 accepted = True
                 break
+            if stale:
+                break  # retry with a fresh Jacobian before damping
             lam = max(10 * lam, 1e-6)
+        if not accepted and stale:
+            J, stale = None, False
+            continue
+        stale = False
         if not accepted:
             break
         new_norm = float(np.max(np.abs(r)))
@@ -469,7 +480,14 @@ def _solve(prob: _Problem, guess, tol, max_iter):
         total = it
     else:
         total = 0
-        w, p, R, T, norm, it = _newton(prob, prob.fix_known(np.array(guess.w, float)), np.array(guess.p, float), np.array(guess.R, float), 0.0, tol, min(max_iter, 20))
+        J0 = guess._J if guess._J is not None and guess._J.shape[0] >= prob.n_res else None
+        if J0 is not None:
+            J0 = J0[: prob.n_res]
+            if prob.mode == "FM" and (prob.K_env is not None or guess.K_env is not None):
+                J0 = None  # the environment's columns differ
+        w, p, R, T, norm, it = _newton(
+            prob, prob.fix_known(np.array(guess.w, float)), np.array(guess.p, float), np.array(guess.R, float), 0.0, tol, min(max_iter, 20), J0=J0
+        )
         total += it
         if norm <= tol:
             return w, p, R, T, norm, total
@@ -558,6 +576,7 @@ def forward_kinetostatics(
     w, p, R, T, norm, it = _solve(prob, guess, tol, max_iter)
     Fa = prob.applied_force(p)
     st = _state(prob, w, p, R, T, norm, it, tol, Fa, M, K_env=prob.K_env)
+    st._J = prob.last_J
     if check:
         if not st.converged or not np.all(np.isfinite(w)):
             raise _fail("forward kinetostatics FK_{q,F,M}", st, tol)
@@ -591,6 +610,7 @@ def sense_tip_wrench(
     _, _, e, _ = prob.residual(T, p, R)
     wrench = e.sum(axis=0)
     st = _state(prob, w, p, R, T, norm, it, tol, wrench[:3], wrench[3:])
+    st._J = prob.last_J
     if check and (not st.converged or not np.all(np.isfinite(w))):
         raise _fail("tip-wrench sensing FK_{q,tau}", st, tol)
     return st
