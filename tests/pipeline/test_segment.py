@@ -50,7 +50,7 @@ def test_writes_contract_shapes_and_overlays(dataset, tmp_path):
         assert (out / "segment" / f"{case}.png").stat().st_size > 0
     assert not (out / "failures.parquet").exists()
     # per-case report lines on stderr: points, length vs configured, width
-    assert re.search(r"segment: two: 98 points, length 2\d\d\.\d\d mm \([+-]\d\.\d\d % of 200 mm\), width 9\.\d\d px", r.stderr), r.stderr
+    assert re.search(r"segment: two: 98 points, length (199|200)\.\d\d mm \([+-]\d\.\d\d % of 200 mm\), width 9\.\d\d px", r.stderr), r.stderr
     # nothing in the dataset changed outside DIR
     after = {k: v for k, v in _tree(ds).items() if not k.startswith("crest-out/")}
     assert after == before
