@@ -34,7 +34,7 @@ def _root(
 
 
 # Command modules register themselves on import; add new ones here, in help order.
-_COMMANDS = ("segment", "ingest", "calibrate", "estimate", "report", "run", "simulate", "stiffness")
+_COMMANDS = ("segment", "ingest", "calibrate", "estimate", "report", "run", "simulate", "stiffness", "reproduce")
 for _name in _COMMANDS:
     __import__(f"{__package__}.{_name}")
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import shlex
+import shutil
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -98,7 +99,15 @@ def write_page(page: Page, figures: dict, report_dir, *, dpi: int | None = None)
     with staged_directory(report_dir, overwrite=True) as stage:
         sizes = {}
         for name, make in figures.items():
-            sizes[name] = save_png(make(), stage / name, **({"dpi": dpi} if dpi else {}))
+            fig = make()
+            if isinstance(fig, (str, Path)):  # an existing PNG (another stage's figure): copied as is
+                from PIL import Image
+
+                shutil.copyfile(fig, stage / name)
+                with Image.open(stage / name) as im:
+                    sizes[name] = im.size
+            else:
+                sizes[name] = save_png(fig, stage / name, **({"dpi": dpi} if dpi else {}))
         for b in iter_blocks(page):
             if isinstance(b, Figure) and b.file in sizes:
                 b.width, b.height = sizes[b.file]

@@ -178,13 +178,13 @@ def dataset_page(inp: ReportInputs) -> tuple[Page, dict]:
             "Arrow lengths and distribution lines are scaled for visibility and not comparable between methods."))
         for case in dict.fromkeys(est["case"].astype(str)):
             fname = f"case-{case}.png"
-            figures[fname] = _case_maker(inp, case)
+            figures[fname] = case_figure_maker(inp, case)
             fig_sec.blocks.append(Figure(fname, f"{case}: extracted points, fitted model, estimated loads, truth"))
         page.sections.append(fig_sec)
     return page, figures
 
 
-def _case_maker(inp: ReportInputs, case: str):
+def case_figure_maker(inp: ReportInputs, case: str):
     from ._figures import rod_case_figure, tracker_case_figure
 
     def make():

@@ -1,0 +1,38 @@
+"""``crest reproduce``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from ._app import app
+from ._common import EXIT_USAGE, err, user_errors
+
+
+@app.command()
+def reproduce(
+    out: Path = typer.Option(Path("reports"), "--out", "-o", help="Report folder (replaced atomically)."),
+    only: str = typer.Option("mechanics,rod,tendon,stiffness", help="Comma-separated parts: mechanics (Figs. 3.2-3.6), rod (Tables 3.2/3.3), tendon (Tables 4.2-4.4), stiffness (Fig. 2.6)."),
+    jobs: int = typer.Option(2, "--jobs", "-j", min=1, help="Worker processes for the bench parts."),
+    work: Path = typer.Option(None, "--work", help="Keep the bench datasets here (default: a temporary folder, removed afterwards)."),
+):
+    """Regenerate the dissertation's figures and tables and compare them with the published numbers.
+
+    Builds the virtual benches with crest simulate from the dissertation's tables, runs the
+    whole pipeline on them, and writes OUT/index.html (PNGs and a CSV per table beside it)
+    setting every reproducible result beside the published one with the difference.
+    About 3 minutes on 2 cores.
+
+    Example: crest reproduce --out reports/
+    """
+    from ..pipeline.reproduce import PARTS, reproduce as run
+
+    parts = tuple(p.strip() for p in only.split(",") if p.strip())
+    bad = [p for p in parts if p not in PARTS]
+    if bad or not parts:
+        err(f"--only: unknown part {bad[0]!r} (choose from {', '.join(PARTS)})" if bad else "--only: name at least one part")
+        raise typer.Exit(EXIT_USAGE)
+    with user_errors():
+        times = run(out, only=parts, jobs=jobs, work=work, log=lambda m: typer.echo(m, err=True))
+    typer.echo(f"wrote {out / 'index.html'} in {times['total (wall)']:.0f} s")
