@@ -79,7 +79,10 @@ def calibrate_pcr(dataset, out=None, *, log=print):
             log(f"crest: {path}: case {case!r}: {e}")
     if not keep.any():
         raise CrestInputError(path, "no calibration case the model can hold (see failures.parquet)")
-    fit = fit_youngs_modulus(robot, q[keep], F[keep], d[keep], bounds=cfg.calibrate.E_bounds)
+    try:
+        fit = fit_youngs_modulus(robot, q[keep], F[keep], d[keep], bounds=cfg.calibrate.E_bounds)
+    except KinetostaticsError as e:
+        raise CrestInputError(path, f"the model cannot hold these loads at the fitted E: {e}") from None
     lo, hi = (b / 1e9 for b in cfg.calibrate.E_bounds)
     if fit.at_bound:
         failures.append(("youngs_modulus", f"calibrated E = {fit.E / 1e9:.4g} GPa is on a bound of [calibrate] youngs_modulus_bounds_gpa = [{lo:g}, {hi:g}]"))

@@ -147,8 +147,8 @@ def stiffness_experiment(dataset=None, out=None, options: StiffnessOptions = Sti
             rng = np.random.default_rng([options.seed, ik, js])
             try:
                 rows = run_series(true_robot, model, ser, K, beta=options.beta, alpha=options.alpha, noise=noise, rng=rng, settle=options.settle, average=average)
-            except KinetostaticsError as e:
-                failures.append((case, str(e)))
+            except (KinetostaticsError, np.linalg.LinAlgError) as e:
+                failures.append((case, str(e) if isinstance(e, KinetostaticsError) else f"singular actuation Jacobian ({e})"))
                 log(f"crest: {case}: {e}")
                 continue
             F = np.array([r["force_N"] for r in rows])
