@@ -1,15 +1,15 @@
 """Benchmark of the batch engine (crest.pipeline._runner): per-case overhead, no-work rerun, --jobs speed-up.
 
-Run:  python benchmarks/bench_engine.py [--cases 300] [--fits 8]   (prints markdown tables)
+Run:  python benchmarks/bench_engine.py [--cases 300] [--work DIR] [--repeat 3]   (prints markdown tables)
 
 * Overhead: a trivial worker (a 100-row shapes table per case) run over N cases;
   overhead per case = (wall time of run_stage - time spent inside the worker) / N.
   It covers id checks, keys, the per-case atomic commit (Parquet + marker +
   rename), assembly of the combined table, failures and the manifest.
 * No-work rerun: the same call again (manifest fast path) and after one case changed.
-* Speed-up: the rod bench's CPU-bound step -- Fourier-series load estimation
-  (crest.estimation.estimate_rod, 21 terms) of the bundled rod-200/rod-300 shapes
-  (true shapes, every 8th point, 20 um noise with different seeds) -- serial vs jobs=2.
+* Speed-up: the rod bench's CPU-bound stage -- the 24 cases of Tables 3.2/3.3
+  (crest.pipeline.bench, rendered by crest simulate and segmented once into ``--work``),
+  each fitted as crest estimate does (dirac, K from cases.csv) -- serial vs jobs=2.
   Median of ``--repeat`` runs, each in a fresh output folder (so every case is computed).
 """
 
@@ -60,57 +60,60 @@ def overhead(n_cases: int, workdir: Path):
 
 
 def fit_worker(payload):
+    """One rod-bench case, as crest estimate fits it (dirac, K from cases.csv)."""
     from crest.estimation import estimate_rod
-    from crest.mechanics import Rod
+    from crest.pipeline.estimate import ESTIMATES_COLUMNS, fit_rows
 
-    L, q, s = payload
-    rod = Rod.circular(L=L, diameter=1.4e-3, E=207e9, G=79e9)
-    fit = estimate_rod(rod, np.asarray(q), np.asarray(s), method="fourier", n_loads=1, fourier_terms=21)
-    return {"fits": pd.DataFrame({"load": np.arange(len(fit.loads)), "magnitude_N": [ld.magnitude for ld in fit.loads], "s_mm": [ld.s * 1e3 for ld in fit.loads]})}
+    rod, case, q, s, K = payload
+    fit = estimate_rod(rod, q, s, method="dirac", n_loads=K)
+    rows, _fits, _dist = fit_rows(case, fit, rod.L)
+    return {"estimates": pd.DataFrame(rows, columns=list(ESTIMATES_COLUMNS))}
 
 
-def rod_bench_cases(n_fits: int):
-    shapes = []
-    for name, L in (("rod-200", 0.2), ("rod-300", 0.3)):
-        ts = pd.read_parquet(ROOT / "sample_data" / name / "true_shapes.parquet")
-        for case, g in ts.groupby("case", sort=True):
-            g = g.iloc[::8]
-            shapes.append((f"{name}-{case}", L, g[["x_mm", "y_mm", "z_mm"]].to_numpy() * 1e-3, g["s_mm"].to_numpy() * 1e-3))
+def rod_bench_cases(work: Path):
+    """The 24 cases of Tables 3.2/3.3 (crest.pipeline.bench), rendered, segmented: {case: Case}."""
+    from bench_estimate import build  # the estimate benchmark's virtual bench (renders once into --work)
+
+    from crest.pipeline.estimate import read_shapes
+    from crest.schemas import load_config
+
     cases = {}
-    for i in range(n_fits):
-        name, L, q, s = shapes[i % len(shapes)]
-        qn = q + np.random.default_rng(i).normal(0.0, 2e-5, q.shape)
-        cases[f"{name}-{i}"] = Case(digest_bytes(qn.tobytes()), (L, qn, s))
+    for L, ds in build(work).items():
+        rod = load_config(ds / "crest.toml").rod.rod()
+        n_loads = dict(pd.read_csv(ds / "cases.csv")[["case", "n_loads"]].itertuples(index=False))
+        for case, (q, s) in read_shapes(ds / "crest-out" / "shapes.parquet").items():
+            cases[f"{L}-{case}"] = Case(digest_bytes(q.tobytes(), s.tobytes()), (rod, case, q, s, int(n_loads[case])))
     return cases
 
 
-def speedup(n_fits: int, repeat: int, workdir: Path):
-    cases = rod_bench_cases(n_fits)
-    fit_worker(next(iter(cases.values())).payload)  # compile/load the numba cache once in the parent (fork inherits it)
-    times = {}
-    outputs = {}
+def speedup(work: Path, repeat: int, workdir: Path):
+    from crest.pipeline.estimate import ESTIMATES_COLUMNS
+
+    cases = rod_bench_cases(work)
+    fit_worker(next(iter(cases.values())).payload)  # numba compiled / cache loaded once in the parent (fork inherits it)
+    times, outputs = {}, {}
     for jobs in (1, 2):
         ts = []
         for r in range(repeat):
             out = workdir / f"fit-{jobs}-{r}"
             t = time.perf_counter()
-            run_stage("fit", out, cases, fit_worker, tables={"fits": {"case": "string", "load": "int64", "magnitude_N": "float64", "s_mm": "float64"}}, jobs=jobs, verbosity=QUIET)
+            run_stage("estimate", out, cases, fit_worker, tables={"estimates": ESTIMATES_COLUMNS}, jobs=jobs, verbosity=QUIET)
             ts.append(time.perf_counter() - t)
-            outputs[jobs] = (out / "fits.parquet").read_bytes()
+            outputs[jobs] = (out / "estimates.parquet").read_bytes()
         times[jobs] = statistics.median(ts)
-    return times, outputs[1] == outputs[2]
+    return len(cases), times, outputs[1] == outputs[2]
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--cases", type=int, default=300)
-    ap.add_argument("--fits", type=int, default=8)
+    ap.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "crest-bench-engine-work", help="cache of the rendered rod bench")
     ap.add_argument("--repeat", type=int, default=3)
     a = ap.parse_args()
     workdir = Path(tempfile.mkdtemp(prefix="crest-bench-engine-"))
     try:
         wall, inside, rerun, one = overhead(a.cases, workdir)
-        times, same = speedup(a.fits, a.repeat, workdir)
+        n_fits, times, same = speedup(a.work, a.repeat, workdir)
     finally:
         shutil.rmtree(workdir, ignore_errors=True)
     print(f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs; Python {sys.version.split()[0]}; {time.strftime('%Y-%m-%d')}\n")
@@ -120,10 +123,10 @@ def main():
     print(f"| first run, {a.cases} cases (wall) | {wall:.3f} s | |")
     print(f"| rerun, nothing changed (no work) | {rerun * 1e3:.1f} ms | < 1 s |")
     print(f"| rerun, one case changed | {one * 1e3:.1f} ms | |")
-    print(f"| rod bench, {a.fits} Fourier fits, serial | {times[1]:.2f} s | |")
-    print(f"| rod bench, {a.fits} Fourier fits, --jobs 2 | {times[2]:.2f} s | |")
+    print(f"| rod bench ({n_fits} cases, dirac fits), serial | {times[1]:.2f} s | |")
+    print(f"| rod bench, --jobs 2 | {times[2]:.2f} s | |")
     print(f"| speed-up --jobs 2 | {times[1] / times[2]:.2f}x | >= 1.7x |")
-    print(f"| fits.parquet serial == --jobs 2 (bytes) | {same} | True |")
+    print(f"| estimates.parquet serial == --jobs 2 (bytes) | {same} | True |")
 
 
 if __name__ == "__main__":

@@ -272,6 +272,9 @@ def _mkdir(path: Path) -> Path:
     return path
 
 
+_LOCK_FDS: set = set()  # held by this process; closed in forked pool workers (see _worker_init)
+
+
 class _Lock:
     """An exclusive lock on a stage's cache, so two runs never write the same DIR at once."""
 
@@ -291,10 +294,12 @@ class _Lock:
             os.close(self.fd)
             self.fd = None
             raise CrestInputError(self.path.parent.parent.parent, "another crest run is writing this stage here; wait for it or use another --out") from None
+        _LOCK_FDS.add(self.fd)
         return self
 
     def __exit__(self, *exc):
         if self.fd is not None:
+            _LOCK_FDS.discard(self.fd)
             os.close(self.fd)  # closing releases the flock
 
 
@@ -307,8 +312,30 @@ def _read_marker(case_dir: Path):
     return m if isinstance(m, dict) else None
 
 
-def _to_arrow(df: pd.DataFrame) -> pa.Table:
-    return pa.Table.from_pandas(df, preserve_index=False)
+_ARROW_TYPES = {"string": pa.string(), "int64": pa.int64(), "float64": pa.float64(), "bool": pa.bool_()}
+
+
+def _to_table(case: str, df: pd.DataFrame, cols) -> pa.Table:
+    """One case's rows as an Arrow table with the declared column types (declared columns
+    first, a missing ``case`` column filled in, other columns after with inferred types)."""
+    cols = dict(cols or {})
+    if any(t not in _ARROW_TYPES for t in cols.values()) or any(c not in df.columns for c in cols if c != "case"):
+        if "case" in cols and "case" not in df.columns:
+            df = df.assign(case=case)
+        df = typed_frame(df, cols) if cols else df
+        return pa.Table.from_pandas(df.reset_index(drop=True), preserve_index=False).replace_schema_metadata(None)
+    names, arrays = [], []
+    for c, t in cols.items():
+        names.append(c)
+        if c == "case" and "case" not in df.columns:
+            arrays.append(pa.array([case] * len(df), type=pa.string()))
+        else:
+            arrays.append(pa.array(df[c], type=_ARROW_TYPES[t], from_pandas=True))
+    for c in df.columns:
+        if c not in cols:
+            names.append(str(c))
+            arrays.append(pa.array(df[c], from_pandas=True))
+    return pa.Table.from_arrays(arrays, names=names)
 
 
 def _commit_case(stage_dir: Path, case: str, marker: dict, tables: dict, files: dict) -> None:
@@ -396,8 +423,20 @@ def _iter_serial(worker, todo, cases):
 _BLAS_SETTERS = ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads", "openblas_set_num_threads64_", "openblas_set_num_threads", "MKL_Set_Num_Threads")
 
 
+def _worker_init() -> None:
+    """Pool-worker initializer: drop the inherited DIR locks (a worker outliving a killed
+    parent must not block the next run), then one BLAS thread per process."""
+    for fd in list(_LOCK_FDS):
+        try:
+            os.close(fd)  # this process's copy only: the parent keeps its lock
+        except OSError:
+            pass
+    _LOCK_FDS.clear()
+    _single_thread_blas()
+
+
 def _single_thread_blas() -> None:
-    """Pool-worker initializer: one BLAS thread per process (``jobs`` processes share the cores).
+    """One BLAS thread in this process (``jobs`` processes share the cores).
 
     Threaded OpenBLAS on small matrices with N processes oversubscribes the CPU and can
     make a pool slower than serial; this is what threadpoolctl does, without the dependency.
@@ -429,7 +468,7 @@ def _iter_pool(worker, todo, cases, jobs):
     from concurrent.futures.process import BrokenProcessPool
 
     method = os.environ.get("CREST_START_METHOD") or ("fork" if sys.platform.startswith("linux") else "spawn")
-    ex = ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context(method), initializer=_single_thread_blas)
+    ex = ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context(method), initializer=_worker_init)
     pending = {}
     rank = {c: i for i, c in enumerate(todo)}
     queue = list(reversed(todo))
@@ -737,12 +776,10 @@ def _normalize(case: str, out: CaseOutput, tables: Mapping, files: Mapping):
     for name, df in out.tables.items():
         if not isinstance(df, pd.DataFrame):
             raise CaseFailed(f"table {name} is a {type(df).__name__}, not a DataFrame")
-        cols = tables[name]
-        if cols and "case" in cols and "case" not in df.columns:
-            df = df.assign(case=case)
-        if cols:
-            df = typed_frame(df, cols)
-        arrow[name] = _to_arrow(df.reset_index(drop=True))
+        try:
+            arrow[name] = _to_table(case, df, tables[name])
+        except (pa.ArrowException, ValueError, TypeError) as e:
+            raise CaseFailed(f"table {name}: {_one_line(e)}") from None
     blobs = {}
     for name, data in out.files.items():
         if not isinstance(data, (bytes, bytearray, memoryview)):
@@ -752,10 +789,8 @@ def _normalize(case: str, out: CaseOutput, tables: Mapping, files: Mapping):
 
 
 def _combine(parts, cols) -> pd.DataFrame:
-    frames = [t.to_pandas() for t in parts]
-    frames = [f for f in frames if len(f)] or frames[:1]
-    if frames:
-        df = pd.concat(frames, ignore_index=True) if len(frames) > 1 else frames[0].reset_index(drop=True)
+    if parts:
+        df = pa.concat_tables(parts, promote_options="permissive").to_pandas()
     else:
         df = pd.DataFrame(columns=list(cols or []))
     return typed_frame(df, cols) if cols else df
