@@ -16,7 +16,8 @@ Each control cycle:
 estimate ``g_hat`` and the previous command, i.e. the pose the model predicts
 at the commanded strokes under the current load.  The loop is then a single
 integrator on the stiffness error ``e = K_d^-1 F - (p - p_r)``: in free space
-(or under a hanging mass) one cycle with ``alpha = beta = 1`` removes it, and
+(or under a hanging mass) one cycle with ``alpha = beta = 1`` removes it to
+first order (2-3 cycles with the nonlinearity), and
 against a spring environment of stiffness ``K_e`` a scalar analysis gives the
 per-cycle factor ``1 - alpha beta K_r (K_d + K_e) / (K_d (K_r + K_e))`` (``K_r``
 the robot's natural stiffness), so convergence is monotone when
