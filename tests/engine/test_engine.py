@@ -253,3 +253,20 @@ def test_kill_minus_9_then_resume(serial, tmp_path, jobs):
     assert len(res.reused) == n and len(res.computed) == 12 - n
     assert outputs(out) == outputs(d_ref)
     assert not [p for p in (out / CACHE_DIR / "osc").iterdir() if p.name.startswith(".") and p.name != ".lock"]
+
+
+def test_optional_table_is_removed_when_empty(tmp_path):
+    tables = {"t": {"case": "string", "v": "int64"}, "extra": {"case": "string", "v": "int64"}}
+    res = run_stage("opt", tmp_path, {"a": Case("1", 1)}, _maybe_extra, tables=tables, optional=("extra",), verbosity=QUIET)
+    assert (tmp_path / "extra.parquet").exists()
+    res = run_stage("opt", tmp_path, {"a": Case("1", 0)}, _maybe_extra, tables=tables, optional=("extra",), settings={"x": 1}, verbosity=QUIET)
+    assert not (tmp_path / "extra.parquet").exists() and res.computed == ["a"]
+    res = run_stage("opt", tmp_path, {"a": Case("1", 0)}, _maybe_extra, tables=tables, optional=("extra",), settings={"x": 1}, verbosity=QUIET)
+    assert res.computed == [] and not (tmp_path / "extra.parquet").exists()
+
+
+def _maybe_extra(payload):
+    out = {"t": pd.DataFrame({"v": [1]})}
+    if payload:
+        out["extra"] = pd.DataFrame({"v": [2]})
+    return out

@@ -75,7 +75,8 @@ class CaseOutput:
 
     ``files``: raw bytes of declared side files (``run_stage(files=...)``);
     ``failure``: a reason recorded in ``failures.parquet`` although the tables are kept
-    (e.g. a fit that did not converge); ``note``: a line shown for the case with ``--verbose``.
+    (e.g. a fit that did not converge); ``note``: a line shown when the case is computed
+    (not with ``--quiet``).
     """
 
     tables: dict = field(default_factory=dict)
@@ -526,6 +527,7 @@ def run_stage(
     settings: Mapping | None = None,
     inputs: Mapping | None = None,
     files: Mapping | None = None,
+    optional: tuple = (),
     failures: list | None = None,
     force: bool = False,
     jobs: int = 1,
@@ -552,6 +554,7 @@ def run_stage(
     inputs : ``{name: digest}`` of whole-dataset inputs, recorded in the manifest.
     files : ``{name: "template/{case}.png"}`` side files (paths relative to DIR) the worker
         may return as bytes in ``CaseOutput.files``.
+    optional : tables written only when they have rows (an empty one's file is removed).
     failures : ``[(case, reason)]`` found before the run (e.g. unreadable names), merged in.
     force : recompute every case.
     jobs : worker processes (1 = serial, in this process).
@@ -644,7 +647,7 @@ def run_stage(
                     marker["files"] = sorted(blobs)
                     _commit_case(stage_dir, c, marker, arrow, blobs)
                     if out.note:
-                        report.line(f"{stage}: {_show(c)}: {_one_line(out.note)}", VERBOSE)
+                        report.line(f"{stage}: {_show(c)}: {_one_line(out.note)}" + (f" ({dt:.3f} s)" if verbosity >= VERBOSE else ""), NORMAL)
                     else:
                         report.line(f"{stage}: {_show(c)}: done in {dt:.3f} s", VERBOSE)
                 else:
@@ -695,7 +698,10 @@ def run_stage(
         for name, parts in frames.items():
             df = _combine(parts, tables[name])
             try:
-                atomic_write_parquet(df, outputs[name])
+                if len(df) or name not in optional:
+                    atomic_write_parquet(df, outputs[name])
+                elif outputs[name].is_file():
+                    outputs[name].unlink()  # an earlier run's rows would describe other results
             except IsADirectoryError:
                 raise CrestInputError(outputs[name], "cannot write: a folder is in the way") from None
             out_digests[name] = {"file": outputs[name].name, "rows": len(df), "sha256": digest_file(outputs[name])}
