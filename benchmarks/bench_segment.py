@@ -63,8 +63,8 @@ def accuracy_table(root: Path):
     ]
     print("| condition | cases | mean dist [mm] (worst case) | max dist [mm] | length err [%] (worst) | tip err [mm] (worst) |")
     print("|---|---|---|---|---|---|")
-    for i, (name, opts, kw) in enumerate(conds):
-        ds = root / f"acc{i}" / "ds"
+    for name, opts, kw in conds:
+        ds = root / ("acc-" + "".join(ch if ch.isalnum() else "_" for ch in name)) / "ds"
         if not (ds / "images").is_dir():
             ds = make_dataset(ds.parent, opts, **kw)
         cfg = load_config(ds / "crest.toml")
