@@ -41,12 +41,17 @@ def test_gaussian_matches_the_point_load(shape_factory):
 
 
 def test_fourier_peak_and_resultant(shape_factory):
-    """N = 21 cannot represent a point load; its peak lands near it (dissertation: 6 mm, 0.30 N)."""
+    """N = 21 with the L1-reweighted fit: the main lobe sits on the point load.
+
+    Dissertation (real rods, unregularized): 6 mm and 0.30 N; the issue asks 4 mm and 0.15 N
+    on the bench.  On this i.i.d. case the fit gets ~0.5 mm and ~0.02 N; allow 3 mm, 0.1 N.
+    """
     rod, q, s, R = shape_factory(0.3, [182.0], [1.35], 134, seed=4)
     fit = fit_rod(rod, q, s, method="fourier", K=1)
-    assert fit.solver_converged
-    assert abs(fit.loads[0].s * 1e3 - 182.0) < 6.0
-    assert abs(np.linalg.norm(fit.n0) - R) < 0.3
+    assert fit.converged, fit.message
+    assert abs(fit.loads[0].s * 1e3 - 182.0) < 3.0
+    assert abs(fit.loads[0].magnitude - 1.35) < 0.1
+    assert abs(np.linalg.norm(fit.n0) - R) < 0.1
 
 
 def test_lm_and_ekf_agree_within_sigma(shape_factory):

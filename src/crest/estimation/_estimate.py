@@ -122,6 +122,55 @@ def fourier_prior_tau(model, EI, L):
     return FOURIER_PRIOR * EI / L**3 / (1.0 + (k / FOURIER_K0) ** FOURIER_P)
 
 
+#: weight of the L1 norm of the distribution, in chi^2 units per newton (0: Gaussian prior only)
+FOURIER_L1 = 32.0
+FOURIER_IRLS = 6
+
+
+def _fourier_basis(P, s):
+    """In-plane Fourier shape functions of the free coefficients at ``s`` (M,), shape (M, n_free_gamma)."""
+    N, L = P.model.N, P.rod.L
+    k = np.arange(1, N + 1)
+    full = np.zeros((P.n_gamma, s.size))
+    full[0] = 1.0
+    full[1 : N + 1] = np.sin(np.pi / L * k[:, None] * s)
+    full[2 * N + 2 : 3 * N + 2] = np.cos(np.pi / L * k[:, None] * s)
+    full[N + 1] = 1.0
+    full[N + 2 : 2 * N + 2] = full[1 : N + 1]
+    full[3 * N + 2 :] = full[2 * N + 2 : 3 * N + 2]
+    return full[P.free[: P.n_gamma]].T
+
+
+def _fourier_l1(P, x0, dof, max_iter):
+    """Iteratively reweighted least squares for ``lambda int |f| ds`` on the distribution.
+
+    A point contact is sparse along the rod; an L1 norm keeps the 21-term series
+    from spreading it into side lobes (which a Gaussian prior does).  Each
+    reweighting is a warm-started LM solve; the last weights stay as the
+    problem's regularization rows (so the covariance includes them).
+    """
+    L = P.rod.L
+    s = np.linspace(0.0, L, 201)
+    ds = np.full(s.size, s[1] - s[0])
+    ds[[0, -1]] /= 2
+    Phi = _fourier_basis(P, s)
+    ng = int(np.sum(P.free[: P.n_gamma]))
+    gsel = np.flatnonzero(P.free[: P.n_gamma])
+    x = x0.copy()
+    tau = fourier_prior_tau(P.model, P.rod.EI, L)[gsel]
+    for it in range(FOURIER_IRLS):
+        g = P.full(x)[0, gsel]
+        f = Phi @ g
+        eps = max(1e-2 * np.max(np.abs(f)), P.rod.EI / L**3 * 0.1)
+        w = FOURIER_L1 / np.maximum(np.abs(f), eps)
+        M = np.sqrt(w * ds)[:, None] * Phi
+        M = np.concatenate([M, np.diag(1.0 / (100 * tau))])  # a weak ridge keeps the normal equations regular
+        P.set_prior_matrix(M)
+        res = levenberg_marquardt(P.residuals, x, x_scale=P.x_scale, max_iter=max_iter, dof=dof, decrement_tol=1e-6)
+        x = res.x
+    return x
+
+
 def _model_for(method, L, K, n_terms):
     if method == "dirac":
         return DiracModel(L, K)
@@ -277,14 +326,17 @@ def _fourier_peaks(P, phys_free, cov, idx, n_peaks, L):
         integ = float(np.sum(f[seg] * w))
         g_int = B[:, seg] @ w  # d integral / d c
         var_m = float(g_int @ cov @ g_int)
-        # location: refine the extremum, delta method through f'(mu) = 0
-        mu = s[j]
-        if 0 < j < s.size - 1 and fpp[j] != 0:
-            mu = float(np.clip(s[j] - fp[j] / fpp[j], s[max(j - 1, 0)], s[min(j + 1, s.size - 1)]))
-            g_mu = -B1[:, j] / fpp[j]
+        # location: the lobe's centroid (for a symmetric peak, the extremum); an L1
+        # fit of a point load near the tip can leave a shoulder that would pull an
+        # argmax to the end of the rod, not the centroid.  Delta method: the zero
+        # crossings bounding the lobe move, but f = 0 there, so only the integrand varies
+        if integ != 0:
+            mom = float(np.sum(s[seg] * f[seg] * w))
+            mu = mom / integ
+            g_mu = (B[:, seg] @ (s[seg] * w) - mu * g_int) / integ
             var_mu = float(g_mu @ cov @ g_mu)
-        else:  # a peak at the rod's end: its location is as uncertain as the lobe is wide
-            var_mu = ((s[b - 1] - s[a]) / 2) ** 2
+        else:
+            mu, var_mu = s[j], ((s[b - 1] - s[a]) / 2) ** 2
         lobes.append((abs(f[j]), mu, abs(integ), np.sqrt(max(var_mu, 0.0)), np.sqrt(max(var_m, 0.0)), np.sign(integ)))
     # the K most significant lobes (|integral| / sigma): a tall lobe the data cannot
     # see (pressed against the clamp) is prior noise, not a load; reported highest first
@@ -340,6 +392,8 @@ def fit_rod(
     if not np.isfinite(noise):
         noise = np.inf
     best = None
+    if method == "fourier" and FOURIER_L1 > 0:
+        starts = [_fourier_l1(P, starts[0], dof, max_iter)]
     for x0 in starts:
         P._last_s = None
         if solver == "lm":

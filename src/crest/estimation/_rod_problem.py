@@ -309,7 +309,15 @@ class RodShapeProblem:
         """Gaussian prior ``gamma ~ N(0, tau^2)`` on the free load parameters (Tikhonov rows ``gamma / tau``)."""
         self.prior_rows = np.flatnonzero(self.free[: self.n_gamma])
         self.prior_tau = np.broadcast_to(np.asarray(tau, dtype=float), (len(self.prior_rows),)).copy()
+        self.prior_matrix = None
         self.m = self.m_data + len(self.prior_rows)
+
+    def set_prior_matrix(self, M):
+        """Regularization rows ``M @ gamma_free`` (whitened units), e.g. a weighted norm of the distribution."""
+        self.prior_rows = np.flatnonzero(self.free[: self.n_gamma])
+        self.prior_matrix = np.asarray(M, dtype=float)
+        self.prior_tau = np.ones(len(self.prior_rows))
+        self.m = self.m_data + self.prior_matrix.shape[0]
 
     # -- parameter vectors --------------------------------------------------------------
     def full(self, X):
@@ -374,7 +382,11 @@ class RodShapeProblem:
         else:
             r = np.concatenate([d_w.reshape(B, -1), base_r, tip_r], axis=1)
         if self.prior_tau is not None:
-            r = np.concatenate([r, (F[:, self.prior_rows] / self.prior_tau) * self.sigma_ref], axis=1)
+            if getattr(self, "prior_matrix", None) is not None:
+                pr = F[:, self.prior_rows] @ self.prior_matrix.T
+            else:
+                pr = F[:, self.prior_rows] / self.prior_tau
+            r = np.concatenate([r, pr * self.sigma_ref], axis=1)
         n0 = np.einsum("bij,bj->bi", R_T, n_end[inv])
         m0 = np.einsum("bij,bj->bi", R_T, m_end[inv])
         return Evaluation(r=r / self.sigma_ref, n0=n0, m0=m0, s_closest=s_out, solution=(sol, inv), R_T=R_T, t_T=t_T)

@@ -410,26 +410,35 @@ def solve_ekf(problem: TendonProblem, x0, *, max_iter: int = 30, xtol: float = X
     u = np.asarray(x0, dtype=float) / xs
     n = u.size
     Sigma = Sigma0 * np.eye(n)
-    Qm = Q * np.eye(n)
     r, H = problem.linearize(u * xs)
+    cost = _finite_cost(r)
+    q = Q
     it, converged, message = 0, False, f"no convergence after {max_iter} iterations"
     while it < max_iter:
         it += 1
-        Sbar = Sigma + Qm
-        Sigma = np.linalg.inv(np.linalg.inv(Sbar) + H.T @ H)
-        Sigma = 0.5 * (Sigma + Sigma.T)
-        du = -Sigma @ (H.T @ r)
-        for _ in range(6):
+        for _ in range(10):
+            Sbar = Sigma + q * np.eye(n)
+            S_new = np.linalg.inv(np.linalg.inv(Sbar) + H.T @ H)
+            S_new = 0.5 * (S_new + S_new.T)
+            du = -S_new @ (H.T @ r)
             rt = problem.residuals((u + du)[None] * xs)[0]
-            if np.all(np.isfinite(rt)):
+            ct = _finite_cost(rt)
+            if ct <= cost * (1 + 1e-12):
                 break
-            du = 0.5 * du
+            # Q is the damping of eq. 4.2: a step that raises the cost (or leaves
+            # the region with a static solution) is retried with a smaller
+            # predicted covariance (less process noise, more damping)
+            q *= 0.1
+            Sigma = 0.1 * Sigma
         else:
-            message = "no static solution along the filter step"
+            message = "no descent along the filter step"
             break
-        u = u + du
+        q = min(q * 3.0, Q)
+        Sigma = S_new
+        small = np.linalg.norm(du) <= xtol * (xtol + np.linalg.norm(u))
+        u, cost = u + du, ct
         r, H = problem.linearize(u * xs)
-        if np.linalg.norm(du) <= xtol * (xtol + np.linalg.norm(u)):
+        if small:
             converged, message = True, "step below tolerance"
             break
     return _result(problem, u * xs, r, H / xs[None], _finite_cost(r), it, converged, message)
@@ -450,21 +459,28 @@ def _solve(problem, x0, solver, max_iter):
 
 
 def start_locations(K: int, L: float):
-    """Starting load centres tried for K loads (each start: a short LM run)."""
+    """Load centres tried as starting points: 3 for one load, pairs of a 5-point grid for two."""
     if K == 1:
         return [[0.3 * L], [0.6 * L], [0.9 * L]]
-    grid = [0.25 * L, 0.55 * L, 0.85 * L]
-    combos = [list(c) for c in combinations(grid, K)]
-    return combos
+    grid = [0.2 * L, 0.4 * L, 0.6 * L, 0.8 * L, 0.98 * L]
+    return [list(c) for c in combinations(grid, K)]
 
 
-def initial_guess(problem: TendonProblem, probe_iter: int = 4):
-    """Best of a few short LM runs from :func:`start_locations` (multi-start)."""
+def initial_guess(problem: TendonProblem, probe_iter: int = 5):
+    """Best of short LM runs from :func:`start_locations` (zero loads, no registration, measured tensions)."""
     best, best_cost = None, np.inf
+    warm = problem._alpha
     for mus in start_locations(problem.n_loads, problem.robot.L):
-        res = solve_lm(problem, problem.start(mus), max_iter=probe_iter)
+        problem._alpha, problem._last = warm, None
+        try:
+            res = solve_lm(problem, problem.start(mus), max_iter=probe_iter)
+        except FloatingPointError:
+            continue
         if res.cost < best_cost:
-            best, best_cost = res.x, res.cost
+            best, best_cost, warm_best = res.x, res.cost, problem._alpha
+    if best is None:
+        raise FloatingPointError("no starting point has a static solution")
+    problem._alpha, problem._last = warm_best, None
     return best
 
 
