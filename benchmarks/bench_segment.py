@@ -61,8 +61,8 @@ def accuracy_table(root: Path):
         ("pointing up (150 mm)", d, dict(loads=LOADS_150, length=150.0, base=(960.3, 1050.0), deg=90.0)),
         ("pointing down (150 mm)", d, dict(loads=LOADS_150, length=150.0, base=(960.3, 30.0), deg=270.0)),
     ]
-    print("| condition | cases | mean dist [mm] (worst case) | max dist [mm] | length err [%] (worst) | tip err [mm] (worst) |")
-    print("|---|---|---|---|---|---|")
+    print("| condition | cases | mean dist [mm] (worst case) | max dist [mm] | length err [%] (worst) | tip err [mm] (worst) | base err [mm] (worst) |")
+    print("|---|---|---|---|---|---|---|")
     for name, opts, kw in conds:
         ds = root / ("acc-" + "".join(ch if ch.isalnum() else "_" for ch in name)) / "ds"
         if not (ds / "images").is_dir():
@@ -77,7 +77,8 @@ def accuracy_table(root: Path):
         print(
             f"| {name} | {len(ms)} | {mean:.4f} ({max(m['mean'] for m in ms):.4f}) | {max(m['max'] for m in ms):.3f} | "
             f"{100 * np.mean([m['length_rel'] for m in ms]):.3f} ({100 * max(m['length_rel'] for m in ms):.3f}) | "
-            f"{np.mean([m['tip'] for m in ms]):.3f} ({max(m['tip'] for m in ms):.3f}) |"
+            f"{np.mean([m['tip'] for m in ms]):.3f} ({max(m['tip'] for m in ms):.3f}) | "
+            f"{np.mean([m['base'] for m in ms]):.3f} ({max(m['base'] for m in ms):.3f}) |"
         )
 
 
