@@ -138,14 +138,15 @@ def mechanics_section(figs: dict) -> Section:
         "theory holds; where they part, the difference is physics the linear theory leaves out (shear, large deflection)."))
     t = sine_rms_table()
     sub = Section("Fig. 3.2: sine-load RMS against frequency", [
-        Text("Beam pinned at both ends (eq. 3.4 is exact for a simply supported beam), L = 1 m, EI = 1 N m^2, f = A sin(N pi s), "
-             "A = 16 pi^4 N/m as in the figure. The model is solved at an amplitude that keeps the deflection at 0.1 % of L "
-             "(the figure's amplitude would bend a real rod far past linear theory) and scaled linearly to A. The relative "
-             "difference grows as N^2: it is the rod's shear compliance (EI/GA (N pi)^2 = 0.46 % at N = 10), which "
-             "Euler-Bernoulli theory neglects."),
+        Text("Beam pinned at both ends (eq. 3.4 is exact for a simply supported Euler-Bernoulli beam), L = 1 m, EI = 1 N m^2, "
+             "f = A sin(N pi s), A = 16 pi^4 N/m as in the figure. The model is solved at an amplitude that keeps the largest slope "
+             "at 1e-4 rad (the figure's amplitude would bend a real rod far past linear theory) and scaled linearly to A. "
+             "The remaining difference is the rod's shear compliance, EI omega^2 / (G A) by Timoshenko beam theory (last "
+             "column), which eq. 3.4 leaves out: the two columns agree to within 1 % of the shear term."),
         Table("fig_3_2", t, "RMS deflection: eq. 3.4 against the Cosserat model", {
             "N": (None, "N"), "omega_rad_per_m": (None, "omega (rad/m)"), "eq_3_4_rms_m": ("RMS deflection (m)", "eq. 3.4"),
-            "model_rms_m": ("RMS deflection (m)", "Cosserat model"), "rel_diff": (None, "model / eq. 3.4 - 1")}, digits={"rel_diff": 5, "eq_3_4_rms_m": 5, "model_rms_m": 5}),
+            "model_rms_m": ("RMS deflection (m)", "Cosserat model"), "rel_diff": ("relative difference", "model / eq. 3.4 - 1"),
+            "timoshenko_shear": ("relative difference", "Timoshenko shear term")}, digits={"rel_diff": 6, "timoshenko_shear": 6, "eq_3_4_rms_m": 6, "model_rms_m": 6}),
         Figure("fig_3_2.png", "Fig. 3.2 regenerated: RMS deflection falls as N^-4; markers are the Cosserat model."),
     ])
     figs["fig_3_2.png"] = lambda: fig_3_2(t)

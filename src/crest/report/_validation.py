@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
-from scipy.optimize import brentq, fsolve
+from scipy.optimize import brentq
 
 from ..mechanics import Dirac, Fourier, PointLoads, Rod, base_state, integrate, point_load_sensitivities, sine_load_rms, solve_cantilever
 
@@ -22,7 +22,7 @@ def unit_rod() -> Rod:
     return Rod.circular(L=1.0, diameter=2 * r, E=1e10, G=1e10 / 2.6)
 
 
-def simply_supported_sine(rod: Rod, A: float, k: int, steps: int = 96, n_eval: int = 401):
+def simply_supported_sine(rod: Rod, A: float, k: int, steps: int = 192, n_eval: int = 801):
     """Cosserat rod pinned at both ends under ``f = A sin(k pi s / L)`` [N/m] normal to it.
 
     Shooting on the base angle and base shear so that ``x(L) = 0`` and ``m(L) = 0``
@@ -44,13 +44,15 @@ def simply_supported_sine(rod: Rod, A: float, k: int, steps: int = 96, n_eval: i
     def res(x):
         return shoot(x)[1] * [1 / L, L / rod.EI]
 
-    # the problem is nearly linear: one secant step from zero (steps sized by
-    # linear theory, base slope ~ A/(EI w^3), shear ~ A/w) starts fsolve at the answer
+    # the problem is nearly linear: a secant Jacobian at zero (steps sized by linear
+    # theory: base slope ~ A/(EI w^3), shear ~ A/w) and chord iterations solve it
     om = k * np.pi / L
     h = np.array([A / (rod.EI * om**3), A / om])
     r0 = res([0.0, 0.0])
     J = np.stack([(res([h[0], 0.0]) - r0) / h[0], (res([0.0, h[1]]) - r0) / h[1]], axis=1)
-    x = fsolve(res, -np.linalg.solve(J, r0), xtol=1e-13)
+    x = -np.linalg.solve(J, r0)
+    for _ in range(3):  # chord iterations remove the (tiny) nonlinear remainder
+        x = x - np.linalg.solve(J, res(x))
     sol, _ = shoot(x)
     return s, sol.positions_at(s)[0, :, 0]
 
@@ -60,22 +62,26 @@ def rms(s, d) -> float:
     return float(np.sqrt(np.trapezoid(d**2, s) / (s[-1] - s[0])))
 
 
-def sine_rms_table(rod: Rod | None = None, harmonics=range(1, 9), A_published: float = 16 * np.pi**4, linear_scale: float = 1e-3) -> pd.DataFrame:
-    """Fig. 3.2: RMS deflection under ``A sin(N pi s)`` for N in ``harmonics``.
+def sine_rms_table(rod: Rod | None = None, harmonics=range(1, 9), A_published: float = 16 * np.pi**4, slope: float = 1e-4) -> pd.DataFrame:
+    """Fig. 3.2: RMS deflection under ``A sin(N pi s / L)`` for N in ``harmonics``.
 
-    eq. 3.4 is linear theory; the model is solved at an amplitude small enough to stay
-    linear (``delta ~ linear_scale * L``) and scaled to ``A_published`` (the figure's
-    ``16 pi^4`` N/m would bend a real rod far past the linear range).
+    eq. 3.4 is linear Euler-Bernoulli theory.  The model is solved at an amplitude that
+    keeps the largest slope at ``slope`` rad (geometric nonlinearity ~ slope^2, 1e-8) and
+    scaled linearly to ``A_published`` (the figure's ``16 pi^4`` N/m would bend a real rod
+    far past the linear range).  What remains of the difference is the rod's shear
+    compliance, ``timoshenko_shear = EI omega^2 / (G A)`` (Timoshenko beam, exact for
+    pinned ends), which Euler-Bernoulli theory leaves out.
     """
     rod = rod or unit_rod()
     rows = []
     for k in harmonics:
         om = k * np.pi / rod.L
-        A = linear_scale * rod.EI * om**4 / rod.L**3 * rod.L**4  # gives delta ~ linear_scale * L
+        A = slope * rod.EI * om**3  # delta_max = A / (EI om^4), slope_max = delta_max om
         s, d = simply_supported_sine(rod, A, k)
         model = rms(s, d) * A_published / A
         theory = float(sine_load_rms(A_published, om, rod.EI))
-        rows.append({"N": k, "omega_rad_per_m": om, "eq_3_4_rms_m": theory, "model_rms_m": model, "rel_diff": model / theory - 1.0})
+        rows.append({"N": k, "omega_rad_per_m": om, "eq_3_4_rms_m": theory, "model_rms_m": model, "rel_diff": model / theory - 1.0,
+                     "timoshenko_shear": rod.EI * om**2 / (rod.G * rod.A)})
     return pd.DataFrame(rows)
 
 
