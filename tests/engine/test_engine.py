@@ -270,3 +270,13 @@ def _maybe_extra(payload):
     if payload:
         out["extra"] = pd.DataFrame({"v": [2]})
     return out
+
+
+def test_no_input_is_ever_evaluated_or_unpickled():
+    """A source scan: crest never unpickles, evals or execs anything (inputs are data)."""
+    import re
+
+    src = Path(__file__).resolve().parents[2] / "src" / "crest"
+    bad = re.compile(r"\b(pickle\.loads?|read_pickle|cloudpickle\.loads?|marshal\.loads?|shelve\.open|eval|exec)\s*\(|allow_pickle\s*=\s*True|yaml\.load\(")
+    hits = [f"{p.relative_to(src)}:{i}" for p in src.rglob("*.py") for i, line in enumerate(p.read_text().splitlines(), 1) if bad.search(line)]
+    assert hits == []
