@@ -10,14 +10,18 @@ by a documented linear law chosen to span small to large bends:
   ``rho g L^2 / 2 / r = 16.1 N``; ``tau = 16 N + 1.2 N/cm x stroke`` maps the
   tables' strokes -11.5 ... 14.5 cm to 2.2 ... 33.4 N, from sagging under its
   own weight (~12 cm at the tip) to curled ~100 degrees up.
-* 2-DoF (55 cm, 2.0 mm backbone -- the dissertation does not give it --,
+* 2-DoF (55 cm, 2.5 mm backbone -- the dissertation does not give it; a
+  1.4 mm backbone would sag more than its own length --,
   tendons at 25 mm on orthogonal sides, rho = 0.252 kg/m): ``tau1 = 5 N +
   0.5 N/cm x stroke1`` (10-20 N for the tables' 10-30 cm) and ``tau2 = 0.4
   N/cm x stroke2`` (0-8 N).
 
 In-plane loads push along -x (the plane of gravity, gravity along -x);
-out-of-plane loads along +y.  For the 2-DoF table (no plane given) the loads
-alternate in / out of plane.  Calibration poses are gravity-only cases with
+out-of-plane loads along +y.  The tables give no directions: on the 1.4 mm
+backbone the double loads of Table 4.3 (up to 9.6 N at 10 cm) would fold the
+robot over if they pushed the same way, so the second load of a double case
+pushes the opposite way (an S-shaped bend).  For the 2-DoF table (no plane
+given) the loads alternate in / out of plane.  Calibration poses are gravity-only cases with
 ``role = calibration``.
 """
 
@@ -70,7 +74,7 @@ def config_text(robot: str) -> str:
     if robot == "1dof":
         L, d, rho, tendons = 400.0, 1.4, 0.144, [("t1", 7.0, 0.0, 400.0)]
     elif robot == "2dof":
-        L, d, rho = 550.0, 2.0, 0.252
+        L, d, rho = 550.0, 2.5, 0.252
         tendons = [("t1", 25.0, 0.0, 550.0), ("t2", 25.0, 90.0, _disks(550.0)[4])]
     else:
         raise ValueError(robot)
@@ -103,7 +107,8 @@ def bench_inputs(robot: str, tables=None, calibration: bool = True):
             counter[kind] = counter.get(kind, 0) + 1
             case = f"{kind}-{plane}-{counter[kind]:02d}"
             for k, (F, s_cm) in enumerate(lds, start=1):
-                loads.append((case, k, s_cm * 10.0, -F if plane == "in" else 0.0, F if plane == "out" else 0.0))
+                sign = 1.0 if k == 1 else -1.0
+                loads.append((case, k, s_cm * 10.0, -sign * F if plane == "in" else 0.0, sign * F if plane == "out" else 0.0))
             tens.append((case, "t1", tension_1dof(stroke)))
             cases.append((case, "test", len(lds), kind, plane, stroke))
         if calibration:

@@ -1,0 +1,124 @@
+"""Tendon-robot benchmark: the virtual bench of Tables 4.2-4.4 and tracking-mode speed.
+
+Builds the 1-DoF and 2-DoF virtual benches with ``crest simulate`` (tracker
+noise 0.2 mm, tension noise 0.05 N, seed 0), fits the linear density with
+``crest calibrate``, estimates every test case (one process, per-case wall
+time), and runs the tracking mode (a 60-frame sequence, each frame
+warm-started from the last).  Prints markdown tables.
+
+    python benchmarks/bench_tendon.py [--solver ekf|lm] [--frames 60]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from crest.estimation._tendon import TendonProblem, estimate_case, track
+from crest.mechanics import Gaussian, solve_tendon
+from crest.pipeline.calibrate import calibrate
+from crest.pipeline.ingest import ingest, read_ingested
+from crest.pipeline.simulate import simulate
+from crest.pipeline.tendon_bench import write_bench_inputs
+from crest.schemas import load_config
+
+
+def bench(robot, root, solver):
+    loads = write_bench_inputs(root / f"in-{robot}", robot)
+    ds = root / f"ds-{robot}"
+    simulate(loads, loads.with_name("crest.toml"), ds, overwrite=True, log=lambda m: None)
+    ingest(ds, log=lambda m: None)
+    t = time.perf_counter()
+    table, _ = calibrate(ds, log=lambda m: None)
+    t_cal = time.perf_counter() - t
+    rho = float(table["value"].iloc[0])
+    rho_std = float(table["std"].iloc[0])
+    rho_true = load_config(loads.with_name("crest.toml")).robot.linear_density
+    cfg = load_config(ds / "crest.toml")
+    shapes, tensions = read_ingested(ds / "crest-out")
+    cases = pd.read_csv(ds / "cases.csv")
+    truth = pd.read_csv(ds / "truth.csv")
+    rows = []
+    for c in cases.itertuples():
+        if c.role != "test":
+            continue
+        pb = TendonProblem(cfg.robot.robot(), tensions[c.case], rho, shapes[c.case], n_loads=int(c.n_loads))
+        t = time.perf_counter()
+        est = estimate_case(pb, solver=solver)
+        dt = time.perf_counter() - t
+        tr = truth[(truth.case == c.case) & (truth.load > 0)].sort_values("s_mm")
+        o = np.argsort(est.s)
+        rows.append(
+            dict(
+                case=c.case, K=int(c.n_loads), plane=c.plane, t=dt,
+                mag_err=float(np.mean(np.abs(est.magnitude[o] - tr.magnitude_N.to_numpy()))),
+                loc_err_cm=float(np.mean(np.abs(est.s[o] * 1e3 - tr.s_mm.to_numpy()))) / 10,
+                mag_std=float(np.mean(est.magnitude_std)), loc_std_cm=float(np.mean(est.s_std)) * 100, rms_mm=est.rms * 1e3,
+            )
+        )
+    return pd.DataFrame(rows), (rho, rho_std, rho_true, t_cal)
+
+
+def tracking(frames, solver):
+    """A 1-DoF robot, one 1 N load at 25 cm, tension ramping 12 -> 16 N over ``frames`` frames."""
+    root = Path(__file__).resolve().parents[1] / "sample_data" / "tendon-1dof"
+    cfg = load_config(root / "crest.toml")
+    robot = cfg.robot.robot()
+    rho = cfg.robot.linear_density
+    g = Gaussian(robot.L, 1, w_min=2e-3, w_max=0.04)
+    rng = np.random.default_rng(1)
+    taus = np.linspace(12.0, 16.0, frames)
+    gam = g.pack([-1.0 / (np.sqrt(2 * np.pi) * 0.005)], [0.0], [0.25], [0.005])
+    truth = solve_tendon(robot, taus[:, None], rho, [(g, np.repeat(gam[None], frames, axis=0))])
+    P = truth.solution.disk_positions() + rng.normal(0, 0.2e-3, (frames, len(robot.disks), 3))
+    tm = taus + rng.normal(0, 0.05, frames)
+    problems = [TendonProblem(robot, [tm[k]], rho, P[k], n_loads=1) for k in range(frames)]
+    t0 = time.perf_counter()
+    it = track(problems, solver=solver)
+    first = next(it)
+    t1 = time.perf_counter()
+    ests = [first] + list(it)
+    t2 = time.perf_counter()
+    fps = (frames - 1) / (t2 - t1)
+    err = np.array([abs(e.magnitude[0] - 1.0) for e in ests[1:]])
+    loc = np.array([abs(e.s[0] - 0.25) for e in ests[1:]])
+    return fps, t1 - t0, float(np.mean(err)), float(np.mean(loc)) * 100
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--solver", default="ekf", choices=["ekf", "lm"])
+    ap.add_argument("--frames", type=int, default=60)
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        out = {}
+        for robot in ("1dof", "2dof"):
+            out[robot] = bench(robot, root, args.solver)
+    print(f"## Tendon virtual bench (solver {args.solver}; tracker noise 0.2 mm, tension noise 0.05 N)\n")
+    print("| robot | rho fitted [kg/m] | 1 sigma | true | error | calibrate wall [s] |")
+    print("|---|---|---|---|---|---|")
+    for robot, (_, (rho, std, true, tc)) in out.items():
+        print(f"| {robot} | {rho:.5f} | {std:.5f} | {true:.3f} | {100 * (rho / true - 1):+.2f} % | {tc:.2f} |")
+    print("\n| robot | loads | plane | cases | mean magnitude error [N] | mean location error [cm] | mean reported 1 sigma [N / cm] | median wall per case [s] |")
+    print("|---|---|---|---|---|---|---|---|")
+    for robot, (df, _) in out.items():
+        for (K, plane), g in df.groupby(["K", "plane"]):
+            print(f"| {robot} | {K} | {plane} | {len(g)} | {g.mag_err.mean():.3f} | {g.loc_err_cm.mean():.2f} | {g.mag_std.mean():.2f} / {g.loc_std_cm.mean():.1f} | {g.t.median():.2f} |")
+        for K, g in df.groupby("K"):
+            print(f"| {robot} | {K} | all | {len(g)} | {g.mag_err.mean():.3f} | {g.loc_err_cm.mean():.2f} | {g.mag_std.mean():.2f} / {g.loc_std_cm.mean():.1f} | {g.t.median():.2f} |")
+    allt = pd.concat([df for df, _ in out.values()])
+    print(f"\nper-case median wall time, all cases: {allt.t.median():.2f} s")
+    fps, t_first, e_mag, e_loc = tracking(args.frames, args.solver)
+    print("\n| tracking mode | frames/s | first frame [s] | mean magnitude error [N] | mean location error [cm] |")
+    print("|---|---|---|---|---|")
+    print(f"| 1-DoF, one Gaussian, {args.frames} frames | {fps:.1f} | {t_first:.2f} | {e_mag:.3f} | {e_loc:.2f} |")
+
+
+if __name__ == "__main__":
+    main()
