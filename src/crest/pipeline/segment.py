@@ -185,6 +185,8 @@ def _process(img, cfg, spacing_mm, case, overlay_path):
         raise
     except (ValueError, np.linalg.LinAlgError) as e:  # numerical dead ends on a strange image
         raise SegmentError(f"cannot follow the rod: {e}") from None
+    except Exception as e:  # a bug must not stop the batch: it is recorded with its type
+        raise SegmentError(f"internal error while segmenting ({type(e).__name__}: {e}); please report it") from None
     rows = shape_frame(case, shape, cfg.camera)
     if overlay_path is not None:
         ok, buf = cv2.imencode(".png", overlay(img, shape), _PNG_FAST)
