@@ -32,7 +32,7 @@ Scheduler = Annotated[
     Optional[str],
     typer.Option(
         "--scheduler",
-        help="Send the cases to a running dask.distributed cluster at this address (tcp://host:8786); needs crest[dask].",
+        help="Send the cases to a running dask.distributed cluster at this address (tcp://host:8786); needs crest\\[dask].",
         show_default=False,
     ),
 ]
