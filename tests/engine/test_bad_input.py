@@ -17,53 +17,13 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
+from _support.engine_data import tendon_dataset
 from crest.cli import app
 
 ROOT = Path(__file__).resolve().parents[2]
 ROD_CASES = {"single-01", "single-05", "double-02"}
-TENDON_CASES = {"p1", "p2", "p3"}
 
-TENDON_TOML = """\
-contract = 1
-
-[dataset]
-kind = "tendon-tracker"
-
-[robot]
-length_mm = 400.0
-backbone_diameter_mm = 1.4
-youngs_modulus_gpa = 207.0
-shear_modulus_gpa = 79.0
-linear_density_kg_per_m = 0.144
-gravity_m_per_s2 = [0.0, -9.81, 0.0]
-disks_mm = [100.0, 200.0, 300.0, 400.0]
-
-[[robot.tendons]]
-name = "t1"
-offset_mm = 7.0
-angle_deg = 0.0
-end_mm = 400.0
-
-[[robot.tendons]]
-name = "t2"
-offset_mm = 7.0
-angle_deg = 180.0
-end_mm = 400.0
-"""
 LOADS = "case,load,s_mm,fx_N,fy_N\na,1,92,1.71,0\nb,1,67,4.0,0\n"
-
-
-def _tendon_dataset(d: Path) -> Path:
-    d.mkdir(parents=True)
-    (d / "crest.toml").write_text(TENDON_TOML)
-    tr, te = ["case,marker,x_mm,y_mm,z_mm"], ["case,tendon,tension_N"]
-    for c in sorted(TENDON_CASES):
-        tr += [f"{c},{k},0.0,0.0,{s:.1f}" for k, s in enumerate([100, 200, 300, 400], 1)]  # straight: reachable
-        te += [f"{c},t1,1.0", f"{c},t2,0.5"]
-    (d / "tracker.csv").write_text("\n".join(tr) + "\n")
-    (d / "tensions.csv").write_text("\n".join(te) + "\n")
-    (d / "cases.csv").write_text("case,role\np1,test\np2,test\np3,test\n")
-    return d
 
 
 @pytest.fixture(scope="module")
@@ -73,7 +33,7 @@ def bases(tmp_path_factory):
     shutil.copytree(ROOT / "sample_data" / "rod-200", rod)
     r = CliRunner().invoke(app, ["segment", str(rod), "--out", str(tmp / "rod-out"), "--no-overlays"])
     assert r.exit_code == 0, r.output
-    tendon = _tendon_dataset(tmp / "tendon")
+    tendon = tendon_dataset(tmp / "tendon")
     loads = tmp / "loads"
     loads.mkdir()
     (loads / "loads.csv").write_text(LOADS)

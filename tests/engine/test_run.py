@@ -133,3 +133,18 @@ def test_api_returns_dataframes(ran, tmp_path):
 def test_registry_names_known_modules():
     for st in STAGES:
         assert st.module.startswith("crest.pipeline.") and st.kinds
+
+
+def test_run_tendon_chain_and_no_work_rerun(tmp_path):
+    from _support.engine_data import TENDON_CASES, tendon_dataset
+
+    ds = tendon_dataset(tmp_path / "tendon")
+    r = CliRunner().invoke(app, ["run", str(ds), "-q"])
+    assert r.exit_code == 0, r.output
+    out = ds / "crest-out"
+    assert set(pd.read_parquet(out / "shapes.parquet")["case"]) == TENDON_CASES
+    assert set(pd.read_parquet(out / "estimates.parquet")["case"]) == TENDON_CASES
+    t = time.perf_counter()
+    runs = run(ds, echo=lambda m: None)
+    assert time.perf_counter() - t < 1.0 and [r.computed for r in runs] == [0] * len(runs)
+    assert [r.name for r in runs][:2] == ["ingest", "estimate"]  # no calibration cases: no calibrate
