@@ -6,8 +6,8 @@
 Renders a small dataset with ``crest simulate`` (PNG and JPEG 90), then times,
 per image: decoding alone, the segmentation core alone (threshold, tracker,
 sub-pixel sections, tip, arc length) and both together, and the whole stage
-(``crest.pipeline.segment.segment``: decode, segment, QA overlay, Parquet) per
-image.  Prints a markdown table.
+(``crest.pipeline.segment.segment``: decode, segment, QA overlay, cache,
+Parquet) per image, serial and with 2 worker processes.  Prints a markdown table.
 
 ``--accuracy`` instead renders the issue's conditions (clean, noise 8, JPEG 60,
 blur 2 px, light gradient, glare gaps, distractor, four directions) and prints
@@ -95,6 +95,7 @@ def main():
 
     import cv2
 
+    from crest.pipeline._runner import QUIET
     from crest.pipeline.segment import read_image, segment, segment_case
     from crest.schemas import load_config
     from crest.synth import RenderOptions
@@ -123,17 +124,19 @@ def main():
                 t_dec.append(t1 - t0)
                 t_seg.append(t2 - t1)
                 t_both.append(t2 - t0)
-        t_stage = []
-        for _ in range(args.repeat):
-            with tempfile.TemporaryDirectory() as out:
-                t0 = time.perf_counter()
-                segment(ds, out, log=lambda m: None)
-                t_stage.append((time.perf_counter() - t0) / len(paths))
+        stage = {}
+        for jobs in (1, 2):
+            stage[jobs] = []
+            for _ in range(args.repeat):
+                with tempfile.TemporaryDirectory() as out:
+                    t0 = time.perf_counter()
+                    segment(ds, out, jobs=jobs, verbosity=QUIET)
+                    stage[jobs].append((time.perf_counter() - t0) / len(paths))
         ms = lambda v: f"{1e3 * float(np.median(v)):.1f}"  # noqa: E731
-        rows.append((name, len(paths), ms(t_dec), ms(t_seg), ms(t_both), ms(t_stage)))
+        rows.append((name, len(paths), ms(t_dec), ms(t_seg), ms(t_both), ms(stage[1]), ms(stage[2])))
     print(f"cv2 {cv2.__version__}, {cv2.getNumThreads()} OpenCV threads; median per image, ms\n")
-    print("| images | n | decode | segment core | decode + segment | whole stage (with overlay) |")
-    print("|---|---|---|---|---|---|")
+    print("| images | n | decode | segment core | decode + segment | whole stage, serial | whole stage, --jobs 2 |")
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
         print("| " + " | ".join(map(str, r)) + " |")
 

@@ -168,3 +168,20 @@ def test_wrong_kind_and_missing_images(tmp_path):
     assert r.exit_code == 1 and "no images" in r.stderr
     r = _run(ds, "--spacing-mm", "-1")
     assert r.exit_code == 2
+
+
+def test_rerun_reuses_the_cache_and_jobs_give_identical_files(dataset, tmp_path):
+    from crest.pipeline._runner import QUIET
+    from crest.pipeline.segment import segment
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    r1 = segment(dataset, a, verbosity=QUIET)
+    assert sorted(r1.computed) == ["one", "straight", "two"]
+    r2 = segment(dataset, a, verbosity=QUIET)
+    assert r2.computed == [] and sorted(r2.reused) == ["one", "straight", "two"]
+    segment(dataset, b, jobs=2, verbosity=QUIET)
+    for rel in ["shapes.parquet", "segment/one.png", "segment/two.png"]:
+        assert (a / rel).read_bytes() == (b / rel).read_bytes(), rel
+    # a changed setting recomputes every case
+    r3 = segment(dataset, a, spacing_mm=3.0, verbosity=QUIET)
+    assert sorted(r3.computed) == ["one", "straight", "two"]

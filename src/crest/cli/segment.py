@@ -7,13 +7,14 @@ from pathlib import Path
 import typer
 
 from ._app import app
-from ._common import EXIT_FAILED, err, user_errors
+from ._common import user_errors
+from ._options import Force, Jobs, Out, Quiet, Scheduler, Verbose, engine_options, finish
 
 
 @app.command(no_args_is_help=True)
 def segment(
     dataset: Path = typer.Argument(..., help="Dataset folder (kind rod-image): crest.toml and images/<case>.png|jpg|tif|bmp."),
-    out: Path = typer.Option(None, "--out", "-o", help="Output folder DIR (default DATASET/crest-out)."),
+    out: Out = None,
     spacing_mm: float = typer.Option(
         None,
         "--spacing-mm",
@@ -21,6 +22,11 @@ def segment(
         "98 points on a 200 mm rod at 0.15 mm/px).",
     ),
     overlays: bool = typer.Option(True, "--overlays/--no-overlays", help="Write the QA pictures DIR/segment/<case>.png."),
+    force: Force = False,
+    jobs: Jobs = 1,
+    scheduler: Scheduler = None,
+    quiet: Quiet = False,
+    verbose: Verbose = False,
 ):
     r"""Find the rod's centreline in each image: sub-pixel points with arc lengths, in mm in the base frame.
 
@@ -29,18 +35,18 @@ def segment(
     across the rod to a fraction of a pixel, and writes DIR/shapes.parquet (case, point, s_mm, x_mm,
     y_mm, z_mm; the first point at the base, the last at the tip) and DIR/segment/<case>.png.
     Images that cannot be segmented are listed in DIR/failures.parquet; the others are still done.
+    A rerun recomputes only the images or settings that changed.
 
-    Example: crest segment bench/ --spacing-mm 2
+    Example: crest segment bench/ --spacing-mm 2 --jobs 2
     """
-    from ..pipeline._io import output_dir
     from ..pipeline.segment import segment as run
 
     if spacing_mm is not None and not spacing_mm > 0:
         raise typer.BadParameter("must be a positive number of millimetres", param_hint="--spacing-mm")
+    opts = engine_options(force, jobs, scheduler, quiet, verbose)
     with user_errors():
-        shapes, failures = run(dataset, out, spacing_mm=spacing_mm, overlays=overlays, log=lambda m: typer.echo(m, err=True))
-    n = shapes["case"].nunique()
-    typer.echo(f"wrote {output_dir(dataset, out) / 'shapes.parquet'} ({n} case(s), {len(shapes)} points)")
-    if failures:
-        err(f"{len(failures)} case(s) failed; see {output_dir(dataset, out) / 'failures.parquet'}")
-        raise typer.Exit(EXIT_FAILED)
+        result = run(dataset, out, spacing_mm=spacing_mm, overlays=overlays, **opts)
+    if not quiet:
+        shapes = result.read("shapes")
+        typer.echo(f"wrote {result.outputs['shapes']} ({shapes['case'].nunique()} case(s), {len(shapes)} points)")
+    finish(result)

@@ -10,9 +10,8 @@ the points to millimetres in the base frame and writes, atomically,
 
 from __future__ import annotations
 
+import dataclasses
 import os
-from collections import deque
-from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,7 +22,8 @@ import pandas as pd
 
 from ..schemas import SHAPES_COLUMNS, CrestInputError, base_from_pixel, check_case_id, load_config, typed_frame
 from ..vision import DEFAULT_STEP_PX, RodShape, SegmentError, segment_rod
-from ._io import atomic_write_bytes, atomic_write_parquet, output_dir, record_failures
+from ._io import output_dir
+from ._runner import NORMAL, Case, CaseFailed, CaseOutput, digest_file, run_stage
 
 STAGE = "segment"
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
@@ -177,34 +177,41 @@ def shape_frame(case: str, shape: RodShape, cam) -> pd.DataFrame:
     )
 
 
-def _process(img, cfg, spacing_mm, case, overlay_path):
-    """Worker: segment one decoded image, write its overlay; returns ``(RodShape, rows)``."""
-    try:
-        shape = segment_case(img, cfg, spacing_mm)
-    except SegmentError:
-        raise
-    except (ValueError, np.linalg.LinAlgError) as e:  # numerical dead ends on a strange image
-        raise SegmentError(f"cannot follow the rod: {e}") from None
-    except Exception as e:  # a bug must not stop the batch: it is recorded with its type
-        raise SegmentError(f"internal error while segmenting ({type(e).__name__}: {e}); please report it") from None
-    rows = shape_frame(case, shape, cfg.camera)
-    if overlay_path is not None:
-        ok, buf = cv2.imencode(".png", overlay(img, shape), _PNG_FAST)
-        if ok:
-            atomic_write_bytes(overlay_path, buf.tobytes())
-    return shape, rows
-
-
 #: fast lossless PNG for the overlays (noisy photos: SUB filter + Huffman only is 3x faster than level 1)
 _PNG_FAST = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY]
 
 
-def segment(dataset, out=None, *, spacing_mm: float | None = None, overlays: bool = True, log=print):
-    """Segment every image of ``dataset``; returns ``(shapes DataFrame, [(case, reason)] failures)``.
+def segment_image(payload) -> CaseOutput:
+    """Engine worker (top level, picklable payload ``(case, path, cfg, spacing_mm, overlays)``).
 
-    Images are decoded in this thread while a worker thread segments the
-    previous one (decoding a PNG costs more than segmenting it); results,
-    messages and files are in case order and do not depend on the timing.
+    Decodes and segments one image; returns its ``shapes`` rows, its QA overlay and the
+    report line.  Bad input raises :class:`CaseFailed` with a one-line reason naming the file.
+    """
+    case, path, cfg, spacing_mm, overlays = payload
+    try:
+        img = read_image(path)
+        shape = segment_case(img, cfg, spacing_mm)
+    except (ValueError, np.linalg.LinAlgError) as e:  # SegmentError, or a numerical dead end on a strange image
+        msg = str(e) if isinstance(e, SegmentError) else f"cannot follow the rod: {e}"
+        raise CaseFailed(msg if msg.startswith(cfg.path.as_posix()) else f"{Path(path).as_posix()}: {msg}") from None
+    rows = shape_frame(case, shape, cfg.camera)
+    L_mm = cfg.rod.length * 1e3
+    length = float(rows["s_mm"].iloc[-1])
+    note = CaseSummary(case, len(rows), length, length / L_mm - 1.0, shape.width, shape.width * cfg.camera.mm_per_px).line(L_mm)
+    files = {}
+    if overlays:
+        ok, buf = cv2.imencode(".png", overlay(img, shape), _PNG_FAST)
+        if ok:
+            files["overlay"] = buf.tobytes()
+    return CaseOutput(tables={"shapes": rows}, files=files, note=note.split(": ", 1)[1])
+
+
+def segment(dataset, out=None, *, spacing_mm: float | None = None, overlays: bool = True, force: bool = False, jobs: int = 1, scheduler=None, verbosity: int = NORMAL):
+    """Segment every image of ``dataset`` on the batch engine; returns its :class:`StageResult`.
+
+    Cached per image (content hash) and per setting (camera, rod, ``[segment]``,
+    ``spacing_mm``, ``overlays``): a rerun recomputes only what changed.  ``jobs``
+    worker processes or a dask ``scheduler`` give identical results.
     """
     dataset = Path(dataset)
     cfg = load_config(dataset / "crest.toml")
@@ -212,44 +219,27 @@ def segment(dataset, out=None, *, spacing_mm: float | None = None, overlays: boo
         raise CrestInputError(cfg.path, f"crest segment needs kind rod-image, got {cfg.kind!r}", field="[dataset] kind")
     if spacing_mm is not None and not (np.isfinite(spacing_mm) and spacing_mm > 0):
         raise CrestInputError(None, f"--spacing-mm must be a positive number, got {spacing_mm!r}")
-    out_dir = output_dir(dataset, out)
-    cases, failures = find_images(dataset / "images")
-    for case, reason in failures:
-        log(f"segment: {case}: {reason}")
-    frames = []
-    L_mm = cfg.rod.length * 1e3
-
-    def finish(case, path, job):
-        try:
-            if isinstance(job, SegmentError):
-                raise job
-            shape, df = job.result()
-        except SegmentError as e:
-            reason = str(e) if str(e).startswith(cfg.path.as_posix()) else f"{path.as_posix()}: {e}"
-            failures.append((case, reason))
-            log(f"segment: {case}: {reason}")
-            (out_dir / STAGE / f"{case}.png").unlink(missing_ok=True)
-            return
-        frames.append(df)
-        length = float(df["s_mm"].iloc[-1])
-        summary = CaseSummary(case, len(df), length, length / L_mm - 1.0, shape.width, shape.width * cfg.camera.mm_per_px)
-        log(f"segment: {summary.line(L_mm)}")
-
-    pending = deque()
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        for case, path in cases:
-            try:
-                img = read_image(path)
-            except SegmentError as e:
-                job = e
-            else:
-                job = pool.submit(_process, img, cfg, spacing_mm, case, out_dir / STAGE / f"{case}.png" if overlays else None)
-            pending.append((case, path, job))
-            while len(pending) > 1:  # keep one image in flight
-                finish(*pending.popleft())
-        while pending:
-            finish(*pending.popleft())
-    shapes = typed_frame(pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=list(SHAPES_COLUMNS)), SHAPES_COLUMNS)
-    atomic_write_parquet(shapes[list(SHAPES_COLUMNS)], out_dir / "shapes.parquet")
-    record_failures(out_dir, STAGE, failures)
-    return shapes, failures
+    found, bad = find_images(dataset / "images")
+    cases = {case: Case(digest_file(path), (case, path, cfg, spacing_mm, overlays)) for case, path in found}
+    settings = {
+        "spacing_mm": spacing_mm,
+        "overlays": overlays,
+        "segment": dataclasses.asdict(cfg.segment),
+        "camera": dataclasses.asdict(cfg.camera),
+        "rod": dataclasses.asdict(cfg.rod),
+        "config_file": cfg.path.as_posix(),  # failure reasons name it
+    }
+    return run_stage(
+        STAGE,
+        output_dir(dataset, out),
+        cases,
+        segment_image,
+        tables={"shapes": SHAPES_COLUMNS},
+        settings=settings,
+        files={"overlay": STAGE + "/{case}.png"},
+        failures=bad,
+        force=force,
+        jobs=jobs,
+        scheduler=scheduler,
+        verbosity=verbosity,
+    )
