@@ -179,3 +179,24 @@ def test_bad_arguments(robot):
         forward_kinetostatics(robot, np.zeros(5))
     with pytest.raises(ValueError, match="tau"):
         sense_tip_wrench(robot, np.zeros(6), [0.0, np.nan, 0, 0, 0, 0])
+
+
+def test_sensing_tracks_the_load_branch(robot, nominal):
+    """FK_{q,tau} is not unique at large loads; warm starts that follow the load stay on its branch.
+
+    Along -x, 8 N: the straight homotopy from the unloaded robot (a cold start) lands on a second,
+    stable equilibrium with the same q and tau (F_x = +11.08 N) -- a genuine solution, as
+    FK_{q,F,M} with that wrench confirms.  Sensing warm-started from the previous estimate in
+    1 N steps recovers every load to 1e-6 N.
+    """
+    est = nominal
+    true = nominal
+    for fx in np.arange(1.0, 13.0, 1.0):
+        true = forward_kinetostatics(robot, np.zeros(6), [-fx, 0.0, 0.0], guess=true)
+        est = sense_tip_wrench(robot, true.q, true.tau, guess=est)
+        assert np.all(np.abs(est.F - true.F) < 1e-6) and np.all(np.abs(est.M) < 1e-6)
+    at8 = forward_kinetostatics(robot, np.zeros(6), [-8.0, 0.0, 0.0], guess=nominal)
+    other = sense_tip_wrench(robot, at8.q, at8.tau)
+    assert other.F[0] > 10.0  # the other branch
+    again = forward_kinetostatics(robot, at8.q, other.F, other.M, guess=other)
+    assert np.allclose(again.tau, at8.tau, rtol=0, atol=1e-6)

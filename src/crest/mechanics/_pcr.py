@@ -324,8 +324,9 @@ class _Problem:
         dc = dc / self.cscale
         de = de / self.escale
         r0, c0, e0, phi = self.residual(T0, p, R)
-        n_res = 42 if self.mode == "FM" else 36
-        J = np.zeros((n_res, 42))
+        # always the FK_{q,F,M} layout (42 rows); FK_{q,tau} uses the first 36 (eqs. 2.4-2.5),
+        # the equilibrium rows serve its stability check
+        J = np.zeros((42, 42))
         # rod blocks: dc[k, i, res] -> J[6 i + res, 6 i + k] (block diagonal)
         blk = np.zeros((6, 6, 6, 6))
         k6 = np.arange(6)
@@ -338,15 +339,14 @@ class _Problem:
         Phi = hat(phi)
         P[:, 3:, 3:] = -(np.eye(3) - 0.5 * Phi + (Phi @ Phi) / 12.0)
         J[:36, 36:42] = P.reshape(36, 6)
-        Dq = np.zeros((n_res, 6))
+        Dq = np.zeros((42, 6))
         Dq[:36] = self.Dq_pos
-        if self.mode == "FM":
-            J[36:42, :36] = de.transpose(2, 1, 0).reshape(6, 36)
-            nL = T0[:, 12:15]
-            if self.K_env is not None:
-                J[36:39, 36:39] = self.K_env * self.L / self.Fc
-            J[39:42, 36:39] = hat(nL.sum(axis=0)) / self.Fc
-            Dq[39:42, :] = np.cross(_E3, nL).T / (self.Fc * self.L)
+        J[36:42, :36] = de.transpose(2, 1, 0).reshape(6, 36)
+        nL = T0[:, 12:15]
+        if self.K_env is not None:
+            J[36:39, 36:39] = self.K_env * self.L / self.Fc
+        J[39:42, 36:39] = hat(nL.sum(axis=0)) / self.Fc
+        Dq[39:42, :] = np.cross(_E3, nL).T / (self.Fc * self.L)
         return J, Dq, T0, r0
 
     # --- unknown packing ---------------------------------------------------
@@ -414,7 +414,7 @@ def _newton(prob: _Problem, w, p, R, lam, tol, max_iter, J0=None):
         it += 1
         if J is None:
             J, _, T, r = prob.jacobian(w, p, R)
-        A = J[:, cols]
+        A = J[: prob.n_res][:, cols]
         accepted = False
         for attempt in range(16):
             if lam == 0.0:
@@ -460,15 +460,16 @@ def _newton(prob: _Problem, w, p, R, lam, tol, max_iter, J0=None):
         norm = new_norm
         if stalled >= 4 and norm < 1e3 * tol:
             break  # at the round-off floor
-    prob.last_J = J  # forward-difference Jacobian at the returned point (or None)
+    prob.last_J = None if stale else J  # forward-difference Jacobian at the returned point (or None)
     return w, p, R, T, norm, it
 
 
-def _solve(prob: _Problem, guess, tol, max_iter):
+def _solve(prob: _Problem, guess, tol, max_iter, direct: bool = True):
     """Direct Newton from ``guess``; on failure, a homotopy in the knowns from ``guess``.
 
     Cold starts (``guess=None``) first solve the unloaded robot at the same
     strokes from a guided-beam guess, then continue the load from there.
+    ``direct=False`` goes straight to the homotopy from ``guess``.
     """
     if guess is None:
         w, p, R = _initial_guess(prob.robot, prob.q, None, None)
@@ -480,17 +481,15 @@ def _solve(prob: _Problem, guess, tol, max_iter):
         total = it
     else:
         total = 0
-        J0 = guess._J if guess._J is not None and guess._J.shape[0] >= prob.n_res else None
-        if J0 is not None:
-            J0 = J0[: prob.n_res]
-            if prob.mode == "FM" and (prob.K_env is not None or guess.K_env is not None):
-                J0 = None  # the environment's columns differ
-        w, p, R, T, norm, it = _newton(
-            prob, prob.fix_known(np.array(guess.w, float)), np.array(guess.p, float), np.array(guess.R, float), 0.0, tol, min(max_iter, 20), J0=J0
-        )
-        total += it
-        if norm <= tol:
-            return w, p, R, T, norm, total
+        J0 = guess._J
+        if prob.mode == "FM" and (prob.K_env is not None or guess.K_env is not None):
+            J0 = None  # the environment's columns differ
+        w, p, R, T, norm = prob.fix_known(np.array(guess.w, float)), np.array(guess.p, float), np.array(guess.R, float), None, math.inf
+        if direct:
+            w, p, R, T, norm, it = _newton(prob, w, p, R, 0.0, tol, min(max_iter, 20), J0=J0)
+            total += it
+            if norm <= tol:
+                return w, p, R, T, norm, total
     lam, h = 0.0, 1.0
     start = guess
     best = (w, p, R, T, norm)
@@ -606,13 +605,31 @@ def sense_tip_wrench(
     if tau.shape != (6,) or not np.all(np.isfinite(tau)):
         raise ValueError(f"tau must be 6 finite load-cell forces [N], got {tau!r}")
     prob = _Problem(robot, q, mode="tau", tau=tau, steps=steps)
-    w, p, R, T, norm, it = _solve(prob, guess, tol, max_iter)
-    _, _, e, _ = prob.residual(T, p, R)
-    wrench = e.sum(axis=0)
-    st = _state(prob, w, p, R, T, norm, it, tol, wrench[:3], wrench[3:])
-    st._J = prob.last_J
-    if check and (not st.converged or not np.all(np.isfinite(w))):
+
+    def solve(direct):
+        w, p, R, T, norm, it = _solve(prob, guess, tol, max_iter, direct=direct)
+        _, _, e, _ = prob.residual(T, p, R)
+        wrench = e.sum(axis=0)
+        st = _state(prob, w, p, R, T, norm, it, tol, wrench[:3], wrench[3:])
+        st._J = prob.last_J
+        return st
+
+    st = solve(True)
+    if not check:
+        return st
+    if not st.converged or not np.all(np.isfinite(st.w)):
         raise _fail("tip-wrench sensing FK_{q,tau}", st, tol)
+    try:
+        _check_stable(st, st._J)
+    except KinetostaticsError:
+        # at large loads q, tau can also be met by an unstable equilibrium: follow the stable
+        # branch from the guess by continuation instead
+        if guess is None:
+            raise
+        st = solve(False)
+        if not st.converged:
+            raise _fail("tip-wrench sensing FK_{q,tau}", st, tol) from None
+        _check_stable(st, st._J)
     return st
 
 
