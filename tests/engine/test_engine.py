@@ -280,3 +280,13 @@ def test_no_input_is_ever_evaluated_or_unpickled():
     bad = re.compile(r"\b(pickle\.loads?|read_pickle|cloudpickle\.loads?|marshal\.loads?|shelve\.open|eval|exec)\s*\(|allow_pickle\s*=\s*True|yaml\.load\(")
     hits = [f"{p.relative_to(src)}:{i}" for p in src.rglob("*.py") for i, line in enumerate(p.read_text().splitlines(), 1) if bad.search(line)]
     assert hits == []
+
+
+def test_damaged_cache_entry_is_recomputed(serial, tmp_path):
+    d_ref, _ = serial
+    es.run(tmp_path, 12, fail=("c004",), verbosity=QUIET)
+    (tmp_path / CACHE_DIR / "osc" / "c007" / "traj.parquet").write_bytes(b"PAR1 damaged")
+    (tmp_path / "summary.parquet").unlink()  # forces assembly (the manifest alone no longer says current)
+    res = es.run(tmp_path, 12, fail=("c004",), verbosity=QUIET)
+    assert res.computed == ["c007"]
+    assert outputs(tmp_path) == outputs(d_ref)

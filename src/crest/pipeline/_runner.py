@@ -29,6 +29,7 @@ import tempfile
 import time
 import traceback
 from collections.abc import Callable, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -381,7 +382,29 @@ def read_manifest(out_dir) -> dict:
     return m if isinstance(m, dict) else {}
 
 
+@contextmanager
+def _manifest_lock(out_dir: Path):
+    """Serialize read-modify-write of DIR/manifest.json between concurrent stages (POSIX)."""
+    try:
+        import fcntl
+    except ImportError:
+        yield
+        return
+    path = _mkdir(out_dir / CACHE_DIR) / ".manifest.lock"
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)
+
+
 def _write_manifest_entry(out_dir: Path, stage: str, entry: dict) -> None:
+    with _manifest_lock(out_dir):
+        _write_manifest_entry_locked(out_dir, stage, entry)
+
+
+def _write_manifest_entry_locked(out_dir: Path, stage: str, entry: dict) -> None:
     m = read_manifest(out_dir)
     m["format"] = ENGINE_FORMAT
     m.setdefault("stages", {})
@@ -631,38 +654,59 @@ def run_stage(
             stream_results = _iter_pool(worker, todo, cases, min(jobs, max(len(todo), 1)))
         else:
             stream_results = _iter_dask(worker, todo, cases, scheduler, stage)
-        try:
-            for c, (status, out, tb, dt) in stream_results:
-                marker = {"key": keys[c], "case": c, "input": cases[c].fingerprint, "status": status, "elapsed_s": round(dt, 6)}
-                arrow = None
-                if status == "ok":
-                    try:
-                        arrow, blobs = _normalize(c, out, tables, files)
-                    except CaseFailed as e:
-                        status, marker["status"], out = "error", "error", f"internal error: {e}"
-                if status == "ok":
-                    if out.failure:
-                        marker["reason"] = _one_line(out.failure)
-                    marker["tables"] = sorted(arrow)
-                    marker["files"] = sorted(blobs)
-                    _commit_case(stage_dir, c, marker, arrow, blobs)
-                    if out.note:
-                        report.line(f"{stage}: {_show(c)}: {_one_line(out.note)}" + (f" ({dt:.3f} s)" if verbosity >= VERBOSE else ""), NORMAL)
-                    else:
-                        report.line(f"{stage}: {_show(c)}: done in {dt:.3f} s", VERBOSE)
+        def take(c, result):
+            """Commit one finished case and print its lines."""
+            status, out, tb, dt = result
+            marker = {"key": keys[c], "case": c, "input": cases[c].fingerprint, "status": status, "elapsed_s": round(dt, 6)}
+            arrow = None
+            if status == "ok":
+                try:
+                    arrow, blobs = _normalize(c, out, tables, files)
+                except CaseFailed as e:
+                    status, marker["status"], out = "error", "error", f"internal error: {e}"
+            if status == "ok":
+                if out.failure:
+                    marker["reason"] = _one_line(out.failure)
+                marker["tables"] = sorted(arrow)
+                marker["files"] = sorted(blobs)
+                _commit_case(stage_dir, c, marker, arrow, blobs)
+                if out.note:
+                    report.line(f"{stage}: {_show(c)}: {_one_line(out.note)}" + (f" ({dt:.3f} s)" if verbosity >= VERBOSE else ""), NORMAL)
                 else:
-                    marker["reason"] = out
-                    if status == "failed":
-                        _commit_case(stage_dir, c, marker, {}, {})
-                    elif tb and verbosity >= VERBOSE:
-                        report.line(tb.rstrip(), VERBOSE)
-                if marker.get("reason"):
-                    report.line(f"{stage}: {_show(c)}: {marker['reason']}", QUIET)
-                results[c] = (marker, arrow)
+                    report.line(f"{stage}: {_show(c)}: done in {dt:.3f} s", VERBOSE)
+            else:
+                marker["reason"] = out
+                if status == "failed":
+                    _commit_case(stage_dir, c, marker, {}, {})
+                elif tb and verbosity >= VERBOSE:
+                    report.line(tb.rstrip(), VERBOSE)
+            if marker.get("reason"):
+                report.line(f"{stage}: {_show(c)}: {marker['reason']}", QUIET)
+            results[c] = (marker, arrow)
+
+        try:
+            for c, result in stream_results:
+                take(c, result)
                 report.advance()
         finally:
             stream_results.close()
             report.close()
+
+        # ---- load the reused cases' tables; a damaged cache entry is recomputed here, serially
+        broken = []
+        for c in reused:
+            marker, _ = results[c]
+            if marker["status"] != "ok":
+                continue
+            try:
+                results[c] = (marker, {t: pq.read_table(stage_dir / c / f"{t}.parquet") for t in marker.get("tables", []) if t in tables})
+            except (OSError, pa.ArrowException):
+                broken.append(c)
+        for c, result in _iter_serial(worker, broken, cases):
+            report.line(f"{stage}: {_show(c)}: cache entry damaged; recomputed", VERBOSE)
+            take(c, result)
+            reused_set.discard(c)
+        reused = [c for c in reused if c in reused_set]
 
         # ---- assemble the stage's tables in case order
         frames = {name: [] for name in tables}
@@ -684,12 +728,7 @@ def run_stage(
             if marker["status"] != "ok":
                 continue
             for name in tables:
-                if arrow is not None:
-                    tbl = arrow.get(name)
-                elif name in marker.get("tables", []):
-                    tbl = pq.read_table(stage_dir / c / f"{name}.parquet")
-                else:
-                    tbl = None
+                tbl = (arrow or {}).get(name)
                 if tbl is not None:
                     frames[name].append(tbl)
         for c, r in pre_failures + bad_ids:
@@ -870,39 +909,41 @@ def memo_current(out_dir, stage: str, key: str, outputs) -> dict | None:
 
 def memo_record(out_dir, stage: str, key: str, *, inputs: dict, outputs, settings: Mapping, failures, elapsed: float, digest_memo: dict | None = None) -> None:
     """Record a whole-stage run (a stage not on the per-case engine) in the manifest."""
-    out_dir = Path(out_dir)
-    m = read_manifest(out_dir)
-    memo = m.get("file_digests", {}) if isinstance(m.get("file_digests"), dict) else {}
-    memo.update(digest_memo or {})
-    entry = {
-        "crest_version": __version__,
-        "engine_format": ENGINE_FORMAT,
-        "whole_stage": True,
-        "memo_key": key,
-        "settings": json.loads(json.dumps(dict(settings), default=_jsonable)),
-        "inputs": inputs,
-        "outputs": digest_paths(outputs, memo),
-        "failures": _normal_failures(failures),
-        "elapsed_s": round(elapsed, 4),
-        "finished_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-        "last_run": {"computed": "all", "elapsed_s": round(elapsed, 4)},
-    }
-    m["file_digests"] = memo
-    if not isinstance(m.get("stages"), dict):
-        m["stages"] = {}
-    m["stages"][stage] = entry
-    m["format"] = ENGINE_FORMAT
-    _mkdir(out_dir)
-    atomic_write_bytes(out_dir / MANIFEST, (json.dumps(m, indent=1, default=_jsonable) + "\n").encode("utf-8"))
+    with _manifest_lock(Path(out_dir)):
+        out_dir = Path(out_dir)
+        m = read_manifest(out_dir)
+        memo = m.get("file_digests", {}) if isinstance(m.get("file_digests"), dict) else {}
+        memo.update(digest_memo or {})
+        entry = {
+            "crest_version": __version__,
+            "engine_format": ENGINE_FORMAT,
+            "whole_stage": True,
+            "memo_key": key,
+            "settings": json.loads(json.dumps(dict(settings), default=_jsonable)),
+            "inputs": inputs,
+            "outputs": digest_paths(outputs, memo),
+            "failures": _normal_failures(failures),
+            "elapsed_s": round(elapsed, 4),
+            "finished_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "last_run": {"computed": "all", "elapsed_s": round(elapsed, 4)},
+        }
+        m["file_digests"] = memo
+        if not isinstance(m.get("stages"), dict):
+            m["stages"] = {}
+        m["stages"][stage] = entry
+        m["format"] = ENGINE_FORMAT
+        _mkdir(out_dir)
+        atomic_write_bytes(out_dir / MANIFEST, (json.dumps(m, indent=1, default=_jsonable) + "\n").encode("utf-8"))
 
 
 def memo_touch(out_dir, stage: str, elapsed: float) -> None:
     """Note in the manifest that a whole-stage run was skipped (nothing changed)."""
-    m = read_manifest(out_dir)
-    entry = m.get("stages", {}).get(stage)
-    if isinstance(entry, dict):
-        entry["last_run"] = {"computed": 0, "skipped": True, "elapsed_s": round(elapsed, 4), "started_utc": datetime.now(timezone.utc).isoformat(timespec="seconds")}
-        atomic_write_bytes(Path(out_dir) / MANIFEST, (json.dumps(m, indent=1, default=_jsonable) + "\n").encode("utf-8"))
+    with _manifest_lock(Path(out_dir)):
+        m = read_manifest(out_dir)
+        entry = m.get("stages", {}).get(stage)
+        if isinstance(entry, dict):
+            entry["last_run"] = {"computed": 0, "skipped": True, "elapsed_s": round(elapsed, 4), "started_utc": datetime.now(timezone.utc).isoformat(timespec="seconds")}
+            atomic_write_bytes(Path(out_dir) / MANIFEST, (json.dumps(m, indent=1, default=_jsonable) + "\n").encode("utf-8"))
 
 
 def file_digest_memo(out_dir) -> dict:
