@@ -64,39 +64,34 @@ def _timed(fn, *args):
         return {"ok": False, "seconds": time.perf_counter() - t, "reason": f"{type(e).__name__}: {e}", "trace": traceback.format_exc(limit=3)}
 
 
+def _stages(dataset: Path, out: Path, **options):
+    """Every stage before the report (``crest run``'s order and signature handling)."""
+    from ._runner import QUIET
+    from .run import run
+
+    run(dataset, out, upto="report", verbosity=QUIET, echo=_QUIET, **options)
+
+
 def _rod_task(work: Path, L_mm: int):
     from .bench import write_bench
-    from .estimate import estimate
-    from .segment import segment
     from .simulate import simulate
 
     inputs = write_bench(work / "inputs")[L_mm]
     ds = work / f"rod-{L_mm}"
     simulate(inputs / "LOADS.csv", inputs / "crest.toml", ds, log=_QUIET, overwrite=True)
-    first = ds / "crest-out"
-    segment(ds, first, log=_QUIET)
     for m in ROD_METHODS:
-        out = ds / f"out-{m}"
-        if out != first:
-            out.mkdir(exist_ok=True)
-            shutil.copy2(first / "shapes.parquet", out / "shapes.parquet")
-            if (first / "failures.parquet").exists():
-                shutil.copy2(first / "failures.parquet", out / "failures.parquet")
-        estimate(ds, out, method=m, log=_QUIET)
+        _stages(ds, ds / f"out-{m}", method=m)
     return {"dataset": str(ds)}
 
 
 def _tendon_task(work: Path, robot: str):
-    from .calibrate import calibrate
-    from .estimate import estimate
     from .simulate import simulate
     from .tendon_bench import write_bench_inputs
 
     loads = write_bench_inputs(work / f"inputs-{robot}", robot)
     ds = work / f"tendon-{robot}"
     simulate(loads, loads.parent / "crest.toml", ds, log=_QUIET, overwrite=True)
-    calibrate(ds, log=_QUIET)
-    estimate(ds, log=_QUIET)
+    _stages(ds, ds / "crest-out")
     return {"dataset": str(ds)}
 
 

@@ -1,0 +1,130 @@
+"""crest report / crest reproduce end to end: numbers in the HTML are the Parquet's, bad input, CLI."""
+
+import math
+import subprocess
+import sys
+from html.parser import HTMLParser
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from crest.report._html import fmt_number
+
+
+class _Rows(HTMLParser):
+    """Rows of every table: lists of (data-col, data-value, data-std, text)."""
+
+    def __init__(self):
+        super().__init__()
+        self.tables, self._cell = {}, None
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if tag == "table":
+            self._t = self.tables.setdefault(a["id"][2:], [])
+        elif tag == "tr":
+            self._row = {}
+            self._t.append(self._row)
+        elif tag == "td":
+            self._cell = [a.get("data-col"), a.get("data-value"), a.get("data-std"), ""]
+
+    def handle_data(self, data):
+        if self._cell is not None:
+            self._cell[3] += data
+
+    def handle_endtag(self, tag):
+        if tag == "td":
+            self._row[self._cell[0]] = self._cell
+            self._cell = None
+
+
+def parse(index: Path):
+    p = _Rows()
+    p.feed(index.read_text(encoding="utf-8"))
+    return {k: [r for r in v if r] for k, v in p.tables.items()}
+
+
+def test_html_numbers_equal_the_parquet(reported_dataset):
+    ds, out = reported_dataset
+    est = pd.read_parquet(out / "estimates.parquet")
+    tables = parse(out / "report" / "index.html")
+    seen = 0
+    for name, K in (("single_load", 1), ("multi_load", 2)):
+        for row in tables[name]:
+            case = row["case"][3]
+            e = est[est["case"] == case].set_index("load")
+            exact = {"rms_dirac_mm": (e.loc[0, "rms_mm"], None), "magnitude_dirac_N": (e.loc[0, "magnitude_N"], e.loc[0, "magnitude_std_N"])}
+            order = e[e.index > 0].sort_values("s_mm")
+            for k, (_, r) in enumerate(order.iterrows(), start=1):
+                tag = "" if K == 1 else str(k)
+                exact[f"s{tag}_dirac_mm"] = (r["s_mm"], r["s_std_mm"])
+            for col, (v, sd) in exact.items():
+                c = row[col]
+                assert float(c[1]) == v  # full precision in data-value: exactly the Parquet's float
+                digits = 1 if col.startswith("s") else 3
+                shown = fmt_number(v, digits) + (f" ± {fmt_number(sd, digits)}" if sd is not None else "")
+                assert c[3] == shown
+                if sd is not None:
+                    assert float(c[2]) == sd
+                seen += 1
+    assert seen == 3 * 3 + 1  # 2 single cases x 3 + 1 double case x 4 cells
+    # the CSV beside the page holds the same numbers
+    csv = pd.read_csv(out / "report" / "single_load.csv")
+    for _, r in csv.iterrows():
+        e = est[(est["case"] == r["case"]) & (est["load"] == 1)].iloc[0]
+        assert r["s_dirac_mm"] == pytest.approx(e["s_mm"], rel=1e-15)
+
+
+def test_failures_and_hostile_text_shown_escaped(reported_dataset):
+    ds, out = reported_dataset
+    html = (out / "report" / "index.html").read_text(encoding="utf-8")
+    assert "<script" not in html and "<img src=x" not in html and "<img src=y" not in html and "<b>" not in html
+    assert "&lt;script&gt;document.title=&#x27;PWNED&#x27;&lt;/script&gt;" in html
+    fails = pd.read_parquet(out / "failures.parquet")
+    rows = parse(out / "report" / "index.html")["failures"]
+    assert sorted((r["case"][3], r["stage"][3], r["reason"][3]) for r in rows) == sorted(map(tuple, fails[["case", "stage", "reason"]].astype(str).to_numpy()))
+    assert any(r["case"][3] == "ghost-01" for r in rows)
+    assert "sha256:" in html and "crest report rod-200" in html  # provenance footer
+
+
+def _crest(*args, cwd=None):
+    return subprocess.run([str(Path(sys.executable).with_name("crest")), *map(str, args)], capture_output=True, text=True, cwd=cwd, timeout=120)
+
+
+def test_no_estimates_says_which_stage_to_run(tmp_path):
+    import shutil
+
+    ds = tmp_path / "ds"
+    shutil.copytree(Path(__file__).resolve().parents[2] / "sample_data" / "rod-200", ds)
+    r = _crest("report", ds)
+    assert r.returncode == 1
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "no estimates yet" in lines[0] and "crest segment" in lines[0] and "crest estimate" in lines[0]
+    assert not (ds / "crest-out").exists()  # nothing written
+
+
+def test_report_cli_exit_code_and_help(reported_dataset):
+    ds, out = reported_dataset
+    r = _crest("report", ds, "--out", out)
+    assert r.returncode == 1  # the dataset has failures: reported, and the exit code says so
+    assert "failure" in r.stderr and (out / "report" / "index.html").exists()
+    h = _crest("reproduce", "--help")
+    assert h.returncode == 0 and "Example" in h.stdout
+
+
+def test_reproduce_mechanics_matches_committed_csvs(tmp_path):
+    """Regenerate the mechanics part and compare with reports/*.csv (the committed figures' data)."""
+    committed = Path(__file__).resolve().parents[2] / "reports"
+    if not (committed / "index.html").exists():
+        pytest.skip("reports/ has not been generated in this checkout")
+    from crest.pipeline.reproduce import reproduce
+
+    reproduce(tmp_path / "rep", only=("mechanics",), jobs=1, command="test")
+    for name in ("fig_3_2.csv", "fig_3_3.csv", "fig_3_5_3_6.csv"):
+        new, old = pd.read_csv(tmp_path / "rep" / name), pd.read_csv(committed / name)
+        assert list(new.columns) == list(old.columns) and len(new) == len(old)
+        # deterministic computation (fixed-step RK4, same grids): equal up to the
+        # 1e-9 relative wobble that BLAS/numba builds may introduce across machines
+        for c in new.columns:
+            assert new[c].to_numpy() == pytest.approx(old[c].to_numpy(), rel=1e-7, abs=1e-12), (name, c)
