@@ -17,10 +17,12 @@ SECTION_STEP = 3.0  # px between refined cross-sections
 _PASS1_STEP = 12.0  # px between the first, rough cross-sections
 _U = np.array([-1.0, 0.0, 1.0])  # px, along-tangent samples averaged per section
 #: knot spacing of the final least-squares cubic spline [px].  A point load makes a jump in the
-#: curvature's derivative; the spline's error there is ~ jump * h^3 / 100 ~ 1e-4 px for 1.5 N on the
-#: 1.4 mm rod, and on a bend of radius R ~ 5 h^4 / (384 R^3) (< 0.01 px for R > 90 px), while 8
-#: sections per knot interval halve the noise of the points.
-_KNOTS = 24.0
+#: curvature's derivative; the spline's error there is ~ jump * h^3 / 100 ~ 1e-5 px for 1.5 N on the
+#: 1.4 mm rod, and on a bend of radius R ~ 5 h^4 / (384 R^3) (< 0.01 px for R > 60 px).  Kept just
+#: below the default point spacing (13.75 px) so that the errors of neighbouring output points stay
+#: nearly independent, as the estimator's noise model assumes (24 px lowers the max error by a
+#: third but correlates neighbours).
+_KNOTS = 12.0
 
 
 @dataclass
