@@ -100,6 +100,9 @@ def _bad_dataset(dataset, tmp_path):
     cv2.rectangle(blob, (120, 500), (200, 580), (45, 165, 60), -1)  # green, but 80 px wide: not a rod
     cv2.imwrite(str(img / "blob.png"), blob)
     (img / "notes.txt").write_text("ignored: not an image extension")
+    (img / "dup.png").write_bytes(good)
+    (img / "dup.JPG").write_bytes(good)
+    (img / "bad name.png").write_bytes(good)
     # a rod bent so far that its tip leaves the top of the frame (same camera as the dataset)
     off = make_dataset(tmp_path / "off", RenderOptions(), loads="case,load,s_mm,fx_N,fy_N\noffframe,1,150,4.0,0\n")
     shutil.copy(off / "images" / "offframe.png", img / "offframe.png")
@@ -113,6 +116,8 @@ EXPECTED = {
     "norod": "no rod at the base pixel",
     "blob": "cannot follow the rod",
     "offframe": "the tip is not visible",
+    "dup": "more than one image",
+    "bad name": "must be 1-128 letters",
 }
 
 
@@ -127,8 +132,8 @@ def test_bad_images_are_reported_and_the_rest_processed(dataset, tmp_path):
     for case, needle in EXPECTED.items():
         reason = fail.loc[fail["case"] == case, "reason"].iloc[0]
         assert needle in reason and "\n" not in reason, (case, reason)
-        assert f"images/{case}." in reason  # names the file
-        lines = [ln for ln in r.stderr.splitlines() if ln.startswith(f"segment: {case}:")]
+        assert f"images/{case}" in reason or f"images: case {case!r}" in reason  # names the file
+        lines = [ln for ln in r.stderr.splitlines() if ln.startswith((f"segment: {case}:", f"segment: {case!r}:"))]
         assert len(lines) == 1 and needle in lines[0], (case, r.stderr)
     shapes = pd.read_parquet(ds / "crest-out" / "shapes.parquet")
     assert sorted(shapes["case"].unique()) == ["one", "straight", "two"]
