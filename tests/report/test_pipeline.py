@@ -128,3 +128,26 @@ def test_reproduce_mechanics_matches_committed_csvs(tmp_path):
         # 1e-9 relative wobble that BLAS/numba builds may introduce across machines
         for c in new.columns:
             assert new[c].to_numpy() == pytest.approx(old[c].to_numpy(), rel=1e-7, abs=1e-12), (name, c)
+
+
+def test_reproduce_rod_subset_matches_committed_csvs(tmp_path):
+    """Two bench cases (Table 3.2 test 1, Table 3.3 test 2) through simulate -> segment -> estimate,
+    both methods, against the committed reports/table_3_2.csv and table_3_3.csv rows."""
+    committed = Path(__file__).resolve().parents[2] / "reports"
+    if not (committed / "table_3_2.csv").exists():
+        pytest.skip("reports/ has no rod bench tables in this checkout")
+    from crest.pipeline.reproduce import _rod_task, rod_frames
+    from crest.report._compare import rod_comparison
+
+    r = _rod_task(tmp_path, 200, cases=("single-01", "double-02"))
+    est, truth, cases, _, _ = rod_frames({200: r["dataset"]})
+    for table, test in (("3.2", 1), ("3.3", 2)):
+        new = rod_comparison(table, est, truth, cases).set_index("test").loc[test]
+        old = pd.read_csv(committed / f"table_{table.replace('.', '_')}.csv").set_index("test").loc[test]
+        num = [c for c in old.index if c.endswith(("_mm", "_N")) and not math.isnan(old[c])]
+        assert num, "no numbers to compare"
+        # same code, same seeds (noise is seeded per case) and fixed-step solvers: the
+        # numbers repeat to solver tolerance; 1e-4 relative (+1e-6 absolute) absorbs
+        # BLAS/platform rounding, while any change of the pipeline's behaviour shows.
+        for c in num:
+            assert new[c] == pytest.approx(old[c], rel=1e-4, abs=1e-6), (table, c, new[c], old[c])

@@ -16,6 +16,7 @@ def reproduce(
     only: str = typer.Option("mechanics,rod,tendon,stiffness", help="Comma-separated parts: mechanics (Figs. 3.2-3.6), rod (Tables 3.2/3.3), tendon (Tables 4.2-4.4), stiffness (Fig. 2.6)."),
     jobs: int = typer.Option(2, "--jobs", "-j", min=1, help="Worker processes for the bench parts."),
     work: Path = typer.Option(None, "--work", help="Keep the bench datasets here (default: a temporary folder, removed afterwards)."),
+    budget: float = typer.Option(270.0, help="Seconds after which bench parts still running are stopped and left out (the page says so); 0 = no limit."),
 ):
     """Regenerate the dissertation's figures and tables and compare them with the published numbers.
 
@@ -34,5 +35,5 @@ def reproduce(
         err(f"--only: unknown part {bad[0]!r} (choose from {', '.join(PARTS)})" if bad else "--only: name at least one part")
         raise typer.Exit(EXIT_USAGE)
     with user_errors():
-        times = run(out, only=parts, jobs=jobs, work=work, log=lambda m: typer.echo(m, err=True))
+        times = run(out, only=parts, jobs=jobs, work=work, budget=budget or None, log=lambda m: typer.echo(m, err=True))
     typer.echo(f"wrote {out / 'index.html'} in {times['total (wall)']:.0f} s")

@@ -10,7 +10,8 @@ Parts (each can be left out with ``only=``):
   ``simulate`` -> ``ingest`` -> ``calibrate`` -> ``estimate``;
 * ``stiffness`` -- Fig. 2.6: the stiffness-control experiment in closed-loop simulation.
 
-Bench parts run in a process pool (``jobs`` workers) in a scratch folder; the report
+Bench parts run in ``jobs`` worker processes in a scratch folder (stopped and left out
+when a time ``budget`` runs out); the report
 (``OUT/index.html``, PNGs, a CSV per table) is built beside ``OUT`` and renamed into
 place.  A part whose stage is not installed, or which fails, is left out and the page
 says why.
@@ -23,7 +24,6 @@ import shutil
 import tempfile
 import time
 import traceback
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -72,13 +72,19 @@ def _stages(dataset: Path, out: Path, **options):
     run(dataset, out, upto="report", verbosity=QUIET, echo=_QUIET, **options)
 
 
-def _rod_task(work: Path, L_mm: int):
+def _rod_task(work: Path, L_mm: int, cases=None):
+    """The rod bench of one length (``cases``: a subset of its case ids; the images of a
+    case do not depend on which others are simulated: the noise is seeded per case)."""
     from .bench import write_bench
     from .simulate import simulate
 
     inputs = write_bench(work / "inputs")[L_mm]
+    loads = inputs / "LOADS.csv"
+    if cases is not None:
+        df = pd.read_csv(loads)
+        df[df["case"].isin(list(cases))].to_csv(loads, index=False)
     ds = work / f"rod-{L_mm}"
-    simulate(inputs / "LOADS.csv", inputs / "crest.toml", ds, log=_QUIET, overwrite=True)
+    simulate(loads, inputs / "crest.toml", ds, log=_QUIET, overwrite=True)
     for m in ROD_METHODS:
         _stages(ds, ds / f"out-{m}", method=m)
     return {"dataset": str(ds)}
@@ -112,6 +118,57 @@ def _tasks(parts):
     if "rod" in parts:
         t += [("rod-300", _rod_task, (300,)), ("rod-200", _rod_task, (200,))]
     return t
+
+
+class _Pool:
+    """Run ``(name, fn, args)`` tasks in at most ``jobs`` processes; stop those past ``deadline``."""
+
+    def __init__(self, tasks, work, jobs, deadline):
+        import multiprocessing as mp
+
+        self.ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
+        self.todo = list(tasks)
+        self.work, self.jobs, self.deadline = work, max(1, jobs), deadline
+        self.running, self.results = {}, {}
+        self._fill()
+
+    def _fill(self):
+        while self.todo and len(self.running) < self.jobs:
+            name, fn, args = self.todo.pop(0)
+            q = self.ctx.Queue()
+            p = self.ctx.Process(target=_child, args=(q, fn, self.work, args), daemon=True)
+            p.start()
+            self.running[name] = (p, q, time.perf_counter())
+
+    def wait(self, log):
+        import queue
+
+        while self.running or self.todo:
+            for name, (p, q, t) in list(self.running.items()):
+                try:
+                    r = q.get(timeout=0.2)
+                except queue.Empty:
+                    r = None
+                    if not p.is_alive() and p.exitcode not in (None, 0):
+                        r = {"ok": False, "seconds": time.perf_counter() - t, "reason": f"worker died (exit code {p.exitcode})"}
+                    elif self.deadline is not None and time.perf_counter() > self.deadline:
+                        p.terminate()
+                        r = {"ok": False, "seconds": time.perf_counter() - t, "reason": "stopped: the run's time budget was used up"}
+                if r is not None:
+                    p.join(5)
+                    del self.running[name]
+                    self.results[name] = r
+                    log(f"reproduce: {name}: {'done' if r['ok'] else 'left out: ' + r['reason']} ({r['seconds']:.1f} s)")
+            if self.deadline is not None and time.perf_counter() > self.deadline:
+                for name, _fn, _args in self.todo:
+                    self.results[name] = {"ok": False, "seconds": 0.0, "reason": "not started: the run's time budget was used up"}
+                self.todo = []
+            self._fill()
+        return self.results
+
+
+def _child(q, fn, work, args):
+    q.put(_timed(fn, work, *args))
 
 
 # ----------------------------------------------------------------- sections
@@ -235,20 +292,30 @@ def _compare_labels(df):
     return labels, pm, digits
 
 
+def rod_frames(datasets) -> tuple:
+    """``(estimates, truth, cases, failures, {L: ReportInputs})`` of rod bench datasets {L: path}, methods merged."""
+    inps = {L: _merge_methods(Path(d), ROD_METHODS) for L, d in datasets.items()}
+
+    def cat(name):
+        frames = [getattr(i, name) for i in inps.values() if getattr(i, name) is not None]
+        return pd.concat(frames, ignore_index=True) if frames else None
+
+    return cat("estimates"), cat("truth"), cat("cases"), cat("failures"), inps
+
+
 def rod_section(results: dict, figs: dict) -> tuple[Section, dict]:
     sec = Section("Tables 3.2 and 3.3: rod bench", id="rod")
     sec.blocks.append(Text(SYNTHETIC_NOTE, "note"))
-    inps = {}
+    datasets = {}
     for L in (200, 300):
         r = results.get(f"rod-{L}")
         if r and r["ok"]:
-            inps[L] = _merge_methods(Path(r["dataset"]), ROD_METHODS)
+            datasets[L] = r["dataset"]
         elif r:
             sec.blocks.append(Text(f"rod-{L} bench left out: {r['reason']}", "warn"))
-    if not inps:
+    if not datasets:
         return sec, {}
-    cat = lambda name: pd.concat([getattr(i, name) for i in inps.values() if getattr(i, name) is not None], ignore_index=True) if any(getattr(i, name) is not None for i in inps.values()) else None  # noqa: E731
-    est, truth, cases, fails = cat("estimates"), cat("truth"), cat("cases"), cat("failures")
+    est, truth, cases, fails, inps = rod_frames(datasets)
     sec.blocks.append(Text(
         "Each rod: 1920 x 1080 camera images rendered by crest simulate (default noise), segmented by crest segment and "
         "estimated twice by crest estimate (--method fourier, 21 terms; --method dirac), K from cases.csv. Table 3.3's "
@@ -355,8 +422,12 @@ def stiffness_section(results: dict, figs: dict) -> Section:
     return sec
 
 
-def reproduce(out="reports", *, only=PARTS, jobs: int = 2, work=None, command=None, log=print) -> dict:
-    """Build the reproduction report in ``out``; returns ``{part: seconds or reason}``."""
+def reproduce(out="reports", *, only=PARTS, jobs: int = 2, work=None, budget: float | None = None, command=None, log=print) -> dict:
+    """Build the reproduction report in ``out``; returns ``{part: seconds}``.
+
+    ``budget``: seconds after which bench parts still running are stopped and left
+    out (the page says so); None waits for all.
+    """
     only = tuple(only)
     bad = [p for p in only if p not in PARTS]
     if bad:
@@ -367,21 +438,17 @@ def reproduce(out="reports", *, only=PARTS, jobs: int = 2, work=None, command=No
     work.mkdir(parents=True, exist_ok=True)
     try:
         tasks = _tasks(only)
-        results = {}
-        pool = ProcessPoolExecutor(max_workers=max(1, jobs)) if tasks else None
-        futs = {name: pool.submit(_timed, fn, work, *args) for name, fn, args in tasks} if pool else {}
+        deadline = t0 + budget if budget else None
+        runner = _Pool(tasks, work, jobs, deadline)
         figs, sections, timing = {}, [], []
         if "mechanics" in only:
             t = time.perf_counter()
             sections.append(mechanics_section(figs))
             timing.append(("mechanics", time.perf_counter() - t, "ok"))
-        for name, f in futs.items():
-            results[name] = f.result()
+        results = runner.wait(log)
+        for name, _, _ in tasks:
             r = results[name]
             timing.append((name, r["seconds"], "ok" if r["ok"] else r["reason"]))
-            log(f"reproduce: {name}: {'done' if r['ok'] else 'left out: ' + r['reason']} ({r['seconds']:.1f} s)")
-        if pool:
-            pool.shutdown()
         comps = {}
         if "rod" in only:
             s, c = rod_section(results, figs)

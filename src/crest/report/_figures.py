@@ -174,21 +174,28 @@ def tracker_case_figure(case: str, *, length_mm: float, points=None, fits=None, 
                 a = b - F
                 ax.quiver(a[2], a[0], a[1], F[2], F[0], F[1], color=col, arrow_length_ratio=0.25, lw=1.5)
                 ax.text(a[2], a[0], a[1], f"{r.magnitude_N:.2f} N", color=col, fontsize=7)
+            ax.plot([], [], color=col, lw=1.5, label=f"{meth} loads")
     if truth is not None and len(truth):
         curve = true_shape if true_shape is not None else ref_curve
         if curve is not None:
             q = np.array([_curve_point(curve, s) for s in truth["s_mm"] if np.isfinite(s)])
             if len(q):
                 ax.scatter(q[:, 2], q[:, 0], q[:, 1], marker="X", s=60, color=TRUTH_COLOR, depthshade=False, label="true load location")
+    # equal scales on a cube around everything drawn (a planar case keeps its depth)
+    pts = [a for a in (points, None if true_shape is None else true_shape[:, 1:4], *[c[:, 1:4] for c in fits.values()]) if a is not None and len(a)]
+    if pts:
+        P3 = np.concatenate(pts)
+        lo, hi = P3.min(axis=0), P3.max(axis=0)
+        c, r = 0.5 * (lo + hi), 0.55 * max(float((hi - lo).max()), 1e-3)
+        ax.set_xlim(c[2] - r, c[2] + r)
+        ax.set_ylim(c[0] - r, c[0] + r)
+        ax.set_zlim(c[1] - r, c[1] + r)
+        ax.set_box_aspect((1, 1, 1))
+    ax.view_init(elev=22, azim=-58)
     ax.set_xlabel("z [mm]", fontsize=8)
     ax.set_ylabel("x [mm]", fontsize=8)
     ax.set_zlabel("y [mm]", fontsize=8)
     ax.tick_params(labelsize=7)
-    try:
-        ax.set_box_aspect(None, zoom=0.9)
-        ax.set_aspect("equal")
-    except (NotImplementedError, TypeError, ValueError):
-        pass
     ax.set_title(case, fontsize=10)
     ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
