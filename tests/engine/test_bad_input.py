@@ -107,6 +107,15 @@ def _microns(df):
     return df
 
 
+def unreadable(rel):
+    def f(ds: Path):
+        if os.geteuid() == 0:
+            pytest.skip("root reads files whatever their permissions")
+        (ds / rel).chmod(0)
+
+    return f
+
+
 def both(*fs):
     def f(ds):
         for g in fs:
@@ -124,6 +133,8 @@ SIM = ["simulate", "{ds}/loads.csv", "--config", "{ds}/crest.toml", "--out", "{d
 ROWS = [
     ("toml-malformed", "rod", SEG, edit("crest.toml", "[rod]", "[rod"), 1, ["crest.toml", "malformed TOML"], None),
     ("toml-missing", "rod", SEG, remove("crest.toml"), 1, ["crest.toml", "not found"], None),
+    ("toml-is-a-folder", "rod", SEG, both(remove("crest.toml"), write("crest.toml/x", "")), 1, ["crest.toml", "is a directory"], None),
+    ("toml-not-utf8", "rod", SEG, write("crest.toml", b"contract = 1\n\xff\xfe"), 1, ["crest.toml", "cannot read"], None),
     ("toml-wrong-kind", "rod", SEG, edit("crest.toml", 'kind = "rod-image"', 'kind = "rod-imag"'), 1, ["crest.toml", "[dataset] kind", "rod-imag"], None),
     ("toml-kind-for-other-stage", "tendon", SEG, None, 1, ["crest.toml", "[dataset] kind", "tendon-tracker"], None),
     ("toml-contract-2", "rod", SEG, edit("crest.toml", "contract = 1", "contract = 2"), 1, ["crest.toml", "contract"], None),
@@ -139,6 +150,7 @@ ROWS = [
     ("image-corrupt", "rod", SEG, write("images/single-05.jpg", b"\xff\xd8\xff\xe0 not really a jpeg \xff\xd9"), 1, ["single-05", "images/single-05.jpg", "decode"], ("shapes.parquet", {"single-01", "double-02"})),
     ("image-truncated", "rod", SEG, truncate("images/single-01.jpg"), 1, ["single-01", "truncated JPEG"], ("shapes.parquet", {"single-05", "double-02"})),
     ("image-empty-file", "rod", SEG, write("images/double-02.jpg", b""), 1, ["double-02", "empty"], ("shapes.parquet", {"single-01", "single-05"})),
+    ("image-unreadable", "rod", SEG, unreadable("images/single-05.jpg"), 1, ["single-05", "cannot read"], ("shapes.parquet", {"single-01", "double-02"})),
     ("image-two-for-one-case", "rod", SEG, write("images/single-05.png", b"\x89PNG"), 1, ["single-05", "more than one image"], ("shapes.parquet", {"single-01", "double-02"})),
     ("image-hostile-name", "rod", SEG, write("images/<img src=x onerror=alert(1)>.png", b"\x89PNG"), 1, ["<img src=x onerror=alert(1)>", "case id"], ("shapes.parquet", ROD_CASES)),
     ("image-control-char-name", "rod", SEG, write("images/bell\x07.png", b"\x89PNG"), 1, ["case id", "bell\\x07"], ("shapes.parquet", ROD_CASES)),
@@ -159,6 +171,7 @@ ROWS = [
     ("loads-duplicate-load", "loads", SIM, edit("loads.csv", "b,1,67", "a,1,67"), 1, ["loads.csv", "case 'a'", "load", "listed twice"], None),
     ("loads-hostile-case", "loads", SIM, edit("loads.csv", "\nb,", "\n../../x,"), 1, ["loads.csv", "row 3", "case id", "../../x"], None),
     ("tracker-missing-column", "tendon", ING, edit("tracker.csv", ",z_mm", ""), 1, ["tracker.csv", "z_mm", "missing column"], None),
+    ("tracker-not-utf8", "tendon", ING, write("tracker.csv", b"case,marker,x_mm,y_mm,z_mm\np1,1,\xff\xfe,0,100\n"), 1, ["tracker.csv", "cannot parse CSV"], None),
     ("tracker-marker-beyond-disks", "tendon", ING, edit("tracker.csv", "p2,4,", "p2,5,"), 1, ["p2", "marker 5", "beyond"], ("shapes.parquet", {"p1", "p3"})),
     ("tracker-in-metres", "tendon", ING, edit("tracker.csv", "p3,4,0.0,0.0,400.0", "p3,4,0.0,0.0,0.4"), 1, ["p3", "tracker.csv", "mm"], ("shapes.parquet", {"p1", "p2"})),
     ("tracker-nan", "tendon", ING, edit("tracker.csv", "p1,2,0.0", "p1,2,nan"), 1, ["p1", "x_mm", "finite"], ("shapes.parquet", {"p2", "p3"})),
