@@ -31,7 +31,7 @@ def smooth_curve(points: np.ndarray, lam: np.ndarray, lam0: float, lam1: float, 
     return make_lsq_spline(lam, points, knots, k=3)
 
 
-def arc_table(curve, lam0: float, lam1: float, step: float = 0.5):
+def arc_table(curve, lam0: float, lam1: float, step: float = 2.0):
     """``(lam, s)`` on a fine grid: arc length ``s`` of ``curve`` from ``lam0`` (Gauss-Legendre per cell)."""
     n = max(int(np.ceil((lam1 - lam0) / step)), 1)
     grid = np.linspace(lam0, lam1, n + 1)
