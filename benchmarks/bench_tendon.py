@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -24,8 +25,8 @@ from crest.mechanics import Gaussian, solve_tendon
 from crest.pipeline.calibrate import calibrate
 from crest.pipeline.ingest import ingest, read_ingested
 from crest.pipeline.simulate import simulate
-from crest.pipeline.tendon_bench import write_bench_inputs
-from crest.schemas import load_config
+from crest.pipeline.tendon_bench import config_text, write_bench_inputs
+from crest.schemas import load_config, parse_config
 
 
 def bench(robot, root, solver):
@@ -66,8 +67,7 @@ def bench(robot, root, solver):
 
 def tracking(frames, solver):
     """A 1-DoF robot, one 1 N load at 25 cm, tension ramping 12 -> 16 N over ``frames`` frames."""
-    root = Path(__file__).resolve().parents[1] / "sample_data" / "tendon-1dof"
-    cfg = load_config(root / "crest.toml")
+    cfg = parse_config(tomllib.loads(config_text("1dof")))
     robot = cfg.robot.robot()
     rho = cfg.robot.linear_density
     g = Gaussian(robot.L, 1, w_min=2e-3, w_max=0.04)
@@ -94,7 +94,10 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--solver", default="ekf", choices=["ekf", "lm"])
     ap.add_argument("--frames", type=int, default=60)
+    ap.add_argument("--tracking-only", action="store_true")
     args = ap.parse_args()
+    if args.tracking_only:
+        return print_tracking(args)
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         out = {}
@@ -114,6 +117,10 @@ def main():
             print(f"| {robot} | {K} | all | {len(g)} | {g.mag_err.mean():.3f} | {g.loc_err_cm.mean():.2f} | {g.mag_std.mean():.2f} / {g.loc_std_cm.mean():.1f} | {g.t.median():.2f} |")
     allt = pd.concat([df for df, _ in out.values()])
     print(f"\nper-case median wall time, all cases: {allt.t.median():.2f} s")
+    print_tracking(args)
+
+
+def print_tracking(args):
     fps, t_first, e_mag, e_loc = tracking(args.frames, args.solver)
     print("\n| tracking mode | frames/s | first frame [s] | mean magnitude error [N] | mean location error [cm] |")
     print("|---|---|---|---|---|")

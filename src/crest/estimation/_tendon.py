@@ -118,6 +118,7 @@ class TendonProblem:
         self._alpha = None  # warm start of the boundary-condition solve (scaled)
         self._Jinv = None
         self._last = None  # (x, alpha) of the last single-row evaluation
+        self._lin = None  # (x, alpha, d alpha / d u) of the last linearization
 
     @property
     def T(self) -> int:
@@ -158,7 +159,7 @@ class TendonProblem:
         J = ((c[1:] - c[0]) / eps).T
         return np.linalg.inv(J)
 
-    def solve_alpha(self, gamma, tau, rho=None, tol=1e-12, max_iter=15, rescue=False):
+    def solve_alpha(self, gamma, tau, rho=None, tol=1e-12, max_iter=15, rescue=False, alpha_init=None):
         """Base wrench (scaled, (B, 6)) satisfying eq. 4.7 for each row; returns ``(sol, alpha, converged)``.
 
         ``rho`` (B,) overrides the problem's density per row (calibration).
@@ -170,17 +171,14 @@ class TendonProblem:
         rho = self._rho(rho, B)
         if self._alpha is None:
             self._alpha = solve_tendon(self.robot, self.tau, rho[0], steps=self.steps).alpha[0] / wrench_scale(self.robot)
-        alpha = np.repeat(self._alpha[None], B, axis=0)
+        alpha = np.repeat(self._alpha[None], B, axis=0) if alpha_init is None else np.array(alpha_init, dtype=float)
         if self._Jinv is None:
-            self._Jinv = self._jacobian_alpha(self._alpha, gamma[0], tau[0], rho[0])
+            self._Jinv = self._jacobian_alpha(alpha[0], gamma[0], tau[0], rho[0])
         alpha0 = alpha.copy()
         sol, c = self._integrate(alpha, gamma, tau, rho)
         norm = np.max(np.abs(c), axis=1)
-        if norm[0] > 1e-6:
-            # the warm start is far (a new region): a fresh chord Jacobian pays for itself
-            self._Jinv = self._jacobian_alpha(alpha[0], gamma[0], tau[0], rho[0])
         live = norm > tol
-        refreshed = norm[0] > 1e-6
+        refreshed = False
         for it in range(max_iter):
             if not np.any(live):
                 break
@@ -216,10 +214,20 @@ class TendonProblem:
         gamma, zeta, tau = self.split(X)
         if not np.all(np.isfinite(X)):
             raise FloatingPointError("non-finite unknowns")
-        sol, alpha, ok = self.solve_alpha(gamma, tau, rescue=X.shape[0] == 1)
+        sol, alpha, ok = self.solve_alpha(gamma, tau, rescue=X.shape[0] == 1, alpha_init=self._predict_alpha(X))
         if X.shape[0] == 1 and ok[0]:
             self._last = (X[0].copy(), alpha[0].copy())
         return sol, register(sol.disk_positions(), zeta), alpha, ok
+
+    def _predict_alpha(self, X):
+        """First-order base wrench of rows X from the last linearization (None if there is none)."""
+        if self._lin is None:
+            return None
+        x0, a0, da_du = self._lin
+        ng = 4 * self.n_loads
+        du = (X - x0[None]) / self.x_scale()[None]
+        du = np.concatenate([du[:, :ng], du[:, ng + 6 :]], axis=1)
+        return a0[None] + du @ da_du.T
 
     def residuals(self, X) -> np.ndarray:
         """Whitened residuals ``(B, 3 D + 6 + K + T)``: markers, then priors (inf where no static solution)."""
@@ -274,6 +282,7 @@ class TendonProblem:
         Jinv = np.linalg.inv(Jca)
         self._Jinv = Jinv
         da_du = -Jinv @ dc_du.T  # (6, ng + T)
+        self._lin = (np.array(x, dtype=float), alpha[0].copy(), da_du)
         Jm_gt = dR_du.T + dR_da.T @ da_du  # (3D, ng + T)
         # registration: perturb zeta on the base point's positions
         Z = np.repeat(zeta, 6, axis=0) + np.diag(eps * xs[ng : ng + 6])
@@ -471,7 +480,7 @@ def initial_guess(problem: TendonProblem, probe_iter: int = 5):
     best, best_cost = None, np.inf
     warm = problem._alpha
     for mus in start_locations(problem.n_loads, problem.robot.L):
-        problem._alpha, problem._last = warm, None
+        problem._alpha, problem._last, problem._lin = warm, None, None
         try:
             res = solve_lm(problem, problem.start(mus), max_iter=probe_iter)
         except FloatingPointError:
@@ -480,7 +489,7 @@ def initial_guess(problem: TendonProblem, probe_iter: int = 5):
             best, best_cost, warm_best = res.x, res.cost, problem._alpha
     if best is None:
         raise FloatingPointError("no starting point has a static solution")
-    problem._alpha, problem._last = warm_best, None
+    problem._alpha, problem._last, problem._lin = warm_best, None, None
     return best
 
 
@@ -526,10 +535,13 @@ def track(problems, *, solver: str = "ekf", max_iter: int = 4):
     The first frame is solved fully; later ones take at most ``max_iter``
     solver iterations from the previous solution.  Yields :class:`TendonEstimate`.
     """
-    x = None
-    for k, pb in enumerate(problems):
+    x, prev = None, None
+    for pb in problems:
+        if prev is not None:
+            # the last frame's base wrench and chord Jacobian warm-start the boundary conditions
+            pb._alpha, pb._Jinv, pb._lin = prev._alpha, prev._Jinv, prev._lin
         est = estimate_case(pb, solver=solver, x0=x, max_iter=60 if x is None else max_iter)
-        x = est.x
+        x, prev = est.x, pb
         yield est
 
 
