@@ -127,10 +127,24 @@ def agreement(results, a="dirac-lm", b="dirac-ekf"):
     return float(np.mean(ok_s & ok_m)), len(m), float(np.nanmax(np.abs(m["s_mm_a"] - m["s_mm_b"]) / m["s_std_mm_a"])), float(np.nanmax(np.abs(m["magnitude_N_a"] - m["magnitude_N_b"]) / m["magnitude_std_N_a"]))
 
 
+def resampled_shapes(ds: Path, n_points=134, sigma=2e-5, seed=0):
+    """true_shapes.parquet resampled to ``n_points`` with i.i.d. noise ``sigma`` [m] (the issue's 134 points)."""
+    true = pd.read_parquet(ds / "true_shapes.parquet")
+    rng = np.random.default_rng(seed)
+    out = {}
+    for case, t in true.groupby("case"):
+        s_t = t["s_mm"].to_numpy() * 1e-3
+        s = np.linspace(0.0, s_t[-1], n_points)
+        q = np.stack([np.interp(s, s_t, t[c].to_numpy() * 1e-3) for c in ("x_mm", "y_mm", "z_mm")], axis=1)
+        q[:, [0, 2]] += sigma * rng.standard_normal((n_points, 2))
+        out[str(case)] = (q, s)
+    return out
+
+
 def timing(data, reps=3):
-    """Median time per case of the core fit on the 300 mm rod's segmented shapes."""
+    """Median time per case of the core fit on the 300 mm rod, 134 points (true shapes + 0.02 mm noise)."""
     ds = data[300]
-    shapes = read_shapes(ds / "crest-out" / "shapes.parquet")
+    shapes = resampled_shapes(ds)
     rod = rod_for(300)
     rows = []
     for label, method, cases, K in [
@@ -154,6 +168,25 @@ def timing(data, reps=3):
             ts.append(best)
         rows.append((label, float(np.median(ts)), int(np.median(npts)), len(cases)))
     return rows
+
+
+def steps_study(data):
+    """Change of the estimate with the RK4 steps per segment (dirac, gaussian) or over the rod (fourier)."""
+    ds = data[300]
+    shapes = resampled_shapes(ds)
+    rod = rod_for(300)
+    q, s = shapes["double-06"]
+    lines = ["| method | steps | load 1 s (mm) | load 1 F (N) | \|Δs\| vs finest (mm) | \|ΔF\| vs finest (N) | time (s) |", "|---|---|---|---|---|---|---|"]
+    for method, K, grid in [("dirac", 2, (12, 24, 48, 96, 192)), ("fourier", 2, (40, 80, 160, 320))]:
+        res = []
+        for st in grid:
+            t0 = time.perf_counter()
+            f = fit_rod(rod, q, s, method=method, K=K, steps=st)
+            res.append((st, f.loads[0].s * 1e3, f.loads[0].magnitude, time.perf_counter() - t0))
+        ref = res[-1]
+        for st, sl, F, dt in res:
+            lines.append(f"| {method} | {st} | {sl:.3f} | {F:.4f} | {abs(sl - ref[1]):.4f} | {abs(F - ref[2]):.5f} | {dt:.2f} |")
+    return "\n".join(lines)
 
 
 def direct_port(q, s, rod, K=1):
@@ -248,11 +281,13 @@ def main():
     print(f"\nlm vs ekf: {frac * 100:.0f} % of {n} rows agree within the reported 1σ (max |Δs|/σ = {zs:.3f}, max |ΔF|/σ = {zm:.3f})")
     print("\n## Per-case (dirac-lm)\n")
     print(results["dirac-lm"][0][["case", "L", "loc_err", "mag1_err", "res_err", "rms_mm", "true_rms_mm", "converged"]].to_string(index=False, float_format=lambda v: f"{v:.3f}"))
-    print("\n## Median time per case (core fit, 300 mm rod, best of 3)\n")
+    print("\n## Median time per case (core fit, 300 mm rod, 134 points, best of 3)\n")
     print("| fit | median s | points | cases |\n|---|---|---|---|")
     rows = timing(data)
     for label, t, npt, nc in rows:
         print(f"| {label} | {t:.3f} | {npt} | {nc} |")
+    print("\n## Integration steps (300 mm, double-06, 134 points)\n")
+    print(steps_study(data))
     if not args.no_port:
         ds = data[300]
         shapes = read_shapes(ds / "crest-out" / "shapes.parquet")

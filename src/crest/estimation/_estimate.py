@@ -256,11 +256,17 @@ def _uncertainty(P: RodShapeProblem, x):
     # covariance, the usual convention of bounded least squares
     active = P.model.active_bounds(Ph[: P.n_gamma]) if hasattr(P.model, "active_bounds") else np.zeros(P.n_gamma, bool)
     keep = ~np.concatenate([active, np.zeros(P.n_full - P.n_gamma, bool)])[idx]
-    for _ in range(3 if len(Jp) else 1):
+    unresolved = getattr(P.model, "unresolved", None)
+    for it in range(3 if len(Jp) else 2 if unresolved else 1):
         s2 = rss / max(P.m_eff - n_eff, 1.0)
         cov = np.zeros((len(idx), len(idx)))
         cov[np.ix_(keep, keep)] = _inverse((A / s2 + Pp)[np.ix_(keep, keep)])
         n_eff = float(np.trace(A @ cov) / s2)
+        if unresolved is not None and it == 0:
+            # a width not significantly above zero: the data see a point load; hold it
+            sd = np.full(P.n_full, np.inf)
+            sd[idx] = np.sqrt(np.clip(np.diag(cov), 0, None))
+            keep &= ~np.concatenate([unresolved(Ph[: P.n_gamma], sd[: P.n_gamma]), np.zeros(P.n_full - P.n_gamma, bool)])[idx]
     infl = correlation_inflation(ev.r[0, : P.interior.shape[0] * (1 if P.planar else 3)])
     return cov * infl, dn0, Ph[idx], idx, J, float(np.sqrt(s2)) * P.sigma_ref, infl
 
@@ -313,9 +319,23 @@ def _fourier_peaks(P, phys_free, cov, idx, n_peaks, L):
     fp = c @ B1
     fpp = c @ B2
     sign = np.sign(f)
-    # lobes: maximal runs of one sign
-    edges = np.flatnonzero(np.diff(sign) != 0) + 1
-    bounds = np.concatenate([[0], edges, [s.size]])
+    # lobes: maximal runs of one sign, split at deep valleys (two same-side contacts
+    # with little load between them are two peaks, not one)
+    edges = list(np.flatnonzero(np.diff(sign) != 0) + 1)
+    af = np.abs(f)
+    cuts = []
+    for a, b in zip([0] + edges, edges + [s.size]):
+        seg = af[a:b]
+        if seg.size < 3:
+            continue
+        pad = np.concatenate([[-np.inf], seg, [-np.inf]])  # a maximum may sit at a lobe's end (the tip)
+        mx = np.flatnonzero((pad[1:-1] >= pad[:-2]) & (pad[1:-1] > pad[2:]))
+        mx = [m for m in mx if seg[m] > 0.1 * seg.max()]
+        for m1, m2 in zip(mx[:-1], mx[1:]):
+            v = m1 + int(np.argmin(seg[m1 : m2 + 1]))
+            if seg[v] < 0.5 * min(seg[m1], seg[m2]):
+                cuts.append(a + v)
+    bounds = np.array(sorted(set([0] + edges + cuts + [s.size])))
     lobes = []
     ds = s[1] - s[0]
     for a, b in zip(bounds[:-1], bounds[1:]):

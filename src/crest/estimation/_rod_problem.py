@@ -208,6 +208,13 @@ class GaussianModel(LoadModel):
         c0 = float(c(mu, w))
         return c0, np.array([(c(mu + h, w) - c(mu - h, w)) / (2 * h), (c(mu, w + h) - c(mu, w - h)) / (2 * h)])
 
+    def unresolved(self, phys, sd, z=2.0):
+        """Mask over ``phys``: widths less than ``z`` standard deviations above ``w_min``."""
+        K = self.K
+        m = np.zeros(4 * K, bool)
+        m[3 * K :] = (np.asarray(phys)[3 * K :] - self.load.w_min) < z * np.asarray(sd)[3 * K :]
+        return m
+
     def active_bounds(self, phys, rel=1.5):
         """Mask over ``phys``: widths within ``rel`` of ``w_min`` (at the bound)."""
         K = self.K

@@ -372,7 +372,7 @@ def solve_lm(problem: TendonProblem, x0, *, max_iter: int = 30, xtol: float = XT
     u = np.asarray(x0, dtype=float) / xs
     r, J = problem.linearize(u * xs)
     cost = _finite_cost(r)
-    mu = 1e-3 * max(float(np.max(np.sum(J**2, axis=0))), 1e-12)
+    mu = 1e-3
     nu = 2.0
     n = u.size
     it, converged, message = 0, False, f"no convergence after {max_iter} iterations"
@@ -383,7 +383,9 @@ def solve_lm(problem: TendonProblem, x0, *, max_iter: int = 30, xtol: float = XT
             converged, message = True, "gradient below tolerance"
             break
         it += 1
-        h = -np.linalg.solve(A + mu * np.eye(n), g)
+        # Marquardt's scaling: damping proportional to diag(J^T J) (the load/registration
+        # valley is long and thin; isotropic damping crawls along it)
+        h = -np.linalg.solve(A + mu * np.diag(np.maximum(np.diag(A), 1e-9 * np.max(np.diag(A)))), g)
         rt = problem.residuals((u + h)[None] * xs)[0]
         ct = _finite_cost(rt)
         if ct < cost:
