@@ -290,3 +290,35 @@ def test_damaged_cache_entry_is_recomputed(serial, tmp_path):
     res = es.run(tmp_path, 12, fail=("c004",), verbosity=QUIET)
     assert res.computed == ["c007"]
     assert outputs(tmp_path) == outputs(d_ref)
+
+
+CTRL_C_SCRIPT = """
+import signal, sys
+signal.signal(signal.SIGINT, signal.default_int_handler)  # as in a terminal (a test runner may ignore SIGINT)
+import typer
+from _support import engine_stage as es
+from crest.cli._common import user_errors
+try:
+    with user_errors():
+        es.run(sys.argv[1], 12, sleep=0.15, jobs=int(sys.argv[2]), fail=("c004",))
+except typer.Exit as e:
+    sys.exit(e.exit_code)
+"""
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_ctrl_c_then_resume(serial, tmp_path, jobs):
+    d_ref, _ = serial
+    out = tmp_path / "DIR"
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")]))
+    proc = subprocess.Popen([sys.executable, "-c", CTRL_C_SCRIPT, str(out), str(jobs)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    t0 = time.time()
+    while _committed(out) < 3 and time.time() - t0 < 60 and proc.poll() is None:
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C reaches the whole foreground process group
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err, err
+    n = _committed(out)
+    res = es.run(out, 12, fail=("c004",), verbosity=QUIET)
+    assert len(res.reused) == n and outputs(out) == outputs(d_ref)

@@ -448,8 +448,12 @@ _BLAS_SETTERS = ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_th
 
 
 def _worker_init() -> None:
-    """Pool-worker initializer: drop the inherited DIR locks (a worker outliving a killed
-    parent must not block the next run), then one BLAS thread per process."""
+    """Pool-worker initializer: ignore Ctrl-C (the parent stops the workers; no traceback
+    from each of them), drop the inherited DIR locks (a worker outliving a killed parent
+    must not block the next run), then one BLAS thread per process."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     for fd in list(_LOCK_FDS):
         try:
             os.close(fd)  # this process's copy only: the parent keeps its lock
@@ -497,6 +501,7 @@ def _iter_pool(worker, todo, cases, jobs):
     rank = {c: i for i, c in enumerate(todo)}
     queue = list(reversed(todo))
     window = 4 * jobs
+    clean = False
     try:
         while queue or pending:
             while queue and len(pending) < window:
@@ -509,8 +514,12 @@ def _iter_pool(worker, todo, cases, jobs):
                     yield c, fut.result()
                 except BrokenProcessPool:
                     yield c, ("error", "internal error: a worker process died (out of memory?); rerun to retry", None, 0.0)
+        clean = True
     finally:
-        ex.shutdown(wait=True, cancel_futures=True)
+        if not clean:  # Ctrl-C or an error in the parent: stop the workers now (they ignore SIGINT)
+            for proc in list((getattr(ex, "_processes", None) or {}).values()):
+                proc.terminate()
+        ex.shutdown(wait=clean, cancel_futures=True)
 
 
 def _iter_dask(worker, todo, cases, scheduler, stage):
