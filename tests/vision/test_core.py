@@ -80,3 +80,32 @@ def test_edges_of_a_shaded_band(offset, angle):
     # pixel-area coverage on oblique edges and uint8 rounding
     np.testing.assert_allclose(e.centre, offset, atol=0.05)
     np.testing.assert_allclose(e.width, 9.33, atol=0.06)
+
+
+def test_unmixing_recovers_coverage_whatever_the_shading():
+    from crest.vision._profile import unmix_weights
+
+    rng = np.random.default_rng(3)
+    bg = rng.uniform(20, 230, (50, 3))
+    paint = np.array([45.0, 165.0, 60.0])
+    paint /= np.linalg.norm(paint)
+    beta, gamma = rng.uniform(0, 1, 50), rng.uniform(10, 250, 50)  # gamma: any shading of the paint
+    px = beta[:, None] * bg + gamma[:, None] * paint[None, :]
+    w = unmix_weights(bg, paint)
+    np.testing.assert_allclose(np.einsum("nc,nc->n", w, px), beta, atol=1e-9)  # exact algebra
+
+
+def test_lazy_mask_equals_the_full_frame_mask():
+    from crest.vision import LazyMask, clean_mask, hsv_mask
+
+    rng = np.random.default_rng(0)
+    # about half of the pixels in the HSV box, at random: the morphology has work everywhere
+    green = rng.uniform(0, 1, (300, 410)) < 0.5
+    img = np.where(green[..., None], np.array([45, 165, 60], np.uint8), np.array([110, 150, 190], np.uint8))
+    img[100:140, 50:400] = (45, 165, 60)
+    full = clean_mask(hsv_mask(img, (35, 60, 40), (90, 255, 255)))
+    lazy = LazyMask(img, (35, 60, 40), (90, 255, 255))
+    m, (ox, oy) = lazy.crop(30, 90, 380, 290)
+    assert (ox, oy) == (30, 90)
+    # the 4-px apron makes each tile's 3x3 opening + closing identical to the full frame's
+    np.testing.assert_array_equal(m, full[90:290, 30:380])

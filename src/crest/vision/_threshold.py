@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 
 TILE = 64  # px
+_APRON = 4  # px: a 3x3 opening then closing reads 2 + 2 px around each pixel
 
 
 def hsv_mask(bgr: np.ndarray, low, high) -> np.ndarray:
@@ -27,7 +28,7 @@ def clean_mask(mask: np.ndarray) -> np.ndarray:
 class LazyMask:
     """The cleaned HSV mask of ``bgr``, evaluated on demand in ``TILE`` x ``TILE`` tiles.
 
-    Each tile is thresholded with a 2-px apron so the morphology is the same as
+    Each tile is thresholded with a 4-px apron so the morphology is the same as
     on the full frame.  ``crop(x0, y0, x1, y1)`` returns the mask of the pixel
     box ``[x0, x1) x [y0, y1)`` (clipped to the image) and its top-left corner.
     """
@@ -44,8 +45,8 @@ class LazyMask:
         h, w = self.shape
         y0, x0 = ty * TILE, tx * TILE
         y1, x1 = min(y0 + TILE, h), min(x0 + TILE, w)
-        a0, b0 = max(y0 - 2, 0), max(x0 - 2, 0)
-        a1, b1 = min(y1 + 2, h), min(x1 + 2, w)
+        a0, b0 = max(y0 - _APRON, 0), max(x0 - _APRON, 0)
+        a1, b1 = min(y1 + _APRON, h), min(x1 + _APRON, w)
         m = clean_mask(hsv_mask(self.bgr[a0:a1, b0:b1], self.low, self.high))
         self.mask[y0:y1, x0:x1] = m[y0 - a0 : y1 - a0, x0 - b0 : x1 - b0]
         self.done[ty, tx] = True
