@@ -34,7 +34,7 @@ def build(work: Path):
         ds = work / f"rod-{L}"
         if not (ds / "truth.csv").exists():
             simulate(d / "LOADS.csv", d / "crest.toml", ds, seed=1, overwrite=True, log=lambda m: None)
-        segment(ds, log=lambda m: None)
+        segment(ds, verbosity=0)
         data[L] = ds
     return data
 
@@ -89,7 +89,7 @@ def run_all(data, configs):
             out = ds / f"out-{name}"
             out.mkdir(exist_ok=True)
             (out / "shapes.parquet").write_bytes((ds / "crest-out" / "shapes.parquet").read_bytes())
-            est, _ = estimate(ds, out, log=lambda m: None, **kw)
+            est = estimate(ds, out, verbosity=0, **kw).read("estimates")
             truth = pd.read_csv(ds / "truth.csv")
             sc = score(est, truth)
             sc["L"] = L

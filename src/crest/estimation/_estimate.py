@@ -386,6 +386,22 @@ def fit_rod(
     ``converged`` needs the solver's step/gradient test, an RMS below ``max_rms``
     [m], and a residual noise level within ``noise_factor`` of the model-free
     noise estimate of the data (:func:`noise_from_data`).
+
+    Starts come from the linear angle fit (:mod:`._init`); up to ``n_starts``
+    are tried, stopping at the first that explains the data.  Fourier fits are
+    regularized by an L1 norm of the distribution (:func:`_fourier_l1`).  The
+    uncertainty is computed in physical coordinates (:func:`_uncertainty`).
+
+    >>> import numpy as np
+    >>> from crest.mechanics import PointLoads, Rod, solve_cantilever
+    >>> rod = Rod.circular(L=0.2, diameter=1.4e-3, E=207e9, G=79e9)
+    >>> bvp = solve_cantilever(rod, [(PointLoads(s=np.array([0.12]), F=np.array([[1.0, 0, 0]])), np.zeros(0))])
+    >>> s = np.linspace(0, 0.2, 98)
+    >>> q = bvp.solution.positions_at(s)[0]; q[:, 1] = 0
+    >>> q[:, [0, 2]] += 2e-5 * np.random.default_rng(0).standard_normal((98, 2))
+    >>> fit = fit_rod(rod, q, s, method="dirac", K=1)
+    >>> bool(fit.converged), round(fit.loads[0].s * 1e3), round(fit.loads[0].magnitude, 1)
+    (True, 120, 1.0)
     """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}")

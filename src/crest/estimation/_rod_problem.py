@@ -109,8 +109,8 @@ class LoadModel:
     def from_phys(self, phys):
         return np.array(phys, dtype=float)
 
-    def phys_steps(self, phys, L):
-        """Signed FD steps in ``phys`` (one-sided inward at bounds)."""
+    def phys_steps(self, phys, L, Fc):
+        """Signed FD steps in ``phys`` (one-sided inward at bounds); ``Fc = EI/L^2`` [N]."""
         raise NotImplementedError
 
 

@@ -9,8 +9,9 @@ missing or older than the images or ``crest.toml``), fits every case with
 * ``DIR/distribution.parquet`` -- distributed methods (fourier, gaussian): force per length
   on a 1 mm grid, base frame.
 
-A case that cannot be fitted never stops the others: it is recorded in
-``DIR/failures.parquet`` (stage ``estimate``); a fit that does not converge keeps its
+Cases run on the batch engine (:func:`crest.pipeline._runner.run_stage`: per-case cache,
+``--jobs``, dask).  A case that cannot be fitted never stops the others: it is recorded
+in ``DIR/failures.parquet`` (stage ``estimate``); a fit that does not converge keeps its
 rows with ``converged = false`` and gets a failure row with the reason.
 """
 
@@ -21,8 +22,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..schemas import CrestInputError, load_config, read_csv, typed_frame
-from ._io import atomic_write_parquet, output_dir, record_failures
+from ..schemas import CrestInputError, load_config, read_csv
+from ._io import output_dir
 
 STAGE = "estimate"
 ESTIMATES_COLUMNS = {
@@ -45,6 +46,8 @@ DISTRIBUTION_COLUMNS = {"case": "string", "s_mm": "float64", "fx_N_per_mm": "flo
 MIN_POINTS = 12
 #: a measured shape may exceed the rod length by this fraction (extraction error) before it is refused
 LENGTH_TOLERANCE = 0.03
+#: bump when the estimator's numbers change, so cached results are recomputed
+ESTIMATOR_VERSION = 1
 
 
 def _case_n_loads(dataset: Path):
@@ -133,10 +136,45 @@ def fit_rows(case, fit, L):
     return rows, fits, dist
 
 
-def estimate(dataset, out=None, *, method=None, n_loads=None, solver="lm", fourier_terms=None, log=print):
-    """Run the stage; returns ``(estimates DataFrame, [(case, reason)] failures)``."""
-    from ..estimation import METHODS, SOLVERS, estimate_rod
+def estimate_shape(payload):
+    """Engine worker (top level, picklable): one case's contract rows, or :class:`CaseFailed`.
 
+    ``payload = (case, q (N, 3) [m], s (N,) [m], rod, method, K, solver, fourier_terms)``.
+    A fit that runs but does not converge keeps its rows (``converged = false``) and
+    reports its reason as the case's failure.
+    """
+    from ..estimation import estimate_rod
+    from ._runner import CaseFailed, CaseOutput
+
+    case, q, s, rod, method, K, solver, terms = payload
+    reason = check_shape(q, s, rod.L)
+    if reason:
+        raise CaseFailed(reason)
+    try:
+        fit = estimate_rod(rod, q, s, method=method, n_loads=K, solver=solver, fourier_terms=terms)
+    except (np.linalg.LinAlgError, ValueError, FloatingPointError) as e:
+        raise CaseFailed(f"fit failed: {e}") from None
+    rows, fits, dist = fit_rows(case, fit, rod.L)
+    tables = {"estimates": pd.DataFrame(rows, columns=list(ESTIMATES_COLUMNS)), "fits": fits}
+    if dist is not None:
+        tables["distribution"] = dist
+    loads = ", ".join(f"{ld.magnitude:.3f}±{ld.magnitude_std:.3f} N at {ld.s * 1e3:.1f}±{ld.s_std * 1e3:.1f} mm" for ld in fit.loads)
+    kk = f" (K = {fit.extra['auto_K']} by BIC)" if "auto_K" in fit.extra else ""
+    note = f"{case}: {method}{kk}: {loads or 'no loads'}; |n0| {np.linalg.norm(fit.n0):.3f} N; rms {fit.rms * 1e3:.3f} mm"
+    return CaseOutput(tables=tables, failure=None if fit.converged else fit.message, note=note)
+
+
+def estimate(dataset, out=None, *, method=None, n_loads=None, solver=None, fourier_terms=None, force=False, jobs=1, scheduler=None, verbosity=None, log=print):
+    """Run the stage on the batch engine; returns its :class:`~crest.pipeline._runner.StageResult`.
+
+    Cached per case (the case's shape rows and its K) and per setting (method,
+    solver, Fourier terms, rod): a rerun recomputes only what changed.  ``jobs``
+    worker processes or a dask ``scheduler`` give identical results.
+    """
+    from ..estimation import METHODS, SOLVERS
+    from ._runner import NORMAL, Case, digest_bytes, run_stage
+
+    verbosity = NORMAL if verbosity is None else verbosity
     dataset = Path(dataset)
     cfg = load_config(dataset / "crest.toml")
     if cfg.kind == "tendon-tracker":
@@ -157,46 +195,30 @@ def estimate(dataset, out=None, *, method=None, n_loads=None, solver="lm", fouri
     if _stale(shapes_path, dataset):
         from .segment import segment
 
-        log("estimate: shapes.parquet is missing or stale; running crest segment first")
-        segment(dataset, out, log=log)
+        if verbosity:
+            log("estimate: shapes.parquet is missing or stale; running crest segment first")
+        segment(dataset, out, jobs=jobs, scheduler=scheduler, verbosity=verbosity)
     shapes = read_shapes(shapes_path)
     per_case = _case_n_loads(dataset) if n_loads is None else {}
     rod = cfg.rod.rod()
-    L = rod.L
-    failures, est_rows, fit_frames, dist_frames = [], [], [], []
+    cases = {}
     for case, (q, s) in shapes.items():
-        reason = check_shape(q, s, L)
-        if reason:
-            failures.append((case, reason))
-            log(f"estimate: {case}: {reason}")
-            continue
         K = n_loads if n_loads is not None else per_case.get(case, cfg.estimate.n_loads)
-        try:
-            fit = estimate_rod(rod, q, s, method=method, n_loads=K, solver=solver, fourier_terms=terms)
-        except (np.linalg.LinAlgError, ValueError, FloatingPointError) as e:
-            reason = f"fit failed: {e}"
-            failures.append((case, reason))
-            log(f"estimate: {case}: {reason}")
-            continue
-        rows, fits, dist = fit_rows(case, fit, L)
-        est_rows += rows
-        fit_frames.append(fits)
-        if dist is not None:
-            dist_frames.append(dist)
-        loads = ", ".join(f"{ld.magnitude:.3f}±{ld.magnitude_std:.3f} N at {ld.s * 1e3:.1f}±{ld.s_std * 1e3:.1f} mm" for ld in fit.loads)
-        kk = f" (K = {fit.extra['auto_K']} by BIC)" if "auto_K" in fit.extra else ""
-        log(f"estimate: {case}: {method}{kk}: {loads or 'no loads'}; |n0| {np.linalg.norm(fit.n0):.3f} N; rms {fit.rms * 1e3:.3f} mm")
-        if not fit.converged:
-            failures.append((case, fit.message))
-            log(f"estimate: {case}: {fit.message}")
-    est = typed_frame(pd.DataFrame(est_rows, columns=list(ESTIMATES_COLUMNS)), ESTIMATES_COLUMNS)
-    fits = typed_frame(pd.concat(fit_frames, ignore_index=True) if fit_frames else pd.DataFrame(columns=list(FITS_COLUMNS)), FITS_COLUMNS)
-    atomic_write_parquet(est, out_dir / "estimates.parquet")
-    atomic_write_parquet(fits, out_dir / "fits.parquet")
-    dist_path = out_dir / "distribution.parquet"
-    if dist_frames:
-        atomic_write_parquet(typed_frame(pd.concat(dist_frames, ignore_index=True), DISTRIBUTION_COLUMNS), dist_path)
-    elif dist_path.exists():
-        dist_path.unlink()  # a previous distributed run's file would describe other estimates
-    record_failures(out_dir, STAGE, failures)
-    return est, failures
+        fp = digest_bytes(np.ascontiguousarray(q).tobytes(), np.ascontiguousarray(s).tobytes(), str(K).encode())
+        cases[case] = Case(fp, (case, q, s, rod, method, K, solver, terms))
+    import dataclasses
+
+    settings = {"method": method, "solver": solver, "fourier_terms": terms, "rod": dataclasses.asdict(cfg.rod), "estimator": ESTIMATOR_VERSION}
+    return run_stage(
+        STAGE,
+        out_dir,
+        cases,
+        estimate_shape,
+        tables={"estimates": ESTIMATES_COLUMNS, "fits": FITS_COLUMNS, "distribution": DISTRIBUTION_COLUMNS},
+        settings=settings,
+        optional=("distribution",),
+        force=force,
+        jobs=jobs,
+        scheduler=scheduler,
+        verbosity=verbosity,
+    )
