@@ -17,6 +17,7 @@ the distance of the points to the true centreline, the length and tip errors.
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -113,14 +114,16 @@ def main():
             ds = make_dataset(ds.parent, opts, loads=_loads(args.cases))
         cfg = load_config(ds / "crest.toml")
         paths = sorted((ds / "images").iterdir())
-        t_dec, t_seg, t_both = [], [], []
+        t_dec, t_seg, t_both, cpu = [], [], [], []
         for _ in range(args.repeat):
             for p in paths:
+                c0 = time.process_time()
                 t0 = time.perf_counter()
                 img = read_image(p)
                 t1 = time.perf_counter()
                 segment_case(img, cfg)
                 t2 = time.perf_counter()
+                cpu.append(time.process_time() - c0)
                 t_dec.append(t1 - t0)
                 t_seg.append(t2 - t1)
                 t_both.append(t2 - t0)
@@ -133,10 +136,11 @@ def main():
                     segment(ds, out, jobs=jobs, verbosity=QUIET)
                     stage[jobs].append((time.perf_counter() - t0) / len(paths))
         ms = lambda v: f"{1e3 * float(np.median(v)):.1f}"  # noqa: E731
-        rows.append((name, len(paths), ms(t_dec), ms(t_seg), ms(t_both), ms(stage[1]), ms(stage[2])))
-    print(f"cv2 {cv2.__version__}, {cv2.getNumThreads()} OpenCV threads; median per image, ms\n")
-    print("| images | n | decode | segment core | decode + segment | whole stage, serial | whole stage, --jobs 2 |")
-    print("|---|---|---|---|---|---|---|")
+        rows.append((name, len(paths), ms(t_dec), ms(t_seg), ms(t_both), ms(cpu), ms(stage[1]), ms(stage[2])))
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"cv2 {cv2.__version__}, {cv2.getNumThreads()} OpenCV threads, {os.cpu_count()} CPUs, load average {load:.1f}; median per image, ms\n")
+    print("| images | n | decode | segment core | decode + segment | (its CPU time) | whole stage, serial | whole stage, --jobs 2 |")
+    print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         print("| " + " | ".join(map(str, r)) + " |")
 

@@ -132,19 +132,21 @@ def overlay(img: np.ndarray, shape: RodShape, margin: int = 40) -> np.ndarray:
     contours, _ = cv2.findContours(np.ascontiguousarray(shape.mask[y0:y1, x0:x1]), cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
     cv2.drawContours(out, contours, -1, (0, 230, 255), 1)
     half_len, half_wid = 0.5 * shape.step, max(shape.expected_width, 3.0)
-    prev = shape.track.points[0] - (shape.track.windows[0] - shape.track.points[0])
-    for q, c in zip(shape.track.windows, shape.track.points):
-        d = q - prev
-        tau = d / max(np.linalg.norm(d), 1e-9)
-        nu = np.array([-tau[1], tau[0]])
-        quad = [q - half_len * tau - half_wid * nu, q + half_len * tau - half_wid * nu, q + half_len * tau + half_wid * nu, q - half_len * tau + half_wid * nu]
-        cv2.polylines(out, [np.array([fp(v) for v in quad])], True, (255, 255, 0), 1, cv2.LINE_AA, S)
-        prev = c
+    # each window: centred at q, aligned with the direction from the previous shape point
+    q = shape.track.windows
+    prev = np.vstack([2 * shape.track.points[0] - q[0], shape.track.points[:-1]])
+    tau = q - prev
+    tau /= np.maximum(np.linalg.norm(tau, axis=1, keepdims=True), 1e-9)
+    nu = np.stack([-tau[:, 1], tau[:, 0]], axis=1)
+    corners = [q + a * half_len * tau + b * half_wid * nu for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+    quads = fp(np.stack(corners, axis=1))  # (M, 4, 2)
+    cv2.polylines(out, list(quads), True, (255, 255, 0), 1, cv2.LINE_AA, S)
     cv2.polylines(out, [fp(shape.centres)], False, (255, 80, 0), 1, cv2.LINE_AA, S)
-    for p in shape.points[1:-1]:
-        cv2.circle(out, tuple(fp(p)), 2 << S, (0, 0, 255), -1, cv2.LINE_AA, S)
-    for p in (shape.points[0], shape.points[-1]):
-        cv2.circle(out, tuple(fp(p)), 3 << S, (255, 255, 255), 1, cv2.LINE_AA, S)
+    pts = fp(shape.points)
+    for p in pts[1:-1]:
+        cv2.circle(out, (int(p[0]), int(p[1])), 2 << S, (0, 0, 255), -1, cv2.LINE_AA, S)
+    for p in (pts[0], pts[-1]):
+        cv2.circle(out, (int(p[0]), int(p[1])), 3 << S, (255, 255, 255), 1, cv2.LINE_AA, S)
     return out
 
 
