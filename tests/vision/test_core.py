@@ -74,7 +74,7 @@ def test_edges_of_a_shaded_band(offset, angle):
     prof = profiles(img, centres, tangents, t, np.array([-1.0, 0.0, 1.0]))
     a = coverage(prof, t, lo, paint_direction(prof, t, half))
     e = edges(a, t, half)
-    # the shading is asymmetric (a plain colour centroid would be off by ~0.4 px); coverage is not.
+    # the shading is asymmetric (a greenness-weighted centroid is off by 0.3 px here); coverage is not.
     # 0.05 px (0.0075 mm at 0.15 mm/px): the specular stripe's tail (~8 grey levels of white 2.6 px
     # from the middle) reaches the inner end of the bright edge's zone; plus bilinear sampling of
     # pixel-area coverage on oblique edges and uint8 rounding
