@@ -93,21 +93,45 @@ def read_inputs(dataset, out=None) -> ReportInputs:
     return inp
 
 
-def write_page(page: Page, figures: dict, report_dir, *, dpi: int | None = None) -> Path:
-    """Render figures and page into ``report_dir`` (built beside it, replaced on success)."""
+_RENDER: list = []  # (name, maker, stage) for forked figure workers
+
+
+def _render(i: int):
+    name, make, stage = _RENDER[i]
+    fig = make()
+    if isinstance(fig, (str, Path)):  # an existing PNG (another stage's figure): copied as is
+        from PIL import Image
+
+        shutil.copyfile(fig, stage / name)
+        with Image.open(stage / name) as im:
+            return im.size
+    return save_png(fig, stage / name)
+
+
+def write_page(page: Page, figures: dict, report_dir, *, jobs: int = 1, before_html=None) -> Path:
+    """Render figures and page into ``report_dir`` (built beside it, replaced on success).
+
+    ``figures``: ``{png name: callable -> matplotlib figure | path of a PNG to copy}``,
+    rendered by ``jobs`` forked processes when more than one (the makers are closures:
+    fork shares them without pickling).  ``before_html()`` runs after the figures.
+    """
+    import multiprocessing as mp
+
     report_dir = Path(report_dir)
     with staged_directory(report_dir, overwrite=True) as stage:
-        sizes = {}
-        for name, make in figures.items():
-            fig = make()
-            if isinstance(fig, (str, Path)):  # an existing PNG (another stage's figure): copied as is
-                from PIL import Image
-
-                shutil.copyfile(fig, stage / name)
-                with Image.open(stage / name) as im:
-                    sizes[name] = im.size
+        _RENDER[:] = [(name, make, stage) for name, make in figures.items()]
+        try:
+            if jobs > 1 and len(_RENDER) > 1 and "fork" in mp.get_all_start_methods():
+                with mp.get_context("fork").Pool(jobs) as pool:
+                    got = pool.map(_render, range(len(_RENDER)), chunksize=1)
             else:
-                sizes[name] = save_png(fig, stage / name, **({"dpi": dpi} if dpi else {}))
+                got = [_render(i) for i in range(len(_RENDER))]
+        finally:
+            names = [n for n, _, _ in _RENDER]
+            _RENDER.clear()
+        sizes = dict(zip(names, got))
+        if before_html is not None:
+            before_html()
         for b in iter_blocks(page):
             if isinstance(b, Figure) and b.file in sizes:
                 b.width, b.height = sizes[b.file]

@@ -241,18 +241,21 @@ def _merge_methods(dataset: Path, methods) -> ReportInputs:
     base = parts[0]
     for name in ("estimates", "fits", "distribution", "failures"):
         frames = []
-        for p in parts:
+        for m, p in zip(methods, parts):
             f = getattr(p, name)
             if f is None:
                 continue
             if name in ("fits", "distribution"):
                 f = with_method(f, p.estimates)
+            if name == "failures":
+                f = f.assign(stage=[s if s != "estimate" else f"estimate --method {m}" for s in f["stage"].astype(str)])
             frames.append(f)
         setattr(base, name, pd.concat(frames, ignore_index=True).drop_duplicates() if frames else None)
     return base
 
 
-_ROD_LABELS = {"rod_mm": (None, "rod (mm)"), "test": (None, "test"), "case": (None, "case"), "truth_matches_published": (None, "bench truth = published")}
+_ROD_LABELS = {"rod_mm": (None, "rod (mm)"), "test": (None, "test"), "case": (None, "case"), "truth_matches_published": (None, "bench truth = published"),
+               **{f"converged_{m}": ("converged", method_name(m)) for m in ("fourier", "dirac", "gaussian")}}
 
 
 def _compare_labels(df):
@@ -477,17 +480,25 @@ def reproduce(out="reports", *, only=PARTS, jobs: int = 2, work=None, budget: fl
                 page.intro.append(Table("mean_errors", m, "The mean errors the text quotes, recomputed from its tables, and crest's on the bench", {
                     "table": (None, "table"), "method": (None, "method"), "quantity": (None, "quantity"), "tests": (None, "tests"),
                     "quoted_in_text": ("published", "quoted in text"), "recomputed_from_table": ("published", "from the printed table"),
-                    "crest_on_bench": (None, "crest (synthetic bench)"), "d_crest_minus_quoted": (None, "crest - quoted")}))
-        timing.append(("total (wall)", time.perf_counter() - t0, ""))
-        sections.append(Section("Run", [Table("run_time", pd.DataFrame(timing, columns=["part", "seconds", "status"]), f"Wall time per part ({jobs} worker process(es); bench parts run in parallel)", digits={"seconds": 1})], id="run"))
+                    "crest_on_bench": ("crest (synthetic bench)", "all tests"), "d_crest_minus_quoted": ("crest (synthetic bench)", "crest - quoted"),
+                    "crest_converged_only": ("crest (synthetic bench)", "converged fits only"), "not_converged": ("crest (synthetic bench)", "tests not converged")}))
+        run_table = Table("run_time", pd.DataFrame(), f"Wall time per part ({jobs} worker process(es); bench parts run in parallel, then the figures)", digits={"seconds": 1})
+        sections.append(Section("Run", [run_table], id="run"))
         page.sections = sections
+        t_fig = time.perf_counter()
+
+        def finish():
+            timing.append(("figures", time.perf_counter() - t_fig, f"{len(figs)} PNG"))
+            timing.append(("total (wall)", time.perf_counter() - t0, ""))
+            run_table.df = pd.DataFrame(timing, columns=["part", "seconds", "status"])
+
         h = hashlib.sha256()
         for p in sorted(work.glob("*/crest.toml")):
             h.update(p.read_bytes())
         page.provenance = provenance(None, command)
         page.provenance["bench configs"] = f"sha256:{h.hexdigest()[:16]}"
         makers = {name: (lambda src=mk[1]: src) if isinstance(mk, tuple) else mk for name, mk in figs.items()}
-        write_page(page, makers, Path(out))
+        write_page(page, makers, Path(out), jobs=jobs, before_html=finish)
         return {name: s for name, s, _ in timing}
     finally:
         if own:

@@ -39,6 +39,7 @@ def rod_comparison(table: str, estimates: pd.DataFrame, truth: pd.DataFrame, cas
         return pd.DataFrame()
     crest = tabs[key].copy()
     crest["test"] = crest["case"].map(test_number)
+    conv = _converged(estimates)
     rows = []
     methods = ("fourier", "dirac")
     for rec in crest.to_dict("records"):
@@ -68,12 +69,20 @@ def rod_comparison(table: str, estimates: pd.DataFrame, truth: pd.DataFrame, cas
         for m in methods:
             row[f"rms_{m}_published_mm"] = float(p[f"rms_{m}_mm"])
             row[f"rms_{m}_crest_mm"] = rec.get(f"rms_{m}_mm", np.nan)
+        for m in methods:
+            row[f"converged_{m}"] = conv.get((rec["case"], m), False)
         row["truth_matches_published"] = bool(
             np.allclose([row[f"s{k}_true_mm"] for k in locs], [float(p[f"s{k}_true_mm"]) for k in locs], atol=0.5)
             and abs(row["magnitude_true_N"] - float(p["magnitude_true_N"])) <= 0.01 + 1e-3 * float(p["magnitude_true_N"])
         )
         rows.append(row)
     return pd.DataFrame(rows).sort_values("test").reset_index(drop=True) if rows else pd.DataFrame()
+
+
+def _converged(estimates) -> dict:
+    """{(case, method): every row of the fit converged}."""
+    g = estimates.assign(case=estimates["case"].astype(str)).groupby(["case", "method"])["converged"].all()
+    return {k: bool(v) for k, v in g.items()}
 
 
 def tendon_comparison(table: str, estimates: pd.DataFrame, truth: pd.DataFrame, cases: pd.DataFrame | None = None) -> pd.DataFrame:
@@ -86,6 +95,7 @@ def tendon_comparison(table: str, estimates: pd.DataFrame, truth: pd.DataFrame, 
     pairs = load_pairs(est, truth)
     pairs = pairs[pairs["load"] > 0]
     methods = list(dict.fromkeys(pairs["method"]))
+    conv = _converged(est)
     rows = []
     for case in dict.fromkeys(pairs["case"]):
         n = test_number(case)
@@ -111,6 +121,8 @@ def tendon_comparison(table: str, estimates: pd.DataFrame, truth: pd.DataFrame, 
                 row[f"s_{m}_crest_mm"] = float(qm["s_mm"].iloc[0]) if len(qm) else np.nan
                 row[f"s_{m}_crest_std_mm"] = float(qm["s_std_mm"].iloc[0]) if len(qm) else np.nan
                 row[f"d_s_{m}_mm"] = row[f"s_{m}_crest_mm"] - row["s_published_mm"]
+            for m in methods:
+                row[f"converged_{m}"] = conv.get((case, m), False)
             row["truth_matches_published"] = bool(
                 abs(row["s_true_mm"] - 10.0 * float(p["s_true_cm"])) <= 0.5 and abs(row["magnitude_true_N"] - float(p["magnitude_true_N"])) <= 0.01
             )
@@ -139,24 +151,29 @@ def mean_error_comparison(comparisons: dict) -> pd.DataFrame:
                 loc_crest = pd.concat([df[f"s{k}_{m}_crest_mm"] - df[f"s{k}_true_mm"] for k in locs])
                 mag_pub = pub[f"magnitude_{m}_N"] - pub["magnitude_true_N"]
                 mag_crest = df[f"magnitude_{m}_crest_N"] - df["magnitude_true_N"]
-                for q, unit, a, b in (("location", "mm", loc_pub, loc_crest), ("magnitude", "N", mag_pub, mag_crest)):
-                    rows.append(_mean_row(table, m, q, unit, len(df), a, b))
+                ok = df[f"converged_{m}"].to_numpy(bool)
+                for q, unit, a, b, okq in (("location", "mm", loc_pub, loc_crest, np.tile(ok, len(locs))), ("magnitude", "N", mag_pub, mag_crest, ok)):
+                    rows.append(_mean_row(table, m, q, unit, len(df), a, b, okq, int((~ok).sum())))
         else:
             pub = published({"4.2": "table_4_2", "4.3": "table_4_3", "4.4": "table_4_4"}[table])
             pub = pub[pub["test"].isin(df["test"])]
             for m in [c[len("magnitude_"):-len("_crest_N")] for c in df.columns if c.startswith("magnitude_") and c.endswith("_crest_N")]:
                 loc_pub = 10.0 * (pub["s_est_cm"] - pub["s_true_cm"])
                 mag_pub = pub["magnitude_est_N"] - pub["magnitude_true_N"]
-                rows.append(_mean_row(table, m, "location", "mm", df["test"].nunique(), loc_pub, df[f"s_{m}_crest_mm"] - df["s_true_mm"]))
-                rows.append(_mean_row(table, m, "magnitude", "N", df["test"].nunique(), mag_pub, df[f"magnitude_{m}_crest_N"] - df["magnitude_true_N"]))
+                ok = df[f"converged_{m}"].to_numpy(bool)
+                bad = int(df.loc[~ok, "test"].nunique())
+                rows.append(_mean_row(table, m, "location", "mm", df["test"].nunique(), loc_pub, df[f"s_{m}_crest_mm"] - df["s_true_mm"], ok, bad))
+                rows.append(_mean_row(table, m, "magnitude", "N", df["test"].nunique(), mag_pub, df[f"magnitude_{m}_crest_N"] - df["magnitude_true_N"], ok, bad))
     return pd.DataFrame(rows)
 
 
-def _mean_row(table, method, quantity, unit, n, pub_err, crest_err):
+def _mean_row(table, method, quantity, unit, n, pub_err, crest_err, ok, not_converged):
     quoted = quoted_mean(table, method, quantity)
+    crest_err = pd.Series(crest_err, dtype=float).reset_index(drop=True)
     crest = _mean_abs(crest_err)
     return {
         "table": table, "method": method, "quantity": f"mean {quantity} error ({unit})", "tests": int(n),
         "quoted_in_text": quoted, "recomputed_from_table": _mean_abs(pub_err), "crest_on_bench": crest,
         "d_crest_minus_quoted": crest - quoted if np.isfinite(quoted) else np.nan,
+        "crest_converged_only": _mean_abs(crest_err[np.asarray(ok, bool)]), "not_converged": int(not_converged),
     }

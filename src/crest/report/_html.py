@@ -28,7 +28,7 @@ nav a{margin-right:1em}
 table{border-collapse:collapse;font-size:13px;font-variant-numeric:tabular-nums;background:#fff}
 caption{caption-side:top;text-align:left;font-weight:600;padding:.3em 0}
 th,td{border:1px solid #d0d7de;padding:3px 7px;white-space:nowrap}
-th{background:#eef1f4;font-weight:600;text-align:center}td.n{text-align:right}td.t{text-align:left;white-space:normal;max-width:40ch}
+th{background:#eef1f4;font-weight:600;text-align:center}td.n{text-align:right}td.t{text-align:left}td.tl{text-align:left;white-space:normal;max-width:44ch;min-width:20ch}
 tbody tr:nth-child(even){background:#f6f8fa}td.bad{color:#b3261e}
 figure{display:inline-block;margin:.5em 1em 1em 0;vertical-align:top;background:#fff;border:1px solid #d0d7de;padding:6px}
 figure img{display:block;max-width:100%;height:auto}figcaption{font-size:13px;color:#444;max-width:560px;padding-top:4px}
@@ -99,7 +99,7 @@ def fmt_number(v, digits: int = 3) -> str:
     if not math.isfinite(v):
         return str(v)
     a = abs(v)
-    if a != 0 and (a < 10 ** (-digits) or a >= 1e7):
+    if a != 0 and (a < 0.5 * 10 ** (-digits) or a >= 1e7):  # would print as 0, or too wide
         return f"{v:.{max(digits - 1, 1)}e}"
     return f"{v:.{digits}f}"
 
@@ -151,7 +151,7 @@ def render_table(t: Table) -> str:
                 cells.append(f'<td class="{"n" if v else "n bad"}" data-col="{esc(c)}">{"yes" if v else "no"}</td>')
             else:
                 s = "" if v is None or (isinstance(v, float) and math.isnan(v)) or v is pd.NA else str(v)
-                cells.append(f'<td class="t" data-col="{esc(c)}">{esc(s)}</td>')
+                cells.append(f'<td class="{"tl" if len(s) > 24 else "t"}" data-col="{esc(c)}">{esc(s)}</td>')
         out.append("<tr>" + "".join(cells) + "</tr>")
     out.append("</tbody></table></div>")
     return "".join(out)
