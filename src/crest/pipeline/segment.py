@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 import pandas as pd
 
-from ..schemas import SHAPES_COLUMNS, CrestInputError, base_from_pixel, check_case_id, load_config, typed_frame
+from ..schemas import SHAPES_COLUMNS, CrestInputError, base_from_pixel, check_case_id, load_config
 from ..vision import DEFAULT_STEP_PX, RodShape, SegmentError, segment_rod
 from ._io import output_dir
 from ._runner import NORMAL, Case, CaseFailed, CaseOutput, digest_file, run_stage

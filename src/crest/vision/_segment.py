@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._arc import chord_length, resample_even, smooth_curve
-from ._profile import DT, coverage, edges, end_offset, paint_direction, profiles, sample, unmix_weights
+from ._profile import DT, coverage, edges, end_offset, paint_direction, profiles, sample
 from ._threshold import LazyMask
 from ._track import SegmentError, Track, track_rod
 
