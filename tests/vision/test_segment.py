@@ -128,3 +128,12 @@ def test_base_outside_image():
     img = np.zeros((100, 200, 3), np.uint8)
     with pytest.raises(SegmentError, match="outside the 200x100 image"):
         segment_rod(img, (250.0, 50.0), 0.0, 9.33, 1333.0)
+
+
+def test_rod_along_the_image_border(tmp_path_factory):
+    # centreline 6 px below the top edge: the windows stick out of the image, the rod does not
+    loads = "case,load,s_mm,fx_N,fy_N\nstraight,0,,0,0\ndown,1,150,-0.3,0\n"
+    ds = make_dataset(tmp_path_factory.mktemp("border"), DEFAULT, loads=loads, base=(120.0, 6.0))
+    for case in ["straight", "down"]:
+        m, _ = _metrics(ds, case)
+        assert m["mean"] <= 0.03 and m["length_rel"] <= 0.005 and m["tip"] <= 1.0, (case, m)

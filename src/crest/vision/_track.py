@@ -32,7 +32,10 @@ class Track:
 
 
 def _window(mask: LazyMask, q, tau, half_len, half_wid):
-    """Mask weight and centroid in the oriented window centred at ``q``; ``inside`` = fully in the image.
+    """Mask weight and centroid in the oriented window centred at ``q``.
+
+    ``inside``: the window's axis (``q +- half_len tau``) lies in the image, so a
+    rod running close to and along the border is still followed.
 
     The window is resampled on a grid aligned with ``tau`` (1 px, bilinear, so
     the weights are the mask's coverage of each sample) and its centroid taken
@@ -43,7 +46,8 @@ def _window(mask: LazyMask, q, tau, half_len, half_wid):
     x0, y0 = int(np.floor(q[0] - rx)) - 1, int(np.floor(q[1] - ry)) - 1
     x1, y1 = int(np.ceil(q[0] + rx)) + 2, int(np.ceil(q[1] + ry)) + 2
     h, w = mask.shape
-    inside = x0 + 1 >= 0 and y0 + 1 >= 0 and x1 - 1 <= w and y1 - 1 <= h
+    ends = (q - half_len * tau, q + half_len * tau)
+    inside = all(0.0 <= e[0] <= w - 1 and 0.0 <= e[1] <= h - 1 for e in ends)
     m, (ox, oy) = mask.crop(x0, y0, x1, y1)
     if m.size == 0:
         return 0.0, None, inside
@@ -91,8 +95,6 @@ def track_rod(
     gap = 3 * width_px if max_gap_px is None else max_gap_px
     q = p + (half_len + 1.0) * tau
     n, c, inside = _window(mask, q, tau, half_len, half_wid)
-    if not inside:
-        raise SegmentError(f"the window at the base pixel ({p[0]:.1f}, {p[1]:.1f}) is not inside the {mask.shape[1]}x{mask.shape[0]} image")
     if n < 0.5 * full:
         raise SegmentError(
             f"no rod at the base pixel ({p[0]:.1f}, {p[1]:.1f}): {n / full:.0%} of the first window is rod-coloured "
