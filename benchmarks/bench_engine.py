@@ -1,6 +1,6 @@
 """Benchmark of the batch engine (crest.pipeline._runner): per-case overhead, no-work rerun, --jobs speed-up.
 
-Run:  python benchmarks/bench_engine.py [--cases 300] [--work DIR] [--repeat 3]   (prints markdown tables)
+Run:  python benchmarks/bench_engine.py [--cases 300] [--work DIR] [--repeat 3] [--method dirac|fourier]   (prints markdown tables)
 
 * Overhead: a trivial worker (a 100-row shapes table per case) run over N cases;
   overhead per case = (wall time of run_stage - time spent inside the worker) / N.
@@ -9,7 +9,7 @@ Run:  python benchmarks/bench_engine.py [--cases 300] [--work DIR] [--repeat 3] 
 * No-work rerun: the same call again (manifest fast path) and after one case changed.
 * Speed-up: the rod bench's CPU-bound stage -- the 24 cases of Tables 3.2/3.3
   (crest.pipeline.bench, rendered by crest simulate and segmented once into ``--work``),
-  each fitted as crest estimate does (dirac, K from cases.csv) -- serial vs jobs=2.
+  each fitted as crest estimate does (``--method``, default dirac; K from cases.csv) -- serial vs jobs=2.
   Median of ``--repeat`` runs, each in a fresh output folder (so every case is computed).
 """
 
@@ -64,32 +64,37 @@ def fit_worker(payload):
     from crest.estimation import estimate_rod
     from crest.pipeline.estimate import ESTIMATES_COLUMNS, fit_rows
 
-    rod, case, q, s, K = payload
-    fit = estimate_rod(rod, q, s, method="dirac", n_loads=K)
+    rod, case, q, s, K, method = payload
+    fit = estimate_rod(rod, q, s, method=method, n_loads=K)
     rows, _fits, _dist = fit_rows(case, fit, rod.L)
     return {"estimates": pd.DataFrame(rows, columns=list(ESTIMATES_COLUMNS))}
 
 
-def rod_bench_cases(work: Path):
+def rod_bench_cases(work: Path, method: str = "dirac"):
     """The 24 cases of Tables 3.2/3.3 (crest.pipeline.bench), rendered, segmented: {case: Case}."""
-    from bench_estimate import build  # the estimate benchmark's virtual bench (renders once into --work)
-
+    from crest.pipeline.bench import write_bench
     from crest.pipeline.estimate import read_shapes
+    from crest.pipeline.segment import segment
+    from crest.pipeline.simulate import simulate
     from crest.schemas import load_config
 
     cases = {}
-    for L, ds in build(work).items():
+    for L, spec in write_bench(work / "spec").items():
+        ds = work / f"rod-{L}"
+        if not (ds / "truth.csv").exists():  # rendered once, reused by later runs of this benchmark
+            simulate(spec / "LOADS.csv", spec / "crest.toml", ds, seed=1, overwrite=True, log=lambda m: None)
+        segment(ds, verbosity=QUIET)
         rod = load_config(ds / "crest.toml").rod.rod()
         n_loads = dict(pd.read_csv(ds / "cases.csv")[["case", "n_loads"]].itertuples(index=False))
         for case, (q, s) in read_shapes(ds / "crest-out" / "shapes.parquet").items():
-            cases[f"{L}-{case}"] = Case(digest_bytes(q.tobytes(), s.tobytes()), (rod, case, q, s, int(n_loads[case])))
+            cases[f"{L}-{case}"] = Case(digest_bytes(q.tobytes(), s.tobytes()), (rod, case, q, s, int(n_loads[case]), method))
     return cases
 
 
-def speedup(work: Path, repeat: int, workdir: Path):
+def speedup(work: Path, repeat: int, workdir: Path, method: str):
     from crest.pipeline.estimate import ESTIMATES_COLUMNS
 
-    cases = rod_bench_cases(work)
+    cases = rod_bench_cases(work, method)
     fit_worker(next(iter(cases.values())).payload)  # numba compiled / cache loaded once in the parent (fork inherits it)
     times, outputs = {}, {}
     for jobs in (1, 2):
@@ -104,26 +109,56 @@ def speedup(work: Path, repeat: int, workdir: Path):
     return len(cases), times, outputs[1] == outputs[2]
 
 
+def crest_run_rerun(workdir: Path, repeat: int):
+    """Wall time of a second ``crest run`` on rod-200 (nothing changed), as a whole command and in-process."""
+    import subprocess
+
+    from crest.pipeline.run import run
+
+    ds = workdir / "rod-200"
+    shutil.copytree(ROOT / "sample_data" / "rod-200", ds)
+    crest = [sys.executable, "-c", "from crest.cli import main; main()", "run", str(ds), "-q"]
+    subprocess.run(crest, check=True, capture_output=True)
+    ts = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        subprocess.run(crest, check=True, capture_output=True)
+        ts.append(time.perf_counter() - t)
+    t = time.perf_counter()
+    runs = run(ds, echo=lambda m: None)
+    inproc = time.perf_counter() - t
+    assert all(r.computed == 0 for r in runs)
+    t = time.perf_counter()
+    subprocess.run([sys.executable, "-c", "import crest.cli"], check=True)
+    imports = time.perf_counter() - t
+    return statistics.median(ts), inproc, imports
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--cases", type=int, default=300)
     ap.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "crest-bench-engine-work", help="cache of the rendered rod bench")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--method", default="dirac", choices=("dirac", "fourier", "gaussian"), help="load parameterization of the rod-bench fits")
     a = ap.parse_args()
     workdir = Path(tempfile.mkdtemp(prefix="crest-bench-engine-"))
     try:
         wall, inside, rerun, one = overhead(a.cases, workdir)
-        n_fits, times, same = speedup(a.work, a.repeat, workdir)
+        n_fits, times, same = speedup(a.work, a.repeat, workdir, a.method)
+        rerun_cmd, rerun_inproc, imports = crest_run_rerun(workdir, a.repeat)
     finally:
         shutil.rmtree(workdir, ignore_errors=True)
-    print(f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs; Python {sys.version.split()[0]}; {time.strftime('%Y-%m-%d')}\n")
+    load = " ".join(f"{x:.1f}" for x in os.getloadavg()) if hasattr(os, "getloadavg") else "n/a"
+    print(f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs; Python {sys.version.split()[0]}; {time.strftime('%Y-%m-%d %H:%M')}; load average {load} (other work on the machine slows --jobs most)\n")
     print("| what | figure | target |")
     print("|---|---|---|")
     print(f"| engine overhead per case ({a.cases} cases, 100-row table each) | {(wall - inside) / a.cases * 1e3:.2f} ms | <= 5 ms |")
     print(f"| first run, {a.cases} cases (wall) | {wall:.3f} s | |")
     print(f"| rerun, nothing changed (no work) | {rerun * 1e3:.1f} ms | < 1 s |")
     print(f"| rerun, one case changed | {one * 1e3:.1f} ms | |")
-    print(f"| rod bench ({n_fits} cases, dirac fits), serial | {times[1]:.2f} s | |")
+    print(f"| second `crest run` on rod-200, nothing changed: in-process | {rerun_inproc * 1e3:.0f} ms | < 1 s |")
+    print(f"| same, whole command (`python -c 'import crest.cli'` alone: {imports:.2f} s) | {rerun_cmd:.2f} s | |")
+    print(f"| rod bench ({n_fits} cases, {a.method} fits), serial | {times[1]:.2f} s | |")
     print(f"| rod bench, --jobs 2 | {times[2]:.2f} s | |")
     print(f"| speed-up --jobs 2 | {times[1] / times[2]:.2f}x | >= 1.7x |")
     print(f"| estimates.parquet serial == --jobs 2 (bytes) | {same} | True |")

@@ -322,3 +322,14 @@ def test_ctrl_c_then_resume(serial, tmp_path, jobs):
     n = _committed(out)
     res = es.run(out, 12, fail=("c004",), verbosity=QUIET)
     assert len(res.reused) == n and outputs(out) == outputs(d_ref)
+
+
+def test_serial_run_restores_blas_threads(tmp_path):
+    from crest.pipeline._runner import _blas_controls, _one_blas_thread
+
+    controls = _blas_controls()
+    before = [get() for _, get in controls]
+    with _one_blas_thread():
+        assert all(get() == 1 for _, get in controls)
+    es.run(tmp_path, 2, verbosity=QUIET)
+    assert [get() for _, get in controls] == before

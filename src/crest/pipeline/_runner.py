@@ -441,10 +441,62 @@ def _backend(jobs: int, scheduler):
 
 def _iter_serial(worker, todo, cases):
     for case in todo:
-        yield case, _execute(worker, cases[case].payload)
+        with _one_blas_thread():
+            result = _execute(worker, cases[case].payload)
+        yield case, result
 
 
-_BLAS_SETTERS = ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads", "openblas_set_num_threads64_", "openblas_set_num_threads", "MKL_Set_Num_Threads")
+#: (set, get) thread-count entry points of the BLAS builds numpy/scipy ship or link
+_BLAS_API = (
+    ("scipy_openblas_set_num_threads64_", "scipy_openblas_get_num_threads64_"),
+    ("scipy_openblas_set_num_threads", "scipy_openblas_get_num_threads"),
+    ("openblas_set_num_threads64_", "openblas_get_num_threads64_"),
+    ("openblas_set_num_threads", "openblas_get_num_threads"),
+    ("MKL_Set_Num_Threads", "MKL_Get_Max_Threads"),
+)
+
+
+def _blas_controls() -> list:
+    """``[(set, get)]`` for every BLAS library loaded in this process (Linux; [] elsewhere)."""
+    try:
+        import ctypes
+
+        with open("/proc/self/maps") as f:
+            libs = {line.split()[-1] for line in f if "blas" in line.lower() or "mkl" in line.lower()}
+    except OSError:
+        return []
+    out = []
+    for lib in sorted(libs):
+        try:
+            dll = ctypes.CDLL(lib)
+        except OSError:
+            continue
+        for set_name, get_name in _BLAS_API:
+            setter, getter = getattr(dll, set_name, None), getattr(dll, get_name, None)
+            if setter is not None and getter is not None:
+                out.append((setter, getter))
+                break
+    return out
+
+
+@contextmanager
+def _one_blas_thread():
+    """Run the enclosed cases with one BLAS thread, then restore the previous counts.
+
+    Cases are the unit of parallelism: threaded OpenBLAS on the small matrices of a
+    per-case fit costs more than it gains (the rod bench runs 2x faster serially with one
+    thread), oversubscribes the cores under ``--jobs``, and one thread everywhere keeps
+    serial and parallel runs on the same arithmetic.
+    """
+    controls = _blas_controls()
+    saved = [(setter, getter()) for setter, getter in controls]
+    for setter, _ in controls:
+        setter(1)
+    try:
+        yield
+    finally:
+        for setter, n in saved:
+            setter(n)
 
 
 def _worker_init() -> None:
@@ -464,30 +516,11 @@ def _worker_init() -> None:
 
 
 def _single_thread_blas() -> None:
-    """One BLAS thread in this process (``jobs`` processes share the cores).
-
-    Threaded OpenBLAS on small matrices with N processes oversubscribes the CPU and can
-    make a pool slower than serial; this is what threadpoolctl does, without the dependency.
-    """
+    """One BLAS thread in this worker process (see :func:`_one_blas_thread`)."""
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = "1"  # for libraries loaded later in this process
-    try:
-        import ctypes
-
-        with open("/proc/self/maps") as f:
-            libs = {line.split()[-1] for line in f if "blas" in line.lower() or "mkl" in line.lower()}
-    except OSError:
-        return
-    for lib in sorted(libs):
-        try:
-            dll = ctypes.CDLL(lib)
-        except OSError:
-            continue
-        for name in _BLAS_SETTERS:
-            fn = getattr(dll, name, None)
-            if fn is not None:
-                fn(1)
-                break
+    for setter, _ in _blas_controls():
+        setter(1)
 
 
 def _iter_pool(worker, todo, cases, jobs):
