@@ -106,15 +106,26 @@ class TendonProblem:
     sigma_tau: float = 0.05  # N, tension noise
     registration: float = 5e-3  # m, prior sigma of t
     registration_angle: float = np.radians(2.0)  # rad, prior sigma of omega
+    zeta_prior: np.ndarray | None = None  # (6,) prior mean [omega rad, t m] (e.g. from crest calibrate); default 0
+    zeta_sigma: np.ndarray | None = None  # (6,) per-component prior sigma; default from the two scalars above
     width_prior: float = 1.0  # prior sigma of each Gaussian's width parameter (tanh argument)
+    width0: float = 5e-3  # m, prior centre of each Gaussian's width (standard deviation)
     steps: int = TENDON_STEPS
     gauss: Gaussian = field(init=False)
 
     def __post_init__(self):
         L = self.robot.L
-        self.gauss = Gaussian(L, self.n_loads, w_min=2e-3, w_max=0.04)
+        self.gauss = Gaussian(L, self.n_loads, w_min=2e-3, w_max=0.03)
+        # prior centre of each Gaussian's width parameter: a point-like load (the
+        # bench's loads are load cells tied to a disk); wider loads stay reachable
+        self._zw0 = float(self.gauss.pack([0.0], [0.0], [L / 2], [self.width0])[3]) if self.n_loads else 0.0
         self.tau = np.asarray(self.tau, dtype=float)
         self.markers = np.asarray(self.markers, dtype=float)
+        self.zeta0 = np.zeros(6) if self.zeta_prior is None else np.asarray(self.zeta_prior, dtype=float)
+        if self.zeta_sigma is None:
+            self.zsig = np.concatenate([np.full(3, self.registration_angle), np.full(3, self.registration)])
+        else:
+            self.zsig = np.asarray(self.zeta_sigma, dtype=float)
         self._alpha = None  # warm start of the boundary-condition solve (scaled)
         self._Jinv = None
         self._last = None  # (x, alpha) of the last single-row evaluation
@@ -136,8 +147,7 @@ class TendonProblem:
 
     def x_scale(self) -> np.ndarray:
         K = self.n_loads
-        w_mid = 0.5 * (self.gauss.w_min + self.gauss.w_max)
-        amp = 1.0 / (np.sqrt(2 * np.pi) * w_mid)  # N/m of a 1 N Gaussian
+        amp = 1.0 / (np.sqrt(2 * np.pi) * self.width0)  # N/m of a 1 N Gaussian
         return np.concatenate([np.full(2 * K, amp), np.ones(2 * K), np.full(3, 1e-2), np.full(3, 1e-3), np.full(self.T, self.sigma_tau)])
 
     def _loads(self, gamma):
@@ -296,8 +306,7 @@ class TendonProblem:
         # priors are linear in the unknowns
         r_full = self.residuals_from(rm[0][None], x[None])[0]
         Jp = np.zeros((6 + K + T, n))
-        Jp[np.arange(3), ng + np.arange(3)] = xs[ng : ng + 3] / self.registration_angle
-        Jp[3 + np.arange(3), ng + 3 + np.arange(3)] = xs[ng + 3 : ng + 6] / self.registration
+        Jp[np.arange(6), ng + np.arange(6)] = xs[ng : ng + 6] / self.zsig
         Jp[6 + np.arange(K), 3 * K + np.arange(K)] = xs[3 * K : 4 * K] / self.width_prior
         Jp[6 + K + np.arange(T), ng + 6 + np.arange(T)] = xs[ng + 6 :] / self.sigma_tau
         return r_full, np.concatenate([Jm, Jp], axis=0)
@@ -305,8 +314,8 @@ class TendonProblem:
     def residuals_from(self, rm, X):
         """Append the prior residuals to marker residuals ``rm`` (B, 3D)."""
         gamma, zeta, tau = self.split(X)
-        rz = np.concatenate([zeta[:, :3] / self.registration_angle, zeta[:, 3:] / self.registration], axis=1)
-        rw = gamma[:, 3 * self.n_loads :] / self.width_prior
+        rz = (zeta - self.zeta0[None]) / self.zsig[None]
+        rw = (gamma[:, 3 * self.n_loads :] - self._zw0) / self.width_prior
         rt = (tau - self.tau[None]) / self.sigma_tau
         return np.concatenate([rm, rz, rw, rt], axis=1)
 
@@ -317,9 +326,8 @@ class TendonProblem:
     def start(self, mus) -> np.ndarray:
         """Unknowns for zero loads at centres ``mus`` (K,), mid width, no registration, measured tensions."""
         g = self.gauss
-        w_mid = 0.5 * (g.w_min + g.w_max)
         K = self.n_loads
-        return np.concatenate([g.pack(np.zeros(K), np.zeros(K), np.asarray(mus, float), np.full(K, w_mid)), np.zeros(6), np.zeros(self.T)])
+        return np.concatenate([g.pack(np.zeros(K), np.zeros(K), np.asarray(mus, float), np.full(K, self.width0)), self.zeta0, np.zeros(self.T)])
 
 
 @dataclass
@@ -372,7 +380,7 @@ def solve_lm(problem: TendonProblem, x0, *, max_iter: int = 30, xtol: float = XT
     u = np.asarray(x0, dtype=float) / xs
     r, J = problem.linearize(u * xs)
     cost = _finite_cost(r)
-    mu = 1e-3
+    mu = 1e-3 * max(float(np.max(np.sum(J**2, axis=0))), 1e-12)
     nu = 2.0
     n = u.size
     it, converged, message = 0, False, f"no convergence after {max_iter} iterations"
@@ -383,9 +391,7 @@ def solve_lm(problem: TendonProblem, x0, *, max_iter: int = 30, xtol: float = XT
             converged, message = True, "gradient below tolerance"
             break
         it += 1
-        # Marquardt's scaling: damping proportional to diag(J^T J) (the load/registration
-        # valley is long and thin; isotropic damping crawls along it)
-        h = -np.linalg.solve(A + mu * np.diag(np.maximum(np.diag(A), 1e-9 * np.max(np.diag(A)))), g)
+        h = -np.linalg.solve(A + mu * np.eye(n), g)
         rt = problem.residuals((u + h)[None] * xs)[0]
         ct = _finite_cost(rt)
         if ct < cost:
@@ -477,9 +483,9 @@ def start_locations(K: int, L: float):
     return [list(c) for c in combinations(grid, K)]
 
 
-def initial_guess(problem: TendonProblem, probe_iter: int = 5):
-    """Best of short LM runs from :func:`start_locations` (zero loads, no registration, measured tensions)."""
-    best, best_cost = None, np.inf
+def initial_guesses(problem: TendonProblem, probe_iter: int = 5):
+    """Short LM runs from :func:`start_locations`; their end points, best (lowest cost) first."""
+    out = []
     warm = problem._alpha
     for mus in start_locations(problem.n_loads, problem.robot.L):
         problem._alpha, problem._last, problem._lin = warm, None, None
@@ -487,24 +493,69 @@ def initial_guess(problem: TendonProblem, probe_iter: int = 5):
             res = solve_lm(problem, problem.start(mus), max_iter=probe_iter)
         except FloatingPointError:
             continue
-        if res.cost < best_cost:
-            best, best_cost, warm_best = res.x, res.cost, problem._alpha
-    if best is None:
+        if np.isfinite(res.cost):
+            out.append((res.cost, res.x, problem._alpha))
+    if not out:
         raise FloatingPointError("no starting point has a static solution")
-    problem._alpha, problem._last, problem._lin = warm_best, None, None
-    return best
+    out.sort(key=lambda t: t[0])
+    problem._last = problem._lin = None
+    return out
+
+
+def initial_guess(problem: TendonProblem, probe_iter: int = 5):
+    """The best of :func:`initial_guesses`."""
+    cost, x, alpha = initial_guesses(problem, probe_iter)[0]
+    problem._alpha = alpha
+    return x
 
 
 def estimate_case(problem: TendonProblem, *, solver: str = "ekf", x0=None, max_iter: int = 60) -> TendonEstimate:
-    """Solve eq. 4.1 for one case; ``x0`` warm-starts (tracking), else a multi-start."""
-    if x0 is None:
-        x0 = initial_guess(problem)
-    res = _solve(problem, x0, solver, max_iter)
-    if solver == "ekf" and not (np.all(np.isfinite(res.x)) and np.all(np.isfinite(res.r))):
-        # the filter has no step control: a step into a region where the model
-        # has no static solution ends it; Levenberg-Marquardt takes over from x0
-        res = _solve(problem, x0, "lm", max_iter)
-        res.message = "ekf diverged; lm: " + res.message
+    """Solve eq. 4.1 for one case.
+
+    ``x0`` warm-starts (tracking).  Otherwise one load is first solved from a
+    single start at 0.6 L, kept if its marker RMS is within 1.5x the noise
+    (``sigma sqrt 3``); else (and for K > 1) from the best of a multi-start
+    (:func:`initial_guess`).
+    """
+    D = len(problem.markers)
+
+    def run(start):
+        res = _solve(problem, start, solver, max_iter)
+        if solver == "ekf" and not (np.all(np.isfinite(res.x)) and np.all(np.isfinite(res.r))):
+            # a step into a region without a static solution ends the filter;
+            # Levenberg-Marquardt takes over from the same start
+            res = _solve(problem, start, "lm", max_iter)
+            res.message = "ekf diverged; lm: " + res.message
+        return res
+
+    def rms_of(res):
+        rm = res.r[: 3 * D] * problem.sigma
+        return float(np.sqrt(np.mean(np.sum(rm.reshape(-1, 3) ** 2, axis=1)))) if np.all(np.isfinite(rm)) else np.inf
+
+    good = 1.5 * problem.sigma * np.sqrt(3)
+    res = None
+    if x0 is not None:
+        res = run(x0)
+    else:
+        if problem.n_loads == 1:
+            try:
+                res = run(problem.start([0.6 * problem.robot.L]))
+            except FloatingPointError:
+                res = None
+            problem._last = problem._lin = None
+        if res is None or rms_of(res) > good:
+            # full solves from the best few probe end points, until one explains the markers
+            for _, xs0, alpha in initial_guesses(problem)[:3]:
+                problem._alpha, problem._last, problem._lin = alpha, None, None
+                try:
+                    r = run(xs0)
+                except FloatingPointError:
+                    continue
+                if res is None or r.cost < res.cost:
+                    res = r
+                if rms_of(res) <= good:
+                    break
+            problem._last = problem._lin = None
     x, cov = res.x, res.cov
     xs = problem.x_scale()
     mu, mag, F = _loads_in_base(problem, x)

@@ -56,11 +56,39 @@ def linear_density(cfg, out_dir) -> float:
     raise CrestInputError(cfg.path, "not given and no calibration.parquet in DIR: run crest calibrate first", field="[robot] linear_density_kg_per_m")
 
 
-def _problem(cfg, tau, markers, rho, n_loads):
+#: registration drift allowed on top of the calibrated registration's own sigma (1 sigma)
+REGISTRATION_DRIFT = (np.radians(0.02), 0.1e-3)  # rad, m
+
+
+def registration_prior(out_dir):
+    """``(zeta0, sigma)`` from DIR/calibration.parquet, or ``(None, None)``.
+
+    The tracker and the robot's base do not move between the calibration poses and
+    the test cases of a dataset, so the registration fitted by ``crest calibrate``
+    is the prior of every case's (eq. 4.1) twist: its sigma plus a small drift.
+    """
+    path = Path(out_dir) / "calibration.parquet"
+    if not path.exists():
+        return None, None
+    cal = pd.read_parquet(path).set_index("parameter")
+    names = [f"registration_{a}" for a in ("rx", "ry", "rz", "tx", "ty", "tz")]
+    if not all(n in cal.index for n in names):
+        return None, None
+    scale = np.array([1, 1, 1, 1e-3, 1e-3, 1e-3])  # file units rad, mm
+    z0 = cal.loc[names, "value"].to_numpy(float) * scale
+    sd = cal.loc[names, "std"].to_numpy(float) * scale
+    drift = np.array([REGISTRATION_DRIFT[0]] * 3 + [REGISTRATION_DRIFT[1]] * 3)
+    return z0, np.sqrt(sd**2 + drift**2)
+
+
+def _problem(cfg, tau, markers, rho, n_loads, zeta=(None, None)):
     from ..estimation._tendon import TendonProblem
 
     tr = cfg.tracker
-    return TendonProblem(cfg.robot.robot(), tau, rho, markers, n_loads=n_loads, sigma=tr.sigma, registration=tr.registration, registration_angle=tr.registration_angle)
+    return TendonProblem(
+        cfg.robot.robot(), tau, rho, markers, n_loads=n_loads, sigma=tr.sigma, registration=tr.registration,
+        registration_angle=tr.registration_angle, zeta_prior=zeta[0], zeta_sigma=zeta[1],
+    )
 
 
 def estimate_tendon(cfg, dataset, out=None, *, n_loads=None, solver=None, log=print):
@@ -74,6 +102,7 @@ def estimate_tendon(cfg, dataset, out=None, *, n_loads=None, solver=None, log=pr
         raise CrestInputError(None, "--n-loads auto is not available for kind tendon-tracker; give a number")
     out_dir = ensure_ingested(dataset, out, log=log)
     rho = linear_density(cfg, out_dir)
+    zeta = registration_prior(out_dir)
     shapes, tensions = read_ingested(out_dir)
     cases = _cases_table(dataset)
     role = dict(zip(cases["case"].astype(str), cases["role"].astype(str)))
@@ -93,21 +122,21 @@ def estimate_tendon(cfg, dataset, out=None, *, n_loads=None, solver=None, log=pr
         if K < 1:
             continue
         try:
-            pb = _problem(cfg, tensions[case], markers, rho, K)
+            pb = _problem(cfg, tensions[case], markers, rho, K, zeta)
             est = estimate_case(pb, solver=solver, max_iter=30)
         except (ValueError, np.linalg.LinAlgError, FloatingPointError) as e:
             failures.append((case, f"estimation failed: {e}"))
             log(f"estimate: {case}: {failures[-1][1]}")
             continue
-        zeta = pb.split(est.x[None])[1][0]
+        dz = (pb.split(est.x[None])[1][0] - pb.zeta0) / pb.zsig
         limit = RMS_FACTOR * pb.sigma * np.sqrt(3)
         reason = None
         if not est.converged:
             reason = f"did not converge ({est.message})"
         elif est.rms > limit:
             reason = f"marker RMS {est.rms * 1e3:.2f} mm exceeds {limit * 1e3:.2f} mm: the model cannot explain the shape (tracker frame far from the base frame, wrong tensions or density?)"
-        elif np.linalg.norm(zeta[3:]) > 5 * pb.registration or np.linalg.norm(zeta[:3]) > 5 * pb.registration_angle:
-            reason = f"registration of {np.linalg.norm(zeta[3:]) * 1e3:.1f} mm / {np.degrees(np.linalg.norm(zeta[:3])):.1f} deg is beyond 5 sigma of its prior (tracker frame far from the base frame)"
+        elif np.max(np.abs(dz)) > 5:
+            reason = f"registration {np.max(np.abs(dz)):.1f} sigma away from its prior (tracker frame far from the base frame)"
         ok = reason is None
         if reason:
             failures.append((case, reason))
@@ -146,7 +175,14 @@ def calibrate_tendon(dataset, out=None, *, log=print):
     res = calibrate_density(cfg.robot.robot(), np.array([tensions[c] for c in use]), np.array([shapes[c] for c in use]), sigma=tr.sigma, registration=tr.registration, registration_angle=tr.registration_angle)
     if not res.converged:
         failures.append(("*", f"density fit did not converge (marker RMS {res.rms * 1e3:.2f} mm)"))
-    table = pd.DataFrame({"parameter": ["linear_density"], "value": [res.rho], "std": [res.rho_std], "unit": ["kg/m"]})
+    names = [f"registration_{a}" for a in ("rx", "ry", "rz", "tx", "ty", "tz")]
+    scale = np.array([1, 1, 1, 1e3, 1e3, 1e3])  # rad, m -> mm
+    table = pd.DataFrame({
+        "parameter": ["linear_density"] + names,
+        "value": [res.rho] + list(res.zeta * scale),
+        "std": [res.rho_std] + list(res.zeta_std * scale),
+        "unit": ["kg/m", "rad", "rad", "rad", "mm", "mm", "mm"],
+    })
     for c, t in CALIBRATION_COLUMNS.items():
         table[c] = table[c].astype(t)
     atomic_write_parquet(table, out_dir / "calibration.parquet")
