@@ -137,3 +137,12 @@ def test_rod_along_the_image_border(tmp_path_factory):
     for case in ["straight", "down"]:
         m, _ = _metrics(ds, case)
         assert m["mean"] <= 0.03 and m["length_rel"] <= 0.005 and m["tip"] <= 1.0, (case, m)
+
+
+def test_sub_pixel_floor_on_exact_renders(tmp_path_factory):
+    # with 8x8 sub-samples per pixel the renderer's own edge quantisation (1/3 px at 3x3) is gone;
+    # what is left is the method's: measured 0.005-0.006 mm (0.035 px) mean; 0.01 mm is a regression guard
+    ds = make_dataset(tmp_path_factory.mktemp("exact"), dataclasses.replace(CLEAN, supersample=8))
+    for case in ["straight", "one", "two"]:
+        m, _ = _metrics(ds, case)
+        assert m["mean"] <= 0.01 and m["tip"] <= 0.05 and m["base"] <= 0.05, (case, m)
