@@ -23,6 +23,9 @@ SOLVERS = ("lm", "ekf")
 STEPS = {"dirac": DEFAULT_STEPS, "gaussian": DEFAULT_STEPS, "fourier": 160}
 #: Gaussian widths [m]: narrow enough for a peg contact, wide enough to be resolved by the grid
 GAUSSIAN_WIDTHS = (0.25e-3, 0.05)
+#: stop after two steps that each gain less than this (chi^2 / 2 units): Delta chi^2 = 2e-4 moves
+#: every unknown by ~0.014 of its standard deviation, statistically nothing
+COST_ATOL = 1e-4
 #: Fourier prior: coefficients ~ N(0, tau^2), tau = FOURIER_PRIOR * EI / L^3 [N/m]
 FOURIER_PRIOR = 1.0
 
@@ -166,7 +169,7 @@ def _fourier_l1(P, x0, dof, max_iter):
         M = np.sqrt(w * ds)[:, None] * Phi
         M = np.concatenate([M, np.diag(1.0 / (100 * tau))])  # a weak ridge keeps the normal equations regular
         P.set_prior_matrix(M)
-        res = levenberg_marquardt(P.residuals, x, x_scale=P.x_scale, max_iter=max_iter, dof=dof, decrement_tol=1e-6)
+        res = levenberg_marquardt(P.residuals, x, x_scale=P.x_scale, max_iter=max_iter, dof=dof, decrement_tol=1e-6, cost_atol=COST_ATOL)
         x = res.x
     return x
 
@@ -433,10 +436,10 @@ def fit_rod(
     for x0 in starts:
         P._last_s = None
         if solver == "lm":
-            res = levenberg_marquardt(P.residuals, x0, x_scale=P.x_scale, max_iter=max_iter, dof=dof, decrement_tol=1e-6)
+            res = levenberg_marquardt(P.residuals, x0, x_scale=P.x_scale, max_iter=max_iter, dof=dof, decrement_tol=1e-6, cost_atol=COST_ATOL)
         else:
             n = len(x0)
-            res = iterated_ekf(P.residuals, x0, x_scale=P.x_scale, Q=1e-2 * np.eye(n), max_iter=max_iter, dof=dof, decrement_tol=1e-6)
+            res = iterated_ekf(P.residuals, x0, x_scale=P.x_scale, Q=1e-2 * np.eye(n), max_iter=max_iter, dof=dof, decrement_tol=1e-6, cost_atol=COST_ATOL)
         if best is None or res.cost < best.cost:
             best = res
         # the other starts only matter when this one does not explain the data

@@ -122,6 +122,7 @@ def levenberg_marquardt(
     lower=None,
     upper=None,
     decrement_tol: float | None = None,
+    cost_atol: float | None = None,
 ) -> LeastSquaresResult:
     """Levenberg-Marquardt on a batched residual ``fun((B, n)) -> (B, m)``.
 
@@ -135,6 +136,14 @@ def levenberg_marquardt(
     Stops when ``max |J^T r| <= gtol * (1 + cost)`` (scaled gradient), the scaled
     step is below ``xtol * (xtol + |u|)``, or an accepted step reduces the cost by
     less than ``ftol`` relative; ``converged`` is False after ``max_iter``.
+
+    Two statistical tests for whitened residuals: ``decrement_tol`` stops when
+    the undamped Gauss-Newton step would lower the cost by less than this (1e-6:
+    every unknown is within ~1e-3 of its standard deviation of the minimum);
+    ``cost_atol`` stops after two consecutive accepted steps that each lowered the
+    cost by less than this -- an optimum *beyond* a bounded reparameterization (a
+    load pressed to the tip, ``mu = L`` with the flat sine bound) keeps a finite
+    decrement while the steps shrink geometrically.
     """
     xs = np.broadcast_to(np.asarray(x_scale, dtype=float), np.shape(x0)).copy()
     f = _scaled(fun, xs)
@@ -161,6 +170,7 @@ def levenberg_marquardt(
     it = 0
     converged, message = False, f"no convergence after {max_iter} iterations"
     eye = np.eye(n)
+    small_gain = 0
     while it < max_iter:
         if np.max(np.abs(g)) <= gtol * (1.0 + cost):
             converged, message = True, "gradient below tolerance"
@@ -208,6 +218,10 @@ def levenberg_marquardt(
             if actual <= ftol * old:
                 converged, message = True, "cost reduction below tolerance"
                 break
+            small_gain = small_gain + 1 if (cost_atol is not None and actual < cost_atol) else 0
+            if small_gain >= 2:
+                converged, message = True, "cost reduction below absolute tolerance"
+                break
         else:
             if small_step:
                 converged, message = True, "step below tolerance"
@@ -239,6 +253,7 @@ def iterated_ekf(
     xtol: float = 1e-9,
     dof=None,
     decrement_tol: float | None = None,
+    cost_atol: float | None = None,
 ) -> LeastSquaresResult:
     """The iterated extended Kalman filter of eq. 4.2 on time-invariant data.
 
@@ -262,7 +277,8 @@ def iterated_ekf(
     ``(Sigma0^-1 + H^T H / sigma^2)^-1`` -- with a diffuse prior this is the
     Gauss-Newton covariance.
 
-    Stops when the scaled step is below ``xtol``, or (``decrement_tol``, whitened
+    Stops when the scaled step is below ``xtol``, after two iterations that each
+    lowered the cost by less than ``cost_atol``, or (``decrement_tol``, whitened
     residuals) when the undamped Gauss-Newton step would lower the cost by
     less than ``decrement_tol``: the filter's damping makes its last steps
     geometric, so a step test alone needs many iterations for digits that are
@@ -279,6 +295,7 @@ def iterated_ekf(
     converged, message = False, f"no convergence after {max_iter} iterations"
     r = None
     it = 0
+    small_gain = 0
     while it < max_iter:
         r, H = fd_jacobian(f, u, step=step, r0=r)
         rows += n + (1 if it == 0 else 0)
@@ -296,8 +313,14 @@ def iterated_ekf(
         du = -Sigma @ (HtW @ r)
         it += 1
         u = u + du
+        old_cost = 0.5 * float(r @ r)
         r = _call(f, u[None, :])[0]
         rows += 1
+        gain = old_cost - 0.5 * float(r @ r)
+        small_gain = small_gain + 1 if (cost_atol is not None and 0 <= gain < cost_atol) else 0
+        if small_gain >= 2:
+            converged, message = True, "cost reduction below absolute tolerance"
+            break
         if np.linalg.norm(du) <= xtol * (xtol + np.linalg.norm(u)):
             converged, message = True, "step below tolerance"
             break
