@@ -146,3 +146,24 @@ def test_sub_pixel_floor_on_exact_renders(tmp_path_factory):
     for case in ["straight", "one", "two"]:
         m, _ = _metrics(ds, case)
         assert m["mean"] <= 0.01 and m["tip"] <= 0.05 and m["base"] <= 0.05, (case, m)
+
+
+def test_point_errors_are_nearly_independent(tmp_path_factory):
+    # the estimator treats the points' errors as independent (its noise level comes from the
+    # scatter about local fits): smoothing must not correlate neighbours.  Measured lag-1
+    # correlation of the normal errors at noise 8: -0.09 / -0.12; |rho| < 0.35 allows for the
+    # sampling error of ~97 residuals (1/sqrt(97) = 0.1) and fails for a smoother that spans points.
+    ds = make_dataset(tmp_path_factory.mktemp("corr"), dataclasses.replace(DEFAULT, noise=8.0), loads="case,load,s_mm,fx_N,fy_N\none,1,120,1.5,0\ntwo,1,90,2.0,0\ntwo,2,180,-0.8,0\n")
+    import pandas as pd
+
+    tr = pd.read_parquet(ds / "true_shapes.parquet")
+    for case in ["one", "two"]:
+        shape, xz, cfg = _segment(ds, case)
+        g = tr[tr["case"] == case]
+        s = shape.s * cfg.camera.mm_per_px
+        tx, tz = np.interp(s, g["s_mm"], g["x_mm"]), np.interp(s, g["s_mm"], g["z_mm"])
+        dx, dz = np.gradient(tx), np.gradient(tz)
+        e = ((xz[:, 0] - tx) * dz - (xz[:, 1] - tz) * dx) / np.hypot(dx, dz)
+        e = e[1:-1] - e[1:-1].mean()  # end points are placed differently (base pixel, tip)
+        rho = np.corrcoef(e[:-1], e[1:])[0, 1]
+        assert abs(rho) < 0.35, (case, rho)
