@@ -7,10 +7,10 @@ Run:  python benchmarks/bench_engine.py [--cases 300] [--work DIR] [--repeat 3] 
   It covers id checks, keys, the per-case atomic commit (Parquet + marker +
   rename), assembly of the combined table, failures and the manifest.
 * No-work rerun: the same call again (manifest fast path) and after one case changed.
-* Speed-up: the rod bench's CPU-bound stage -- the 24 cases of Tables 3.2/3.3
-  (crest.pipeline.bench, rendered by crest simulate and segmented once into ``--work``),
-  each fitted as crest estimate does (``--method``, default dirac; K from cases.csv) -- serial vs jobs=2.
-  Median of ``--repeat`` runs, each in a fresh output folder (so every case is computed).
+* Speed-up: ``crest estimate`` (``--method``, default dirac; K from cases.csv) on the rod
+  bench -- the 24 cases of Tables 3.2/3.3 (crest.pipeline.bench), rendered by crest
+  simulate and segmented once into ``--work`` -- serial vs ``jobs=2``.  Median of
+  ``--repeat`` runs, each into a fresh DIR (so every case is computed).
 """
 
 from __future__ import annotations
@@ -59,54 +59,48 @@ def overhead(n_cases: int, workdir: Path):
     return wall, inside, rerun, one
 
 
-def fit_worker(payload):
-    """One rod-bench case, as crest estimate fits it (dirac, K from cases.csv)."""
-    from crest.estimation import estimate_rod
-    from crest.pipeline.estimate import ESTIMATES_COLUMNS, fit_rows
-
-    rod, case, q, s, K, method = payload
-    fit = estimate_rod(rod, q, s, method=method, n_loads=K)
-    rows, _fits, _dist = fit_rows(case, fit, rod.L)
-    return {"estimates": pd.DataFrame(rows, columns=list(ESTIMATES_COLUMNS))}
-
-
-def rod_bench_cases(work: Path, method: str = "dirac"):
-    """The 24 cases of Tables 3.2/3.3 (crest.pipeline.bench), rendered, segmented: {case: Case}."""
+def rod_bench(work: Path) -> list:
+    """The 24 cases of Tables 3.2/3.3 (crest.pipeline.bench): rendered and segmented once into ``work``."""
     from crest.pipeline.bench import write_bench
-    from crest.pipeline.estimate import read_shapes
     from crest.pipeline.segment import segment
     from crest.pipeline.simulate import simulate
-    from crest.schemas import load_config
 
-    cases = {}
+    out = []
     for L, spec in write_bench(work / "spec").items():
         ds = work / f"rod-{L}"
         if not (ds / "truth.csv").exists():  # rendered once, reused by later runs of this benchmark
             simulate(spec / "LOADS.csv", spec / "crest.toml", ds, seed=1, overwrite=True, log=lambda m: None)
         segment(ds, verbosity=QUIET)
-        rod = load_config(ds / "crest.toml").rod.rod()
-        n_loads = dict(pd.read_csv(ds / "cases.csv")[["case", "n_loads"]].itertuples(index=False))
-        for case, (q, s) in read_shapes(ds / "crest-out" / "shapes.parquet").items():
-            cases[f"{L}-{case}"] = Case(digest_bytes(q.tobytes(), s.tobytes()), (rod, case, q, s, int(n_loads[case]), method))
-    return cases
+        out.append(ds)
+    return out
 
 
 def speedup(work: Path, repeat: int, workdir: Path, method: str):
-    from crest.pipeline.estimate import ESTIMATES_COLUMNS
+    """``crest estimate`` (the real stage, on the engine) over the rod bench: serial vs --jobs 2."""
+    from crest.pipeline.estimate import estimate
 
-    cases = rod_bench_cases(work, method)
-    fit_worker(next(iter(cases.values())).payload)  # numba compiled / cache loaded once in the parent (fork inherits it)
-    times, outputs = {}, {}
+    datasets = rod_bench(work)
+    times, cpu, outputs, n = {}, {}, {}, 0
     for jobs in (1, 2):
-        ts = []
+        ts, cs = [], []
         for r in range(repeat):
-            out = workdir / f"fit-{jobs}-{r}"
-            t = time.perf_counter()
-            run_stage("estimate", out, cases, fit_worker, tables={"estimates": ESTIMATES_COLUMNS}, jobs=jobs, verbosity=QUIET)
-            ts.append(time.perf_counter() - t)
-            outputs[jobs] = (out / "estimates.parquet").read_bytes()
-        times[jobs] = statistics.median(ts)
-    return len(cases), times, outputs[1] == outputs[2]
+            t_total, c_total, blobs, n = 0.0, 0.0, [], 0
+            for ds in datasets:
+                out = workdir / f"{ds.name}-{jobs}-{r}"
+                out.mkdir()
+                shutil.copy2(ds / "crest-out" / "shapes.parquet", out / "shapes.parquet")  # newer than the images: not re-segmented
+                t, c = time.perf_counter(), os.times()
+                res = estimate(ds, out, method=method, jobs=jobs, verbosity=QUIET)
+                t_total += time.perf_counter() - t
+                c2 = os.times()  # pool workers are reaped at the end of the stage: their CPU time is in children_*
+                c_total += (c2.user + c2.system + c2.children_user + c2.children_system) - (c.user + c.system + c.children_user + c.children_system)
+                n += len(res.computed)
+                blobs.append((out / "estimates.parquet").read_bytes())
+            ts.append(t_total)
+            cs.append(c_total)
+            outputs[jobs] = blobs
+        times[jobs], cpu[jobs] = statistics.median(ts), statistics.median(cs)
+    return n, times, cpu, outputs[1] == outputs[2]
 
 
 def crest_run_rerun(workdir: Path, repeat: int):
@@ -144,7 +138,7 @@ def main():
     workdir = Path(tempfile.mkdtemp(prefix="crest-bench-engine-"))
     try:
         wall, inside, rerun, one = overhead(a.cases, workdir)
-        n_fits, times, same = speedup(a.work, a.repeat, workdir, a.method)
+        n_fits, times, cpu, same = speedup(a.work, a.repeat, workdir, a.method)
         rerun_cmd, rerun_inproc, imports = crest_run_rerun(workdir, a.repeat)
     finally:
         shutil.rmtree(workdir, ignore_errors=True)
@@ -158,8 +152,8 @@ def main():
     print(f"| rerun, one case changed | {one * 1e3:.1f} ms | |")
     print(f"| second `crest run` on rod-200, nothing changed: in-process | {rerun_inproc * 1e3:.0f} ms | < 1 s |")
     print(f"| same, whole command (`python -c 'import crest.cli'` alone: {imports:.2f} s) | {rerun_cmd:.2f} s | |")
-    print(f"| rod bench ({n_fits} cases, {a.method} fits), serial | {times[1]:.2f} s | |")
-    print(f"| rod bench, --jobs 2 | {times[2]:.2f} s | |")
+    print(f"| rod bench ({n_fits} cases, {a.method} fits), serial: wall (CPU) | {times[1]:.2f} s ({cpu[1]:.2f} s) | |")
+    print(f"| rod bench, --jobs 2: wall (CPU, all processes) | {times[2]:.2f} s ({cpu[2]:.2f} s) | |")
     print(f"| speed-up --jobs 2 | {times[1] / times[2]:.2f}x | >= 1.7x |")
     print(f"| estimates.parquet serial == --jobs 2 (bytes) | {same} | True |")
 
