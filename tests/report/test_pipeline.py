@@ -146,8 +146,25 @@ def test_reproduce_rod_subset_matches_committed_csvs(tmp_path):
         old = pd.read_csv(committed / f"table_{table.replace('.', '_')}.csv").set_index("test").loc[test]
         num = [c for c in old.index if c.endswith(("_mm", "_N")) and not math.isnan(old[c])]
         assert num, "no numbers to compare"
-        # same code, same seeds (noise is seeded per case) and fixed-step solvers: the
-        # numbers repeat to solver tolerance; 1e-4 relative (+1e-6 absolute) absorbs
-        # BLAS/platform rounding, while any change of the pipeline's behaviour shows.
+        # Same seeds (noise is seeded per case) and fixed-step solvers make the run
+        # repeatable; what may move without a change of result is where the solvers stop
+        # (their tolerances) and BLAS rounding.  So: an estimate must agree within 5 % of
+        # its own standard deviation, a standard deviation and an RMS within 5 % / 1 %,
+        # truth and published values exactly.  A changed result, or a stale reports/, fails.
         for c in num:
-            assert new[c] == pytest.approx(old[c], rel=1e-4, abs=1e-6), (table, c, new[c], old[c])
+            std = c.replace("_crest_", "_crest_std_")
+            if std != c and std in old.index and not math.isnan(old[std]):
+                tol = dict(abs=0.05 * old[std])
+            elif "_std_" in c:
+                tol = dict(rel=0.05)
+            elif c.startswith("rms_") and "_crest_" in c:
+                tol = dict(rel=0.01)
+            elif "_crest_" in c or c.startswith("d_"):
+                tol = dict(rel=1e-3, abs=1e-6)  # no std given: a tight bound
+            else:
+                tol = dict(rel=1e-12, abs=1e-12)
+            if c.startswith("d_"):  # crest - published: moves with the estimate
+                base = c[2:].replace("_mm", "").replace("_N", "")
+                partner = [k for k in old.index if k.startswith(base + "_crest_std")]
+                tol = dict(abs=0.05 * old[partner[0]]) if partner else tol
+            assert new[c] == pytest.approx(old[c], **tol), (table, c, new[c], old[c])

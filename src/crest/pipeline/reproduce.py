@@ -31,7 +31,7 @@ import pandas as pd
 
 from ..report import Figure, Page, ReportInputs, Section, Table, Text, published, source
 from ..report._compare import mean_error_comparison, rod_comparison, tendon_comparison
-from ..report._dataset import case_figure_maker, method_name, with_method
+from ..report._dataset import case_figure_maker, figure_contents, method_name, with_method
 from .report import provenance, read_inputs, write_page
 
 PARTS = ("mechanics", "rod", "tendon", "stiffness")
@@ -286,6 +286,8 @@ def _compare_labels(df):
             grp = f"magnitude (N){': ' + meth if meth and name != 'truth' else ''}"
         elif head in ("plane", "actuation", "load"):
             labels[c] = (None, c.replace("_", " ").replace(" cm", " (cm)"))
+            if c.endswith("_cm"):
+                digits[c] = 1
             continue
         else:
             grp = None
@@ -377,15 +379,16 @@ def tendon_section(results: dict, figs: dict) -> tuple[Section, dict]:
         if inp.calibration is not None and len(inp.calibration):
             pub = {"1dof": (0.144, "section 4.2.1"), "2dof": (0.252, "section 4.3")}[robot]
             for rec in inp.calibration.to_dict("records"):
+                p = pub if rec["parameter"] == "linear_density" else (np.nan, "")  # the dissertation calibrates rho only
                 cal_rows.append({"robot": robot, "parameter": rec["parameter"], "crest": rec["value"], "crest_std": rec["std"], "unit": rec["unit"],
-                                 "published": pub[0], "d_crest_minus_published": rec["value"] - pub[0], "source": pub[1]})
+                                 "published": p[0], "d_crest_minus_published": rec["value"] - p[0], "source": p[1]})
         if inp.failures is not None and len(inp.failures):
             sec.blocks.append(Table(f"tendon_{robot}_failures", inp.failures[["case", "stage", "reason"]].astype(str).reset_index(drop=True), f"{robot}: cases a stage flagged"))
         sub = Section(f"{robot} cases (3D)", [])
         for case in dict.fromkeys(inp.estimates["case"].astype(str)):
             fname = f"tendon-{robot}-{case}.png"
             figs[fname] = case_figure_maker(inp, case)
-            sub.blocks.append(Figure(fname, f"{robot} robot, {case}: markers, fitted model, estimated loads, true locations"))
+            sub.blocks.append(Figure(fname, f"{robot} robot, {case}: {figure_contents(inp, case)}"))
         sec.blocks.append(sub)
     if cal_rows:
         sec.blocks.insert(2, Table("calibration", pd.DataFrame(cal_rows), "crest calibrate on the bench's gravity-only poses beside the dissertation's calibrated density (the bench simulates with the published value)", pm={"crest": "crest_std"}, digits={"crest": 4, "published": 3, "d_crest_minus_published": 4}))
@@ -478,10 +481,10 @@ def reproduce(out="reports", *, only=PARTS, jobs: int = 2, work=None, budget: fl
             if len(m):
                 m["method"] = m["method"].map(method_name)
                 page.intro.append(Table("mean_errors", m, "The mean errors the text quotes, recomputed from its tables, and crest's on the bench", {
-                    "table": (None, "table"), "method": (None, "method"), "quantity": (None, "quantity"), "tests": (None, "tests"),
-                    "quoted_in_text": ("published", "quoted in text"), "recomputed_from_table": ("published", "from the printed table"),
+                    "table": (None, "table"), "method": (None, "method"), "quantity": (None, "mean error"), "tests": (None, "tests"),
+                    "quoted_in_text": ("published", "quoted"), "recomputed_from_table": ("published", "from its table"),
                     "crest_on_bench": ("crest (synthetic bench)", "all tests"), "d_crest_minus_quoted": ("crest (synthetic bench)", "crest - quoted"),
-                    "crest_converged_only": ("crest (synthetic bench)", "converged fits only"), "not_converged": ("crest (synthetic bench)", "tests not converged")}))
+                    "crest_converged_only": ("crest (synthetic bench)", "converged only"), "not_converged": ("crest (synthetic bench)", "not converged")}))
         run_table = Table("run_time", pd.DataFrame(), f"Wall time per part ({jobs} worker process(es); bench parts run in parallel, then the figures)", digits={"seconds": 1})
         sections.append(Section("Run", [run_table], id="run"))
         page.sections = sections

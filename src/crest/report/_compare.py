@@ -172,7 +172,7 @@ def _mean_row(table, method, quantity, unit, n, pub_err, crest_err, ok, not_conv
     crest_err = pd.Series(crest_err, dtype=float).reset_index(drop=True)
     crest = _mean_abs(crest_err)
     return {
-        "table": table, "method": method, "quantity": f"mean {quantity} error ({unit})", "tests": int(n),
+        "table": table, "method": method, "quantity": f"{quantity} ({unit})", "tests": int(n),
         "quoted_in_text": quoted, "recomputed_from_table": _mean_abs(pub_err), "crest_on_bench": crest,
         "d_crest_minus_quoted": crest - quoted if np.isfinite(quoted) else np.nan,
         "crest_converged_only": _mean_abs(crest_err[np.asarray(ok, bool)]), "not_converged": int(not_converged),

@@ -179,9 +179,23 @@ def dataset_page(inp: ReportInputs) -> tuple[Page, dict]:
         for case in dict.fromkeys(est["case"].astype(str)):
             fname = f"case-{case}.png"
             figures[fname] = case_figure_maker(inp, case)
-            fig_sec.blocks.append(Figure(fname, f"{case}: extracted points, fitted model, estimated loads, truth"))
+            fig_sec.blocks.append(Figure(fname, f"{case}: {figure_contents(inp, case)}"))
         page.sections.append(fig_sec)
     return page, figures
+
+
+def figure_contents(inp: ReportInputs, case: str) -> str:
+    """What a case figure shows, for its caption (only what the intermediates provide)."""
+    has = lambda f: f is not None and len(f) and (f["case"].astype(str) == case).any()  # noqa: E731
+    parts = ["markers" if inp.kind == "tendon-tracker" else "extracted points"] if has(inp.shapes) else []
+    if has(inp.fits):
+        parts.append("fitted model")
+    parts.append("estimated loads")
+    if has(inp.true_shapes):
+        parts.append("true shape")
+    if has(inp.truth):
+        parts.append("true load locations")
+    return ", ".join(parts)
 
 
 def case_figure_maker(inp: ReportInputs, case: str):

@@ -25,7 +25,7 @@ def _color(method: str) -> str:
 
 
 def save_png(fig, path, dpi: int = DPI) -> tuple[int, int]:
-    """Write ``fig`` as an adaptive-palette PNG (a few tens of kB) and close it; returns (width, height) px."""
+    """Write ``fig`` as an 256-colour octree-palette PNG (~20 kB for a photo-backed case figure) and close it; returns (width, height) px."""
     from PIL import Image
 
     from ..pipeline._io import atomic_write_bytes
@@ -34,7 +34,7 @@ def save_png(fig, path, dpi: int = DPI) -> tuple[int, int]:
     fig.savefig(buf, format="png", dpi=dpi)
     plt.close(fig)
     buf.seek(0)
-    img = Image.open(buf).convert("RGB").quantize(colors=192, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    img = Image.open(buf).convert("RGB").quantize(colors=256, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE)
     out = io.BytesIO()
     img.save(out, format="PNG", optimize=True)
     atomic_write_bytes(path, out.getvalue())
@@ -119,13 +119,18 @@ def rod_case_figure(case: str, *, length_mm: float, points=None, fits=None, load
                     a, b = P(tail), P(base)
                     ax.plot([a[0], b[0]], [a[1], b[1]], color=col, lw=0.7, alpha=0.8)
         if meth in loads and arrow > 0 and curve is not None:
+            spread = meth in distributions  # a distribution is drawn as such; its peaks get a tick and a label
             for r in loads[meth].itertuples():
                 if not np.isfinite(r.s_mm):
                     continue
                 base = _curve_point(curve, r.s_mm)
                 F = np.array([r.fx_N, r.fy_N, r.fz_N])
                 a, b = P(base - arrow * F), P(base)
-                ax.annotate("", xy=b, xytext=a, arrowprops=dict(arrowstyle="-|>", color=col, lw=1.6, shrinkA=0, shrinkB=0))
+                if spread:
+                    ax.plot(b[0], b[1], marker="|", ms=10, mew=2, color=col)
+                    a = b + 0.35 * (a - b)
+                else:
+                    ax.annotate("", xy=b, xytext=a, arrowprops=dict(arrowstyle="-|>", color=col, lw=1.6, shrinkA=0, shrinkB=0))
                 ax.text(a[0], a[1], f"{r.magnitude_N:.2f} N", color=col, fontsize=7, ha="center", va="center",
                         bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.75))
     if truth is not None and len(truth) and (true_shape is not None or ref_curve is not None):

@@ -18,7 +18,7 @@ import pandas as pd
 
 CSS = """
 body{font:15px/1.45 system-ui,-apple-system,"Segoe UI",Roboto,sans-serif;color:#1d232a;margin:0;background:#fafbfc}
-main{max-width:1180px;margin:0 auto;padding:18px 28px 40px}
+main{max-width:1300px;margin:0 auto;padding:18px 28px 40px}
 h1{font-size:1.6em;margin:.4em 0 .2em}h2{font-size:1.25em;margin:1.6em 0 .4em;border-bottom:2px solid #d8dee4;padding-bottom:.15em}
 h3{font-size:1.05em;margin:1.2em 0 .3em}
 p{margin:.4em 0;max-width:80ch}.note{background:#fff8e1;border-left:4px solid #f2b600;padding:.5em .8em;max-width:none}
