@@ -14,6 +14,7 @@ from ._common import EXIT_FAILED, err, user_errors
 def report(
     dataset: Path = typer.Argument(..., help="Dataset folder (with crest.toml)."),
     out: Path = typer.Option(None, "--out", "-o", help="DIR with the intermediates (default DATASET/crest-out); the report goes to DIR/report/."),
+    jobs: int = typer.Option(1, "--jobs", "-j", min=1, help="Processes rendering the figures."),
 ):
     """Write an HTML report of whatever results exist: tables, per-case figures, failures.
 
@@ -27,7 +28,7 @@ def report(
     from ..pipeline.report import report as run
 
     with user_errors():
-        res = run(dataset, out)
+        res = run(dataset, out, jobs=jobs)
     typer.echo(f"wrote {res.index} ({res.n_cases} case(s))")
     if res.n_failures:
         err(f"{res.n_failures} failure(s) listed in the report")

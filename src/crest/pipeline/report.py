@@ -141,13 +141,16 @@ def write_page(page: Page, figures: dict, report_dir, *, jobs: int = 1, before_h
     return report_dir / "index.html"
 
 
-def report(dataset, out=None, *, command=None, log=print) -> ReportResult:
-    """Write DIR/report/; returns where and how many cases / failures it shows."""
+def report(dataset, out=None, *, command=None, jobs: int = 1, log=print) -> ReportResult:
+    """Write DIR/report/; returns where and how many cases / failures it shows.
+
+    ``jobs``: processes rendering the figures (forked; 1 renders in this process).
+    """
     inp = read_inputs(dataset, out)
     if command is not None:
         inp.provenance["command"] = command
     page, figures = dataset_page(inp)
-    index = write_page(page, figures, output_dir(dataset, out) / "report")
+    index = write_page(page, figures, output_dir(dataset, out) / "report", jobs=jobs or 1)
     n = 0 if inp.estimates is None else inp.estimates["case"].nunique()
     nf = 0 if inp.failures is None else len(inp.failures)
     return ReportResult(index=index, n_cases=int(n), n_failures=int(nf))
