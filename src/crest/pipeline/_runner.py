@@ -440,10 +440,12 @@ def _backend(jobs: int, scheduler):
 
 
 def _iter_serial(worker, todo, cases):
-    for case in todo:
-        with _one_blas_thread():
+    with _one_blas_thread() as blas:
+        for i, case in enumerate(todo):
             result = _execute(worker, cases[case].payload)
-        yield case, result
+            if i == 0:
+                blas.refresh()  # BLAS libraries the first case's imports loaded
+            yield case, result
 
 
 #: (set, get) thread-count entry points of the BLAS builds numpy/scipy ship or link
@@ -479,24 +481,37 @@ def _blas_controls() -> list:
     return out
 
 
-@contextmanager
-def _one_blas_thread():
+class _one_blas_thread:
     """Run the enclosed cases with one BLAS thread, then restore the previous counts.
 
     Cases are the unit of parallelism: threaded OpenBLAS on the small matrices of a
     per-case fit costs more than it gains (the rod bench runs 2x faster serially with one
     thread), oversubscribes the cores under ``--jobs``, and one thread everywhere keeps
-    serial and parallel runs on the same arithmetic.
+    serial and parallel runs on the same arithmetic.  :meth:`refresh` also limits
+    libraries loaded since (e.g. by the first case's imports).
     """
-    controls = _blas_controls()
-    saved = [(setter, getter()) for setter, getter in controls]
-    for setter, _ in controls:
-        setter(1)
-    try:
-        yield
-    finally:
-        for setter, n in saved:
+
+    def __enter__(self):
+        self.saved = {}
+        self.refresh()
+        return self
+
+    def refresh(self) -> None:
+        for setter, getter in _blas_controls():
+            key = ctypes_address(setter)
+            if key not in self.saved:
+                self.saved[key] = (setter, getter())
+                setter(1)
+
+    def __exit__(self, *exc):
+        for setter, n in self.saved.values():
             setter(n)
+
+
+def ctypes_address(fn) -> int:
+    import ctypes
+
+    return ctypes.cast(fn, ctypes.c_void_p).value or id(fn)
 
 
 def _worker_init() -> None:
