@@ -179,6 +179,8 @@ ROWS = [
     ("tensions-hostile-tendon", "tendon", ING, edit("tensions.csv", "p3,t2", "p3,<script>alert(1)</script>"), 1, ["p3", "unknown tendon", "<script>"], ("shapes.parquet", {"p1", "p2"})),
     ("tensions-missing-file", "tendon", ING, remove("tensions.csv"), 1, ["tensions.csv", "not found"], None),
     ("cases-duplicate-case", "tendon", ING, edit("cases.csv", "p3,test", "p2,test"), 1, ["cases.csv", "p2", "listed twice"], None),
+    ("calibrate-without-calibration-cases", "tendon", ["calibrate", "{ds}"], None, 1, ["cases.csv", "role", "calibration"], None),
+    ("report-before-estimate", "rod", ["report", "{ds}"], None, 1, ["estimates.parquet", "no estimates yet"], None),
     ("run-bad-n-loads-flag", "rod", ["run", "{ds}", "--n-loads", "two"], None, 2, ["--n-loads"], None),
     ("run-quiet-and-verbose", "rod", ["run", "{ds}", "-q", "-v"], None, 2, ["--quiet"], None),
     ("run-negative-jobs", "rod", ["run", "{ds}", "--jobs", "-1"], None, 2, ["--jobs"], None),
