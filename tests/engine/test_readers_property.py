@@ -128,3 +128,19 @@ def test_load_config_any_bytes(data):
         load_config(path)
     except CrestInputError as e:
         check_error(e, path)
+
+
+@SETTINGS
+@given(st.text(max_size=140))
+def test_check_case_id_accepts_only_safe_file_stems(case):
+    from crest.schemas import check_case_id
+
+    try:
+        ok = check_case_id(case, "cases.csv", row=2)
+    except CrestInputError as e:
+        assert "\n" not in str(e) and "cases.csv" in str(e) and "row 2" in str(e)
+        return
+    assert ok == case and 1 <= len(case) <= 128
+    assert "/" not in case and "\\" not in case and case not in (".", "..") and not case.startswith(".")
+    assert all(ch.isascii() and (ch.isalnum() or ch in "_.-") for ch in case)
+    assert (TMP / "ids" / case).resolve().parent == (TMP / "ids").resolve()  # names a file inside its folder
