@@ -116,6 +116,10 @@ def test_tip_leaving_the_frame_is_reported(tmp_path_factory):
     ds = make_dataset(tmp_path_factory.mktemp("frame"), DEFAULT, loads="case,load,s_mm,fx_N,fy_N\nout,0,,0,0\n", base=(700.0, 540.3))
     with pytest.raises(SegmentError, match="runs off the image.*tip is not visible"):
         _segment(ds, "out")
+    # ... but a tip 4.7 px from the border is in the image: segmented as usual
+    near = make_dataset(tmp_path_factory.mktemp("near"), DEFAULT, loads="case,load,s_mm,fx_N,fy_N\nnear,0,,0,0\n", base=(582.0, 540.3))
+    m, _ = _metrics(near, "near")
+    assert m["mean"] <= 0.03 and m["tip"] <= 0.1, m
 
 
 def test_no_rod_at_base():

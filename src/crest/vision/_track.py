@@ -71,6 +71,24 @@ def _window(mask: LazyMask, q, tau, half_len, half_wid):
     return float(n), q + i * tau + j * nu, inside
 
 
+def _reaches_border(mask: LazyMask, p, tau, reach, width_px) -> bool:
+    """Whether the rod, followed from ``p`` along ``tau``, is still there where that line leaves the
+    image: any mask pixel across the line (within a rod width) in the last pixel before the border."""
+    h, w = mask.shape
+    u = np.arange(0.0, reach + 1.0, 0.25)
+    line = p[None, :] + u[:, None] * tau[None, :]
+    ok = (line[:, 0] >= 0) & (line[:, 0] <= w - 1) & (line[:, 1] >= 0) & (line[:, 1] <= h - 1)
+    if ok.all() or not ok[0]:
+        return False
+    last = line[np.argmin(ok) - 1]  # last point of the line inside the image
+    nu = np.array([-tau[1], tau[0]])
+    across = last[None, :] + np.arange(-width_px, width_px + 0.25, 0.5)[:, None] * nu[None, :]
+    xs, ys = np.round(across[:, 0]).astype(int), np.round(across[:, 1]).astype(int)
+    keep = (xs >= 0) & (xs < w) & (ys >= 0) & (ys < h)
+    m, (ox, oy) = mask.crop(int(xs[keep].min()), int(ys[keep].min()), int(xs[keep].max()) + 1, int(ys[keep].max()) + 1)
+    return bool(m[ys[keep] - oy, xs[keep] - ox].any())
+
+
 def track_rod(
     mask: LazyMask,
     base_px,
@@ -107,7 +125,7 @@ def track_rod(
         q = p + step_px * tau
         n, c, inside = _window(mask, q, tau, half_len, half_wid)
         if not inside:
-            if n >= 0.5 * width_px:  # rod pixels up to the border: it runs off the image
+            if _reaches_border(mask, p, tau, step_px + half_len, width_px):
                 return Track(np.array(pts), np.array(wins), "frame", q)
             return Track(np.array(pts), np.array(wins), "tip")
         if n < 0.5 * full:
