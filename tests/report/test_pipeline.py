@@ -168,3 +168,17 @@ def test_reproduce_rod_subset_matches_committed_csvs(tmp_path):
                 partner = [k for k in old.index if k.startswith(base + "_crest_std")]
                 tol = dict(abs=0.05 * old[partner[0]]) if partner else tol
             assert new[c] == pytest.approx(old[c], **tol), (table, c, new[c], old[c])
+
+
+def test_every_case_failed_reports_the_failures(tmp_path):
+    import shutil
+
+    from crest.pipeline._io import record_failures
+
+    ds = tmp_path / "ds"
+    shutil.copytree(Path(__file__).resolve().parents[2] / "sample_data" / "rod-200", ds)
+    record_failures(ds / "crest-out", "estimate", [("single-01", "fit failed: singular"), ("single-05", "no rod & <found>")])
+    r = _crest("report", ds)
+    assert r.returncode == 1 and "2 failure(s)" in r.stderr
+    rows = parse(ds / "crest-out" / "report" / "index.html")["failures"]
+    assert [(x["case"][3], x["reason"][3]) for x in rows] == [("single-01", "fit failed: singular"), ("single-05", "no rod & <found>")]
