@@ -38,7 +38,25 @@ def provenance(config_path=None, command=None) -> dict:
     if config_path is not None:
         out["config"] = f"{Path(config_path).name} sha256:{hashlib.sha256(Path(config_path).read_bytes()).hexdigest()[:16]}"
     out["command"] = command if command is not None else shlex.join(["crest", *sys.argv[1:]])
+    rev = _source_revision()
+    if rev:
+        out["source"] = rev
     return out
+
+
+def _source_revision() -> str | None:
+    """``git <sha>[+local changes]`` when crest runs from a git checkout, else None."""
+    import subprocess
+
+    here = Path(__file__).resolve().parent
+    try:
+        sha = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5)
+        if sha.returncode != 0:
+            return None
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", str(here.parent)], cwd=here, capture_output=True, text=True, timeout=10)
+        return f"git {sha.stdout.strip()}" + (" + local changes under src/crest" if dirty.stdout.strip() else "")
+    except (OSError, subprocess.SubprocessError):
+        return None
 
 
 def _parquet(path: Path):
