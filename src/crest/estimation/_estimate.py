@@ -426,6 +426,18 @@ def fit_rod(
         P.n = int(P.free.sum())
     data = AngleData(q, s, rod.EI)
     starts = _starts(P, method, Kp, data, n_starts)
+    if method == "gaussian" and Kp > 0:
+        # a bell is a point load in the limit w -> 0: start from the sliding-point-load fit
+        # (same basin, few iterations), the angle-fit starts stay as fallbacks
+        d = fit_rod(rod, q, s, method="dirac", K=Kp, solver=solver, n_starts=n_starts, max_iter=max_iter, max_rms=max_rms, noise_factor=noise_factor)
+        ph = P.phys_full(P.full(P.free_part(np.zeros(P.n_full))))[0]
+        w0 = 2 * GAUSSIAN_WIDTHS[0]
+        mus = np.array([ld.s for ld in d.loads])
+        amps = np.array([float(np.sign(ld.F @ _local_x_at(d.problem, d.x, ld.s))) * ld.magnitude for ld in d.loads])
+        ph[: P.n_gamma] = np.concatenate([amps, np.zeros(Kp), np.clip(mus, w0, L - w0), np.full(Kp, w0)])
+        full_d = d.problem.full(d.x)[0]
+        ph[P.n_gamma :] = full_d[d.problem.n_gamma :]
+        starts = [P.free_part(P.full_from_phys(ph[None, :]))[0]] + starts
     dof = P.m_eff - P.n
     noise = noise_from_data(q, s)
     if not np.isfinite(noise):
