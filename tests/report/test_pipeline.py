@@ -130,6 +130,34 @@ def test_reproduce_mechanics_matches_committed_csvs(tmp_path):
             assert new[c].to_numpy() == pytest.approx(old[c].to_numpy(), rel=1e-7, abs=1e-12), (name, c)
 
 
+def assert_matches_committed(new, old, what):
+    """One comparison row regenerated (``new``) against the committed CSV's (``old``)."""
+    num = [c for c in old.index if c.endswith(("_mm", "_N")) and not (isinstance(old[c], float) and math.isnan(old[c]))]
+    assert num, "no numbers to compare"
+    # Same seeds (noise is seeded per case) and fixed-step solvers make the run
+    # repeatable; what may move without a change of result is where the solvers stop
+    # (their tolerances) and BLAS rounding.  So: an estimate must agree within 5 % of
+    # its own standard deviation, a standard deviation and an RMS within 5 % / 1 %,
+    # truth and published values exactly.  A changed result, or a stale reports/, fails.
+    for c in num:
+        std = c.replace("_crest_", "_crest_std_")
+        if std != c and std in old.index and not math.isnan(old[std]):
+            tol = dict(abs=0.05 * old[std])
+        elif "_std_" in c:
+            tol = dict(rel=0.05)
+        elif c.startswith("rms_") and "_crest_" in c:
+            tol = dict(rel=0.01)
+        elif "_crest_" in c:
+            tol = dict(rel=1e-3, abs=1e-6)  # no std given: a tight bound
+        else:
+            tol = dict(rel=1e-12, abs=1e-12)
+        if c.startswith("d_"):  # crest - published: moves with the estimate
+            base = c[2:].replace("_mm", "").replace("_N", "")
+            partner = [k for k in old.index if k.startswith(base + "_crest_std")]
+            tol = dict(abs=0.05 * old[partner[0]]) if partner else dict(rel=1e-3, abs=1e-6)
+        assert new[c] == pytest.approx(old[c], **tol), (what, c, new[c], old[c])
+
+
 def test_reproduce_rod_subset_matches_committed_csvs(tmp_path):
     """Two bench cases (Table 3.2 test 1, Table 3.3 test 2) through simulate -> segment -> estimate,
     both methods, against the committed reports/table_3_2.csv and table_3_3.csv rows."""
@@ -144,30 +172,22 @@ def test_reproduce_rod_subset_matches_committed_csvs(tmp_path):
     for table, test in (("3.2", 1), ("3.3", 2)):
         new = rod_comparison(table, est, truth, cases).set_index("test").loc[test]
         old = pd.read_csv(committed / f"table_{table.replace('.', '_')}.csv").set_index("test").loc[test]
-        num = [c for c in old.index if c.endswith(("_mm", "_N")) and not math.isnan(old[c])]
-        assert num, "no numbers to compare"
-        # Same seeds (noise is seeded per case) and fixed-step solvers make the run
-        # repeatable; what may move without a change of result is where the solvers stop
-        # (their tolerances) and BLAS rounding.  So: an estimate must agree within 5 % of
-        # its own standard deviation, a standard deviation and an RMS within 5 % / 1 %,
-        # truth and published values exactly.  A changed result, or a stale reports/, fails.
-        for c in num:
-            std = c.replace("_crest_", "_crest_std_")
-            if std != c and std in old.index and not math.isnan(old[std]):
-                tol = dict(abs=0.05 * old[std])
-            elif "_std_" in c:
-                tol = dict(rel=0.05)
-            elif c.startswith("rms_") and "_crest_" in c:
-                tol = dict(rel=0.01)
-            elif "_crest_" in c or c.startswith("d_"):
-                tol = dict(rel=1e-3, abs=1e-6)  # no std given: a tight bound
-            else:
-                tol = dict(rel=1e-12, abs=1e-12)
-            if c.startswith("d_"):  # crest - published: moves with the estimate
-                base = c[2:].replace("_mm", "").replace("_N", "")
-                partner = [k for k in old.index if k.startswith(base + "_crest_std")]
-                tol = dict(abs=0.05 * old[partner[0]]) if partner else tol
-            assert new[c] == pytest.approx(old[c], **tol), (table, c, new[c], old[c])
+        assert_matches_committed(new, old, f"Table {table}")
+
+
+def test_reproduce_tendon_subset_matches_committed_csvs(tmp_path):
+    """Table 4.4 test 3 (2-DoF robot, with all calibration poses) against reports/table_4_4.csv."""
+    committed = Path(__file__).resolve().parents[2] / "reports"
+    if not (committed / "table_4_4.csv").exists():
+        pytest.skip("reports/ has no tendon bench tables in this checkout")
+    from crest.pipeline.reproduce import _tendon_task, read_inputs
+    from crest.report._compare import tendon_comparison
+
+    r = _tendon_task(tmp_path, "2dof", cases=["dof2-03"])
+    inp = read_inputs(r["dataset"])
+    new = tendon_comparison("4.4", inp.estimates, inp.truth, inp.cases).set_index(["test", "load"]).loc[(3, 1)]
+    old = pd.read_csv(committed / "table_4_4.csv").set_index(["test", "load"]).loc[(3, 1)]
+    assert_matches_committed(new, old, "Table 4.4")
 
 
 def test_every_case_failed_reports_the_failures(tmp_path):

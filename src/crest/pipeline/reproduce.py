@@ -90,11 +90,13 @@ def _rod_task(work: Path, L_mm: int, cases=None):
     return {"dataset": str(ds)}
 
 
-def _tendon_task(work: Path, robot: str):
+def _tendon_task(work: Path, robot: str, cases=None):
+    """The tendon bench of one robot (``cases``: a subset of its test cases; the
+    calibration poses are always kept, so the calibration is the full run's)."""
     from .simulate import simulate
     from .tendon_bench import write_bench_inputs
 
-    loads = write_bench_inputs(work / f"inputs-{robot}", robot)
+    loads = write_bench_inputs(work / f"inputs-{robot}", robot, only=cases)
     ds = work / f"tendon-{robot}"
     simulate(loads, loads.parent / "crest.toml", ds, log=_QUIET, overwrite=True)
     _stages(ds, ds / "crest-out")
