@@ -154,6 +154,7 @@ ROWS = [
     ("image-two-for-one-case", "rod", SEG, write("images/single-05.png", b"\x89PNG"), 1, ["single-05", "more than one image"], ("shapes.parquet", {"single-01", "double-02"})),
     ("image-hostile-name", "rod", SEG, write("images/<img src=x onerror=alert(1)>.png", b"\x89PNG"), 1, ["<img src=x onerror=alert(1)>", "case id"], ("shapes.parquet", ROD_CASES)),
     ("image-control-char-name", "rod", SEG, write("images/bell\x07.png", b"\x89PNG"), 1, ["case id", "bell\\x07"], ("shapes.parquet", ROD_CASES)),
+    ("image-newline-in-name", "rod", SEG, write("images/single-09\n.png", b"\x89PNG"), 1, ["case id", "single-09\\n"], ("shapes.parquet", ROD_CASES)),
     ("dir-is-a-file", "rod", ["segment", "{ds}", "--out", "{ds}/blocker", "--no-overlays"], write("blocker", "x"), 1, ["blocker"], None),
     ("dir-subfolder-blocked", "rod", ["segment", "{ds}"], write("crest-out/segment", "x"), 1, ["crest-out/segment"], None),
     ("cases-missing-case-column", "rod", EST, write("cases.csv", "id,n_loads\nsingle-01,1\n"), 1, ["cases.csv", "field 'case'", "missing column"], None),

@@ -164,7 +164,7 @@ def _with_file(payload):
     return out
 
 
-@pytest.mark.parametrize("bad", ["../../x", "a/b", "..", "bell\x07", "tab\tid", "<script>alert(1)</script>", "", "/abs", "c:\\x"])
+@pytest.mark.parametrize("bad", ["../../x", "a/b", "..", "bell\x07", "tab\tid", "newline\n", "<script>alert(1)</script>", "", "/abs", "c:\\x"])
 def test_hostile_ids_never_name_a_path(tmp_path, bad):
     root = tmp_path / "root"
     out = root / "deep" / "DIR"

@@ -22,7 +22,7 @@ FAILURES_COLUMNS = {"case": "string", "stage": "string", "reason": "string"}
 
 def check_case_id(case: str, file, row=None) -> str:
     """Return ``case`` if it is a safe id (letters, digits, ``_ . -``), else raise."""
-    if not isinstance(case, str) or not _CASE_RE.match(case) or case in (".", ".."):
+    if not isinstance(case, str) or not _CASE_RE.fullmatch(case) or case in (".", ".."):
         raise CrestInputError(file, f"case id {case!r} must be 1-128 letters, digits, '_', '.' or '-' (it names files)", row=row, field="case")
     return case
 
