@@ -23,6 +23,7 @@ import pandas as pd
 from crest.estimation._tendon import TendonProblem, estimate_case, track
 from crest.mechanics import Gaussian, solve_tendon
 from crest.pipeline.calibrate import calibrate
+from crest.pipeline.estimate_tendon import _problem, registration_prior
 from crest.pipeline.ingest import ingest, read_ingested
 from crest.pipeline.simulate import simulate
 from crest.pipeline.tendon_bench import config_text, write_bench_inputs
@@ -44,11 +45,12 @@ def bench(robot, root, solver):
     shapes, tensions = read_ingested(ds / "crest-out")
     cases = pd.read_csv(ds / "cases.csv")
     truth = pd.read_csv(ds / "truth.csv")
+    zeta = registration_prior(ds / "crest-out")  # what crest estimate uses
     rows = []
     for c in cases.itertuples():
         if c.role != "test":
             continue
-        pb = TendonProblem(cfg.robot.robot(), tensions[c.case], rho, shapes[c.case], n_loads=int(c.n_loads))
+        pb = _problem(cfg, tensions[c.case], shapes[c.case], rho, int(c.n_loads), zeta)
         t = time.perf_counter()
         est = estimate_case(pb, solver=solver)
         dt = time.perf_counter() - t

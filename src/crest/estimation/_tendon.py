@@ -46,6 +46,11 @@ FD_STEP = 1e-5
 XTOL = 1e-3
 #: ... or an accepted LM step lowers the cost (a chi^2 / 2) by less than this, relative
 FTOL = 1e-6
+#: converged when a full Gauss-Newton step would lower the cost (chi^2 / 2) by less than this
+GAIN_TOL = 1e-3
+#: iterations of the EKF (eq. 4.2) before Levenberg-Marquardt polishes: the filter's
+#: steps shrink like 1/i as it re-uses the same data, so it is the opening move
+EKF_ITER = 12
 
 
 def rotation(omega) -> np.ndarray:
@@ -370,6 +375,21 @@ def _loads_in_base(problem: TendonProblem, x):
     return mu, mag, F
 
 
+def _gn_gain(r, J):
+    """Cost decrease an undamped Gauss-Newton step would give: ``0.5 g^T (J^T J)^-1 g``.
+
+    Residuals are whitened, so this is in units of chi^2 / 2: below ~1e-3 the
+    remaining change is statistically nothing, whatever the step size (a tiny
+    step in a long valley is *not* convergence).
+    """
+    g = J.T @ r
+    A = J.T @ J
+    try:
+        return float(0.5 * g @ np.linalg.solve(A + 1e-12 * np.trace(A) / len(A) * np.eye(len(A)), g))
+    except np.linalg.LinAlgError:
+        return np.inf
+
+
 def _finite_cost(r):
     return 0.5 * float(r @ r) if np.all(np.isfinite(r)) else np.inf
 
@@ -399,11 +419,10 @@ def solve_lm(problem: TendonProblem, x0, *, max_iter: int = 30, xtol: float = XT
             rho = (cost - ct) / pred if pred > 0 else 1.0
             mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
             nu = 2.0
-            small = (cost - ct) <= ftol * cost or np.linalg.norm(h) <= xtol * (xtol + np.linalg.norm(u))
             u, cost = u + h, ct
             r, J = problem.linearize(u * xs)
-            if small:
-                converged, message = True, "cost or step below tolerance"
+            if _gn_gain(r, J) <= GAIN_TOL:
+                converged, message = True, "Gauss-Newton predicts no further decrease"
                 break
         else:
             mu *= nu
@@ -452,11 +471,10 @@ def solve_ekf(problem: TendonProblem, x0, *, max_iter: int = 30, xtol: float = X
             break
         q = min(q * 3.0, Q)
         Sigma = S_new
-        small = np.linalg.norm(du) <= xtol * (xtol + np.linalg.norm(u))
         u, cost = u + du, ct
         r, H = problem.linearize(u * xs)
-        if small:
-            converged, message = True, "step below tolerance"
+        if _gn_gain(r, H) <= GAIN_TOL:
+            converged, message = True, "Gauss-Newton predicts no further decrease"
             break
     return _result(problem, u * xs, r, H / xs[None], _finite_cost(r), it, converged, message)
 
@@ -520,12 +538,21 @@ def estimate_case(problem: TendonProblem, *, solver: str = "ekf", x0=None, max_i
     D = len(problem.markers)
 
     def run(start):
-        res = _solve(problem, start, solver, max_iter)
+        res = _solve(problem, start, solver, min(max_iter, EKF_ITER) if solver == "ekf" else max_iter)
         if solver == "ekf" and not (np.all(np.isfinite(res.x)) and np.all(np.isfinite(res.r))):
             # a step into a region without a static solution ends the filter;
             # Levenberg-Marquardt takes over from the same start
             res = _solve(problem, start, "lm", max_iter)
             res.message = "ekf diverged; lm: " + res.message
+        elif solver == "ekf" and not res.converged:
+            # the filter's steps shrink as its covariance accumulates the (re-used)
+            # data; in the long location/magnitude valley it may stop short.
+            # Levenberg-Marquardt polishes from where it stopped.
+            pol = _solve(problem, res.x, "lm", max_iter)
+            if pol.cost <= res.cost:
+                pol.message = f"ekf ({res.iterations} it.), lm polish: " + pol.message
+                pol.iterations += res.iterations
+                res = pol
         return res
 
     def rms_of(res):
