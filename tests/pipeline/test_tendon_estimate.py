@@ -80,13 +80,9 @@ def test_estimates_table_and_accuracy(bench1):
     # Gaussian-vs-point-load difference): the uncertainty is honest
     assert np.all(dm <= 3 * e.magnitude_std_N + 0.02 * e.magnitude_N_true)
     assert np.all(ds <= 3 * e.s_std_mm + 2.0)
-    # the two Table 4.2 cases with the load at 30 cm: the 1-DoF single-load bounds
-    # (0.15 N / 1.5 cm) hold; measured ~0.002 N / 1 mm.  The two at 10 cm (2.5 and 4.2 N,
-    # between disks 2 and 3) have sigma ~1 N: there the bound is not reachable at
-    # 0.2 mm tracker noise, and only the 3-sigma test above applies.
-    far = (e.s_mm_true == 300.0).to_numpy()
-    assert far.sum() == 2
-    assert dm[far].mean() <= 0.15 and ds[far].mean() <= 15.0
+    # the 1-DoF single-load bounds, mean magnitude / location error <= 0.15 N / 1.5 cm,
+    # on these four Table 4.2 cases (two loads at 10 cm, two at 30 cm); measured ~0.05 N / 0.3 cm
+    assert dm.mean() <= 0.15 and ds.mean() <= 15.0
     # the fit explains the markers to the noise level (sigma 0.2 mm per axis: RMS ~0.35 mm)
     assert np.all(est.rms_mm < 0.6)
     # load 0 is the resultant of the estimated loads

@@ -1,30 +1,36 @@
 """Load estimation for tendon-driven robots from tracked disks (dissertation sec. 4.1-4.2).
 
-The single weighted least-squares problem of eq. 4.1: unknowns
-``x = [alpha (6), gamma (4 K), zeta (6)]`` -- the base wrench of eq. 4.8, the
-Gaussian loads of eq. 4.3 (:class:`crest.mechanics.Gaussian`) and the
-registration twist -- and whitened residuals
+The weighted least-squares problem of eq. 4.1 with unknowns
+``x = [alpha (6), gamma (4 K), zeta (6), dtau (T)]`` -- the base wrench of
+eq. 4.8, the Gaussian loads of eq. 4.3 (:class:`crest.mechanics.Gaussian`), the
+registration twist and the tension errors -- and whitened residuals
 
 * marker residuals ``(T(zeta) p_hat_k(x) - p_k) / sigma`` for the D disks,
   with ``T(zeta) p = exp(omega^) p + t`` mapping the model's base frame into
   the tracker frame (``zeta = [omega, t]``);
-* the distal boundary conditions ``c(x)`` of eq. 4.7, ``[nb(L+), mb(L+)] /
-  (bc_tol EI/L^2, bc_tol EI/L)`` -- weighted so heavily that they hold to
-  round-off at the solution;
-* a Gaussian prior on ``zeta`` (registration is small: a few mm, a few
-  degrees) and a weak one on each Gaussian's width parameter (9 markers
-  cannot resolve a load's width; without the prior it is a null direction).
+* the distal boundary conditions ``c(x)`` of eq. 4.7 with ``W_c -> infinity``:
+  ``alpha`` is eliminated -- every evaluation solves ``c(alpha; u) = 0`` for
+  its rows (chord Newton, warm-started and predicted to first order), and the
+  Jacobian follows from the implicit-function theorem, ``d alpha / du =
+  -(dc/d alpha)^-1 dc/du``, out of ONE batched integration of ``7 + 4 K + T``
+  robots.  (Left free with a large ``W_c``, ``alpha`` makes LM and the EKF crawl
+  along the constraint: measured 80 mm RMS after 100 LM iterations.)
+* Gaussian priors: on ``zeta`` (the registration fitted by ``crest calibrate``,
+  or a few mm / degrees), on each width parameter (centred on a point-like
+  5 mm load: 9 markers cannot resolve a width), and ``dtau / sigma_tau`` (the
+  measured tensions carry noise; taken as exact, 0.05 N biases the shape by
+  ~0.7 mm at the tip of the 1-DoF robot).
 
-Solved by the iterated EKF of eq. 4.2 (default) or Levenberg-Marquardt, both
-from :mod:`crest.estimation._solvers`, on a batched residual: one Jacobian is
-one call of the compiled tendon kernel with ``n + 1`` robots.  The starting
-point comes from a linearized scan: the sensitivities of the unloaded robot to
-a unit Gaussian at every candidate location (one batched integration), then a
-linear least-squares fit per candidate location (or pair of locations) picks
-the start -- the nonlinear solver never has to search along the robot.
+Solvers: the iterated EKF of eq. 4.2 (``Q`` as a damping that is reduced when a
+step would raise the cost), as the opening move, polished by
+Levenberg-Marquardt; or LM alone.  Converged when a full Gauss-Newton step
+would lower the cost by less than 1e-3 (chi^2 / 2 units).  Starts: one load
+from 0.6 L; else (or if that fit does not explain the markers) the best of
+short LM runs from a few locations (pairs for two loads).  Covariance:
+Gauss-Newton, ``sigma_hat^2 (J^T J)^-1`` (:func:`gauss_newton_covariance`).
 
 :func:`calibrate_density` fits the linear density ``rho`` (eq. 4.9) over many
-gravity-only poses at once (sec. 4.2.1).
+gravity-only poses at once (sec. 4.2.1), with one shared registration.
 """
 
 from __future__ import annotations
