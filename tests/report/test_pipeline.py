@@ -202,3 +202,14 @@ def test_every_case_failed_reports_the_failures(tmp_path):
     assert r.returncode == 1 and "2 failure(s)" in r.stderr
     rows = parse(ds / "crest-out" / "report" / "index.html")["failures"]
     assert [(x["case"][3], x["reason"][3]) for x in rows] == [("single-01", "fit failed: singular"), ("single-05", "no rod & <found>")]
+
+
+def test_reproduce_budget_leaves_out_a_slow_part(tmp_path):
+    from crest.pipeline.reproduce import reproduce
+
+    t = reproduce(tmp_path / "rep", only=("stiffness",), jobs=1, budget=2.0, command="test", log=lambda m: None)
+    assert t["total (wall)"] < 60  # the stiffness run alone takes over a minute
+    html = (tmp_path / "rep" / "index.html").read_text(encoding="utf-8")
+    assert "left out: stopped: the run&#x27;s time budget was used up" in html
+    run = pd.read_csv(tmp_path / "rep" / "run_time.csv").set_index("part")
+    assert "time budget" in run.loc["stiffness", "status"]
