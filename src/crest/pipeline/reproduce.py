@@ -341,6 +341,13 @@ def rod_section(results: dict, figs: dict) -> tuple[Section, dict]:
     sec.blocks.append(_pub_note("table_3_2", "table_3_3"))
     if fails is not None and len(fails):
         sec.blocks.append(Table("rod_failures", fails[["case", "stage", "reason"]].astype(str).drop_duplicates().reset_index(drop=True), "Cases a stage flagged (the other cases are reported)"))
+    fig37 = [("single-18", "(a) Table 3.2 test 18"), ("single-14", "(b) test 14"), ("single-12", "(c) test 12"),
+             ("double-04", "(d) Table 3.3 test 4"), ("double-05", "(e) test 5"), ("double-06", "(f) test 6")]
+    have = {c for i in inps.values() for c in i.estimates["case"].astype(str)}
+    if any(c in have for c, _ in fig37):
+        sec.blocks.append(Section("Fig. 3.7 regenerated", [Text(
+            "The dissertation's Fig. 3.7 shows tests 18, 14 and 12 of Table 3.2 and tests 4, 5 and 6 of Table 3.3; here are "
+            "the same load cases on the bench (every case follows below).")] + [Figure(f"rod-{c}.png", f"{lab}: {c}") for c, lab in fig37 if c in have]))
     cases_sec = Section("Cases (Fig. 3.7 style)", [Text(
         "Every bench case: the extracted points over the rendered image, each method's fitted model, estimated loads "
         "(red arrows: Dirac; blue lines: the Fourier distribution, scaled for visibility) and the true load locations (X).")])
