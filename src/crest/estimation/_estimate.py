@@ -20,7 +20,7 @@ METHODS = ("fourier", "dirac", "gaussian")
 SOLVERS = ("lm", "ekf")
 #: RK4 steps between load knots for point/Gaussian loads and over the whole rod for
 #: Fourier (no knots); see benchmarks/bench_estimate.py for the convergence study.
-STEPS = {"dirac": DEFAULT_STEPS, "gaussian": DEFAULT_STEPS, "fourier": 160}
+STEPS = {"dirac": DEFAULT_STEPS, "gaussian": DEFAULT_STEPS, "fourier": 80}
 #: Gaussian widths [m]: narrow enough for a peg contact, wide enough to be resolved by the grid
 GAUSSIAN_WIDTHS = (0.25e-3, 0.05)
 #: stop after two steps that each gain less than this (chi^2 / 2 units): Delta chi^2 = 2e-4 moves
@@ -169,7 +169,7 @@ def _fourier_l1(P, x0, dof, max_iter):
         M = np.sqrt(w * ds)[:, None] * Phi
         M = np.concatenate([M, np.diag(1.0 / (100 * tau))])  # a weak ridge keeps the normal equations regular
         P.set_prior_matrix(M)
-        res = levenberg_marquardt(P.residuals, x, x_scale=P.x_scale, max_iter=max_iter, dof=dof, decrement_tol=1e-6, cost_atol=COST_ATOL)
+        res = levenberg_marquardt(P.residuals, x, x_scale=P.x_scale, max_iter=max_iter, dof=dof, decrement_tol=1e-6, cost_atol=COST_ATOL, covariance=False)
         x = res.x
     return x
 
@@ -448,7 +448,7 @@ def fit_rod(
     for x0 in starts:
         P._last_s = None
         if solver == "lm":
-            res = levenberg_marquardt(P.residuals, x0, x_scale=P.x_scale, max_iter=max_iter, dof=dof, decrement_tol=1e-6, cost_atol=COST_ATOL)
+            res = levenberg_marquardt(P.residuals, x0, x_scale=P.x_scale, max_iter=max_iter, dof=dof, decrement_tol=1e-6, cost_atol=COST_ATOL, covariance=False)
         else:
             n = len(x0)
             res = iterated_ekf(P.residuals, x0, x_scale=P.x_scale, Q=1e-2 * np.eye(n), max_iter=max_iter, dof=dof, decrement_tol=1e-6, cost_atol=COST_ATOL)

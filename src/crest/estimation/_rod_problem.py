@@ -365,23 +365,24 @@ class RodShapeProblem:
         p0 = F[:, ng : ng + 3]
         R0 = _rot_x(F[:, ng + 3]) @ _rot_y(F[:, ng + 4])
         R_T = R0 @ np.transpose(R_end[inv], (0, 2, 1))
-        t_T = p0 - np.einsum("bij,bj->bi", R_T, p_end[inv])
+        t_T = p0 - (R_T @ p_end[inv][:, :, None])[:, :, 0]
         # interior points into each row's model frame
-        qm = np.einsum("bji,bkj->bki", R_T, self.interior[None, :, :] - t_T[:, None, :])
+        qm = (self.interior[None, :, :] - t_T[:, None, :]) @ R_T  # R_T^T (q - t) per point
         nq = qm.shape[1]
         guess = np.broadcast_to(self.s_interior if self._last_s is None else self._last_s, (B, nq)).copy()
         s_out = np.empty((B, nq))
         d_out = np.empty((B, nq, 3))
         t_out = np.empty((B, nq, 3))
         closest_points(s_f[inv], p_f[inv], dp_f[inv], np.ascontiguousarray(qm), guess, s_out, d_out, t_out)
-        d_w = np.einsum("bij,bkj->bki", R_T, d_out)
+        RtT = np.transpose(R_T, (0, 2, 1))
+        d_w = d_out @ RtT
         # tip anchor at its measured arc length
         tip_m = sol.positions_at(np.full((uniq.shape[0], 1), L - self.tip_s))[:, 0]
-        tip_w = np.einsum("bij,bj->bi", R_T, tip_m[inv]) + t_T
+        tip_w = (R_T @ tip_m[inv][:, :, None])[:, :, 0] + t_T
         base_r = p0 - self.q[0]
         tip_r = tip_w - self.q[-1]
         if self.planar:
-            t_w = np.einsum("bij,bkj->bki", R_T, t_out)
+            t_w = t_out @ RtT
             nu = np.stack([t_w[..., 2], -t_w[..., 0]], axis=-1)
             nu /= np.linalg.norm(nu, axis=-1, keepdims=True)
             r_int = d_w[..., 0] * nu[..., 0] + d_w[..., 2] * nu[..., 1]
@@ -394,8 +395,8 @@ class RodShapeProblem:
             else:
                 pr = F[:, self.prior_rows] / self.prior_tau
             r = np.concatenate([r, pr * self.sigma_ref], axis=1)
-        n0 = np.einsum("bij,bj->bi", R_T, n_end[inv])
-        m0 = np.einsum("bij,bj->bi", R_T, m_end[inv])
+        n0 = (R_T @ n_end[inv][:, :, None])[:, :, 0]
+        m0 = (R_T @ m_end[inv][:, :, None])[:, :, 0]
         return Evaluation(r=r / self.sigma_ref, n0=n0, m0=m0, s_closest=s_out, solution=(sol, inv), R_T=R_T, t_T=t_T)
 
     def residuals(self, X):

@@ -123,6 +123,7 @@ def levenberg_marquardt(
     upper=None,
     decrement_tol: float | None = None,
     cost_atol: float | None = None,
+    covariance: bool = True,
 ) -> LeastSquaresResult:
     """Levenberg-Marquardt on a batched residual ``fun((B, n)) -> (B, m)``.
 
@@ -143,7 +144,8 @@ def levenberg_marquardt(
     ``cost_atol`` stops after two consecutive accepted steps that each lowered the
     cost by less than this -- an optimum *beyond* a bounded reparameterization (a
     load pressed to the tip, ``mu = L`` with the flat sine bound) keeps a finite
-    decrement while the steps shrink geometrically.
+    decrement while the steps shrink geometrically.  ``covariance=False`` skips
+    the final covariance (``cov`` is NaN) for callers that compute their own.
     """
     xs = np.broadcast_to(np.asarray(x_scale, dtype=float), np.shape(x0)).copy()
     f = _scaled(fun, xs)
@@ -234,7 +236,10 @@ def levenberg_marquardt(
     Jx = J / xs[None, :]
     m = r.size
     d = (m - n) if dof is None else dof
-    cov, sigma = gauss_newton_covariance(Jx, r, d) if d > 0 else (np.full((n, n), np.nan), np.nan)
+    if d > 0 and covariance:
+        cov, sigma = gauss_newton_covariance(Jx, r, d)
+    else:
+        cov, sigma = np.full((n, n), np.nan), (float(np.sqrt(np.sum(r**2) / d)) if d > 0 else np.nan)
     return LeastSquaresResult(
         x=u * xs, r=r, J=Jx, cov=cov, sigma=sigma, cost=cost, iterations=it, n_rows=rows, converged=converged, message=message
     )
