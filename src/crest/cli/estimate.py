@@ -28,7 +28,7 @@ def _n_loads(value: Optional[str]):
 def estimate(
     dataset: Path = typer.Argument(..., help="Dataset folder (kind rod-image: crest.toml, images/)."),
     out: Out = None,
-    method: Optional[str] = typer.Option(None, "--method", "-m", help="fourier | dirac | gaussian (default: crest.toml [estimate] method, else dirac)."),
+    method: Optional[str] = typer.Option(None, "--method", "-m", help="fourier | dirac | gaussian (default: crest.toml \\[estimate] method, else dirac)."),
     n_loads: Optional[str] = typer.Option(None, "--n-loads", "-k", help="Number of loads K, or auto (BIC). Default: cases.csv n_loads, else crest.toml."),
     solver: Optional[str] = typer.Option(None, "--solver", help="lm (Levenberg-Marquardt) | ekf (iterated EKF, eq. 4.2). Default: lm for rods, ekf for tendon robots."),
     fourier_terms: Optional[int] = typer.Option(None, "--fourier-terms", min=1, help="Fourier series terms N (default 21)."),
