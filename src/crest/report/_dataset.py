@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import numpy as np
 import pandas as pd
 
 from ._html import Figure, Page, Section, Table, Text
@@ -209,7 +208,7 @@ def case_figure_maker(inp: ReportInputs, case: str):
         if inp.shapes is not None and len(inp.shapes):
             sh = inp.shapes[inp.shapes["case"].astype(str) == case].sort_values("point")
             pts = sh[["x_mm", "y_mm", "z_mm"]].to_numpy(float)
-        fits = _curves(inp.fits, case)
+        fits = _curves(with_method(inp.fits, est), case)
         truth = None
         if inp.truth is not None and len(inp.truth):
             truth = inp.truth[(inp.truth["case"].astype(str) == case) & (inp.truth["load"] > 0)]
@@ -218,7 +217,7 @@ def case_figure_maker(inp: ReportInputs, case: str):
             g = inp.true_shapes[inp.true_shapes["case"].astype(str) == case].sort_values("s_mm")
             ts = g[["s_mm", "x_mm", "y_mm", "z_mm"]].to_numpy(float) if len(g) else None
         if inp.kind == "rod-image":
-            dist = _curves(inp.distribution, case, ("s_mm", "fx_N_per_mm", "fy_N_per_mm", "fz_N_per_mm"))
+            dist = _curves(with_method(inp.distribution, est), case, ("s_mm", "fx_N_per_mm", "fy_N_per_mm", "fz_N_per_mm"))
             img = inp.images.get(case)
             return rod_case_figure(case, length_mm=inp.length_mm, points=pts, fits=fits, loads=loads, distributions=dist, truth=truth, true_shape=ts, image=img, to_px=inp.to_px if img is not None else None)
         return tracker_case_figure(case, length_mm=inp.length_mm, points=pts, fits=fits, loads=loads, truth=truth, true_shape=ts)

@@ -1,4 +1,4 @@
-"""Figures (matplotlib, Agg): per-case estimate plots in the style of Fig. 3.7, and the
+"""Figures (matplotlib Agg canvases, no pyplot): per-case estimate plots in the style of Fig. 3.7, and the
 mechanics figures of section 3.1.  Every function draws into a new figure and returns it;
 :func:`save_png` writes it compactly and closes it.
 """
@@ -8,12 +8,11 @@ from __future__ import annotations
 import io
 
 import matplotlib
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure as MplFigure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from ._tables import methods_of  # noqa: E402
+from ._tables import methods_of
 
 COLORS = {"fourier": "#1f77b4", "dirac": "#d62728", "gaussian": "#9467bd"}
 TRUTH_COLOR = "#111111"
@@ -24,6 +23,13 @@ def _color(method: str) -> str:
     return COLORS.get(method, "#2ca02c")
 
 
+def _figure(nrows=1, ncols=1, *, figsize, **kw):
+    """A figure on its own Agg canvas (no pyplot: no global state, no backend switch)."""
+    fig = MplFigure(figsize=figsize)
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots(nrows, ncols, **kw)
+
+
 def save_png(fig, path, dpi: int = DPI) -> tuple[int, int]:
     """Write ``fig`` as an 256-colour octree-palette PNG (~20 kB for a photo-backed case figure) and close it; returns (width, height) px."""
     from PIL import Image
@@ -32,7 +38,6 @@ def save_png(fig, path, dpi: int = DPI) -> tuple[int, int]:
 
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi)
-    plt.close(fig)
     buf.seek(0)
     img = Image.open(buf).convert("RGB").quantize(colors=256, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE)
     out = io.BytesIO()
@@ -70,7 +75,7 @@ def rod_case_figure(case: str, *, length_mm: float, points=None, fits=None, load
         def P(p):  # noqa: E306
             p = np.asarray(p, float)
             return np.stack([p[..., 2], p[..., 0]], axis=-1)
-    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    fig, ax = _figure(figsize=(6.4, 3.6))
     everything = [P(c[:, 1:4]) for c in fits.values()]
     if points is not None and len(points):
         everything.append(P(points))
@@ -156,7 +161,10 @@ def methods_of_dict(*dicts) -> list[str]:
 def tracker_case_figure(case: str, *, length_mm: float, points=None, fits=None, loads=None, truth=None, true_shape=None):
     """A tendon-robot case in 3D: tracked markers, model curve, estimated loads, true locations."""
     fits, loads = fits or {}, loads or {}
-    fig = plt.figure(figsize=(5.6, 4.4))
+    import mpl_toolkits.mplot3d  # noqa: F401  (registers the 3d projection)
+
+    fig = MplFigure(figsize=(5.6, 4.4))
+    FigureCanvasAgg(fig)
     ax = fig.add_subplot(projection="3d")
     if true_shape is not None and len(true_shape):
         ax.plot(true_shape[:, 3], true_shape[:, 1], true_shape[:, 2], color=TRUTH_COLOR, lw=0.8, ls=":", label="true shape")
@@ -212,7 +220,7 @@ def tracker_case_figure(case: str, *, length_mm: float, points=None, fits=None, 
 
 def fig_3_2(table):
     """RMS deflection vs harmonic N: eq. 3.4 (line) and the Cosserat model (markers)."""
-    fig, ax = plt.subplots(figsize=(5.2, 3.4))
+    fig, ax = _figure(figsize=(5.2, 3.4))
     N = table["N"].to_numpy()
     Nf = np.linspace(N.min(), N.max(), 200)
     r0 = table["eq_3_4_rms_m"].iloc[0] * N.min() ** 4
@@ -229,7 +237,7 @@ def fig_3_2(table):
 
 def fig_3_3(table, s, shapes, mu_mm):
     """Two loads, one with a sizeable axial part, that bend the rod alike."""
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(8.4, 3.2), gridspec_kw={"width_ratios": [1.5, 1]})
+    fig, (a1, a2) = _figure(1, 2, figsize=(8.4, 3.2), gridspec_kw={"width_ratios": [1.5, 1]})
     for (Fa, p), ls in zip(shapes.items(), ["-", "--", "-.", ":", (0, (5, 1))]):
         row = table[table["Fa_N"] == Fa].iloc[0]
         a1.plot(p[:, 2] * 1e3, p[:, 0] * 1e3, ls=ls, lw=1.2, label=f"|F| = {row.magnitude_N:.3f} N at {row.angle_deg:.0f} deg")
@@ -250,8 +258,8 @@ def fig_3_3(table, s, shapes, mu_mm):
 
 def fig_3_5_3_6(table, model: bool):
     """Sensitivities of a tip-deflection measurement vs load location, per load (eq. 3.6 / model)."""
-    fig, axes = plt.subplots(1, 2, figsize=(8.4, 3.3))
-    cmap = plt.get_cmap("viridis")
+    fig, axes = _figure(1, 2, figsize=(8.4, 3.3))
+    cmap = matplotlib.colormaps["viridis"]
     Fs = sorted(table["F_N"].unique())
     for (ax, lin, mod, lab) in zip(axes, ("eq_3_6_dF_ddelta_N_per_m", "eq_3_6_dmu_ddelta"), ("model_dF_ddelta_N_per_m", "model_dmu_ddelta"), ("dF/d delta [N/m]", "d mu/d delta [-]")):
         for i, F in enumerate(Fs):
