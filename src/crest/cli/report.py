@@ -18,10 +18,7 @@ def report(
 ):
     """Write an HTML report of whatever results exist: tables, per-case figures, failures.
 
-    Reads DIR/estimates.parquet (and shapes, fits, distribution, calibration and
-    failures where present, truth.csv and cases.csv from the dataset) and writes
-    DIR/report/index.html with PNG figures and a CSV of every table beside it.
-    The page opens offline from disk. Exits 1 if the dataset has failed cases.
+    Reads DIR/estimates.parquet (and shapes, fits, distribution, calibration and failures where present; truth.csv and cases.csv from the dataset) and writes DIR/report/index.html with PNG figures and a CSV of every table beside it. The page opens offline from disk. Exits 1 if the dataset has failed cases (they are listed in the report).
 
     Example: crest report sample_data/rod-200
     """

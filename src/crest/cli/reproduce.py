@@ -20,10 +20,7 @@ def reproduce(
 ):
     """Regenerate the dissertation's figures and tables and compare them with the published numbers.
 
-    Builds the virtual benches with crest simulate from the dissertation's tables, runs the
-    whole pipeline on them, and writes OUT/index.html (PNGs and a CSV per table beside it)
-    setting every reproducible result beside the published one with the difference.
-    About 3 minutes on 2 cores.
+    Builds the virtual benches with crest simulate from the dissertation's tables, runs the whole pipeline on them, and writes OUT/index.html (PNGs and a CSV per table beside it) setting every reproducible result beside the published one with the difference. Bench numbers come from synthetic data; the page says what that does and does not show. Takes 2-4 minutes on 2 cores.
 
     Example: crest reproduce --out reports/
     """
