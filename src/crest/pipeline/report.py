@@ -68,14 +68,11 @@ def _parquet(path: Path):
         raise CrestInputError(path, f"cannot read Parquet: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from None
 
 
-def _read_image(folder: Path, case: str):
-    import cv2
-
+def _image_path(folder: Path, case: str):
     for ext in IMAGE_EXTS:
         for p in (folder / f"{case}{ext}", folder / f"{case}{ext.upper()}"):
             if p.exists():
-                img = cv2.imread(str(p), cv2.IMREAD_COLOR)
-                return None if img is None else img[:, :, ::-1]
+                return p
     return None
 
 
@@ -104,9 +101,9 @@ def read_inputs(dataset, out=None) -> ReportInputs:
         cam = cfg.camera
         inp.to_px = lambda p_mm: pixel_from_base(cam, np.asarray(p_mm, float) * 1e-3)
         for case in dict.fromkeys(est["case"].astype(str)):
-            img = _read_image(dataset / "images", case)
-            if img is not None:
-                inp.images[case] = img
+            path = _image_path(dataset / "images", case)
+            if path is not None:
+                inp.images[case] = path  # read when its figure is drawn
     inp.provenance = provenance(dataset / "crest.toml")
     return inp
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
 import pandas as pd
 
 from ._html import Figure, Page, Section, Table, Text
@@ -28,7 +29,7 @@ class ReportInputs:
     Frames use the contract's columns (``estimates``, ``shapes``, ``distribution``,
     ``calibration``, ``failures``, ``truth``, ``cases``, ``true_shapes``); ``fits`` is
     the fitted model curve per case and method (``case, method, s_mm, x_mm, y_mm, z_mm``).
-    ``images`` maps case -> RGB array and ``to_px`` maps base-frame mm to pixels.
+    ``images`` maps case -> RGB array or image path and ``to_px`` maps base-frame mm to pixels.
     """
 
     kind: str
@@ -219,6 +220,11 @@ def case_figure_maker(inp: ReportInputs, case: str):
         if inp.kind == "rod-image":
             dist = _curves(with_method(inp.distribution, est), case, ("s_mm", "fx_N_per_mm", "fy_N_per_mm", "fz_N_per_mm"))
             img = inp.images.get(case)
+            if img is not None and not isinstance(img, np.ndarray):  # a path: decoded only now
+                import cv2
+
+                img = cv2.imread(str(img), cv2.IMREAD_COLOR)
+                img = None if img is None else img[:, :, ::-1]
             return rod_case_figure(case, length_mm=inp.length_mm, points=pts, fits=fits, loads=loads, distributions=dist, truth=truth, true_shape=ts, image=img, to_px=inp.to_px if img is not None else None)
         return tracker_case_figure(case, length_mm=inp.length_mm, points=pts, fits=fits, loads=loads, truth=truth, true_shape=ts)
 
