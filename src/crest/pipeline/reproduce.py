@@ -196,7 +196,8 @@ def mechanics_section(figs: dict) -> Section:
              "f = A sin(N pi s), A = 16 pi^4 N/m as in the figure. The model is solved at an amplitude that keeps the largest slope "
              "at 1e-4 rad (the figure's amplitude would bend a real rod far past linear theory) and scaled linearly to A. "
              "The remaining difference is the rod's shear compliance, EI omega^2 / (G A) by Timoshenko beam theory (last "
-             "column), which eq. 3.4 leaves out: the two columns agree to within 1 % of the shear term."),
+             f"column), which eq. 3.4 leaves out: the two columns agree to within "
+             f"{100 * float(((t['rel_diff'] - t['timoshenko_shear']).abs() / t['timoshenko_shear']).max()):.2g} % of the shear term."),
         Table("fig_3_2", t, "RMS deflection: eq. 3.4 against the Cosserat model", {
             "N": (None, "N"), "omega_rad_per_m": (None, "omega (rad/m)"), "eq_3_4_rms_m": ("RMS deflection (m)", "eq. 3.4"),
             "model_rms_m": ("RMS deflection (m)", "Cosserat model"), "rel_diff": ("relative difference", "model / eq. 3.4 - 1"),
@@ -210,8 +211,9 @@ def mechanics_section(figs: dict) -> Section:
     sec.blocks.append(Section("Fig. 3.3: axial ambiguity", [
         Text("200 mm, 1.4 mm spring-steel rod, a load at mu = 100 mm: 1 N normal to the rod, and loads with an axial part "
              "whose normal part is chosen so the tip deflection is the same. The dissertation shows the shapes are nearly "
-             "identical (no numbers printed); the table gives the size: a force 11 % larger and 27 degrees off changes the "
-             "shape by about 13 micrometres, below any camera's resolution."),
+             f"identical (no numbers printed); the table gives the size: a force {100 * (tb['magnitude_N'].iloc[-1] - 1):.0f} % "
+             f"larger and {tb['angle_deg'].iloc[-1]:.0f} degrees off changes the shape by at most "
+             f"{tb['max_shape_diff_m'].iloc[-1] * 1e6:.0f} micrometres, below any camera's resolution."),
         Table("fig_3_3", tb, "Loads that bend the rod alike", {
             "Fa_N": (None, "axial part (N)"), "Fn_N": (None, "normal part (N)"), "magnitude_N": (None, "|F| (N)"),
             "angle_deg": (None, "angle from normal (deg)"), "max_shape_diff_m": (None, "max shape difference (m)")}, digits={"Fn_N": 4, "magnitude_N": 4, "angle_deg": 1, "max_shape_diff_m": 7}),
@@ -221,8 +223,9 @@ def mechanics_section(figs: dict) -> Section:
     st = sensitivity_table()
     sec.blocks.append(Section("Figs. 3.5 and 3.6: sensitivities of a tip-deflection measurement", [
         Text("L = 1 m, EI = 1 N m^2, one normal point load F at mu; dF/d delta and d mu/d delta from eq. 3.6 (linear theory) and "
-             "from central differences of the Cosserat model's tip deflection. At F = 0.01 N (delta/L < 0.4 %) they agree to "
-             "1e-4; as the load grows the model's sensitivities rise above linear theory, most near the tip (Fig. 3.6): "
+             f"from central differences of the Cosserat model's tip deflection. At F = {st['F_N'].min():g} N they agree to "
+             f"{float(np.abs(st[st['F_N'] == st['F_N'].min()][['ratio_dF', 'ratio_dmu']] - 1).max().max()):.1e} (relative); "
+             "as the load grows the model's sensitivities rise above linear theory, most near the tip (Fig. 3.6): "
              "a stiffening rod makes both estimates less certain."),
         Table("fig_3_5_3_6", st, "eq. 3.6 against the Cosserat model", {
             "F_N": (None, "F (N)"), "mu_m": (None, "mu (m)"),
