@@ -15,6 +15,7 @@ from crest.report import (
     Text,
     axial_ambiguity_table,
     error_summary,
+    iter_tables,
     load_pairs,
     published,
     quoted_mean,
@@ -167,3 +168,23 @@ def test_published_transcription_matches_the_quoted_means():
     # Table 4.2's location mean (1.98 cm) and Table 4.3's means (0.61 N, 4.19 cm) do not
     # reproduce the text's 2.7 cm, 0.51 N and 2.64 cm from the printed rows: the source
     # disagrees with itself there; the reproduce page shows both numbers.
+
+
+def test_tendon_dataset_page_with_3d_figures(frames, tmp_path):
+    from crest.report import ReportInputs, dataset_page, save_png
+
+    est, truth, cases = frames
+    est = est[est["method"] == "dirac"].assign(method="gaussian")
+    s = np.linspace(0, 200, 9)
+    shapes = pd.concat([pd.DataFrame({"case": c, "point": range(9), "s_mm": s, "x_mm": 0.001 * s**2, "y_mm": 0.0, "z_mm": s}) for c in ("a", "b")])
+    cases = cases.assign(actuation_cm=[5.0, -11.5])
+    page, figs = dataset_page(ReportInputs(kind="tendon-tracker", name="t", length_mm=200.0, estimates=est, shapes=shapes, truth=truth, cases=cases))
+    tables = {t.name: t for t in iter_tables(page)}
+    loads = tables["loads"].df
+    assert list(loads.columns[:4]) == ["case", "note", "actuation_cm", "load"]  # cases.csv columns carried
+    assert list(zip(loads["case"], loads["load"], loads["actuation_cm"])) == [("b", 1, 5.0), ("b", 2, 5.0), ("a", 1, -11.5)]
+    # per-load magnitude errors for tendon robots: |8-8|, |1.1-1|, |4.2-4| -> 0.1 N
+    assert tables["summary"].df["magnitude_error_N"].iloc[0] == pytest.approx(0.1)
+    assert set(figs) == {"case-a.png", "case-b.png"}
+    w, h = save_png(figs["case-b.png"](), tmp_path / "b.png")
+    assert w > 300 and h > 250 and (tmp_path / "b.png").stat().st_size > 5000
