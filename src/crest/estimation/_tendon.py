@@ -180,10 +180,12 @@ class TendonProblem:
         J = ((c[1:] - c[0]) / eps).T
         return np.linalg.inv(J)
 
-    def solve_alpha(self, gamma, tau, rho=None, tol=1e-12, max_iter=15, rescue=False, alpha_init=None):
+    def solve_alpha(self, gamma, tau, rho=None, tol=1e-9, max_iter=15, rescue=False, alpha_init=None):
         """Base wrench (scaled, (B, 6)) satisfying eq. 4.7 for each row; returns ``(sol, alpha, converged)``.
 
         ``rho`` (B,) overrides the problem's density per row (calibration).
+        ``tol`` (scaled tip wrench) sits just above the round-off floor of the
+        ``v``-state formulation: ``EA eps_machine / (EI/L^2)`` ~ 1e-10.
         Rows where the chord iteration does not contract fast are given up
         (a trial step too far: the caller rejects it) unless ``rescue``, which
         re-solves them by damped Newton.
@@ -216,14 +218,14 @@ class TendonProblem:
             # chord contraction must be fast; rows that stall or grow go to full Newton
             live = live & (new > tol) & (new < 0.7 * norm) & np.isfinite(new)
             norm = np.where(np.isfinite(new), new, np.inf)
-        ok = norm <= max(tol * 100, 1e-9)
+        ok = norm <= max(tol * 10, 1e-8)
         if rescue and not np.all(ok):
             bad = np.nonzero(~ok)[0]
             sc = wrench_scale(self.robot)
             bvp = solve_tendon(self.robot, np.maximum(tau[bad], 0.0), rho[bad], self._loads(gamma[bad]), steps=self.steps, guess=alpha0[bad] * sc, tol=tol, max_iter=40)
             if np.all(np.isfinite(bvp.alpha)):
                 alpha[bad] = bvp.alpha / sc
-                ok[bad] = bvp.residual <= max(tol * 100, 1e-9)
+                ok[bad] = bvp.residual <= max(tol * 10, 1e-8)
                 sol, _ = self._integrate(alpha, gamma, tau, rho)
             if ok[0]:
                 self._Jinv = self._jacobian_alpha(alpha[0], gamma[0], tau[0], rho[0])
@@ -533,7 +535,7 @@ def initial_guess(problem: TendonProblem, probe_iter: int = 5):
     return x
 
 
-def estimate_case(problem: TendonProblem, *, solver: str = "ekf", x0=None, max_iter: int = 60) -> TendonEstimate:
+def estimate_case(problem: TendonProblem, *, solver: str = "ekf", x0=None, max_iter: int = 60, polish: bool = True) -> TendonEstimate:
     """Solve eq. 4.1 for one case.
 
     ``x0`` warm-starts (tracking).  Otherwise one load is first solved from a
@@ -544,13 +546,13 @@ def estimate_case(problem: TendonProblem, *, solver: str = "ekf", x0=None, max_i
     D = len(problem.markers)
 
     def run(start):
-        res = _solve(problem, start, solver, min(max_iter, EKF_ITER) if solver == "ekf" else max_iter)
+        res = _solve(problem, start, solver, min(max_iter, EKF_ITER) if solver == "ekf" and polish else max_iter)
         if solver == "ekf" and not (np.all(np.isfinite(res.x)) and np.all(np.isfinite(res.r))):
             # a step into a region without a static solution ends the filter;
             # Levenberg-Marquardt takes over from the same start
             res = _solve(problem, start, "lm", max_iter)
             res.message = "ekf diverged; lm: " + res.message
-        elif solver == "ekf" and not res.converged:
+        elif solver == "ekf" and not res.converged and polish:
             # the filter's steps shrink as its covariance accumulates the (re-used)
             # data; in the long location/magnitude valley it may stop short.
             # Levenberg-Marquardt polishes from where it stopped.
@@ -615,18 +617,19 @@ def estimate_case(problem: TendonProblem, *, solver: str = "ekf", x0=None, max_i
     )
 
 
-def track(problems, *, solver: str = "ekf", max_iter: int = 4):
+def track(problems, *, solver: str = "ekf", max_iter: int = 2):
     """Tracking mode: estimate a sequence of frames, each warm-started from the last.
 
     The first frame is solved fully; later ones take at most ``max_iter``
-    solver iterations from the previous solution.  Yields :class:`TendonEstimate`.
+    filter (or LM) iterations from the previous frame's solution -- the EKF of
+    eq. 4.2 used as a filter over time.  Yields :class:`TendonEstimate`.
     """
     x, prev = None, None
     for pb in problems:
         if prev is not None:
             # the last frame's base wrench and chord Jacobian warm-start the boundary conditions
             pb._alpha, pb._Jinv, pb._lin = prev._alpha, prev._Jinv, prev._lin
-        est = estimate_case(pb, solver=solver, x0=x, max_iter=60 if x is None else max_iter)
+        est = estimate_case(pb, solver=solver, x0=x, max_iter=60 if x is None else max_iter, polish=x is None)
         x, prev = est.x, pb
         yield est
 
