@@ -340,7 +340,7 @@ def rod_section(results: dict, figs: dict) -> tuple[Section, dict]:
         if c.empty:
             continue
         labels, pm, digits = _compare_labels(c)
-        sec.blocks.append(Table(f"table_{table.replace('.', '_')}", c, f"Table {table} on the virtual bench beside the published values (± one standard deviation)", labels, pm, digits))
+        sec.blocks.append(Table(f"table_{table.replace('.', '_')}", c, f"Table {table} on the virtual bench beside the published values (± one standard deviation)", labels, pm, digits, links={"case": "rod-"}))
     sec.blocks.append(_pub_note("table_3_2", "table_3_3"))
     if fails is not None and len(fails):
         sec.blocks.append(Table("rod_failures", fails[["case", "stage", "reason"]].astype(str).drop_duplicates().reset_index(drop=True), "Cases a stage flagged (the other cases are reported)"))
@@ -358,7 +358,7 @@ def rod_section(results: dict, figs: dict) -> tuple[Section, dict]:
         for case in dict.fromkeys(inp.estimates["case"].astype(str)):
             fname = f"rod-{case}.png"
             figs[fname] = case_figure_maker(inp, case)
-            cases_sec.blocks.append(Figure(fname, f"{L} mm rod, {case}"))
+            cases_sec.blocks.append(Figure(fname, f"{L} mm rod, {case}", id=f"rod-{case}"))
     sec.blocks.append(cases_sec)
     return sec, comps
 
@@ -387,7 +387,7 @@ def tendon_section(results: dict, figs: dict) -> tuple[Section, dict]:
             if c.empty:
                 continue
             labels, pm, digits = _compare_labels(c)
-            sec.blocks.append(Table(f"table_{table.replace('.', '_')}", c, f"Table {table} on the virtual bench beside the published values (± one standard deviation)", labels, pm, digits))
+            sec.blocks.append(Table(f"table_{table.replace('.', '_')}", c, f"Table {table} on the virtual bench beside the published values (± one standard deviation)", labels, pm, digits, links={"case": f"tendon-{robot}-"}))
         if inp.calibration is not None and len(inp.calibration):
             pub = {"1dof": (0.144, "section 4.2.1"), "2dof": (0.252, "section 4.3")}[robot]
             for rec in inp.calibration.to_dict("records"):
@@ -400,7 +400,7 @@ def tendon_section(results: dict, figs: dict) -> tuple[Section, dict]:
         for case in dict.fromkeys(inp.estimates["case"].astype(str)):
             fname = f"tendon-{robot}-{case}.png"
             figs[fname] = case_figure_maker(inp, case)
-            sub.blocks.append(Figure(fname, f"{robot} robot, {case}: {figure_contents(inp, case)}"))
+            sub.blocks.append(Figure(fname, f"{robot} robot, {case}: {figure_contents(inp, case)}", id=f"tendon-{robot}-{case}"))
         sec.blocks.append(sub)
     if cal_rows:
         sec.blocks.insert(2, Table("calibration", pd.DataFrame(cal_rows), "crest calibrate on the bench's gravity-only poses beside the dissertation's calibrated density (the bench simulates with the published value)", pm={"crest": "crest_std"}, digits={"crest": 4, "published": 3, "d_crest_minus_published": 4}))

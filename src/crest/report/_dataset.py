@@ -124,13 +124,13 @@ def dataset_page(inp: ReportInputs) -> tuple[Page, dict]:
             for key, title, ref in (("single", "Single-load cases", "Table 3.2"), ("multi", "Multi-load cases", "Table 3.3")):
                 if key in tabs:
                     labels, pm = _group_labels(tabs[key], methods, extras)
-                    results.blocks.append(Table(f"{key}_load", tabs[key], f"{title} (layout of the dissertation's {ref}; ± one standard deviation)", labels, pm, digits_for(tabs[key])))
+                    results.blocks.append(Table(f"{key}_load", tabs[key], f"{title} (layout of the dissertation's {ref}; ± one standard deviation)", labels, pm, digits_for(tabs[key]), links={"case": "case-"}))
             subsets = {k: tabs[k]["case"] for k in tabs}
             base_force = True
         else:
             tab = tendon_table(est, inp.truth, inp.cases)
             labels, pm = _group_labels(tab, methods, extras)
-            results.blocks.append(Table("loads", tab, "Estimated loads (layout of the dissertation's Tables 4.2-4.4; ± one standard deviation)", labels, pm, digits_for(tab)))
+            results.blocks.append(Table("loads", tab, "Estimated loads (layout of the dissertation's Tables 4.2-4.4; ± one standard deviation)", labels, pm, digits_for(tab), links={"case": "case-"}))
             subsets = {"all": None}
             base_force = False
         if has_truth:
@@ -179,7 +179,7 @@ def dataset_page(inp: ReportInputs) -> tuple[Page, dict]:
         for case in dict.fromkeys(est["case"].astype(str)):
             fname = f"case-{case}.png"
             figures[fname] = case_figure_maker(inp, case)
-            fig_sec.blocks.append(Figure(fname, f"{case}: {figure_contents(inp, case)}"))
+            fig_sec.blocks.append(Figure(fname, f"{case}: {figure_contents(inp, case)}", id=f"case-{case}"))
         page.sections.append(fig_sec)
     return page, figures
 

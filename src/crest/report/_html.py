@@ -59,6 +59,7 @@ class Table:
     labels: dict = field(default_factory=dict)
     pm: dict = field(default_factory=dict)
     digits: dict = field(default_factory=dict)
+    links: dict = field(default_factory=dict)  # column -> anchor prefix: cell links to #<prefix><value>
 
 
 @dataclass
@@ -67,6 +68,7 @@ class Figure:
     caption: str
     width: int | None = None
     height: int | None = None
+    id: str = ""  # anchor, for links from tables
 
 
 @dataclass
@@ -151,7 +153,8 @@ def render_table(t: Table) -> str:
                 cells.append(f'<td class="{"n" if v else "n bad"}" data-col="{esc(c)}">{"yes" if v else "no"}</td>')
             else:
                 s = "" if v is None or (isinstance(v, float) and math.isnan(v)) or v is pd.NA else str(v)
-                cells.append(f'<td class="{"tl" if len(s) > 24 else "t"}" data-col="{esc(c)}">{esc(s)}</td>')
+                body = f'<a href="#{esc(t.links[c] + s)}">{esc(s)}</a>' if c in t.links and s and f"{t.links[c]}{s}" in _anchors else esc(s)
+                cells.append(f'<td class="{"tl" if len(s) > 24 else "t"}" data-col="{esc(c)}">{body}</td>')
         out.append("<tr>" + "".join(cells) + "</tr>")
     out.append("</tbody></table></div>")
     return "".join(out)
@@ -165,14 +168,20 @@ def _block(b) -> str:
         return render_table(b)
     if isinstance(b, Figure):
         wh = f' width="{int(b.width)}" height="{int(b.height)}"' if b.width and b.height else ""
-        return f'<figure><img src="{esc(b.file)}" alt="{esc(b.caption)}"{wh}><figcaption>{esc(b.caption)}</figcaption></figure>'
+        fid = f' id="{esc(b.id)}"' if b.id else ""
+        return f'<figure{fid}><img src="{esc(b.file)}" alt="{esc(b.caption)}"{wh}><figcaption>{esc(b.caption)}</figcaption></figure>'
     if isinstance(b, Section):
         return f"<h3>{esc(b.title)}</h3>" + "".join(_block(x) for x in b.blocks)
     raise TypeError(f"unknown block {type(b).__name__}")
 
 
+_anchors: set = set()  # figure ids of the page being rendered (a link is made only to an existing anchor)
+
+
 def render_html(page: Page) -> str:
     """The text of ``index.html``."""
+    _anchors.clear()
+    _anchors.update(b.id for b in iter_blocks(page) if isinstance(b, Figure) and b.id)
     parts = [
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">",
         '<meta name="viewport" content="width=device-width,initial-scale=1">',
