@@ -539,7 +539,7 @@ def estimate_case(problem: TendonProblem, *, solver: str = "ekf", x0=None, max_i
     """Solve eq. 4.1 for one case.
 
     ``x0`` warm-starts (tracking).  Otherwise one load is first solved from a
-    single start at 0.6 L, kept if its marker RMS is within 1.5x the noise
+    single start at 0.6 L, kept if its marker RMS is within 1.2x the noise
     (``sigma sqrt 3``); else (and for K > 1) from the best of a multi-start
     (:func:`initial_guess`).
     """
@@ -567,7 +567,7 @@ def estimate_case(problem: TendonProblem, *, solver: str = "ekf", x0=None, max_i
         rm = res.r[: 3 * D] * problem.sigma
         return float(np.sqrt(np.mean(np.sum(rm.reshape(-1, 3) ** 2, axis=1)))) if np.all(np.isfinite(rm)) else np.inf
 
-    good = 1.5 * problem.sigma * np.sqrt(3)
+    good = 1.2 * problem.sigma * np.sqrt(3)  # a good fit has RMS ~ sigma sqrt(3 dof / 3D) < sigma sqrt 3
     res = None
     if x0 is not None:
         res = run(x0)
