@@ -189,13 +189,13 @@ def steps_study(data):
     return "\n".join(lines)
 
 
-def direct_port(q, s, rod, K=1):
+def direct_port(q, s, rod, K=1, arc_lengths=True):
     """The dissertation's approach as a direct port: solve_ivp shooting per evaluation, SLSQP with FD.
 
-    Unknowns ``[n0x, n0z, m0y, a_k, mu_k, theta0, p0x, p0z]`` (planar; the per-point
-    arc lengths of eq. 3.12 are left out, which only makes the port faster);
-    objective: RMS of model minus measured points at the measured arc lengths;
-    constraints ``n(L) = m(L) = 0`` as SLSQP equalities.  Returns (seconds, result).
+    Unknowns ``[n0x, n0z, m0y, a_k, mu_k, theta0, p0x, p0z]`` (planar) plus, with
+    ``arc_lengths``, one arc length per point (eq. 3.12, started at the measured
+    ones); objective: RMS [mm] of model minus measured points; constraints
+    ``n(L) = m(L) = 0`` as SLSQP equalities.  Returns (seconds, result).
     """
     from scipy.integrate import solve_ivp
     from scipy.optimize import minimize
@@ -207,7 +207,8 @@ def direct_port(q, s, rod, K=1):
         n0x, n0z, m0y = x[:3]
         a = x[3 : 3 + K]
         mu = np.sort(np.clip(x[3 + K : 3 + 2 * K], 1e-4, L))
-        th0, p0x, p0z = x[3 + 2 * K :]
+        th0, p0x, p0z = x[3 + 2 * K : 6 + 2 * K]
+        sq = np.clip(x[6 + 2 * K :], 0.0, L) if arc_lengths else s
         y = np.array([p0x, p0z, th0, n0x, n0z, m0y])
         knots = np.concatenate([[0.0], mu, [L]])
         pts = []
@@ -226,15 +227,17 @@ def direct_port(q, s, rod, K=1):
         sol_s, sol_y = [], []
         for i in range(len(knots) - 1):
             r = solve_ivp(f, (knots[i], knots[i + 1]), y, rtol=1e-6, atol=1e-9, dense_output=True)
-            sel = (s >= knots[i]) & ((s < knots[i + 1]) | (i == len(knots) - 2))
+            sel = (sq >= knots[i]) & ((sq < knots[i + 1]) | (i == len(knots) - 2))
             if np.any(sel):
-                pts.append(r.sol(s[sel]).T)
+                pts.append((np.flatnonzero(sel), r.sol(sq[sel]).T))
             y = r.y[:, -1].copy()
             if i < K:
                 th = y[2]
                 y[3] -= a[i] * np.cos(th)
                 y[4] -= -a[i] * np.sin(th)
-        P = np.concatenate(pts)
+        order = np.concatenate([i for i, _ in pts])
+        P = np.empty((len(sq), 6))
+        P[order] = np.concatenate([v for _, v in pts])
         return P, y
 
     def obj(x):
@@ -245,13 +248,15 @@ def direct_port(q, s, rod, K=1):
         _, y = shoot(x)
         return np.array([y[3], y[4], y[5] * 10])
 
-    x0 = np.zeros(6 + 2 * K)
+    x0 = np.zeros(6 + 2 * K + (len(s) if arc_lengths else 0))
+    if arc_lengths:
+        x0[6 + 2 * K :] = s
     x0[3 : 3 + K] = 1.0
     x0[3 + K : 3 + 2 * K] = np.linspace(0.5, 0.9, K) * L
     x0[0] = K
     x0[2] = 0.5 * K * L
     t = time.perf_counter()
-    res = minimize(obj, x0, method="SLSQP", constraints=[{"type": "eq", "fun": cons}], options={"maxiter": 300})
+    res = minimize(obj, x0, method="SLSQP", constraints=[{"type": "eq", "fun": cons}], options={"maxiter": 200})
     return time.perf_counter() - t, res
 
 
@@ -292,11 +297,14 @@ def main():
         ds = data[300]
         shapes = read_shapes(ds / "crest-out" / "shapes.parquet")
         q, s = shapes["single-14"]
-        t_port, res = direct_port(q, s, rod_for(300))
         t_ours = [t for label, t, _, _ in rows if label == "dirac K=1"][0]
-        print(f"\nDirect port (solve_ivp + SLSQP, FD), single-14: {t_port:.1f} s, {res.nit} iterations, success={res.success}, "
-              f"RMS {res.fun:.3f} mm, load {res.x[3]:.3f} N at {res.x[4] * 1e3:.1f} mm (truth 0.99 N at 173 mm); "
-              f"ratio to crest dirac K=1: {t_port / t_ours:.0f}x")
+        print("\n## Direct port of the dissertation's approach (solve_ivp + SLSQP, finite differences), 300 mm single-14\n")
+        print("| variant | time (s) | iterations | SLSQP success | RMS (mm) | load | ratio to crest dirac K=1 |\n|---|---|---|---|---|---|---|")
+        for arc in (False, True):
+            t_port, res = direct_port(q, s, rod_for(300), arc_lengths=arc)
+            name = "with per-point arc lengths (eq. 3.12)" if arc else "arc lengths fixed at the measured ones"
+            print(f"| {name} | {t_port:.1f} | {res.nit} | {res.success} | {res.fun:.3f} | {res.x[3]:.3f} N at {res.x[4] * 1e3:.1f} mm | {t_port / t_ours:.0f}x |")
+        print("\n(truth: 0.99 N at 173 mm)")
 
 
 if __name__ == "__main__":
