@@ -6,7 +6,6 @@ noise 0.2 mm and tension noise 0.05 N (seed 0), as in the issue's acceptance.
 """
 
 import shutil
-from pathlib import Path
 
 import numpy as np
 import pandas as pd

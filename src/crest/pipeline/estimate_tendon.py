@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from ..schemas import CrestInputError, load_config, read_csv
-from ._io import atomic_write_parquet, output_dir, record_failures
+from ._io import atomic_write_parquet, record_failures
 from .ingest import ensure_ingested, read_ingested
 
 ESTIMATE_COLUMNS = {
