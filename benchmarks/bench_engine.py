@@ -103,6 +103,22 @@ def speedup(work: Path, repeat: int, workdir: Path, method: str):
     return n, times, cpu, outputs[1] == outputs[2]
 
 
+def napper(payload):
+    time.sleep(payload)
+    return {"t": pd.DataFrame({"slept_s": [payload]})}
+
+
+def concurrency(workdir: Path, n: int = 8, nap: float = 0.5):
+    """--jobs 2 over cases that sleep (no CPU): the pool's own efficiency, whatever else loads the machine."""
+    cases = {f"nap-{i}": Case(str(i), nap) for i in range(n)}
+    out = {}
+    for jobs in (1, 2):
+        t = time.perf_counter()
+        run_stage("nap", workdir / f"nap-{jobs}", cases, napper, tables={"t": None}, jobs=jobs, verbosity=QUIET)
+        out[jobs] = time.perf_counter() - t
+    return out
+
+
 def crest_run_rerun(workdir: Path, repeat: int):
     """Wall time of a second ``crest run`` on rod-200 (nothing changed), as a whole command and in-process."""
     import subprocess
@@ -140,6 +156,7 @@ def main():
         wall, inside, rerun, one = overhead(a.cases, workdir)
         n_fits, times, cpu, same = speedup(a.work, a.repeat, workdir, a.method)
         rerun_cmd, rerun_inproc, imports = crest_run_rerun(workdir, a.repeat)
+        naps = concurrency(workdir)
     finally:
         shutil.rmtree(workdir, ignore_errors=True)
     load = " ".join(f"{x:.1f}" for x in os.getloadavg()) if hasattr(os, "getloadavg") else "n/a"
@@ -156,6 +173,7 @@ def main():
     print(f"| rod bench, --jobs 2: wall (CPU, all processes) | {times[2]:.2f} s ({cpu[2]:.2f} s) | |")
     print(f"| speed-up --jobs 2 | {times[1] / times[2]:.2f}x | >= 1.7x |")
     print(f"| estimates.parquet serial == --jobs 2 (bytes) | {same} | True |")
+    print(f"| pool efficiency: 8 cases sleeping 0.5 s, serial / --jobs 2 | {naps[1]:.2f} s / {naps[2]:.2f} s = {naps[1] / naps[2]:.2f}x | 2x ideal |")
 
 
 if __name__ == "__main__":
