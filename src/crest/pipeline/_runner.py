@@ -690,7 +690,7 @@ def run_stage(
     with _Lock(stage_dir / ".lock"):
         _clean_stale_temps(stage_dir)
         report = _Reporter(stage, len(order), verbosity, stream)
-        results = {}  # case -> (status, marker, arrow tables | None)
+        results = {}  # case -> (marker, {table: Arrow table} | None until loaded)
         todo = []
         for c in order:
             m = None if force else _read_marker(stage_dir / c)
@@ -711,6 +711,7 @@ def run_stage(
             stream_results = _iter_pool(worker, todo, cases, min(jobs, max(len(todo), 1)))
         else:
             stream_results = _iter_dask(worker, todo, cases, scheduler, stage)
+
         def take(c, result):
             """Commit one finished case and print its lines."""
             status, out, tb, dt = result
