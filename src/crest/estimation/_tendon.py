@@ -141,6 +141,7 @@ class TendonProblem:
         self._Jinv = None
         self._last = None  # (x, alpha) of the last single-row evaluation
         self._lin = None  # (x, alpha, d alpha / d u) of the last linearization
+        self._rescue = True  # re-solve single trial rows by damped Newton when the chord fails
 
     @property
     def T(self) -> int:
@@ -237,7 +238,7 @@ class TendonProblem:
         gamma, zeta, tau = self.split(X)
         if not np.all(np.isfinite(X)):
             raise FloatingPointError("non-finite unknowns")
-        sol, alpha, ok = self.solve_alpha(gamma, tau, rescue=X.shape[0] == 1, alpha_init=self._predict_alpha(X))
+        sol, alpha, ok = self.solve_alpha(gamma, tau, rescue=X.shape[0] == 1 and self._rescue, alpha_init=self._predict_alpha(X))
         if X.shape[0] == 1 and ok[0]:
             self._last = (X[0].copy(), alpha[0].copy())
         return sol, register(sol.disk_positions(), zeta), alpha, ok
@@ -513,6 +514,7 @@ def initial_guesses(problem: TendonProblem, probe_iter: int = 5):
     """Short LM runs from :func:`start_locations`; their end points, best (lowest cost) first."""
     out = []
     warm = problem._alpha
+    problem._rescue = False  # a probe simply rejects a trial step whose chord solve fails
     for mus in start_locations(problem.n_loads, problem.robot.L):
         problem._alpha, problem._last, problem._lin = warm, None, None
         try:
@@ -521,6 +523,7 @@ def initial_guesses(problem: TendonProblem, probe_iter: int = 5):
             continue
         if np.isfinite(res.cost):
             out.append((res.cost, res.x, problem._alpha))
+    problem._rescue = True
     if not out:
         raise FloatingPointError("no starting point has a static solution")
     out.sort(key=lambda t: t[0])
@@ -535,7 +538,7 @@ def initial_guess(problem: TendonProblem, probe_iter: int = 5):
     return x
 
 
-def estimate_case(problem: TendonProblem, *, solver: str = "ekf", x0=None, max_iter: int = 60, polish: bool = True) -> TendonEstimate:
+def estimate_case(problem: TendonProblem, *, solver: str = "ekf", x0=None, max_iter: int = 80, polish: bool = True) -> TendonEstimate:
     """Solve eq. 4.1 for one case.
 
     ``x0`` warm-starts (tracking).  Otherwise one load is first solved from a

@@ -123,7 +123,7 @@ def estimate_tendon(cfg, dataset, out=None, *, n_loads=None, solver=None, log=pr
             continue
         try:
             pb = _problem(cfg, tensions[case], markers, rho, K, zeta)
-            est = estimate_case(pb, solver=solver, max_iter=30)
+            est = estimate_case(pb, solver=solver, max_iter=80)
         except (ValueError, np.linalg.LinAlgError, FloatingPointError) as e:
             failures.append((case, f"estimation failed: {e}"))
             log(f"estimate: {case}: {failures[-1][1]}")
