@@ -403,7 +403,7 @@ def tendon_section(results: dict, figs: dict) -> tuple[Section, dict]:
             sub.blocks.append(Figure(fname, f"{robot} robot, {case}: {figure_contents(inp, case)}", id=f"tendon-{robot}-{case}"))
         sec.blocks.append(sub)
     if cal_rows:
-        sec.blocks.insert(2, Table("calibration", pd.DataFrame(cal_rows), "crest calibrate on the bench's gravity-only poses beside the dissertation's calibrated density (the bench simulates with the published value)", pm={"crest": "crest_std"}, digits={"crest": 4, "published": 3, "d_crest_minus_published": 4}))
+        sec.blocks.insert(2, Table("calibration", pd.DataFrame(cal_rows), "crest calibrate on the bench's gravity-only poses beside the dissertation's calibrated density (the bench simulates with the published value)", {"d_crest_minus_published": (None, "crest - published")}, pm={"crest": "crest_std"}, digits={"crest": 4, "published": 3, "d_crest_minus_published": 4}))
     sec.blocks.append(_pub_note("table_4_2", "table_4_3", "table_4_4"))
     return sec, comps
 
@@ -432,7 +432,7 @@ def stiffness_section(results: dict, figs: dict) -> Section:
         "max_deviation_mm": (None, "max deviation (mm)"), "n_points": (None, "weights")}, pm={"stiffness_N_per_m": "std_N_per_m"}, digits={"stiffness_N_per_m": 1, "expected_N_per_m": 1, "error_percent": 2, "max_deviation_mm": 2}))
     worst = float(fit["max_deviation_mm"].max()) if "max_deviation_mm" in fit else np.nan
     sec.blocks.append(Table("fig_2_6_summary", pd.DataFrame([{"quantity": "largest deviation from the desired line (mm)", "published": max_err, "crest": worst, "d_crest_minus_published": worst - max_err}]),
-                            "The one number the dissertation quotes for Fig. 2.6", digits={"published": 2, "crest": 2, "d_crest_minus_published": 2}))
+                            "The one number the dissertation quotes for Fig. 2.6", {"d_crest_minus_published": (None, "crest - published")}, digits={"published": 2, "crest": 2, "d_crest_minus_published": 2}))
     sec.blocks.append(_pub_note("fig_2_6"))
     if (d / "stiffness.png").exists():
         figs["fig_2_6.png"] = ("copy", d / "stiffness.png")
