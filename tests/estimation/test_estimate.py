@@ -94,3 +94,48 @@ def test_near_base_load_reports_large_sigma(shape_factory):
     rod, q, s, _ = shape_factory(0.2, [150.0], [2.0], 98, seed=9)
     far = fit_rod(rod, q, s, method="dirac", K=1).loads[0]
     assert near.magnitude_std > 10 * far.magnitude_std
+
+
+def _peaks_by_location(P, phys, cov, idx, K, L):
+    from crest.estimation._estimate import _fourier_peaks
+
+    return sorted(_fourier_peaks(P, phys, cov, idx, K, L)[0], key=lambda t: t[1])
+
+
+def test_fourier_peak_location_sigma_is_the_delta_method(shape_factory):
+    """The peak's location sigma is the linear propagation of the coefficient covariance.
+
+    With ``cov = u u^T`` (``u`` a 1-sigma draw of the fit's covariance) the reported
+    sigma is ``|d centroid / d c . u|``; compared with a central difference along
+    ``u`` (0.1-sigma step, the centroid is smooth in c: measured agreement 0.1 %;
+    2 % allowed).
+    """
+    rod, q, s, _ = shape_factory(0.3, [182.0], [1.35], 134, seed=4)
+    fit = fit_rod(rod, q, s, method="fourier", K=1)
+    P, phys, idx, L = fit.problem, fit.extra["phys"], fit.extra["idx"], rod.L
+    w, V = np.linalg.eigh(fit.cov_phys)
+    u = V @ (np.sqrt(np.clip(w, 0, None)) * np.random.default_rng(0).standard_normal(len(idx)))
+    zero = np.zeros_like(fit.cov_phys)
+    lin = _peaks_by_location(P, phys, np.outer(u, u), idx, 1, L)[0]
+    eps = 0.1
+    hi = _peaks_by_location(P, phys + eps * u, zero, idx, 1, L)[0]
+    lo = _peaks_by_location(P, phys - eps * u, zero, idx, 1, L)[0]
+    assert lin[3] == pytest.approx(abs(hi[1] - lo[1]) / (2 * eps), rel=0.02)
+
+
+def test_fourier_uncertainty_over_noise_draws(shape_factory):
+    """Fourier N = 21: the 1-sigma of peak locations and magnitudes covers the truth.
+
+    Three single loads of Table 3.2 (300 mm: 173 mm / 0.99 N and 100 mm / 4.43 N;
+    200 mm: 123 mm / 2.32 N), five noise draws each.  Measured: locations 80 %,
+    magnitudes 47 % (the large load near the base is represented by the 21-term
+    series ~3 % high, beyond its noise sigma: see docs/estimate.md).  30 Bernoulli
+    draws: 0.40-0.93 as in the dirac test.
+    """
+    inside = []
+    for L, s_mm, F in [(0.3, 173.0, 0.99), (0.2, 123.0, 2.32), (0.3, 100.0, 4.43)]:
+        for seed in range(5):
+            rod, q, s, _ = shape_factory(L, [s_mm], [F], 134, seed=200 + seed)
+            ld = fit_rod(rod, q, s, method="fourier", K=1).loads[0]
+            inside += [abs(ld.s * 1e3 - s_mm) <= ld.s_std * 1e3, abs(ld.magnitude - F) <= ld.magnitude_std]
+    assert 0.40 <= np.mean(inside) <= 0.93

@@ -300,7 +300,16 @@ def correlation_inflation(r, max_lag=None):
 
 
 def _fourier_peaks(P, phys_free, cov, idx, n_peaks, L):
-    """Peaks of the in-plane distribution: location [m], lobe integral [N], their 1-sigmas."""
+    """Peaks of the in-plane distribution: location [m], lobe integral [N], their 1-sigmas.
+
+    A peak's lobe is its run of one sign plus the adjacent opposite-sign side lobes
+    (the ringing of a band-limited point load); its location is the centroid of the
+    main lobe.  Sigmas by the delta method through ``cov`` (including the move of a
+    valley cut with the coefficients), and for the magnitude, in quadrature, the
+    side lobes' integral: the ambiguity of "the integral over the peak's lobe" for a
+    ringing series.  Returns ``(peaks, s, f)``, peaks as ``(height, s, magnitude,
+    s_std, magnitude_std, sign)``, highest first.
+    """
     N = P.model.N
     s = np.linspace(0.0, L, 2001)
     k = np.arange(1, N + 1)
@@ -319,7 +328,6 @@ def _fourier_peaks(P, phys_free, cov, idx, n_peaks, L):
     B, B1, B2 = basis_full[idx], d1[idx], d2[idx]
     c = phys_free
     f = c @ B
-    fp = c @ B1
     fpp = c @ B2
     sign = np.sign(f)
     # lobes: maximal runs of one sign, split at deep valleys (two same-side contacts
@@ -339,6 +347,7 @@ def _fourier_peaks(P, phys_free, cov, idx, n_peaks, L):
             if seg[v] < 0.5 * min(seg[m1], seg[m2]):
                 cuts.append(a + v)
     bounds = np.array(sorted(set([0] + edges + cuts + [s.size])))
+    cut_set = set(cuts)
     lobes = []
     ds = s[1] - s[0]
     for a, b in zip(bounds[:-1], bounds[1:]):
@@ -348,7 +357,14 @@ def _fourier_peaks(P, phys_free, cov, idx, n_peaks, L):
         w[0] = w[-1] = ds / 2
         integ = float(np.sum(f[seg] * w))
         g_int = B[:, seg] @ w  # d integral / d c
-        var_m = float(g_int @ cov @ g_int)
+        g_mom = B[:, seg] @ (s[seg] * w)
+        # a cut at a valley (f != 0 there) moves with c: f'(v) = 0 gives dv/dc = -B'(v) / f''(v),
+        # and the integrand at the moving end adds f(v) dv/dc (Leibniz); zero crossings add nothing
+        for end, sgn_end in ((a, -1.0), (b, 1.0)):
+            if end in cut_set and fpp[end] != 0:
+                dv = -B1[:, end] / fpp[end]
+                g_int = g_int + sgn_end * f[end] * dv
+                g_mom = g_mom + sgn_end * s[end] * f[end] * dv
         # location: the lobe's centroid (for a symmetric peak, the extremum); an L1
         # fit of a point load near the tip can leave a shoulder that would pull an
         # argmax to the end of the rod, not the centroid.  Delta method: the zero
@@ -356,15 +372,35 @@ def _fourier_peaks(P, phys_free, cov, idx, n_peaks, L):
         if integ != 0:
             mom = float(np.sum(s[seg] * f[seg] * w))
             mu = mom / integ
-            g_mu = (B[:, seg] @ (s[seg] * w) - mu * g_int) / integ
+            g_mu = (g_mom - mu * g_int) / integ
             var_mu = float(g_mu @ cov @ g_mu)
         else:
             mu, var_mu = s[j], ((s[b - 1] - s[a]) / 2) ** 2
-        lobes.append((abs(f[j]), mu, abs(integ), np.sqrt(max(var_mu, 0.0)), np.sqrt(max(var_m, 0.0)), np.sign(integ)))
+        lobes.append(dict(height=abs(f[j]), mu=mu, integ=integ, g=g_int, var_mu=var_mu, var_m=float(g_int @ cov @ g_int)))
     # the K most significant lobes (|integral| / sigma): a tall lobe the data cannot
     # see (pressed against the clamp) is prior noise, not a load; reported highest first
-    lobes.sort(key=lambda t: -t[2] / max(t[4], 1e-300))
-    chosen = sorted(lobes[:n_peaks], key=lambda t: -t[0])
+    order = sorted(range(len(lobes)), key=lambda i: -abs(lobes[i]["integ"]) / max(np.sqrt(lobes[i]["var_m"]), 1e-300))
+    picked = set(order[:n_peaks])
+    # a peak's lobe includes the ringing next to it: each adjacent unreported lobe of the
+    # opposite sign (a band-limited point load's first side lobe), given to the larger of
+    # its reported neighbours when it lies between two
+    owner = {}
+    for k in range(len(lobes)):
+        nb = [i for i in (k - 1, k + 1) if i in picked and np.sign(lobes[i]["integ"]) == -np.sign(lobes[k]["integ"])]
+        if k not in picked and nb:
+            owner[k] = max(nb, key=lambda i: abs(lobes[i]["integ"]))
+    chosen = []
+    for i in picked:
+        lb = lobes[i]
+        integ, g = lb["integ"], lb["g"]
+        side = [k for k, o in owner.items() if o == i]
+        ext = integ + sum(lobes[k]["integ"] for k in side)
+        g_ext = g + sum(lobes[k]["g"] for k in side)
+        # sigma^2: noise propagated through the extended integral, plus the ambiguity of the
+        # lobe's extent (with or without its side lobes) in quadrature
+        var_m = float(g_ext @ cov @ g_ext) + (ext - integ) ** 2
+        chosen.append((lb["height"], lb["mu"], abs(ext), np.sqrt(max(lb["var_mu"], 0.0)), np.sqrt(max(var_m, 0.0)), np.sign(integ)))
+    chosen.sort(key=lambda t: -t[0])
     return chosen, s, f
 
 
