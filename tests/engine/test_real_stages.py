@@ -55,3 +55,23 @@ def test_serial_jobs_dask_identical(rod, tmp_path, stage, module, table):
         if cluster is not None:
             cluster.close()
     assert len(set(outs.values())) == 1, list(outs)
+
+
+def test_tendon_estimate_serial_jobs_identical_and_resumable(tmp_path):
+    import pandas as pd
+
+    from _support.engine_data import TENDON_CASES, tendon_dataset
+
+    if not _on_engine("crest.pipeline.estimate_tendon", "estimate_tendon"):
+        pytest.skip("the tendon estimate is not on the engine yet")
+    ds = tendon_dataset(tmp_path / "tendon")
+    outs = {}
+    for name, extra in {"serial": [], "jobs2": ["--jobs", "2"]}.items():
+        out = tmp_path / name
+        r = CliRunner().invoke(app, ["estimate", str(ds), "--out", str(out), "-q", *extra])
+        assert r.exit_code == 0, r.output
+        outs[name] = (out / "estimates.parquet").read_bytes()
+    assert outs["serial"] == outs["jobs2"]
+    assert set(pd.read_parquet(tmp_path / "serial" / "estimates.parquet")["case"]) == TENDON_CASES
+    r = CliRunner().invoke(app, ["estimate", str(ds), "--out", str(tmp_path / "serial")])
+    assert r.exit_code == 0 and "up to date" in r.stderr  # a rerun does no work

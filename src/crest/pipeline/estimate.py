@@ -180,7 +180,7 @@ def estimate(dataset, out=None, *, method=None, n_loads=None, solver=None, fouri
     if cfg.kind == "tendon-tracker":
         from .estimate_tendon import estimate_tendon
 
-        return estimate_tendon(cfg, dataset, out, n_loads=n_loads, solver=solver, log=log)
+        return estimate_tendon(cfg, dataset, out, n_loads=n_loads, solver=solver, log=log, force=force, jobs=jobs, scheduler=scheduler, verbosity=verbosity)
     solver = solver or "lm"
     if cfg.kind != "rod-image":
         raise CrestInputError(cfg.path, f"crest estimate for rods needs kind rod-image, got {cfg.kind!r}", field="[dataset] kind")

@@ -10,6 +10,7 @@ cases.csv -> DIR/calibration.parquet (``parameter, value, std, unit``).
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +18,7 @@ import pandas as pd
 
 from ..schemas import CrestInputError, load_config, read_csv
 from ._io import atomic_write_parquet, record_failures
+from ._runner import NORMAL, Case, CaseFailed, CaseOutput, digest_bytes, run_stage
 from .ingest import ensure_ingested, read_ingested
 
 ESTIMATE_COLUMNS = {
@@ -91,9 +93,43 @@ def _problem(cfg, tau, markers, rho, n_loads, zeta=(None, None)):
     )
 
 
-def estimate_tendon(cfg, dataset, out=None, *, n_loads=None, solver=None, log=print):
-    """Run the stage; returns ``(estimates DataFrame, [(case, reason)] failures)``."""
+def estimate_tendon_case(payload) -> CaseOutput:
+    """Engine worker (top level): one case's Gaussian loads; rows of estimates.parquet."""
     from ..estimation._tendon import estimate_case
+
+    case, cfg, tau, markers, rho, K, zeta, solver = payload
+    rows = []
+    try:
+        pb = _problem(cfg, tau, markers, rho, K, zeta)
+        est = estimate_case(pb, solver=solver, max_iter=80)
+    except (ValueError, np.linalg.LinAlgError, FloatingPointError) as e:
+        raise CaseFailed(f"estimation failed: {e}") from None
+    dz = (pb.split(est.x[None])[1][0] - pb.zeta0) / pb.zsig
+    limit = RMS_FACTOR * pb.sigma * np.sqrt(3)
+    reason = None
+    if not est.converged:
+        reason = f"did not converge ({est.message})"
+    elif est.rms > limit:
+        reason = f"marker RMS {est.rms * 1e3:.2f} mm exceeds {limit * 1e3:.2f} mm: the model cannot explain the shape (tracker frame far from the base frame, wrong tensions or density?)"
+    elif np.max(np.abs(dz)) > 5:
+        reason = f"registration {np.max(np.abs(dz)):.1f} sigma away from its prior (tracker frame far from the base frame)"
+    ok = reason is None
+    order = np.argsort(est.s)
+    for k, j in enumerate(order, start=1):
+        F = est.force[j]
+        rows.append((case, "gaussian", k, est.s[j] * 1e3, est.magnitude[j], *F, est.s_std[j] * 1e3, est.magnitude_std[j], est.rms * 1e3, ok))
+    R = est.resultant
+    rows.append((case, "gaussian", 0, np.nan, float(np.linalg.norm(R)), *R, np.nan, est.resultant_std, est.rms * 1e3, ok))
+    return CaseOutput(tables={"estimates": pd.DataFrame(rows, columns=list(ESTIMATE_COLUMNS))}, failure=reason)
+
+
+def estimate_tendon(cfg, dataset, out=None, *, n_loads=None, solver=None, log=print, force=False, jobs=1, scheduler=None, verbosity=NORMAL):
+    """Run the stage on the batch engine; returns its :class:`~crest.pipeline._runner.StageResult`.
+
+    Cached per case (its markers, tensions and K) and per setting (solver, density,
+    registration prior, robot, tracker): a rerun recomputes only what changed; ``jobs``
+    worker processes or a dask ``scheduler`` give identical results.
+    """
 
     solver = solver or cfg.estimate.solver
     if solver not in ("ekf", "lm"):
@@ -114,45 +150,27 @@ def estimate_tendon(cfg, dataset, out=None, *, n_loads=None, solver=None, log=pr
                     per_case_k[c] = int(float(k))
                 except ValueError:
                     raise CrestInputError(Path(dataset) / "cases.csv", f"n_loads must be an integer, got {k!r}", case=c, field="n_loads") from None
-    rows, failures = [], []
+    cases = {}
     for case, markers in shapes.items():
         if role.get(case, "test") == "calibration":
             continue
         K = int(n_loads) if n_loads is not None else per_case_k.get(case, cfg.estimate.n_loads)
         if K < 1:
             continue
-        try:
-            pb = _problem(cfg, tensions[case], markers, rho, K, zeta)
-            est = estimate_case(pb, solver=solver, max_iter=80)
-        except (ValueError, np.linalg.LinAlgError, FloatingPointError) as e:
-            failures.append((case, f"estimation failed: {e}"))
-            log(f"estimate: {case}: {failures[-1][1]}")
-            continue
-        dz = (pb.split(est.x[None])[1][0] - pb.zeta0) / pb.zsig
-        limit = RMS_FACTOR * pb.sigma * np.sqrt(3)
-        reason = None
-        if not est.converged:
-            reason = f"did not converge ({est.message})"
-        elif est.rms > limit:
-            reason = f"marker RMS {est.rms * 1e3:.2f} mm exceeds {limit * 1e3:.2f} mm: the model cannot explain the shape (tracker frame far from the base frame, wrong tensions or density?)"
-        elif np.max(np.abs(dz)) > 5:
-            reason = f"registration {np.max(np.abs(dz)):.1f} sigma away from its prior (tracker frame far from the base frame)"
-        ok = reason is None
-        if reason:
-            failures.append((case, reason))
-            log(f"estimate: {case}: {reason}")
-        order = np.argsort(est.s)
-        for k, j in enumerate(order, start=1):
-            F = est.force[j]
-            rows.append((case, "gaussian", k, est.s[j] * 1e3, est.magnitude[j], *F, est.s_std[j] * 1e3, est.magnitude_std[j], est.rms * 1e3, ok))
-        R = est.resultant
-        rows.append((case, "gaussian", 0, np.nan, float(np.linalg.norm(R)), *R, np.nan, est.resultant_std, est.rms * 1e3, ok))
-    df = pd.DataFrame(rows, columns=list(ESTIMATE_COLUMNS))
-    for c, t in ESTIMATE_COLUMNS.items():
-        df[c] = df[c].astype(t)
-    atomic_write_parquet(df, out_dir / "estimates.parquet")
-    record_failures(out_dir, "estimate", failures)
-    return df, failures
+        tau = tensions[case]
+        fp = digest_bytes(np.ascontiguousarray(markers).tobytes(), np.ascontiguousarray(tau).tobytes(), str(K))
+        cases[case] = Case(fp, (case, cfg, tau, markers, rho, K, zeta, solver))
+    settings = {
+        "solver": solver,
+        "linear_density": rho,
+        "registration_prior": [None if z is None else np.asarray(z).tolist() for z in zeta],
+        "robot": dataclasses.asdict(cfg.robot),
+        "tracker": dataclasses.asdict(cfg.tracker),
+    }
+    return run_stage(
+        "estimate", out_dir, cases, estimate_tendon_case, tables={"estimates": ESTIMATE_COLUMNS}, settings=settings,
+        force=force, jobs=jobs, scheduler=scheduler, verbosity=verbosity,
+    )
 
 
 def calibrate_tendon(dataset, out=None, *, log=print):
