@@ -113,8 +113,8 @@ def test_hostile_free_text_is_escaped_in_html(ran):
     if not any(st.name == "report" for st in stages_for("rod-image")):
         pytest.skip("crest report is not installed")
     html = (out / "report" / "index.html").read_text(encoding="utf-8")
-    assert HOSTILE not in html
-    assert "&lt;script&gt;alert(1)&lt;/script&gt;" in html
+    assert HOSTILE not in html and "\x07" not in html
+    assert "&lt;script&gt;alert(1)&lt;/script&gt;" in html and "a\\x07b" in html  # the control character shown, not passed
     # nothing named after free text anywhere
     assert not [p for p in out.rglob("*") if "script" in p.name or ".." in p.name]
 

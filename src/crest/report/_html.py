@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import html
 import math
+import re
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -86,8 +87,13 @@ class Page:
     provenance: dict = field(default_factory=dict)
 
 
+#: C0/C1 control characters (not tab, newline, carriage return): invalid in HTML text
+_CONTROL = re.compile(r"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f]")
+
+
 def esc(x) -> str:
-    return html.escape(str(x), quote=True)
+    r"""HTML-escape ``x``; control characters are shown as ``\xNN`` rather than passed through."""
+    return html.escape(_CONTROL.sub(lambda m: f"\\x{ord(m.group()):02x}", str(x)), quote=True)
 
 
 def fmt_number(v, digits: int = 3) -> str:
