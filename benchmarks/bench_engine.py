@@ -7,7 +7,8 @@ Run:  python benchmarks/bench_engine.py [--cases 300] [--work DIR] [--repeat 3] 
   It covers id checks, keys, the per-case atomic commit (Parquet + marker +
   rename), assembly of the combined table, failures and the manifest.
 * No-work rerun: the same call again (manifest fast path) and after one case changed.
-* Speed-up: ``crest estimate`` (``--method``, default dirac; K from cases.csv) on the rod
+* Speed-up: ``crest estimate`` (the pool starts cold in every repeat and is reused for the
+  second dataset, as ``crest run`` reuses it from segment to estimate) (``--method``, default dirac; K from cases.csv) on the rod
   bench -- the 24 cases of Tables 3.2/3.3 (crest.pipeline.bench), rendered by crest
   simulate and segmented once into ``--work`` -- serial vs ``jobs=2``.  Median of
   ``--repeat`` runs, each into a fresh DIR (so every case is computed).
@@ -77,6 +78,7 @@ def rod_bench(work: Path) -> list:
 
 def speedup(work: Path, repeat: int, workdir: Path, method: str):
     """``crest estimate`` (the real stage, on the engine) over the rod bench: serial vs --jobs 2."""
+    from crest.pipeline._runner import _close_pools
     from crest.pipeline.estimate import estimate
 
     datasets = rod_bench(work)
@@ -84,20 +86,21 @@ def speedup(work: Path, repeat: int, workdir: Path, method: str):
     for jobs in (1, 2):
         ts, cs = [], []
         for r in range(repeat):
-            t_total, c_total, blobs, n = 0.0, 0.0, [], 0
+            t_total, blobs, n = 0.0, [], 0
+            c = os.times()
             for ds in datasets:
                 out = workdir / f"{ds.name}-{jobs}-{r}"
                 out.mkdir()
                 shutil.copy2(ds / "crest-out" / "shapes.parquet", out / "shapes.parquet")  # newer than the images: not re-segmented
-                t, c = time.perf_counter(), os.times()
+                t = time.perf_counter()
                 res = estimate(ds, out, method=method, jobs=jobs, verbosity=QUIET)
                 t_total += time.perf_counter() - t
-                c2 = os.times()  # pool workers are reaped at the end of the stage: their CPU time is in children_*
-                c_total += (c2.user + c2.system + c2.children_user + c2.children_system) - (c.user + c.system + c.children_user + c.children_system)
                 n += len(res.computed)
                 blobs.append((out / "estimates.parquet").read_bytes())
+            _close_pools()  # reap the (reused) pool workers so their CPU time is counted, and start cold next repeat
+            c2 = os.times()
             ts.append(t_total)
-            cs.append(c_total)
+            cs.append((c2.user + c2.system + c2.children_user + c2.children_system) - (c.user + c.system + c.children_user + c.children_system))
             outputs[jobs] = blobs
         times[jobs], cpu[jobs] = statistics.median(ts), statistics.median(cs)
     return n, times, cpu, outputs[1] == outputs[2]
@@ -117,6 +120,33 @@ def concurrency(workdir: Path, n: int = 8, nap: float = 0.5):
         run_stage("nap", workdir / f"nap-{jobs}", cases, napper, tables={"t": None}, jobs=jobs, verbosity=QUIET)
         out[jobs] = time.perf_counter() - t
     return out
+
+
+def burn(n: int) -> int:
+    x = 0
+    for i in range(n):
+        x += i * i
+    return x
+
+
+def bare_pool_control(n: int = 10**7) -> float:
+    """Control without crest: 2 pure-Python loops, serial vs a bare 2-process pool.
+
+    Its speed-up is what this machine gives two CPU-bound processes right now; the
+    engine's --jobs 2 speed-up cannot exceed it.
+    """
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    t = time.perf_counter()
+    burn(n), burn(n)
+    serial = time.perf_counter() - t
+    with ProcessPoolExecutor(2, mp_context=mp.get_context("fork" if sys.platform.startswith("linux") else "spawn")) as ex:
+        ex.submit(burn, 1).result()  # workers started
+        t = time.perf_counter()
+        list(ex.map(burn, [n, n]))
+        pool = time.perf_counter() - t
+    return serial / pool
 
 
 def crest_run_rerun(workdir: Path, repeat: int):
@@ -157,6 +187,7 @@ def main():
         n_fits, times, cpu, same = speedup(a.work, a.repeat, workdir, a.method)
         rerun_cmd, rerun_inproc, imports = crest_run_rerun(workdir, a.repeat)
         naps = concurrency(workdir)
+        control = bare_pool_control()
     finally:
         shutil.rmtree(workdir, ignore_errors=True)
     load = " ".join(f"{x:.1f}" for x in os.getloadavg()) if hasattr(os, "getloadavg") else "n/a"
@@ -173,6 +204,7 @@ def main():
     print(f"| rod bench, --jobs 2: wall (CPU, all processes) | {times[2]:.2f} s ({cpu[2]:.2f} s) | |")
     print(f"| speed-up --jobs 2 | {times[1] / times[2]:.2f}x | >= 1.7x |")
     print(f"| estimates.parquet serial == --jobs 2 (bytes) | {same} | True |")
+    print(f"| control, no crest: 2 pure-Python loops, serial / bare 2-process pool | {control:.2f}x | 2x on 2 free cores |")
     print(f"| pool efficiency: 8 cases sleeping 0.5 s, serial / --jobs 2 | {naps[1]:.2f} s / {naps[2]:.2f} s = {naps[1] / naps[2]:.2f}x | 2x ideal |")
 
 

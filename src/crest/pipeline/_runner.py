@@ -538,13 +538,41 @@ def _single_thread_blas() -> None:
         setter(1)
 
 
-def _iter_pool(worker, todo, cases, jobs):
+_POOL = {}  # (jobs, start method) -> a ProcessPoolExecutor kept for the next stage of this process
+
+
+def _pool(jobs: int):
+    """A process pool of ``jobs`` workers, reused by the later stages of this process
+    (``crest run``: segment then estimate) so each worker pays its start-up once."""
+    import atexit
     import multiprocessing as mp
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-    from concurrent.futures.process import BrokenProcessPool
+    from concurrent.futures import ProcessPoolExecutor
 
     method = os.environ.get("CREST_START_METHOD") or ("fork" if sys.platform.startswith("linux") else "spawn")
-    ex = ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context(method), initializer=_worker_init)
+    key = (jobs, method)
+    ex = _POOL.get(key)
+    if ex is None or getattr(ex, "_broken", False) or getattr(ex, "_shutdown_thread", False):
+        ex = ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context(method), initializer=_worker_init)
+        if not _POOL:
+            atexit.register(_close_pools)
+        _POOL[key] = ex
+    return key, ex
+
+
+def _close_pools(terminate: bool = False) -> None:
+    for key, ex in list(_POOL.items()):
+        if terminate:
+            for proc in list((getattr(ex, "_processes", None) or {}).values()):
+                proc.terminate()
+        ex.shutdown(wait=not terminate, cancel_futures=True)
+        _POOL.pop(key, None)
+
+
+def _iter_pool(worker, todo, cases, jobs):
+    from concurrent.futures import FIRST_COMPLETED, wait
+    from concurrent.futures.process import BrokenProcessPool
+
+    key, ex = _pool(jobs)
     pending = {}
     rank = {c: i for i, c in enumerate(todo)}
     queue = list(reversed(todo))
@@ -565,9 +593,9 @@ def _iter_pool(worker, todo, cases, jobs):
         clean = True
     finally:
         if not clean:  # Ctrl-C or an error in the parent: stop the workers now (they ignore SIGINT)
-            for proc in list((getattr(ex, "_processes", None) or {}).values()):
-                proc.terminate()
-        ex.shutdown(wait=clean, cancel_futures=True)
+            _close_pools(terminate=True)
+        elif getattr(ex, "_broken", False):
+            _POOL.pop(key, None)
 
 
 def _iter_dask(worker, todo, cases, scheduler, stage):
