@@ -112,6 +112,9 @@ class Edges:
     left: np.ndarray  # (n,) edge positions along the normal [px] (NaN when not found)
     right: np.ndarray
     rise: float  # median 10-90 % rise distance of the edges [px]
+    #: (n,) the larger |coverage| at the outer ends of the two integration zones: ~0 when the
+    #: background measured beyond the zone is also what lies next to the edge (NaN when not found)
+    outer: np.ndarray | None = None
 
     @property
     def centre(self):
@@ -143,7 +146,16 @@ def edges(a: np.ndarray, t: np.ndarray, half_width: float, zone: float | None = 
     er = (tr0 - zone) + _integral(a, t, tr0 - zone, tr0 + zone)
     el[~ok] = np.nan
     er[~ok] = np.nan
-    return Edges(el, er, rise)
+    r = np.arange(len(a))
+
+    def at(x):
+        f = np.clip((x - t[0]) / (t[1] - t[0]), 0.0, len(t) - 1 - 1e-9)
+        i = f.astype(int)
+        return a[r, i] + (f - i) * (a[r, i + 1] - a[r, i])
+
+    outer = np.maximum(np.abs(at(tl0 - zone)), np.abs(at(tr0 + zone)))
+    outer[~ok] = np.nan
+    return Edges(el, er, rise, outer)
 
 
 def end_offset(a_axis: np.ndarray, u: np.ndarray, inside: float) -> float:

@@ -25,6 +25,48 @@ _U = np.array([-1.0, 0.0, 1.0])  # px, along-tangent samples averaged per sectio
 _KNOTS = 12.0
 
 
+#: largest |coverage| accepted at the outer end of a pass-2 edge zone (see `Edges.outer`)
+_OUTER_MAX = 0.3
+#: [px] longest stretch from the base to the first rod-like section that the spline may extrapolate
+#: (normally the first section is 2 px from the base)
+_BASE_GAP = 0.5 * _KNOTS
+#: [px] stretch of section centres (from the first) that fixes the clamped start across such a gap
+_BASE_FIT = 4 * _KNOTS
+
+
+class _ClampedStart:
+    """``curve`` (a spline on ``[0, ...]``) preceded, for ``lam < 0``, by the clamped start
+    ``base + u tau0 + (a + c u^2) nu0`` (``u = lam - l0``): the rod leaves the clamp along the
+    base direction ``tau0``; its lateral offset ``a`` and curvature ``2 c`` are fitted to the
+    section centres ``cen`` within ``_BASE_FIT`` px of the first one.
+
+    Used across a gap at the base with no rod-like section (a dark hole touching the rod there),
+    where an end of the spline would be extrapolated: a free cubic end swings off by pixels, its
+    end tangent by ~1 px over 20 px.  The quadratic's neglected cubic term is ~ kappa' u^3 / 6.
+    """
+
+    def __init__(self, curve, base, tau0, l0, cen):
+        self.curve, self.base, self.tau0, self.l0 = curve, base, tau0, l0
+        self.nu0 = np.array([-tau0[1], tau0[0]])
+        u = (cen - base) @ tau0
+        sel = u <= u[0] + _BASE_FIT
+        A = np.stack([np.ones(sel.sum()), u[sel] ** 2], axis=1)
+        (self.a, self.c), *_ = np.linalg.lstsq(A, (cen[sel] - base) @ self.nu0, rcond=None)
+
+    def __call__(self, lam, nu=0):
+        lam = np.asarray(lam, float)
+        inner = self.curve(np.maximum(lam, 0.0), nu)
+        before = (lam < 0.0)[..., None]
+        u = (np.minimum(lam, 0.0) - self.l0)[..., None]
+        if nu == 0:
+            start = self.base + u * self.tau0 + (self.a + self.c * u**2) * self.nu0
+        elif nu == 1:
+            start = self.tau0 + 2.0 * self.c * u * self.nu0
+        else:
+            raise ValueError("only the curve and its first derivative are needed")
+        return np.where(before, start, inner)
+
+
 @dataclass
 class RodShape:
     """Result of :func:`segment_rod`; positions are pixel ``(column, row)``."""
@@ -143,9 +185,15 @@ def segment_rod(
     lam = chord_length(cen)
     l0 = -float(np.dot(cen[0] - base, tau0))
     curve = smooth_curve(cen, lam, min(l0, 0.0), lam[-1], 3 * _PASS1_STEP)
-    lam_s, c, tau = _sections(curve, lam[0], lam[-1], SECTION_STEP, beyond=1.5 * _PASS1_STEP)
+    # start on the same grid, but as near the base as pass 1 allows: where pass 1 found no rod-like
+    # section next to the clamp (a dark pegboard hole touching the rod there), pass 2, whose
+    # backgrounds sit right next to the edges, still measures the rod
+    first = lam[0] - SECTION_STEP * np.floor(max(lam[0] - (l0 + 2.0), 0.0) / SECTION_STEP)
+    lam_s, c, tau = _sections(curve, first, lam[-1], SECTION_STEP, beyond=1.5 * _PASS1_STEP)
     e, _ = _measure(bgr, c, tau, half_m, zone, paint)
-    keep = _valid(e, width_px)
+    # a section whose background changes between the edge and where it is measured (a dark hole or
+    # a peg a pixel or two beside the rod) has a biased coverage: its edge zone does not end on 0
+    keep = _valid(e, width_px) & (e.outer <= _OUTER_MAX)
     nu = np.stack([-tau[:, 1], tau[:, 0]], axis=1)
     cen = c[keep] + e.centre[keep][:, None] * nu[keep]
     if len(cen) < 4:
@@ -157,7 +205,12 @@ def segment_rod(
     l1 = lam[-1] + tip_u
     # drop sections that overlap the tip (their along-window straddles the end)
     sel = lam <= l1 - 2.0
-    curve = smooth_curve(cen[sel], lam[sel], l0, l1, _KNOTS)
+    if -l0 <= _BASE_GAP:
+        curve = smooth_curve(cen[sel], lam[sel], l0, l1, _KNOTS)
+    else:
+        # no rod-like section next to the clamp (a dark hole touching the rod there): a cubic
+        # extrapolated over the gap swings off by pixels; bridge it with the clamped start
+        curve = _ClampedStart(smooth_curve(cen[sel], lam[sel], 0.0, l1, _KNOTS), base, tau0, l0, cen[sel])
     s, pts = resample_even(curve, l0, l1, spacing_px)
     return RodShape(points=pts, s=s, length=float(s[-1]), width=width, centres=cen, track=tr, rise=e.rise, mask=mask.mask, step=step_px, expected_width=width_px)
 
