@@ -13,14 +13,12 @@ the distance of a point to it is exact: ``| |p - centre| - R |``.
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 import pytest
 
-import crest.synth._render as render
 from crest.schemas import base_from_pixel
 from crest.schemas._config import CameraConfig
-from crest.synth import RenderOptions, render_rod_image
+from vision._holes import render_with_hole
 from crest.vision import segment_rod
 
 MM_PER_PX = 0.21
@@ -41,21 +39,7 @@ def hole_image(request):
     rad = 3.0 / MM_PER_PX  # the renderer's default hole radius [px]
     half = 0.5 * D_MM / MM_PER_PX
     centre = (BASE[0] + 11.0, BASE[1] - half - gap - rad)  # over the first ~25 px, above the rod
-    original = render._background
-
-    def with_hole(cam_, opt, rng):
-        img = original(cam_, opt, rng)
-        shift = 1 << render._SHIFT
-        c = tuple(int(round(v * shift)) for v in centre)
-        cv2.circle(img, c, int(round(rad * shift)), render.HOLE_BGR.tolist(), -1, cv2.LINE_AA, render._SHIFT)
-        return img
-
-    mp = pytest.MonkeyPatch()
-    mp.setattr(render, "_background", with_hole)
-    try:
-        img = render_rod_image(cam, D_MM * 1e-3, _arc(np.arange(0.0, L_MM + 1e-9, 0.02)), options=RenderOptions(), seed=3)
-    finally:
-        mp.undo()
+    img = render_with_hole(cam, D_MM * 1e-3, _arc(np.arange(0.0, L_MM + 1e-9, 0.02)), centre, rad)
     return cam, img
 
 

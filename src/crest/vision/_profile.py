@@ -115,6 +115,10 @@ class Edges:
     #: (n,) the larger |coverage| at the outer ends of the two integration zones: ~0 when the
     #: background measured beyond the zone is also what lies next to the edge (NaN when not found)
     outer: np.ndarray | None = None
+    #: (n,) the smallest coverage over the inner halves of the two zones: well above 0 on the rod
+    #: (the specular stripe dips it to ~0.5); negative when the background is a dark grey, the
+    #: direction of the highlight's colour, which the unmixing then reads as background (NaN when not found)
+    inner: np.ndarray | None = None
 
     @property
     def centre(self):
@@ -155,7 +159,11 @@ def edges(a: np.ndarray, t: np.ndarray, half_width: float, zone: float | None = 
 
     outer = np.maximum(np.abs(at(tl0 - zone)), np.abs(at(tr0 + zone)))
     outer[~ok] = np.nan
-    return Edges(el, er, rise, outer)
+    half = (t[None, :] >= tl0[:, None]) & (t[None, :] <= tl0[:, None] + zone)
+    half |= (t[None, :] <= tr0[:, None]) & (t[None, :] >= tr0[:, None] - zone)
+    inner = np.where(half, a, np.inf).min(axis=1)
+    inner[~ok] = np.nan
+    return Edges(el, er, rise, outer, inner)
 
 
 def end_offset(a_axis: np.ndarray, u: np.ndarray, inside: float) -> float:

@@ -27,6 +27,8 @@ _KNOTS = 12.0
 
 #: largest |coverage| accepted at the outer end of a pass-2 edge zone (see `Edges.outer`)
 _OUTER_MAX = 0.3
+#: smallest coverage accepted in the inner half of a pass-2 edge zone (see `Edges.inner`)
+_INNER_MIN = 0.0
 #: [px] longest stretch from the base to the first rod-like section that the spline may extrapolate
 #: (normally the first section is 2 px from the base)
 _BASE_GAP = 0.5 * _KNOTS
@@ -65,6 +67,37 @@ class _ClampedStart:
         else:
             raise ValueError("only the curve and its first derivative are needed")
         return np.where(before, start, inner)
+
+
+class _FreeEnd:
+    """``curve`` up to ``le`` (the section centre before a gap next to the tip), continued beyond
+    it straight to the tip, along the principal direction of the centres ``cen`` (at chord
+    positions ``lam``) from ``_BASE_FIT`` px before it on (including any past the gap).
+
+    Used across a gap at the tip with no rod-like section (the rod's end over a dark hole), where
+    the spline would be extrapolated and swing off by pixels (its end tangent alone is off by
+    ~0.03 rad).  At a free tip the bending moment, hence the curvature, is 0 and stays 0 beyond
+    the last point load; a curvature kappa over the fit tilts the line by ~ kappa _BASE_FIT / 2.
+    """
+
+    def __init__(self, curve, le, cen, lam):
+        self.curve, self.le = curve, le
+        w = cen[lam >= le - _BASE_FIT]
+        _, _, vt = np.linalg.svd(w - w.mean(axis=0), full_matrices=False)
+        d = vt[0] if vt[0] @ (w[-1] - w[0]) >= 0 else -vt[0]
+        self.p, self.d = curve(self.le), d
+
+    def __call__(self, lam, nu=0):
+        lam = np.asarray(lam, float)
+        inner = self.curve(np.minimum(lam, self.le), nu)
+        after = (lam > self.le)[..., None]
+        if nu == 0:
+            end = self.p + (np.maximum(lam, self.le) - self.le)[..., None] * self.d
+        elif nu == 1:
+            end = np.broadcast_to(self.d, inner.shape)
+        else:
+            raise ValueError("only the curve and its first derivative are needed")
+        return np.where(after, end, inner)
 
 
 @dataclass
@@ -193,7 +226,9 @@ def segment_rod(
     e, _ = _measure(bgr, c, tau, half_m, zone, paint)
     # a section whose background changes between the edge and where it is measured (a dark hole or
     # a peg a pixel or two beside the rod) has a biased coverage: its edge zone does not end on 0
-    keep = _valid(e, width_px) & (e.outer <= _OUTER_MAX)
+    # and one over a dark hole reads the specular stripe as background: negative coverage on the rod,
+    # the edge on that side pulled ~0.8 px inward
+    keep = _valid(e, width_px) & (e.outer <= _OUTER_MAX) & (e.inner >= _INNER_MIN)
     nu = np.stack([-tau[:, 1], tau[:, 0]], axis=1)
     cen = c[keep] + e.centre[keep][:, None] * nu[keep]
     if len(cen) < 4:
@@ -205,12 +240,23 @@ def segment_rod(
     l1 = lam[-1] + tip_u
     # drop sections that overlap the tip (their along-window straddles the end)
     sel = lam <= l1 - 2.0
+    # a gap with no rod-like section followed by less than a knot interval of sections before the
+    # tip (the rod's end over a dark hole): the spline's end, held by those few sections or none,
+    # would swing off by pixels; it stops at the gap and the rod continues straight from there
+    # (see `_FreeEnd`)
+    ls = lam[sel]
+    nxt = np.append(ls[1:], l1)
+    gaps = np.nonzero((nxt - ls > _BASE_GAP) & (l1 - nxt < _KNOTS))[0]
+    le = float(ls[gaps[-1]]) if gaps.size else l1
+    fit = sel & (lam <= le)
     if -l0 <= _BASE_GAP:
-        curve = smooth_curve(cen[sel], lam[sel], l0, l1, _KNOTS)
+        curve = smooth_curve(cen[fit], lam[fit], l0, le, _KNOTS)
     else:
         # no rod-like section next to the clamp (a dark hole touching the rod there): a cubic
         # extrapolated over the gap swings off by pixels; bridge it with the clamped start
-        curve = _ClampedStart(smooth_curve(cen[sel], lam[sel], 0.0, l1, _KNOTS), base, tau0, l0, cen[sel])
+        curve = _ClampedStart(smooth_curve(cen[fit], lam[fit], 0.0, le, _KNOTS), base, tau0, l0, cen[fit])
+    if gaps.size:
+        curve = _FreeEnd(curve, le, cen[sel], lam[sel])
     s, pts = resample_even(curve, l0, l1, spacing_px)
     return RodShape(points=pts, s=s, length=float(s[-1]), width=width, centres=cen, track=tr, rise=e.rise, mask=mask.mask, step=step_px, expected_width=width_px)
 
