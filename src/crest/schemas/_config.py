@@ -52,6 +52,13 @@ def _check_keys(file, sec, table, allowed):
             raise CrestInputError(file, f"unknown key (allowed: {', '.join(sorted(allowed))})", field=f"[{sec}] {k}")
 
 
+def _check_sections(file, data, kind, allowed):
+    """Top-level tables of a kind's crest.toml: anything else is a typo to report."""
+    for k in data:
+        if k not in allowed:
+            raise CrestInputError(file, f"unknown section for kind {kind}", field=f"[{k}]")
+
+
 def _req(file, sec, table, key):
     if key not in table:
         raise CrestInputError(file, "is required", field=f"[{sec}] {key}")
@@ -170,10 +177,7 @@ def _estimate(file, t):
 
 def _parse_rod_image(file, data, name) -> Config:
     kind = "rod-image"
-    allowed = {"contract", "dataset", "rod", "camera", "segment", "estimate"}
-    for k in data:
-        if k not in allowed:
-            raise CrestInputError(file, f"unknown section for kind {kind}", field=f"[{k}]")
+    _check_sections(file, data, kind, {"contract", "dataset", "rod", "camera", "segment", "estimate"})
     return Config(
         path=Path(file),
         kind=kind,

@@ -29,7 +29,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ._config import _check_keys, _num, _table, _vec
+from ._config import _check_sections, _check_keys, _num, _table, _vec
 from ._errors import CrestInputError
 
 KIND = "pcr"
@@ -136,10 +136,7 @@ def _calibrate(file, t) -> PCRCalibrateConfig:
 
 def parse_pcr(file, data, name) -> PCRConfig:
     """The ``KIND_PARSERS`` entry for kind ``pcr``."""
-    allowed = {"contract", "dataset", "robot", "sensors", "calibrate"}
-    for k in data:
-        if k not in allowed:
-            raise CrestInputError(file, f"unknown section for kind {KIND}", field=f"[{k}]")
+    _check_sections(file, data, KIND, {"contract", "dataset", "robot", "sensors", "calibrate"})
     return PCRConfig(
         path=Path(file),
         kind=KIND,

@@ -21,7 +21,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ._config import RodConfig, _check_keys, _num, _req, _table, _vec
+from ._config import _check_sections, RodConfig, _check_keys, _num, _req, _table, _vec
 from ._errors import CrestInputError
 
 KIND = "tendon-tracker"
@@ -169,10 +169,7 @@ def _tracker(file, t):
 
 def parse_tendon_tracker(file, data, name) -> TendonConfig:
     """Parser registered in ``KIND_PARSERS`` for kind ``tendon-tracker``."""
-    allowed = {"contract", "dataset", "robot", "estimate", "tracker"}
-    for k in data:
-        if k not in allowed:
-            raise CrestInputError(file, f"unknown section for kind {KIND}", field=f"[{k}]")
+    _check_sections(file, data, KIND, {"contract", "dataset", "robot", "estimate", "tracker"})
     return TendonConfig(
         path=Path(file),
         kind=KIND,
