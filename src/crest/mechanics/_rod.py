@@ -104,13 +104,8 @@ def build_grid(L: float, knots: np.ndarray, steps: int):
     return s, order
 
 
-@dataclass
-class RodSolution:
-    """States of B rods at the grid nodes: ``s`` (B, N+1) [m], ``y`` (B, N+1, 18)."""
-
-    rod: Rod
-    s: np.ndarray
-    y: np.ndarray
+class _Pose:
+    """``p`` and ``R`` views of states ``y`` laid out as ``[p (3), R row-major (9), ...]``."""
 
     @property
     def p(self):
@@ -119,6 +114,15 @@ class RodSolution:
     @property
     def R(self):
         return self.y[..., 3:12].reshape(self.y.shape[:-1] + (3, 3))
+
+
+@dataclass
+class RodSolution(_Pose):
+    """States of B rods at the grid nodes: ``s`` (B, N+1) [m], ``y`` (B, N+1, 18)."""
+
+    rod: Rod
+    s: np.ndarray
+    y: np.ndarray
 
     @property
     def n(self):

@@ -22,7 +22,7 @@ from typing import Sequence
 import numpy as np
 
 from ._loads import Gravity, PointLoads
-from ._rod import Applied, Rod, _hermite, build_grid, discretize
+from ._rod import Applied, Rod, _hermite, _Pose, build_grid, discretize
 from ._tendon_kernel import STATE_SIZE, integrate_tendon_rk4
 
 #: RK4 steps between consecutive knots (disks, load knots) for estimation.
@@ -88,7 +88,7 @@ class TendonRobot:
 
 
 @dataclass
-class TendonSolution:
+class TendonSolution(_Pose):
     """States of B robots at the grid nodes: ``s`` (B, N+1) [m], ``y`` (B, N+1, 18) = ``[p, R, v, u]``.
 
     ``disk_node`` (B, D) indexes the node of each disk (before its jumps are
@@ -99,14 +99,6 @@ class TendonSolution:
     s: np.ndarray
     y: np.ndarray
     disk_node: np.ndarray
-
-    @property
-    def p(self):
-        return self.y[..., 0:3]
-
-    @property
-    def R(self):
-        return self.y[..., 3:12].reshape(self.y.shape[:-1] + (3, 3))
 
     @property
     def v(self):
