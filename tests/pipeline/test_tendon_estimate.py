@@ -168,6 +168,11 @@ def test_registration_far_off_is_a_case_failure(tmp_path, bench1):
     assert f.query("stage == 'estimate'").case.tolist() == ["single-out-10"]
     est = pd.read_parquet(ds / "crest-out" / "estimates.parquet")
     assert est.set_index(["case", "load"]).loc[("single-in-04", 1), "converged"]
+    assert not est.set_index(["case", "load"]).loc[("single-out-10", 1), "converged"]
+    # the refused case keeps its fitted backbone too (as rod-image fits do): s = 0..400 mm, 0.5 mm apart
+    fits = pd.read_parquet(ds / "crest-out" / "fits.parquet")
+    assert list(dict.fromkeys(fits.case)) == list(dict.fromkeys(est.case))
+    assert fits.groupby("case").size().to_dict() == {c: 801 for c in est.case.unique()}
 
 
 def test_missing_density_is_one_line(tmp_path, bench1):

@@ -2,7 +2,13 @@
 
 estimate: DIR/shapes.parquet + tensions.parquet (``crest ingest`` is run first
 if they are missing or stale) -> DIR/estimates.parquet (contract columns; the
-load rows per Gaussian, ``load = 0`` the resultant of the estimated loads).
+load rows per Gaussian, ``load = 0`` the resultant of the estimated loads) and
+DIR/fits.parquet (the fitted backbone ``p(s)``, columns ``case, s_mm, x_mm, y_mm,
+z_mm``, s = 0 .. L at most 0.5 mm apart, in the tracker frame of shapes.parquet:
+the model at the estimate, registered by its fitted twist zeta).  A case whose
+fit does not converge or is refused keeps its rows in both (``converged = false``)
+and gets a failure row with the reason, as for rod-image data (no fits rows only
+when the model has no static solution at the estimate).
 The linear density comes from crest.toml, else from DIR/calibration.parquet
 (``crest calibrate``).  calibrate: the ``role = calibration`` cases of
 cases.csv -> DIR/calibration.parquet (``parameter, value, std, unit``).
@@ -19,6 +25,7 @@ import pandas as pd
 from ..schemas import CrestInputError, load_config, read_csv
 from ._io import atomic_write_parquet, record_failures
 from ._runner import NORMAL, Case, CaseFailed, CaseOutput, digest_bytes, run_stage
+from .estimate import FITS_COLUMNS
 from .ingest import ensure_ingested, read_ingested
 
 ESTIMATE_COLUMNS = {
@@ -27,6 +34,9 @@ ESTIMATE_COLUMNS = {
     "rms_mm": "float64", "converged": "bool",
 }
 CALIBRATION_COLUMNS = {"parameter": "string", "value": "float64", "std": "float64", "unit": "string"}
+TABLES = {"estimates": ESTIMATE_COLUMNS, "fits": FITS_COLUMNS}
+#: largest spacing of the fitted backbone's points in fits.parquet [m] (contract: 0.5 mm)
+FIT_SPACING = 0.5e-3
 #: a fit whose marker RMS exceeds this many times the nominal noise (x sqrt 3) is not accepted
 RMS_FACTOR = 4.0
 
@@ -93,8 +103,38 @@ def _problem(cfg, tau, markers, rho, n_loads, zeta=(None, None)):
     )
 
 
+def fitted_backbone(problem, x, spacing: float = FIT_SPACING):
+    """The model's backbone at the unknowns ``x`` (n,), in the tracker frame.
+
+    Returns ``(s (Q,) [m], p (Q, 3) [m])``, s from 0 to L at most ``spacing`` apart:
+    the static solution of ``x``'s loads and tensions sampled by its Hermite
+    interpolant, mapped by the fitted registration twist zeta (eq. 4.1), so the
+    curve passes through the registered disk positions the markers are fitted to.
+    Returns ``None`` when the model has no static solution at ``x`` or the curve is
+    not finite.
+    """
+    from ..estimation._tendon import register
+
+    x = np.asarray(x, dtype=float)
+    if not np.all(np.isfinite(x)):
+        return None
+    sol, _, _, ok = problem.model(x[None])
+    if not bool(np.all(ok)):
+        return None
+    L = float(problem.robot.L)
+    s = np.linspace(0.0, L, int(np.ceil(L / spacing - 1e-9)) + 1)
+    zeta = problem.split(x[None])[1]
+    p = register(sol.positions_at(s), zeta)[0]
+    return (s, p) if np.all(np.isfinite(p)) else None
+
+
 def estimate_tendon_case(payload) -> CaseOutput:
-    """Engine worker (top level): one case's Gaussian loads; rows of estimates.parquet."""
+    """Engine worker (top level): one case's Gaussian loads and fitted backbone.
+
+    Tables ``estimates`` (K load rows + the resultant, ``load = 0``) and ``fits``
+    (:func:`fitted_backbone` in mm); a fit that is not accepted keeps both with
+    ``converged = false`` and reports why as the case's failure.
+    """
     from ..estimation._tendon import estimate_case
 
     case, cfg, tau, markers, rho, K, zeta, solver = payload
@@ -113,6 +153,12 @@ def estimate_tendon_case(payload) -> CaseOutput:
         reason = f"marker RMS {est.rms * 1e3:.2f} mm exceeds {limit * 1e3:.2f} mm: the model cannot explain the shape (tracker frame far from the base frame, wrong tensions or density?)"
     elif np.max(np.abs(dz)) > 5:
         reason = f"registration {np.max(np.abs(dz)):.1f} sigma away from its prior (tracker frame far from the base frame)"
+    try:
+        curve = fitted_backbone(pb, est.x)
+    except (ValueError, np.linalg.LinAlgError, FloatingPointError):
+        curve = None
+    if curve is None:
+        reason = (reason + "; " if reason else "") + "no static solution of the model at the estimate (no fitted backbone)"
     ok = reason is None
     order = np.argsort(est.s)
     for k, j in enumerate(order, start=1):
@@ -120,7 +166,11 @@ def estimate_tendon_case(payload) -> CaseOutput:
         rows.append((case, "gaussian", k, est.s[j] * 1e3, est.magnitude[j], *F, est.s_std[j] * 1e3, est.magnitude_std[j], est.rms * 1e3, ok))
     R = est.resultant
     rows.append((case, "gaussian", 0, np.nan, float(np.linalg.norm(R)), *R, np.nan, est.resultant_std, est.rms * 1e3, ok))
-    return CaseOutput(tables={"estimates": pd.DataFrame(rows, columns=list(ESTIMATE_COLUMNS))}, failure=reason)
+    tables = {"estimates": pd.DataFrame(rows, columns=list(ESTIMATE_COLUMNS))}
+    if curve is not None:
+        s, p = curve[0] * 1e3, curve[1] * 1e3
+        tables["fits"] = pd.DataFrame({"case": case, "s_mm": s, "x_mm": p[:, 0], "y_mm": p[:, 1], "z_mm": p[:, 2]})
+    return CaseOutput(tables=tables, failure=reason)
 
 
 def estimate_tendon(cfg, dataset, out=None, *, n_loads=None, solver=None, log=print, force=False, jobs=1, scheduler=None, verbosity=NORMAL):
@@ -166,9 +216,11 @@ def estimate_tendon(cfg, dataset, out=None, *, n_loads=None, solver=None, log=pr
         "registration_prior": [None if z is None else np.asarray(z).tolist() for z in zeta],
         "robot": dataclasses.asdict(cfg.robot),
         "tracker": dataclasses.asdict(cfg.tracker),
+        # the tables each case produces: cases cached before fits.parquet existed are recomputed
+        "tables": sorted(TABLES),
     }
     return run_stage(
-        "estimate", out_dir, cases, estimate_tendon_case, tables={"estimates": ESTIMATE_COLUMNS}, settings=settings,
+        "estimate", out_dir, cases, estimate_tendon_case, tables=TABLES, settings=settings,
         force=force, jobs=jobs, scheduler=scheduler, verbosity=verbosity,
     )
 
