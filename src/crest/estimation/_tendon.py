@@ -3,7 +3,9 @@
 The weighted least-squares problem of eq. 4.1 with unknowns
 ``x = [alpha (6), gamma (4 K), zeta (6), dtau (T)]`` -- the base wrench of
 eq. 4.8, the Gaussian loads of eq. 4.3 (:class:`crest.mechanics.Gaussian`), the
-registration twist and the tension errors -- and whitened residuals
+registration twist and the tension errors; the solvers see ``gamma`` with each
+Gaussian's resultant [N] and centre [m] in place of its amplitude and ``eta``
+(:meth:`TendonProblem.split`) -- and whitened residuals
 
 * marker residuals ``(T(zeta) p_hat_k(x) - p_k) / sigma`` for the D disks,
   with ``T(zeta) p = exp(omega^) p + t`` mapping the model's base frame into
@@ -23,11 +25,14 @@ registration twist and the tension errors -- and whitened residuals
 
 Solvers: the iterated EKF of eq. 4.2 (``Q`` as a damping that is reduced when a
 step would raise the cost), as the opening move, polished by
-Levenberg-Marquardt; or LM alone.  Converged when a full Gauss-Newton step
-would lower the cost by less than 1e-3 (chi^2 / 2 units).  Starts: one load
-from 0.6 L; else (or if that fit does not explain the markers) the best of
-short LM runs from a few locations (pairs for two loads).  Covariance:
-Gauss-Newton, ``sigma_hat^2 (J^T J)^-1`` (:func:`gauss_newton_covariance`).
+Levenberg-Marquardt; or LM alone.  Load centres are bounded to [0, L] by
+projection.  Converged when a full Gauss-Newton step would lower the cost by
+less than :data:`GAIN_TOL` (chi^2 / 2 units: at most 0.2 sigma left to go).
+Starts (:func:`grid_starts`): every K-tuple of a grid of centres, its forces,
+registration and tension errors fitted with the centres held -- all tuples in
+one batch (:func:`fit_fixed_centres`) -- and the best few solved in full.
+Covariance: Gauss-Newton, ``sigma_hat^2 (J^T J)^-1``
+(:func:`gauss_newton_covariance`).
 
 :func:`calibrate_density` fits the linear density ``rho`` (eq. 4.9) over many
 gravity-only poses at once (sec. 4.2.1), with one shared registration.
@@ -35,13 +40,14 @@ gravity-only poses at once (sec. 4.2.1), with one shared registration.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from itertools import combinations
 
 import numpy as np
 from scipy.special import erf
 
 from ..mechanics import Gaussian
+from ..mechanics._loads import sigmoid_bound_inverse
 from ..mechanics._tendon import TENDON_STEPS, TendonRobot, integrate_tendon, solve_tendon, wrench_scale
 from ._solvers import LeastSquaresResult, gauss_newton_covariance, levenberg_marquardt
 
@@ -52,8 +58,11 @@ FD_STEP = 1e-5
 XTOL = 1e-3
 #: ... or an accepted LM step lowers the cost (a chi^2 / 2) by less than this, relative
 FTOL = 1e-6
-#: converged when a full Gauss-Newton step would lower the cost (chi^2 / 2) by less than this
-GAIN_TOL = 1e-3
+#: converged when a full Gauss-Newton step would lower the cost (chi^2 / 2) by less than this:
+#: the gain is half the squared Mahalanobis length of the remaining step in the estimate's
+#: own covariance, so 0.02 leaves at most 0.2 sigma to go (1e-3 made LM crawl 80 iterations
+#: along the curved valley of a load at the tip for nothing: measured)
+GAIN_TOL = 0.02
 #: iterations of the EKF (eq. 4.2) before Levenberg-Marquardt polishes: the filter's
 #: steps shrink like 1/i as it re-uses the same data, so it is the opening move
 EKF_ITER = 12
@@ -141,7 +150,6 @@ class TendonProblem:
         self._Jinv = None
         self._last = None  # (x, alpha) of the last single-row evaluation
         self._lin = None  # (x, alpha, d alpha / d u) of the last linearization
-        self._rescue = True  # re-solve single trial rows by damped Newton when the chord fails
 
     @property
     def T(self) -> int:
@@ -152,15 +160,62 @@ class TendonProblem:
         return 4 * self.n_loads + 6 + self.T
 
     def split(self, X):
-        """``(gamma, zeta, tau)`` of each row (``tau`` = measurement + ``dtau``)."""
+        """``(gamma, zeta, tau)`` of each row (``tau`` = measurement + ``dtau``).
+
+        The outer unknowns carry each Gaussian's resultant on the robot
+        ``F = [F^x, F^y]`` [N] instead of its amplitude ``a`` (eq. 4.5 with the
+        part on [0, L]: ``a = F sqrt(sigma / pi) / frac``, ``frac`` the
+        Gaussian's mass on [0, L]: near the tip a centre shift then leaves the
+        load's resultant alone instead of halving it)
+        and its centre ``mu`` [m] instead of ``eta`` (eq. 4.4), bounded by
+        projection onto [0, L] (:meth:`project`): with ``eta`` a load at the tip
+        sits at ``eta = inf`` and the solvers crawl towards it (measured: 90
+        iterations for 1 cm); and
+        nine markers barely see a load's width, and with the amplitude as the
+        unknown a width change must be matched by an amplitude change -- a curved
+        valley Levenberg-Marquardt crawled along for 80 iterations (measured);
+        with the resultant the width is a nearly idle direction held by its
+        prior.
+        """
         X = np.atleast_2d(X)
-        k = 4 * self.n_loads
-        return X[:, :k], X[:, k : k + 6], self.tau[None] + X[:, k + 6 :]
+        K = self.n_loads
+        k = 4 * K
+        gamma = X[:, :k].copy()
+        if K:
+            gamma[:, 2 * K : 3 * K] = sigmoid_bound_inverse(np.clip(X[:, 2 * K : 3 * K], 0.0, self.robot.L), self.robot.L, self.gauss.eps)
+            sig = self.gauss.sigma(gamma)
+            rs, mu, L = np.sqrt(sig), X[:, 2 * K : 3 * K], self.robot.L
+            frac = 0.5 * (erf(rs * (L - np.clip(mu, 0, L))) + erf(rs * np.clip(mu, 0, L)))  # part on [0, L]
+            gamma[:, : 2 * K] *= np.tile(np.sqrt(sig / np.pi) / frac, 2)
+        return gamma, X[:, k : k + 6], self.tau[None] + X[:, k + 6 :]
+
+    def project(self, X) -> np.ndarray:
+        """Rows X with every load centre clipped into [0, L] (the bounds of eq. 4.4)."""
+        X = np.array(X, dtype=float)
+        K = self.n_loads
+        X[..., 2 * K : 3 * K] = np.clip(X[..., 2 * K : 3 * K], 0.0, self.robot.L)
+        return X
+
+    def fd_signs(self, X) -> np.ndarray:
+        """``(B, n)`` signs of forward-difference steps: backward for a centre on its upper bound."""
+        X = np.atleast_2d(X)
+        sg = np.ones(X.shape)
+        K = self.n_loads
+        sg[:, 2 * K : 3 * K] = np.where(X[:, 2 * K : 3 * K] >= self.robot.L * (1 - 1e-9), -1.0, 1.0)
+        return sg
+
+    def active(self, x, g) -> np.ndarray:
+        """``(n,)`` True for centres on a bound whose gradient ``g`` (per scaled unknown) pushes outward."""
+        K = self.n_loads
+        act = np.zeros(self.n, dtype=bool)
+        mu = np.asarray(x)[2 * K : 3 * K]
+        L = self.robot.L
+        act[2 * K : 3 * K] = ((mu >= L * (1 - 1e-9)) & (g[2 * K : 3 * K] < 0)) | ((mu <= L * 1e-9) & (g[2 * K : 3 * K] > 0))
+        return act
 
     def x_scale(self) -> np.ndarray:
         K = self.n_loads
-        amp = 1.0 / (np.sqrt(2 * np.pi) * self.width0)  # N/m of a 1 N Gaussian
-        return np.concatenate([np.full(2 * K, amp), np.ones(2 * K), np.full(3, 1e-2), np.full(3, 1e-3), np.full(self.T, self.sigma_tau)])
+        return np.concatenate([np.ones(2 * K), np.full(K, 0.05), np.ones(K), np.full(3, 1e-2), np.full(3, 1e-3), np.full(self.T, self.sigma_tau)])
 
     def _loads(self, gamma):
         return [(self.gauss, gamma)] if self.n_loads else []
@@ -174,14 +229,21 @@ class TendonProblem:
         return sol, sol.tip_wrench / sc
 
     def _jacobian_alpha(self, alpha, gamma, tau, rho):
-        eps = 1e-7
-        A = np.repeat(alpha[None], 7, axis=0)
-        A[1:] += eps * np.eye(6)
-        _, c = self._integrate(A, np.repeat(gamma[None], 7, axis=0), np.repeat(tau[None], 7, axis=0), np.repeat(np.reshape(rho, (1,)), 7))
-        J = ((c[1:] - c[0]) / eps).T
-        return np.linalg.inv(J)
+        """``(dc/d alpha)^-1`` (6, 6) at one row."""
+        return self._jacobian_alpha_rows(alpha[None], gamma[None], tau[None], np.reshape(rho, (1,)))[0]
 
-    def solve_alpha(self, gamma, tau, rho=None, tol=1e-9, max_iter=15, rescue=False, alpha_init=None):
+    def _jacobian_alpha_rows(self, alpha, gamma, tau, rho):
+        """``(dc/d alpha)^-1`` (B, 6, 6) of rows (B, .): one integration of 7 B robots."""
+        eps = 1e-7
+        B = alpha.shape[0]
+        A = np.repeat(alpha, 7, axis=0).reshape(B, 7, 6)
+        A[:, 1:] += eps * np.eye(6)
+        rep = lambda a: np.repeat(a, 7, axis=0)  # noqa: E731
+        _, c = self._integrate(A.reshape(-1, 6), rep(gamma), rep(tau), rep(np.asarray(rho, dtype=float)))
+        c = c.reshape(B, 7, 6)
+        return np.linalg.inv(np.swapaxes((c[:, 1:] - c[:, :1]) / eps, 1, 2))
+
+    def solve_alpha(self, gamma, tau, rho=None, tol=1e-9, max_iter=15, rescue=False, alpha_init=None, Jinv=None):
         """Base wrench (scaled, (B, 6)) satisfying eq. 4.7 for each row; returns ``(sol, alpha, converged)``.
 
         ``rho`` (B,) overrides the problem's density per row (calibration).
@@ -189,27 +251,42 @@ class TendonProblem:
         ``v``-state formulation: ``EA eps_machine / (EI/L^2)`` ~ 1e-10.
         Rows where the chord iteration does not contract fast are given up
         (a trial step too far: the caller rejects it) unless ``rescue``, which
-        re-solves them by damped Newton.
+        re-solves them by damped Newton.  ``Jinv`` (B, 6, 6): per-row chord
+        Jacobians ``(dc/d alpha)^-1`` (from :meth:`linearize_rows`); default
+        one shared, refreshed at row 0.
         """
         B = gamma.shape[0]
         rho = self._rho(rho, B)
         if self._alpha is None:
             self._alpha = solve_tendon(self.robot, self.tau, rho[0], steps=self.steps).alpha[0] / wrench_scale(self.robot)
         alpha = np.repeat(self._alpha[None], B, axis=0) if alpha_init is None else np.array(alpha_init, dtype=float)
-        if self._Jinv is None:
+        if self._Jinv is None and Jinv is None:
             self._Jinv = self._jacobian_alpha(alpha[0], gamma[0], tau[0], rho[0])
         alpha0 = alpha.copy()
         sol, c = self._integrate(alpha, gamma, tau, rho)
         norm = np.max(np.abs(c), axis=1)
         live = norm > tol
         refreshed = False
+        if Jinv is not None:
+            Jinv = np.array(Jinv, dtype=float)
+            refreshes = 0
         for it in range(max_iter):
             if not np.any(live):
                 break
-            step = c @ self._Jinv.T
+            step = c @ self._Jinv.T if Jinv is None else np.einsum("bij,bj->bi", Jinv, c)
             alpha = np.where(live[:, None], alpha - step, alpha)
             sol, c = self._integrate(alpha, gamma, tau, rho)
             new = np.max(np.abs(c), axis=1)
+            if Jinv is not None:
+                # per-row chord Jacobians: rows that contract slowly (a long step from
+                # the linearization point) get Newton's Jacobian at their iterate, twice at most
+                slow = live & (new > 0.1 * norm) & (new > tol) & np.isfinite(new)
+                if np.any(slow) and refreshes < 2:
+                    Jinv[slow] = self._jacobian_alpha_rows(alpha[slow], gamma[slow], tau[slow], rho[slow])
+                    refreshes += 1
+                live = live & (new > tol) & np.isfinite(new) & ((new < 0.7 * norm) | slow)
+                norm = np.where(np.isfinite(new), new, np.inf)
+                continue
             if not refreshed and np.any(live & (new > 1e-3 * norm) & (new > tol)):
                 # slow contraction: the chord Jacobian is stale; refresh it once at row 0
                 self._Jinv = self._jacobian_alpha(alpha[0], gamma[0], tau[0], rho[0])
@@ -228,17 +305,25 @@ class TendonProblem:
                 alpha[bad] = bvp.alpha / sc
                 ok[bad] = bvp.residual <= max(tol * 10, 1e-8)
                 sol, _ = self._integrate(alpha, gamma, tau, rho)
-            if ok[0]:
+            if ok[0] and Jinv is None:
                 self._Jinv = self._jacobian_alpha(alpha[0], gamma[0], tau[0], rho[0])
-        if ok[0]:
+        if ok[0] and Jinv is None:
             self._alpha = alpha[0].copy()
         return sol, alpha, ok
 
-    def model(self, X):
+    def model(self, X, alpha_init=None, rescue=None):
+        """``(sol, P, alpha, ok)`` of rows X: solutions, registered disk positions (B, D, 3), scaled base wrenches.
+
+        ``alpha_init`` (B, 6): starting base wrenches of the boundary-condition
+        solve (default: predicted from the last linearization); ``rescue``:
+        re-solve rows whose chord iteration fails (default: single rows only).
+        """
         gamma, zeta, tau = self.split(X)
         if not np.all(np.isfinite(X)):
             raise FloatingPointError("non-finite unknowns")
-        sol, alpha, ok = self.solve_alpha(gamma, tau, rescue=X.shape[0] == 1 and self._rescue, alpha_init=self._predict_alpha(X))
+        if rescue is None:
+            rescue = X.shape[0] == 1
+        sol, alpha, ok = self.solve_alpha(gamma, tau, rescue=rescue, alpha_init=self._predict_alpha(X) if alpha_init is None else alpha_init)
         if X.shape[0] == 1 and ok[0]:
             self._last = (X[0].copy(), alpha[0].copy())
         return sol, register(sol.disk_positions(), zeta), alpha, ok
@@ -253,12 +338,15 @@ class TendonProblem:
         du = np.concatenate([du[:, :ng], du[:, ng + 6 :]], axis=1)
         return a0[None] + du @ da_du.T
 
-    def residuals(self, X) -> np.ndarray:
-        """Whitened residuals ``(B, 3 D + 6 + K + T)``: markers, then priors (inf where no static solution)."""
+    def residuals(self, X, alpha_init=None, rescue=None) -> np.ndarray:
+        """Whitened residuals ``(B, 3 D + 6 + K + T)``: markers, then priors (inf where no static solution).
+
+        ``alpha_init``, ``rescue``: as in :meth:`model`.
+        """
         X = np.atleast_2d(X)
         B = X.shape[0]
         try:
-            sol, P, alpha, ok = self.model(X)
+            sol, P, alpha, ok = self.model(X, alpha_init, rescue)
         except (FloatingPointError, ValueError, np.linalg.LinAlgError):
             return np.full((B, 3 * len(self.markers) + 6 + self.n_loads + self.T), np.inf)
         rm = ((P - self.markers[None]) / self.sigma).reshape(B, -1)
@@ -268,15 +356,11 @@ class TendonProblem:
     def linearize(self, x):
         """``(r, J)`` at ``x``: whitened residuals (m,) and their Jacobian (m, n) per *scaled* unknown.
 
-        One integration of ``7 + 4 K + T`` robots: the base point, the six
-        base-wrench perturbations and one per load/tension unknown; the base
-        wrench is then eliminated by the implicit-function theorem,
-        ``d alpha/du = -(dc/d alpha)^-1 dc/du``, and the registration part is
-        analytic-cheap (no integration).  Also refreshes the chord Jacobian.
+        One integration of ``7 + 4 K + T`` robots (:meth:`linearize_rows`).
+        Also refreshes the chord Jacobian and the first-order base-wrench
+        prediction used by the next evaluations.
         """
-        xs = self.x_scale()
-        K, T = self.n_loads, self.T
-        ng = 4 * K
+        x = np.asarray(x, dtype=float)
         gamma, zeta, tau = self.split(x[None])
         if self._last is not None and np.array_equal(self._last[0], x):
             alpha = self._last[1][None]
@@ -284,46 +368,70 @@ class TendonProblem:
             _, alpha, ok = self.solve_alpha(gamma, tau, rescue=True)
             if not ok[0]:
                 raise FloatingPointError("no static solution at the current point")
+        r, J, Jinv, da_du = self.linearize_rows(x[None], alpha)
+        self._Jinv = Jinv[0]
+        self._lin = (x.copy(), alpha[0].copy(), da_du[0])
+        return r[0], J[0]
+
+    def linearize_rows(self, X, alpha, free=None):
+        """Batched linearization of rows ``X`` (B, n) with solved scaled base wrenches ``alpha`` (B, 6).
+
+        Returns ``r`` (B, m), ``J`` (B, m, n) per *scaled* unknown (zero in the
+        columns not in ``free``), the chord Jacobians ``(dc/d alpha)^-1``
+        (B, 6, 6) and ``d alpha / du`` (B, 6, ng + T) over the load and tension
+        unknowns (zero where not free).  ONE integration of ``B (7 + f)``
+        robots, ``f`` the free load/tension unknowns: per row the base point,
+        the six base-wrench perturbations and one per free unknown; the base
+        wrench is eliminated by the implicit-function theorem,
+        ``d alpha/du = -(dc/d alpha)^-1 dc/du``, and the registration part is
+        analytic-cheap (no integration).  ``free``: indices into the load and
+        tension unknowns ``[0, ng) U [ng + 6, n)`` (default all of them).
+        """
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        B = X.shape[0]
+        xs = self.x_scale()
+        K, T = self.n_loads, self.T
+        ng, n = 4 * K, self.n
+        lt = np.concatenate([np.arange(ng), ng + 6 + np.arange(T)])  # load/tension columns
+        cols = lt if free is None else np.asarray(free, dtype=int)
+        f = cols.size
         eps = 1e-6
-        rows = 7 + ng + T
-        A = np.repeat(alpha, rows, axis=0)
-        A[1:7] += eps * np.eye(6)
-        G = np.repeat(gamma, rows, axis=0)
-        Tt = np.repeat(tau, rows, axis=0)
-        h = eps * xs
-        G[7 : 7 + ng] += np.diag(h[:ng])
-        Tt[7 + ng :] += np.diag(h[ng + 6 :])
-        sol, c = self._integrate(A, G, Tt)
+        R = 7 + f
+        A = np.repeat(np.asarray(alpha, dtype=float), R, axis=0).reshape(B, R, 6)
+        A[:, 1:7] += eps * np.eye(6)
+        Xr = np.repeat(X, R, axis=0).reshape(B, R, n)
+        hs = eps * self.fd_signs(X)[:, cols]  # (B, f): backward at a centre's upper bound
+        Xr[:, 7 + np.arange(f), cols] += hs * xs[cols]
+        G, _, Tt = self.split(Xr.reshape(B * R, n))
+        sol, c = self._integrate(A.reshape(B * R, 6), G, Tt)
         P = sol.disk_positions()
         D = P.shape[1]
-        Pr = register(P, np.repeat(zeta, rows, axis=0))
-        rm = ((Pr - self.markers[None]) / self.sigma).reshape(rows, -1)
-        dR_da = (rm[1:7] - rm[0]) / eps  # (6, 3D)
-        dc_da = (c[1:7] - c[0]) / eps  # (6, 6)
-        dR_du = (rm[7:] - rm[0]) / eps  # (ng + T, 3D), per scaled unit
-        dc_du = (c[7:] - c[0]) / eps
-        Jca = dc_da.T
-        Jinv = np.linalg.inv(Jca)
-        self._Jinv = Jinv
-        da_du = -Jinv @ dc_du.T  # (6, ng + T)
-        self._lin = (np.array(x, dtype=float), alpha[0].copy(), da_du)
-        Jm_gt = dR_du.T + dR_da.T @ da_du  # (3D, ng + T)
-        # registration: perturb zeta on the base point's positions
-        Z = np.repeat(zeta, 6, axis=0) + np.diag(eps * xs[ng : ng + 6])
-        rz = ((register(np.repeat(P[:1], 6, axis=0), Z) - self.markers[None]) / self.sigma).reshape(6, -1)
-        Jm_z = ((rz - rm[0]) / eps).T  # (3D, 6)
-        n = self.n
-        Jm = np.zeros((3 * D, n))
-        Jm[:, :ng] = Jm_gt[:, :ng]
-        Jm[:, ng : ng + 6] = Jm_z
-        Jm[:, ng + 6 :] = Jm_gt[:, ng:]
+        zeta = X[:, ng : ng + 6]
+        Pr = register(P, np.repeat(zeta, R, axis=0))
+        rm = ((Pr - self.markers[None]) / self.sigma).reshape(B, R, 3 * D)
+        c = c.reshape(B, R, 6)
+        dR_da = (rm[:, 1:7] - rm[:, :1]) / eps  # (B, 6, 3D)
+        dc_da = (c[:, 1:7] - c[:, :1]) / eps  # (B, 6, 6)
+        dR_du = (rm[:, 7:] - rm[:, :1]) / hs[..., None]  # (B, f, 3D), per scaled unit
+        dc_du = (c[:, 7:] - c[:, :1]) / hs[..., None]
+        Jinv = np.linalg.inv(np.swapaxes(dc_da, 1, 2))
+        da = -Jinv @ np.swapaxes(dc_du, 1, 2)  # (B, 6, f)
+        Jm = np.zeros((B, 3 * D, n))
+        Jm[:, :, cols] = np.swapaxes(dR_du, 1, 2) + np.swapaxes(dR_da, 1, 2) @ da
+        # registration: perturb zeta on each row's base-point positions
+        P0 = P.reshape(B, R, D, 3)[:, 0]
+        Z = np.repeat(zeta, 6, axis=0) + np.tile(np.diag(eps * xs[ng : ng + 6]), (B, 1))
+        rz = ((register(np.repeat(P0, 6, axis=0), Z) - self.markers[None]) / self.sigma).reshape(B, 6, 3 * D)
+        Jm[:, :, ng : ng + 6] = np.swapaxes((rz - rm[:, :1]) / eps, 1, 2)
         # priors are linear in the unknowns
-        r_full = self.residuals_from(rm[0][None], x[None])[0]
+        r_full = self.residuals_from(rm[:, 0], X)
         Jp = np.zeros((6 + K + T, n))
         Jp[np.arange(6), ng + np.arange(6)] = xs[ng : ng + 6] / self.zsig
         Jp[6 + np.arange(K), 3 * K + np.arange(K)] = xs[3 * K : 4 * K] / self.width_prior
         Jp[6 + K + np.arange(T), ng + 6 + np.arange(T)] = xs[ng + 6 :] / self.sigma_tau
-        return r_full, np.concatenate([Jm, Jp], axis=0)
+        da_du = np.zeros((B, 6, ng + T))
+        da_du[:, :, np.searchsorted(lt, cols)] = da
+        return r_full, np.concatenate([Jm, np.broadcast_to(Jp, (B,) + Jp.shape)], axis=1), Jinv, da_du
 
     def residuals_from(self, rm, X):
         """Append the prior residuals to marker residuals ``rm`` (B, 3D)."""
@@ -338,10 +446,11 @@ class TendonProblem:
         return 3 * len(self.markers) - (4 * self.n_loads + 6)
 
     def start(self, mus) -> np.ndarray:
-        """Unknowns for zero loads at centres ``mus`` (K,), mid width, no registration, measured tensions."""
+        """Unknowns for zero loads at centres ``mus`` (K,), the prior width, no registration, measured tensions."""
         g = self.gauss
         K = self.n_loads
-        return np.concatenate([g.pack(np.zeros(K), np.zeros(K), np.asarray(mus, float), np.full(K, self.width0)), self.zeta0, np.zeros(self.T)])
+        zw = g.pack(np.zeros(K), np.zeros(K), np.full(K, 0.5 * self.robot.L), np.full(K, self.width0))[3 * K :]
+        return np.concatenate([np.zeros(2 * K), np.clip(np.asarray(mus, float), 0.0, self.robot.L), zw, self.zeta0, np.zeros(self.T)])
 
 
 @dataclass
@@ -384,13 +493,17 @@ def _loads_in_base(problem: TendonProblem, x):
     return mu, mag, F
 
 
-def _gn_gain(r, J):
+def _gn_gain(r, J, free=None):
     """Cost decrease an undamped Gauss-Newton step would give: ``0.5 g^T (J^T J)^-1 g``.
 
-    Residuals are whitened, so this is in units of chi^2 / 2: below ~1e-3 the
-    remaining change is statistically nothing, whatever the step size (a tiny
-    step in a long valley is *not* convergence).
+    Residuals are whitened, so this is in units of chi^2 / 2 -- half the squared
+    Mahalanobis length of the remaining step in the estimate's covariance:
+    below :data:`GAIN_TOL` the remaining change is statistically nothing,
+    whatever the step size (a tiny step in a long valley is *not*
+    convergence).  ``free``: mask of the unknowns not held on a bound.
     """
+    if free is not None:
+        J = J[:, free]
     g = J.T @ r
     A = J.T @ J
     try:
@@ -403,24 +516,36 @@ def _finite_cost(r):
     return 0.5 * float(r @ r) if np.all(np.isfinite(r)) else np.inf
 
 
+def _free(problem, u, xs, r, J):
+    """Mask of unknowns free to move: not a centre held on its bound by the gradient."""
+    return ~problem.active(u * xs, J.T @ r)
+
+
 def solve_lm(problem: TendonProblem, x0, *, max_iter: int = 30, xtol: float = XTOL, ftol: float = FTOL) -> LeastSquaresResult:
-    """Levenberg-Marquardt (Nielsen damping) with :meth:`TendonProblem.linearize` Jacobians."""
+    """Levenberg-Marquardt (Nielsen damping) with :meth:`TendonProblem.linearize` Jacobians.
+
+    Load centres are bounded to [0, L] by projection: a centre on a bound that
+    the gradient pushes outward is held there (the step is solved for the
+    other unknowns).
+    """
     xs = problem.x_scale()
-    u = np.asarray(x0, dtype=float) / xs
+    u = problem.project(np.asarray(x0, dtype=float)) / xs
     r, J = problem.linearize(u * xs)
     cost = _finite_cost(r)
     mu = 1e-3 * max(float(np.max(np.sum(J**2, axis=0))), 1e-12)
     nu = 2.0
-    n = u.size
     it, converged, message = 0, False, f"no convergence after {max_iter} iterations"
     while it < max_iter:
+        free = _free(problem, u, xs, r, J)
         g = J.T @ r
         A = J.T @ J
-        if np.max(np.abs(g)) <= 1e-8 * (1.0 + cost):
+        if np.max(np.abs(g[free])) <= 1e-8 * (1.0 + cost):
             converged, message = True, "gradient below tolerance"
             break
         it += 1
-        h = -np.linalg.solve(A + mu * np.eye(n), g)
+        h = np.zeros_like(u)
+        h[free] = -np.linalg.solve(A[np.ix_(free, free)] + mu * np.eye(int(free.sum())), g[free])
+        h = problem.project((u + h) * xs) / xs - u
         rt = problem.residuals((u + h)[None] * xs)[0]
         ct = _finite_cost(rt)
         if ct < cost:
@@ -430,7 +555,7 @@ def solve_lm(problem: TendonProblem, x0, *, max_iter: int = 30, xtol: float = XT
             nu = 2.0
             u, cost = u + h, ct
             r, J = problem.linearize(u * xs)
-            if _gn_gain(r, J) <= GAIN_TOL:
+            if _gn_gain(r, J, _free(problem, u, xs, r, J)) <= GAIN_TOL:
                 converged, message = True, "Gauss-Newton predicts no further decrease"
                 break
         else:
@@ -442,17 +567,21 @@ def solve_lm(problem: TendonProblem, x0, *, max_iter: int = 30, xtol: float = XT
     return _result(problem, u * xs, r, J / xs[None], cost, it, converged, message)
 
 
-def solve_ekf(problem: TendonProblem, x0, *, max_iter: int = 30, xtol: float = XTOL, Q: float = 1.0, Sigma0: float = 1e2) -> LeastSquaresResult:
+def solve_ekf(problem: TendonProblem, x0, *, max_iter: int = 30, xtol: float = XTOL, Q: float = 1e3, Sigma0: float = 1e3) -> LeastSquaresResult:
     """The iterated EKF of eq. 4.2 on time-invariant data (``W`` = whitening, ``Q`` = damping).
 
     ``Sigma_bar = Sigma + Q;  K = Sigma_bar H^T (H Sigma_bar H^T + I)^-1;
     x <- x + K z;  Sigma <- (I - K H) Sigma_bar``, in information form, in the
-    scaled unknowns, with ``H`` from :meth:`TendonProblem.linearize`.  The
-    filter has no step control; a step into a region without a static
-    solution is halved until the model solves.
+    scaled unknowns, with ``H`` from :meth:`TendonProblem.linearize`.  ``Q``
+    is the damping of eq. 4.2 (``1/Q`` acts like a Levenberg-Marquardt
+    damping on the scaled unknowns: with ``Q = 1`` directions held mainly by a
+    prior only halved their distance to the optimum per iteration); a step that
+    raises the cost, or leaves the region with a static solution, is retried
+    with ``Q`` and ``Sigma`` reduced tenfold.  Load centres are bounded as in
+    :func:`solve_lm`.
     """
     xs = problem.x_scale()
-    u = np.asarray(x0, dtype=float) / xs
+    u = problem.project(np.asarray(x0, dtype=float)) / xs
     n = u.size
     Sigma = Sigma0 * np.eye(n)
     r, H = problem.linearize(u * xs)
@@ -461,28 +590,30 @@ def solve_ekf(problem: TendonProblem, x0, *, max_iter: int = 30, xtol: float = X
     it, converged, message = 0, False, f"no convergence after {max_iter} iterations"
     while it < max_iter:
         it += 1
+        free = _free(problem, u, xs, r, H)
+        ix = np.ix_(free, free)
+        Hf = H[:, free]
         for _ in range(10):
-            Sbar = Sigma + q * np.eye(n)
-            S_new = np.linalg.inv(np.linalg.inv(Sbar) + H.T @ H)
+            Sbar = Sigma[ix] + q * np.eye(int(free.sum()))
+            S_new = np.linalg.inv(np.linalg.inv(Sbar) + Hf.T @ Hf)
             S_new = 0.5 * (S_new + S_new.T)
-            du = -S_new @ (H.T @ r)
+            du = np.zeros(n)
+            du[free] = -S_new @ (Hf.T @ r)
+            du = problem.project((u + du) * xs) / xs - u
             rt = problem.residuals((u + du)[None] * xs)[0]
             ct = _finite_cost(rt)
             if ct <= cost * (1 + 1e-12):
                 break
-            # Q is the damping of eq. 4.2: a step that raises the cost (or leaves
-            # the region with a static solution) is retried with a smaller
-            # predicted covariance (less process noise, more damping)
             q *= 0.1
             Sigma = 0.1 * Sigma
         else:
             message = "no descent along the filter step"
             break
         q = min(q * 3.0, Q)
-        Sigma = S_new
+        Sigma[ix] = S_new
         u, cost = u + du, ct
         r, H = problem.linearize(u * xs)
-        if _gn_gain(r, H) <= GAIN_TOL:
+        if _gn_gain(r, H, _free(problem, u, xs, r, H)) <= GAIN_TOL:
             converged, message = True, "Gauss-Newton predicts no further decrease"
             break
     return _result(problem, u * xs, r, H / xs[None], _finite_cost(r), it, converged, message)
@@ -502,49 +633,118 @@ def _solve(problem, x0, solver, max_iter):
     raise ValueError(f"solver must be ekf or lm, got {solver!r}")
 
 
-def start_locations(K: int, L: float):
-    """Load centres tried as starting points: 3 for one load, pairs of a 5-point grid for two."""
-    if K == 1:
-        return [[0.3 * L], [0.6 * L], [0.9 * L]]
-    grid = [0.2 * L, 0.4 * L, 0.6 * L, 0.8 * L, 0.98 * L]
-    return [list(c) for c in combinations(grid, K)]
+#: boundary-condition tolerance (scaled tip wrench) of the start search: a 1e-7 error
+#: moves the markers by ~1e-7 L, far below any tracker noise
+START_TOL = 1e-7
 
 
-def initial_guesses(problem: TendonProblem, probe_iter: int = 5):
-    """Short LM runs from :func:`start_locations`; their end points, best (lowest cost) first."""
-    out = []
-    warm = problem._alpha
-    problem._rescue = False  # a probe simply rejects a trial step whose chord solve fails
-    for mus in start_locations(problem.n_loads, problem.robot.L):
-        problem._alpha, problem._last, problem._lin = warm, None, None
-        try:
-            res = solve_lm(problem, problem.start(mus), max_iter=probe_iter)
-        except FloatingPointError:
-            continue
-        if np.isfinite(res.cost):
-            out.append((res.cost, res.x, problem._alpha))
-    problem._rescue = True
-    if not out:
-        raise FloatingPointError("no starting point has a static solution")
-    out.sort(key=lambda t: t[0])
+def fit_fixed_centres(problem: TendonProblem, X, alpha=None, *, iterations: int = 5):
+    """Levenberg-Marquardt on many rows at once, every load's centre and width held fixed.
+
+    ``X`` (B, n) starting unknowns (e.g. a grid of candidate centres): per row
+    the forces, registration and tension errors are fitted -- the nonlinear
+    model, so the forces of large bends come out right -- with one
+    :meth:`TendonProblem.linearize_rows` integration of ``B (7 + 2 K + T)``
+    robots and one batched residual evaluation per iteration, each row with
+    its own damping.  ``alpha`` (B, 6): solved scaled base wrenches of X
+    (solved here when None).  Returns ``(X, cost, alpha)``; rows without a
+    static solution get ``cost = inf``.
+    """
+    X = np.array(X, dtype=float)
+    B, n = X.shape
+    K, T = problem.n_loads, problem.T
+    ng = 4 * K
+    xs = problem.x_scale()
+    free_lt = np.concatenate([np.arange(2 * K), ng + 6 + np.arange(T)])
+    cols = np.concatenate([np.arange(2 * K), ng + np.arange(6 + T)])  # forces, zeta, dtau
+    if alpha is None:
+        g, _, tau = problem.split(X)
+        _, alpha, ok = problem.solve_alpha(g, tau, rescue=True, tol=START_TOL)
+    else:
+        alpha = np.array(alpha, dtype=float)
+        ok = np.ones(B, dtype=bool)
+    cost = np.full(B, np.inf)
+    live = ok.copy()
+    lam = np.full(B, 1e-3)
+    for it in range(iterations + 1):
+        idx = np.nonzero(live)[0]
+        if idx.size == 0:
+            break
+        r, J, Jinv, da_du = problem.linearize_rows(X[idx], alpha[idx], free=free_lt)
+        cost[idx] = 0.5 * np.sum(r**2, axis=1)
+        if it == iterations:
+            break
+        Jc = J[:, :, cols]
+        JtJ = np.einsum("bmi,bmj->bij", Jc, Jc)
+        g = np.einsum("bmi,bm->bi", Jc, r)
+        dmax = np.max(np.diagonal(JtJ, axis1=1, axis2=2), axis=1)
+        for _ in range(4):  # damping trials: rows whose step raises the cost retry with 10x damping
+            h = -np.linalg.solve(JtJ + (lam[idx] * dmax)[:, None, None] * np.eye(cols.size)[None], g[..., None])[..., 0]
+            Xt = X[idx].copy()
+            Xt[:, cols] += h * xs[cols]
+            Xt[:, ng + 6 :] = np.maximum(Xt[:, ng + 6 :], -problem.tau[None])
+            lt = np.searchsorted(np.concatenate([np.arange(ng), ng + 6 + np.arange(T)]), free_lt)
+            du = np.zeros((idx.size, ng + T))
+            du[:, lt] = np.concatenate([h[:, : 2 * K], h[:, 2 * K + 6 :]], axis=1)
+            a_pred = alpha[idx] + np.einsum("bij,bj->bi", da_du, du)
+            g_t, _, tau_t = problem.split(Xt)
+            try:
+                sol, a_t, ok_t = problem.solve_alpha(g_t, tau_t, alpha_init=a_pred, Jinv=Jinv, tol=START_TOL)
+                rt = problem.residuals_from(((register(sol.disk_positions(), Xt[:, ng : ng + 6]) - problem.markers[None]) / problem.sigma).reshape(idx.size, -1), Xt)
+                with np.errstate(over="ignore", invalid="ignore"):  # a wild trial row is simply rejected
+                    ct = np.where(ok_t & np.all(np.isfinite(rt), axis=1), 0.5 * np.sum(rt**2, axis=1), np.inf)
+                ct = np.where(np.isfinite(ct), ct, np.inf)
+            except (FloatingPointError, ValueError, np.linalg.LinAlgError):
+                ct = np.full(idx.size, np.inf)
+            better = ct < cost[idx]
+            X[idx[better]] = Xt[better]
+            alpha[idx[better]] = a_t[better]
+            lam[idx[better]] = np.maximum(lam[idx[better]] / 3, 1e-7)
+            lam[idx[~better]] *= 10
+            if np.all(better):
+                break
+            keep = ~better
+            idx, JtJ, g, dmax, da_du, Jinv = idx[keep], JtJ[keep], g[keep], dmax[keep], da_du[keep], Jinv[keep]
     problem._last = problem._lin = None
-    return out
+    return X, cost, alpha
 
 
-def initial_guess(problem: TendonProblem, probe_iter: int = 5):
-    """The best of :func:`initial_guesses`."""
-    cost, x, alpha = initial_guesses(problem, probe_iter)[0]
-    problem._alpha = alpha
-    return x
+#: candidate centres of :func:`grid_starts`: ``(k - 1/2) L / N`` for one load, pairs of a
+#: coarser such grid for two (and K-tuples for more)
+GRID_POINTS = {1: 8, 2: 5}
+#: fixed-centre iterations of :func:`grid_starts`
+GRID_ITERATIONS = 3
+
+
+def grid_starts(problem: TendonProblem, *, n_best: int = 3, points: int | None = None, iterations: int = GRID_ITERATIONS):
+    """Starting points: every K-tuple of a grid of centres, fitted at once with the centres fixed.
+
+    Centres ``(k - 1/2) L / N``, ``k = 1..N`` (``N`` from :data:`GRID_POINTS`,
+    K-tuples of distinct points), each tuple's forces, registration and
+    tension errors fitted by :func:`fit_fixed_centres` -- all tuples in one
+    batch.  Returns up to ``n_best`` ``(cost, x, alpha)``, lowest cost first.
+    Replaces a walk along the robot: from a single start at 0.6 L a load at
+    0.25 L took ~40 Levenberg-Marquardt iterations to reach (measured).
+    """
+    K, L = problem.n_loads, problem.robot.L
+    N = points or GRID_POINTS.get(K, 5)
+    grid = (np.arange(1, N + 1) - 0.5) * L / N
+    tuples = list(combinations(grid, K))
+    X0 = np.array([problem.start(list(t)) for t in tuples])
+    # a start needs no more than a coarse grid: half the RK4 steps (the base
+    # wrenches returned still warm-start the full-resolution solves)
+    coarse = replace(problem, steps=max(2, problem.steps // 2))
+    X, cost, alpha = fit_fixed_centres(coarse, X0, iterations=iterations)
+    order = [i for i in np.argsort(cost, kind="stable") if np.isfinite(cost[i])][:n_best]
+    return [(float(cost[i]), X[i], alpha[i]) for i in order]
 
 
 def estimate_case(problem: TendonProblem, *, solver: str = "ekf", x0=None, max_iter: int = 80, polish: bool = True) -> TendonEstimate:
     """Solve eq. 4.1 for one case.
 
-    ``x0`` warm-starts (tracking).  Otherwise one load is first solved from a
-    single start at 0.6 L, kept if its marker RMS is within 1.2x the noise
-    (``sigma sqrt 3``); else (and for K > 1) from the best of a multi-start
-    (:func:`initial_guess`).
+    ``x0`` warm-starts (tracking).  Otherwise the best grid fits of
+    :func:`grid_starts` are solved in turn until one's marker RMS is within
+    1.2x the noise (``sigma sqrt 3``); the lowest cost wins.
     """
     D = len(problem.markers)
 
@@ -575,31 +775,25 @@ def estimate_case(problem: TendonProblem, *, solver: str = "ekf", x0=None, max_i
     if x0 is not None:
         res = run(x0)
     else:
-        if problem.n_loads == 1:
+        for _, xs0, alpha in grid_starts(problem):
+            problem._alpha, problem._last, problem._lin = alpha, None, None
             try:
-                res = run(problem.start([0.6 * problem.robot.L]))
+                r = run(xs0)
             except FloatingPointError:
-                res = None
-            problem._last = problem._lin = None
-        if res is None or rms_of(res) > good:
-            # full solves from the best few probe end points, until one explains the markers
-            for _, xs0, alpha in initial_guesses(problem)[:3]:
-                problem._alpha, problem._last, problem._lin = alpha, None, None
-                try:
-                    r = run(xs0)
-                except FloatingPointError:
-                    continue
-                if res is None or r.cost < res.cost:
-                    res = r
-                if rms_of(res) <= good:
-                    break
-            problem._last = problem._lin = None
+                continue
+            if res is None or r.cost < res.cost:
+                res = r
+            if rms_of(res) <= good:
+                break
+        problem._last = problem._lin = None
+        if res is None:
+            raise FloatingPointError("no starting point has a static solution")
     x, cov = res.x, res.cov
     xs = problem.x_scale()
     mu, mag, F = _loads_in_base(problem, x)
     # one-sigma errors by first-order propagation through x -> (mu, |F|)
     K = problem.n_loads
-    h = 1e-6 * xs
+    h = 1e-6 * xs * problem.fd_signs(x[None])[0]  # backward at a centre's upper bound
     mu_p, mag_p = _derived(problem, x[None] + np.diag(h))
     Gmu = (mu_p - mu[None]) / h[:, None]  # (n, K)
     Gmag = (mag_p - mag[None]) / h[:, None]
