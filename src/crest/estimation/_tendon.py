@@ -30,7 +30,7 @@ projection.  Converged when a full Gauss-Newton step would lower the cost by
 less than :data:`GAIN_TOL` (chi^2 / 2 units: at most 0.2 sigma left to go).
 Starts (:func:`grid_starts`): every K-tuple of a grid of centres, its forces,
 registration and tension errors fitted with the centres held -- all tuples in
-one batch (:func:`fit_fixed_centres`) -- and the best few solved in full.
+one batch (:func:`fit_rows`) -- and the best few solved in full.
 Covariance: Gauss-Newton, ``sigma_hat^2 (J^T J)^-1``
 (:func:`gauss_newton_covariance`).
 
@@ -63,6 +63,12 @@ FTOL = 1e-6
 #: own covariance, so 0.02 leaves at most 0.2 sigma to go (1e-3 made LM crawl 80 iterations
 #: along the curved valley of a load at the tip for nothing: measured)
 GAIN_TOL = 0.02
+#: ... or its accepted steps lowered the cost by less than STALL_TOL (chi^2 / 2) over the
+#: last STALL_STEPS: a flat valley the local model cannot cross (a load pressed on the
+#: tip bound against its width prior crept on for 50 iterations by 1e-3 each: measured);
+#: the fit is judged by its residual against the noise downstream
+STALL_TOL = 0.01
+STALL_STEPS = 5
 #: iterations of the EKF (eq. 4.2) before Levenberg-Marquardt polishes: the filter's
 #: steps shrink like 1/i as it re-uses the same data, so it is the opening move
 EKF_ITER = 12
@@ -521,7 +527,7 @@ def _free(problem, u, xs, r, J):
     return ~problem.active(u * xs, J.T @ r)
 
 
-def solve_lm(problem: TendonProblem, x0, *, max_iter: int = 30, xtol: float = XTOL, ftol: float = FTOL) -> LeastSquaresResult:
+def solve_lm(problem: TendonProblem, x0, *, max_iter: int = 30, xtol: float = XTOL, ftol: float = FTOL, accel: bool = True) -> LeastSquaresResult:
     """Levenberg-Marquardt (Nielsen damping) with :meth:`TendonProblem.linearize` Jacobians.
 
     Load centres are bounded to [0, L] by projection: a centre on a bound that
@@ -534,6 +540,7 @@ def solve_lm(problem: TendonProblem, x0, *, max_iter: int = 30, xtol: float = XT
     cost = _finite_cost(r)
     mu = 1e-3 * max(float(np.max(np.sum(J**2, axis=0))), 1e-12)
     nu = 2.0
+    history = [cost]
     it, converged, message = 0, False, f"no convergence after {max_iter} iterations"
     while it < max_iter:
         free = _free(problem, u, xs, r, J)
@@ -544,7 +551,20 @@ def solve_lm(problem: TendonProblem, x0, *, max_iter: int = 30, xtol: float = XT
             break
         it += 1
         h = np.zeros_like(u)
-        h[free] = -np.linalg.solve(A[np.ix_(free, free)] + mu * np.eye(int(free.sum())), g[free])
+        M = A[np.ix_(free, free)] + mu * np.eye(int(free.sum()))
+        h[free] = -np.linalg.solve(M, g[free])
+        if accel:
+            # geodesic acceleration (Transtrum & Sethna 2012): the second directional
+            # derivative of r along h bends the step along a curved valley (a load's
+            # centre against its force near the tip: plain LM crept 0.1 cm an iteration)
+            t = 0.1
+            rv = problem.residuals((u + t * h)[None] * xs)[0]
+            if np.all(np.isfinite(rv)):
+                rvv = (2.0 / t) * ((rv - r) / t - J @ h)
+                a = np.zeros_like(u)
+                a[free] = -np.linalg.solve(M, J[:, free].T @ rvv)
+                if 2.0 * np.linalg.norm(a) <= 0.75 * np.linalg.norm(h):
+                    h = h + 0.5 * a
         h = problem.project((u + h) * xs) / xs - u
         rt = problem.residuals((u + h)[None] * xs)[0]
         ct = _finite_cost(rt)
@@ -554,9 +574,13 @@ def solve_lm(problem: TendonProblem, x0, *, max_iter: int = 30, xtol: float = XT
             mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
             nu = 2.0
             u, cost = u + h, ct
+            history.append(cost)
             r, J = problem.linearize(u * xs)
             if _gn_gain(r, J, _free(problem, u, xs, r, J)) <= GAIN_TOL:
                 converged, message = True, "Gauss-Newton predicts no further decrease"
+                break
+            if len(history) > STALL_STEPS and history[-STALL_STEPS - 1] - cost < STALL_TOL:
+                converged, message = True, f"cost flat (< {STALL_TOL} over {STALL_STEPS} steps)"
                 break
         else:
             mu *= nu
@@ -638,25 +662,27 @@ def _solve(problem, x0, solver, max_iter):
 START_TOL = 1e-7
 
 
-def fit_fixed_centres(problem: TendonProblem, X, alpha=None, *, iterations: int = 5):
-    """Levenberg-Marquardt on many rows at once, every load's centre and width held fixed.
+def fit_rows(problem: TendonProblem, X, alpha=None, *, iterations: int = 5, centres: bool = False):
+    """Levenberg-Marquardt on many rows at once, every load's width (and centre) held fixed.
 
     ``X`` (B, n) starting unknowns (e.g. a grid of candidate centres): per row
-    the forces, registration and tension errors are fitted -- the nonlinear
-    model, so the forces of large bends come out right -- with one
-    :meth:`TendonProblem.linearize_rows` integration of ``B (7 + 2 K + T)``
-    robots and one batched residual evaluation per iteration, each row with
-    its own damping.  ``alpha`` (B, 6): solved scaled base wrenches of X
-    (solved here when None).  Returns ``(X, cost, alpha)``; rows without a
-    static solution get ``cost = inf``.
+    the forces, registration and tension errors -- and the centres if
+    ``centres`` -- are fitted (the nonlinear model, so the forces of large
+    bends come out right) with one :meth:`TendonProblem.linearize_rows`
+    integration of ``B (7 + 2 K + T)`` robots (``3 K`` with centres) and one
+    batched residual evaluation per iteration, each row with its own damping.
+    ``alpha`` (B, 6): solved scaled base wrenches of X (solved here when
+    None).  Returns ``(X, cost, alpha)``; rows without a static solution get
+    ``cost = inf``.
     """
-    X = np.array(X, dtype=float)
+    X = problem.project(X)
     B, n = X.shape
     K, T = problem.n_loads, problem.T
     ng = 4 * K
     xs = problem.x_scale()
-    free_lt = np.concatenate([np.arange(2 * K), ng + 6 + np.arange(T)])
-    cols = np.concatenate([np.arange(2 * K), ng + np.arange(6 + T)])  # forces, zeta, dtau
+    nl = 3 * K if centres else 2 * K  # forces (and centres)
+    free_lt = np.concatenate([np.arange(nl), ng + 6 + np.arange(T)])
+    cols = np.concatenate([np.arange(nl), ng + np.arange(6 + T)])
     if alpha is None:
         g, _, tau = problem.split(X)
         _, alpha, ok = problem.solve_alpha(g, tau, rescue=True, tol=START_TOL)
@@ -682,10 +708,11 @@ def fit_fixed_centres(problem: TendonProblem, X, alpha=None, *, iterations: int 
             h = -np.linalg.solve(JtJ + (lam[idx] * dmax)[:, None, None] * np.eye(cols.size)[None], g[..., None])[..., 0]
             Xt = X[idx].copy()
             Xt[:, cols] += h * xs[cols]
+            Xt = problem.project(Xt)
             Xt[:, ng + 6 :] = np.maximum(Xt[:, ng + 6 :], -problem.tau[None])
             lt = np.searchsorted(np.concatenate([np.arange(ng), ng + 6 + np.arange(T)]), free_lt)
             du = np.zeros((idx.size, ng + T))
-            du[:, lt] = np.concatenate([h[:, : 2 * K], h[:, 2 * K + 6 :]], axis=1)
+            du[:, lt] = np.concatenate([h[:, :nl], h[:, nl + 6 :]], axis=1)
             a_pred = alpha[idx] + np.einsum("bij,bj->bi", da_du, du)
             g_t, _, tau_t = problem.split(Xt)
             try:
@@ -716,13 +743,15 @@ GRID_POINTS = {1: 8, 2: 5}
 GRID_ITERATIONS = 3
 
 
-def grid_starts(problem: TendonProblem, *, n_best: int = 3, points: int | None = None, iterations: int = GRID_ITERATIONS):
+def grid_starts(problem: TendonProblem, *, n_best: int = 3, points: int | None = None, iterations: int = GRID_ITERATIONS, n_refine: int = 4, refine_iterations: int = 4):
     """Starting points: every K-tuple of a grid of centres, fitted at once with the centres fixed.
 
     Centres ``(k - 1/2) L / N``, ``k = 1..N`` (``N`` from :data:`GRID_POINTS`,
     K-tuples of distinct points), each tuple's forces, registration and
-    tension errors fitted by :func:`fit_fixed_centres` -- all tuples in one
-    batch.  Returns up to ``n_best`` ``(cost, x, alpha)``, lowest cost first.
+    tension errors fitted by :func:`fit_rows` -- all tuples in one
+    batch --, then the ``n_refine`` best refitted with their centres free
+    (again one batch).  Returns up to ``n_best`` ``(cost, x, alpha)``, lowest
+    cost first.
     Replaces a walk along the robot: from a single start at 0.6 L a load at
     0.25 L took ~40 Levenberg-Marquardt iterations to reach (measured).
     """
@@ -734,7 +763,14 @@ def grid_starts(problem: TendonProblem, *, n_best: int = 3, points: int | None =
     # a start needs no more than a coarse grid: half the RK4 steps (the base
     # wrenches returned still warm-start the full-resolution solves)
     coarse = replace(problem, steps=max(2, problem.steps // 2))
-    X, cost, alpha = fit_fixed_centres(coarse, X0, iterations=iterations)
+    X, cost, alpha = fit_rows(coarse, X0, iterations=iterations)
+    top = [i for i in np.argsort(cost, kind="stable") if np.isfinite(cost[i])][:n_refine]
+    if not top:
+        return []
+    # the best few, centres freed, again in one batch: a start that only looked
+    # good on the grid then shows it (measured: a two-load start in a local
+    # minimum cost 70 full iterations before the next start solved in 13)
+    X, cost, alpha = fit_rows(coarse, X[top], alpha[top], iterations=refine_iterations, centres=True)
     order = [i for i in np.argsort(cost, kind="stable") if np.isfinite(cost[i])][:n_best]
     return [(float(cost[i]), X[i], alpha[i]) for i in order]
 

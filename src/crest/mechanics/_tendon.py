@@ -284,6 +284,23 @@ class TendonBVPSolution:
     converged: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
 
 
+def straight_guess(robot: TendonRobot, tau, rho) -> np.ndarray:
+    """``(B, 6)`` base wrench [N, N m] of the straight robot: gravity's resultant and the tendons' pull.
+
+    ``n0 = rho L a_g - sum tau_i e3`` (every tendon compresses the backbone at the
+    base) and ``m0 = rho L^2/2 (e3 x a_g) - sum tau_i r_i x e3`` (gravity's
+    moment about the base for the straight robot, the tendons' offset pulls).
+    The starting point of :func:`solve_tendon`: from zero the damped Newton
+    iteration took 7-60 iterations on the bench's poses (7-35 ms).
+    """
+    tau = np.atleast_2d(np.asarray(tau, dtype=float))
+    rho = np.asarray(rho, dtype=float).reshape(-1, 1)
+    L, a_g, e3 = robot.L, np.asarray(robot.a_g, dtype=float), np.array([0.0, 0.0, 1.0])
+    n0 = rho * L * a_g[None] - tau.sum(axis=1)[:, None] * e3[None]
+    m0 = rho * 0.5 * L**2 * np.cross(e3, a_g)[None] - tau @ np.cross(robot.r, e3) if robot.n_tendons else rho * 0.5 * L**2 * np.cross(e3, a_g)[None]
+    return np.concatenate([n0, np.broadcast_to(m0, n0.shape)], axis=1)
+
+
 def solve_tendon(
     robot: TendonRobot,
     tau,
@@ -306,7 +323,7 @@ def solve_tendon(
     scale = wrench_scale(robot)
     tau_b = _rows(np.asarray(tau, dtype=float).reshape(-1, T) if T else np.zeros((1, 0)), B, T)
     rho_b = np.broadcast_to(np.asarray(rho, dtype=float).reshape(-1), (B,))
-    x = np.zeros((B, 6)) if guess is None else np.array(guess, dtype=float).reshape(B, 6) / scale
+    x = straight_guess(robot, tau_b, rho_b) / scale if guess is None else np.array(guess, dtype=float).reshape(B, 6) / scale
 
     def rep(a, k):
         return np.repeat(a, k, axis=0)
@@ -349,7 +366,8 @@ def solve_tendon(
             lam = np.where(better, np.maximum(lam / 10, 1e-12), np.where(active & ~better, lam * 10, lam))
             if np.all(better | ~active):
                 break
-            stuck |= active & ~better & (lam >= 1e12)  # no descent left: at round-off
+            # no descent left: at round-off (below 1e-9 one failed Newton step says so)
+            stuck |= active & ~better & ((lam >= 1e12) | (norm <= 1e-9))
             active = active & ~better & ~stuck
     sol, r = resid(x, 1)
     norm = np.max(np.abs(r), axis=1)
