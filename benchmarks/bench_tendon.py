@@ -3,10 +3,12 @@
 Builds the 1-DoF and 2-DoF virtual benches with ``crest simulate`` (tracker
 noise 0.2 mm, tension noise 0.05 N, seed 0), fits the linear density with
 ``crest calibrate``, estimates every test case (one process, per-case wall
-time), and runs the tracking mode (a 60-frame sequence, each frame
-warm-started from the last).  Prints markdown tables.
+time), compares in-plane with out-of-plane loads on paired cases
+(every single-load row in both planes, ``--seeds`` noise draws), and runs the
+tracking mode (a 60-frame sequence, each frame warm-started from the last).
+Prints markdown tables.
 
-    python benchmarks/bench_tendon.py [--solver ekf|lm] [--frames 60]
+    python benchmarks/bench_tendon.py [--solver ekf|lm] [--frames 60] [--seeds 3]
 """
 
 from __future__ import annotations
@@ -30,10 +32,11 @@ from crest.pipeline.tendon_bench import config_text, write_bench_inputs
 from crest.schemas import load_config, parse_config
 
 
-def bench(robot, root, solver):
-    loads = write_bench_inputs(root / f"in-{robot}", robot)
-    ds = root / f"ds-{robot}"
-    simulate(loads, loads.with_name("crest.toml"), ds, overwrite=True, log=lambda m: None)
+def bench(robot, root, solver, seed=0, paired=False):
+    tag = f"{robot}-{'paired' if paired else 'tables'}-{seed}"
+    loads = write_bench_inputs(root / f"in-{tag}", robot, paired=paired)
+    ds = root / f"ds-{tag}"
+    simulate(loads, loads.with_name("crest.toml"), ds, overwrite=True, log=lambda m: None, seed=seed)
     ingest(ds, log=lambda m: None)
     t = time.perf_counter()
     table, _ = calibrate(ds, log=lambda m: None)
@@ -96,10 +99,14 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--solver", default="ekf", choices=["ekf", "lm"])
     ap.add_argument("--frames", type=int, default=60)
+    ap.add_argument("--seeds", type=int, default=3, help="noise seeds of the paired in-plane / out-of-plane comparison")
     ap.add_argument("--tracking-only", action="store_true")
+    ap.add_argument("--paired-only", action="store_true")
     args = ap.parse_args()
     if args.tracking_only:
         return print_tracking(args)
+    if args.paired_only:
+        return print_paired(args)
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         out = {}
@@ -118,8 +125,23 @@ def main():
         for K, g in df.groupby("K"):
             print(f"| {robot} | {K} | all | {len(g)} | {g.mag_err.mean():.3f} | {g.loc_err_cm.mean():.2f} | {g.mag_std.mean():.2f} / {g.loc_std_cm.mean():.1f} | {g.t.median():.2f} |")
     allt = pd.concat([df for df, _ in out.values()])
-    print(f"\nper-case median wall time, all cases: {allt.t.median():.2f} s")
+    print(f"\nper-case median wall time, all cases: {allt.t.median():.2f} s (one load {allt[allt.K == 1].t.median():.2f} s, two loads {allt[allt.K == 2].t.median():.2f} s)")
+    print_paired(args)
     print_tracking(args)
+
+
+def print_paired(args):
+    """Every single-load row in and out of the plane of gravity, ``args.seeds`` noise draws."""
+    with tempfile.TemporaryDirectory() as tmp:
+        dfs = {r: pd.concat([bench(r, Path(tmp), args.solver, seed=k, paired=True)[0] for k in range(args.seeds)]) for r in ("1dof", "2dof")}
+    print(f"\n## In-plane vs out-of-plane (paired: every single-load row of Tables 4.2 / 4.4 in both planes, seeds 0-{args.seeds - 1})\n")
+    print("| robot | plane | fits | mean magnitude error [N] | mean location error [cm] | mean reported 1 sigma [N / cm] |")
+    print("|---|---|---|---|---|---|")
+    for robot, df in dfs.items():
+        for plane, g in df.groupby("plane"):
+            print(f"| {robot} | {plane} | {len(g)} | {g.mag_err.mean():.3f} | {g.loc_err_cm.mean():.2f} | {g.mag_std.mean():.3f} / {g.loc_std_cm.mean():.2f} |")
+        i, o = df[df.plane == "in"], df[df.plane == "out"]
+        print(f"| {robot} | out / in | | {o.mag_err.mean() / i.mag_err.mean():.2f} | {o.loc_err_cm.mean() / i.loc_err_cm.mean():.2f} | {o.mag_std.mean() / i.mag_std.mean():.2f} / {o.loc_std_cm.mean() / i.loc_std_cm.mean():.2f} |")
 
 
 def print_tracking(args):

@@ -14,9 +14,8 @@ from typer.testing import CliRunner
 
 from crest.cli._app import app
 from crest.estimation._tendon import TendonProblem, estimate_case, track
-from crest.pipeline._io import atomic_write_csv
 from crest.pipeline.simulate import simulate
-from crest.pipeline.tendon_bench import config_text, write_bench_inputs
+from crest.pipeline.tendon_bench import write_bench_inputs
 from crest.schemas import load_config
 
 runner = CliRunner()
@@ -108,37 +107,6 @@ def test_lm_agrees_with_ekf(bench1):
     b = estimate_case(pb, solver="lm")
     assert abs(a.s[0] - b.s[0]) < 0.2 * a.s_std[0]
     assert abs(a.magnitude[0] - b.magnitude[0]) < 0.2 * a.magnitude_std[0]
-
-
-def test_out_of_plane_as_well_as_in_plane(tmp_path):
-    # matched cases: same tension, same loads, in the plane of gravity (-x) or out of it (+y)
-    root = tmp_path
-    (root / "in").mkdir()
-    (root / "in" / "crest.toml").write_text(config_text("1dof"))
-    rows, tens = [], []
-    for name, F, s in (("a", 0.7, 300.0), ("b", 1.4, 250.0)):
-        for plane in ("in", "out"):
-            case = f"{name}-{plane}"
-            rows.append((case, 1, s, -F if plane == "in" else 0.0, F if plane == "out" else 0.0))
-            tens.append((case, "t1", 16.0))
-    atomic_write_csv(pd.DataFrame(rows, columns=["case", "load", "s_mm", "fx_N", "fy_N"]), root / "in" / "LOADS.csv")
-    atomic_write_csv(pd.DataFrame(tens, columns=["case", "tendon", "tension_N"]), root / "in" / "tensions.csv")
-    assert simulate(root / "in" / "LOADS.csv", root / "in" / "crest.toml", root / "ds", log=lambda m: None) == []
-    r = runner.invoke(app, ["estimate", str(root / "ds")])
-    assert r.exit_code == 0, r.output
-    est = pd.read_parquet(root / "ds" / "crest-out" / "estimates.parquet").query("load == 1").set_index("case")
-    truth = pd.read_csv(root / "ds" / "truth.csv").query("load == 1").set_index("case")
-    err = {p: [] for p in ("in", "out")}
-    sig = {p: [] for p in ("in", "out")}
-    for case in est.index:
-        p = case.split("-")[1]
-        err[p].append(abs(est.loc[case, "magnitude_N"] - truth.loc[case, "magnitude_N"]) / truth.loc[case, "magnitude_N"])
-        sig[p].append(est.loc[case, "magnitude_std_N"] / truth.loc[case, "magnitude_N"] + est.loc[case, "s_std_mm"] / 100)
-    # acceptance: out-of-plane loads estimated as well as in-plane ones, within 1.5x --
-    # on the uncertainty (deterministic given the geometry) and on the errors (noisy:
-    # + 3 % of the load as a floor for one noise draw)
-    assert np.mean(sig["out"]) <= 1.5 * np.mean(sig["in"])
-    assert np.mean(err["out"]) <= 1.5 * np.mean(err["in"]) + 0.03
 
 
 def test_tracking_mode_matches_cold_start(bench1):

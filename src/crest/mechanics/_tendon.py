@@ -323,7 +323,7 @@ def solve_tendon(
     scale = wrench_scale(robot)
     tau_b = _rows(np.asarray(tau, dtype=float).reshape(-1, T) if T else np.zeros((1, 0)), B, T)
     rho_b = np.broadcast_to(np.asarray(rho, dtype=float).reshape(-1), (B,))
-    x = straight_guess(robot, tau_b, rho_b) / scale if guess is None else np.array(guess, dtype=float).reshape(B, 6) / scale
+    x = (straight_guess(robot, tau_b, rho_b) if guess is None else np.array(guess, dtype=float).reshape(B, 6)) / scale
 
     def rep(a, k):
         return np.repeat(a, k, axis=0)
@@ -371,7 +371,19 @@ def solve_tendon(
             active = active & ~better & ~stuck
     sol, r = resid(x, 1)
     norm = np.max(np.abs(r), axis=1)
-    return TendonBVPSolution(solution=sol, alpha=x * scale, residual=norm, iterations=it, converged=norm <= max(tol, 1e-9))
+    ok = norm <= max(tol, 1e-9)
+    if guess is None and not np.all(ok):
+        # large external loads can make the straight robot a worse start than zero
+        bad = np.nonzero(~ok)[0]
+        z = solve_tendon(robot, tau_b[bad], rho_b[bad], [(ld, np.broadcast_to(np.atleast_2d(np.asarray(g, dtype=float)), (B, ld.n_params))[bad]) for ld, g in loads], steps=steps, guess=np.zeros((bad.size, 6)), tol=tol, max_iter=max_iter)
+        better = z.residual < norm[bad]
+        if np.any(better):
+            x[bad[better]] = z.alpha[better] / scale
+            sol, r = resid(x, 1)
+            norm = np.max(np.abs(r), axis=1)
+            ok = norm <= max(tol, 1e-9)
+        it += z.iterations
+    return TendonBVPSolution(solution=sol, alpha=x * scale, residual=norm, iterations=it, converged=ok)
 
 
 def applied_resultant(sol: TendonSolution, tau, rho, loads: Sequence[Applied] = ()):

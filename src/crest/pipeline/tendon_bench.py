@@ -22,7 +22,8 @@ backbone the double loads of Table 4.3 (up to 9.6 N at 10 cm) would fold the
 robot over if they pushed the same way, so the second load of a double case
 pushes the opposite way (an S-shaped bend).  For the 2-DoF table (no plane
 given) the loads alternate in / out of plane.  Calibration poses are gravity-only cases with
-``role = calibration``.
+``role = calibration``.  :func:`paired_plane_inputs` builds the in-plane / out-of-plane
+comparison: every single-load row once in each plane.
 """
 
 from __future__ import annotations
@@ -143,14 +144,49 @@ def bench_inputs(robot: str, tables=None, calibration: bool = True):
     )
 
 
-def write_bench_inputs(folder, robot: str, tables=None, calibration: bool = True, only=None) -> Path:
+def paired_plane_inputs(robot: str):
+    """``(loads, tensions, cases)`` of the in-plane / out-of-plane comparison.
+
+    Every single-load row of Table 4.2 (``"1dof"``) or 4.4 (``"2dof"``), twice:
+    the same load, location and actuation pushing in the plane of gravity
+    (``-x``, case ``pair-NN-in``) and out of it (``+y``, ``pair-NN-out``) -- a
+    paired design, so the comparison sees the load's direction alone (the
+    tables' own in/out split mixes directions with different locations and
+    poses).  With the calibration poses of :func:`bench_inputs`, so the
+    estimates use a calibrated density and registration as the bench's do.
+    """
+    if robot == "1dof":
+        rows = [(stroke, lds[0]) for stroke, lds, _ in TABLE_4_2]
+        tension = lambda st: [("t1", tension_1dof(st))]  # noqa: E731
+    elif robot == "2dof":
+        rows = [(st, lds[0]) for st, lds in TABLE_4_4 if len(lds) == 1]
+        tension = lambda st: list(zip(("t1", "t2"), tension_2dof(*st)))  # noqa: E731
+    else:
+        raise ValueError(robot)
+    loads, tens, cases = [], [], []
+    for i, (stroke, (F, s_cm)) in enumerate(rows, start=1):
+        for plane in ("in", "out"):
+            case = f"pair-{i:02d}-{plane}"
+            loads.append((case, 1, s_cm * 10.0, -F if plane == "in" else 0.0, F if plane == "out" else 0.0))
+            tens += [(case, t, v) for t, v in tension(stroke)]
+            cases.append((case, "test", 1, "single", plane, stroke if np.ndim(stroke) == 0 else stroke[0]))
+    cal = [df[df["case"].str.startswith("cal-")] for df in bench_inputs(robot)]
+    return tuple(
+        pd.concat([pd.DataFrame(rows, columns=c.columns), c], ignore_index=True)
+        for rows, c in zip((loads, tens, cases), cal)
+    )
+
+
+def write_bench_inputs(folder, robot: str, tables=None, calibration: bool = True, only=None, paired: bool = False) -> Path:
     """Write ``crest.toml``, ``LOADS.csv``, ``tensions.csv``, ``cases.csv`` into ``folder``; returns LOADS.csv.
 
-    ``only``: optional list of case ids to keep (plus the calibration cases).
+    ``only``: optional list of case ids to keep (plus the calibration cases);
+    ``paired``: the in-plane / out-of-plane comparison instead
+    (:func:`paired_plane_inputs`).
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    loads, tens, cases = bench_inputs(robot, tables, calibration)
+    loads, tens, cases = paired_plane_inputs(robot) if paired else bench_inputs(robot, tables, calibration)
     if only is not None:
         keep = set(only) | set(cases["case"][cases["role"] == "calibration"])
         loads, tens, cases = (df[df["case"].isin(keep)] for df in (loads, tens, cases))
