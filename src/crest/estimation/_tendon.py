@@ -683,6 +683,7 @@ def fit_rows(problem: TendonProblem, X, alpha=None, *, iterations: int = 5, cent
     nl = 3 * K if centres else 2 * K  # forces (and centres)
     free_lt = np.concatenate([np.arange(nl), ng + 6 + np.arange(T)])
     cols = np.concatenate([np.arange(nl), ng + np.arange(6 + T)])
+    lt = np.searchsorted(np.concatenate([np.arange(ng), ng + 6 + np.arange(T)]), free_lt)  # free_lt in d alpha / du
     if alpha is None:
         g, _, tau = problem.split(X)
         _, alpha, ok = problem.solve_alpha(g, tau, rescue=True, tol=START_TOL)
@@ -710,7 +711,6 @@ def fit_rows(problem: TendonProblem, X, alpha=None, *, iterations: int = 5, cent
             Xt[:, cols] += h * xs[cols]
             Xt = problem.project(Xt)
             Xt[:, ng + 6 :] = np.maximum(Xt[:, ng + 6 :], -problem.tau[None])
-            lt = np.searchsorted(np.concatenate([np.arange(ng), ng + 6 + np.arange(T)]), free_lt)
             du = np.zeros((idx.size, ng + T))
             du[:, lt] = np.concatenate([h[:, :nl], h[:, nl + 6 :]], axis=1)
             a_pred = alpha[idx] + np.einsum("bij,bj->bi", da_du, du)
@@ -722,7 +722,7 @@ def fit_rows(problem: TendonProblem, X, alpha=None, *, iterations: int = 5, cent
                     ct = np.where(ok_t & np.all(np.isfinite(rt), axis=1), 0.5 * np.sum(rt**2, axis=1), np.inf)
                 ct = np.where(np.isfinite(ct), ct, np.inf)
             except (FloatingPointError, ValueError, np.linalg.LinAlgError):
-                ct = np.full(idx.size, np.inf)
+                ct, a_t = np.full(idx.size, np.inf), alpha[idx]
             better = ct < cost[idx]
             X[idx[better]] = Xt[better]
             alpha[idx[better]] = a_t[better]

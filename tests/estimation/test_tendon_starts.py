@@ -1,0 +1,61 @@
+"""Start search and bounded centres of the tendon estimator (crest.estimation._tendon).
+
+Noise-free markers of the 1-DoF bench robot (40 cm, tendon at 7 mm, 16 N) under one point
+load: the estimator's Gaussian (width prior 5 mm) against a point load is the only model
+mismatch, so the answers must be close to exact.
+"""
+
+import tomllib
+
+import numpy as np
+import pytest
+
+from crest.estimation._tendon import TendonProblem, estimate_case, grid_starts
+from crest.mechanics import PointLoads, solve_tendon
+from crest.pipeline.tendon_bench import config_text
+from crest.schemas import parse_config
+
+
+def _problem(s, F, tau=16.0):
+    cfg = parse_config(tomllib.loads(config_text("1dof")))
+    robot, rho = cfg.robot.robot(), cfg.robot.linear_density
+    bvp = solve_tendon(robot, [tau], rho, [(PointLoads(s=[s], F=[F], frame="local"), np.zeros(0))])
+    assert bvp.converged[0]
+    return TendonProblem(robot, [tau], rho, bvp.solution.disk_positions()[0], n_loads=1)
+
+
+@pytest.mark.parametrize("s", [0.1, 0.25, 0.33])
+def test_grid_start_lands_near_the_load(s):
+    # the batched grid fit puts the best start within one grid cell (L/8 = 5 cm) of the load
+    pb = _problem(s, [-2.0, 0.0, 0.0])
+    starts = grid_starts(pb)
+    mu0 = starts[0][1][2]
+    assert abs(mu0 - s) < 0.05
+
+
+def test_load_on_the_tip_converges_on_the_bound():
+    # a load at s = L: the centre is held on its bound (with eta of eq. 4.4 it sat at
+    # eta = inf and the solvers crept towards it); 0.8 N out of plane
+    pb = _problem(0.4, [0.0, 0.8, 0.0])
+    est = estimate_case(pb)
+    assert est.converged and est.iterations <= 30
+    assert est.s[0] == pytest.approx(0.4, abs=1e-9)  # on the bound exactly
+    # magnitude: a 5 mm Gaussian truncated at the tip against a point load at the tip
+    assert est.magnitude[0] == pytest.approx(0.8, rel=0.02)
+    # noise-free data: what is left is the model mismatch -- a Gaussian held near its 5 mm
+    # width prior, truncated at the tip, against a point load (measured 0.038 mm): a
+    # quarter of the bench's 0.2 mm tracker noise at most
+    assert est.rms < 0.05e-3
+
+
+def test_two_loads_that_nearly_cancel():
+    # double-in-02 of Table 4.3 without noise: 5.0 N at 30 cm and 2.9 N at 20 cm pushing
+    # opposite ways (on the noisy bench the former fixed-spot multistart ended at 10.1 / 8.0 N)
+    cfg = parse_config(tomllib.loads(config_text("1dof")))
+    robot, rho = cfg.robot.robot(), cfg.robot.linear_density
+    bvp = solve_tendon(robot, [16.0], rho, [(PointLoads(s=[0.2, 0.3], F=[[2.9, 0, 0], [-5.0, 0, 0]], frame="local"), np.zeros(0))])
+    pb = TendonProblem(robot, [16.0], rho, bvp.solution.disk_positions()[0], n_loads=2)
+    est = estimate_case(pb)
+    o = np.argsort(est.s)
+    assert est.s[o] == pytest.approx([0.2, 0.3], abs=3e-3)
+    assert est.magnitude[o] == pytest.approx([2.9, 5.0], rel=0.03)
