@@ -103,6 +103,7 @@ def _bad_dataset(dataset, tmp_path):
     (img / "dup.png").write_bytes(good)
     (img / "dup.JPG").write_bytes(good)
     (img / "bad name.png").write_bytes(good)
+    (img / "gone.png").symlink_to(tmp_path / "moved-away.png")  # a broken symbolic link
     # a rod bent so far that its tip leaves the top of the frame (same camera as the dataset)
     off = make_dataset(tmp_path / "off", RenderOptions(), loads="case,load,s_mm,fx_N,fy_N\noffframe,1,150,4.0,0\n")
     shutil.copy(off / "images" / "offframe.png", img / "offframe.png")
@@ -118,6 +119,7 @@ EXPECTED = {
     "offframe": "the tip is not visible",
     "dup": "more than one image",
     "bad name": "must be 1-128 letters",
+    "gone": "broken symbolic link",
 }
 
 

@@ -94,7 +94,12 @@ def find_images(images_dir: Path):
         raise CrestInputError(images_dir, "folder not found (kind rod-image needs DATASET/images/ with one image per case)")
     found, bad = {}, []
     for p in sorted(images_dir.iterdir()):
-        if not p.is_file() or p.suffix.lower() not in IMAGE_EXTENSIONS or p.name.startswith("."):
+        if p.suffix.lower() not in IMAGE_EXTENSIONS or p.name.startswith("."):
+            continue
+        if p.is_symlink() and not p.exists():
+            bad.append((p.stem, f"{p.as_posix()}: case {p.stem!r}: broken symbolic link (to {os.readlink(p)})"))
+            continue
+        if not p.is_file():
             continue
         case = p.stem
         try:
