@@ -29,7 +29,7 @@ import pandas as pd
 
 from .pipeline._io import output_dir
 
-__all__ = ["calibrate", "estimate", "failures", "ingest", "read", "report", "run", "segment", "simulate", "stiffness"]
+__all__ = ["calibrate", "estimate", "failures", "ingest", "read", "report", "run", "segment", "simulate", "stiffness", "tendon_frames", "tendon_problems"]
 
 
 def _log(verbose: bool):
@@ -102,6 +102,68 @@ def estimate(dataset, out=None, *, method=None, n_loads=None, solver=None, fouri
     opts = dict(engine, method=method, n_loads=n_loads, solver=solver, fourier_terms=fourier_terms)
     _stage("estimate", "estimate", dataset, out, opts, verbose)
     return read(dataset, "estimates", out)
+
+
+def _tendon_setup(dataset, out):
+    from .pipeline.estimate_tendon import linear_density, registration_prior
+    from .schemas import CrestInputError, load_config
+
+    cfg = load_config(Path(dataset) / "crest.toml")
+    if cfg.kind != "tendon-tracker":
+        raise CrestInputError(cfg.path, f"needs kind tendon-tracker, got {cfg.kind!r}", field="[dataset] kind")
+    d = output_dir(dataset, out)
+    return cfg, linear_density(cfg, d), registration_prior(d)
+
+
+def tendon_frames(dataset, out=None, *, n_loads: int = 1):
+    """A function ``(markers_mm, tensions_N) -> TendonProblem`` for live frames of ``dataset``'s robot.
+
+    Every frame is set up exactly as ``crest estimate`` sets up a case: the robot and
+    tracker noise from crest.toml, the linear density from it or from
+    DIR/calibration.parquet, the registration prior from ``crest calibrate`` (when it
+    ran) -- all read once, here.  ``markers_mm`` (D, 3): one marker per disk in
+    ``disks_mm`` order, tracker frame [mm] (as in ``tracker.csv``); ``tensions_N`` (T,):
+    crest.toml's tendon order.  Feed the problems to
+    :func:`crest.estimation.track_tendon` (each warm-started from the last) or
+    :func:`crest.estimation.fit_tendon`.  Bad frames raise
+    :class:`crest.schemas.CrestInputError`.
+    """
+    import numpy as np
+
+    from .pipeline.estimate_tendon import _problem
+    from .schemas import CrestInputError
+
+    cfg, rho, zeta = _tendon_setup(dataset, out)
+    D, T = len(cfg.robot.disks), len(cfg.robot.tendons)
+
+    def frame(markers_mm, tensions_N):
+        P = np.asarray(markers_mm, dtype=float)
+        tau = np.asarray(tensions_N, dtype=float).reshape(-1)
+        if P.shape != (D, 3) or not np.all(np.isfinite(P)):
+            raise CrestInputError(None, f"markers_mm must be finite, shape ({D}, 3) (one marker per disk), got shape {P.shape}", field="markers_mm")
+        if tau.shape != (T,) or not np.all(np.isfinite(tau)) or np.any(tau < 0):
+            raise CrestInputError(None, f"tensions_N must be {T} finite tension(s) >= 0 in crest.toml's tendon order, got {tau.tolist()}", field="tensions_N")
+        return _problem(cfg, tau, P * 1e-3, rho, int(n_loads), zeta)
+
+    return frame
+
+
+def tendon_problems(dataset, out=None, *, n_loads=None) -> dict:
+    """``{case: TendonProblem}`` of the ingested test cases, as ``crest estimate`` builds them.
+
+    Runs ``crest ingest`` first when needed; ``n_loads`` overrides cases.csv / crest.toml.
+    """
+    from .pipeline.estimate_tendon import _problem, case_roles
+    from .pipeline.ingest import ensure_ingested, read_ingested
+
+    cfg, rho, zeta = _tendon_setup(dataset, out)
+    shapes, tensions = read_ingested(ensure_ingested(dataset, out, log=lambda m: None))
+    role, per_case = case_roles(dataset)
+    return {
+        c: _problem(cfg, tensions[c], shapes[c], rho, int(n_loads) if n_loads is not None else per_case.get(c, cfg.estimate.n_loads), zeta)
+        for c in shapes
+        if role.get(c, "test") != "calibration"
+    }
 
 
 def stiffness(dataset=None, out=None, *, verbose: bool = False, **options) -> pd.DataFrame:

@@ -55,6 +55,21 @@ def _cases_table(dataset) -> pd.DataFrame:
     return df
 
 
+def case_roles(dataset) -> tuple[dict, dict]:
+    """``({case: role}, {case: n_loads})`` from DATASET/cases.csv (either may be empty)."""
+    cases = _cases_table(dataset)
+    role = dict(zip(cases["case"].astype(str), cases["role"].astype(str)))
+    per_case_k = {}
+    if "n_loads" in cases:
+        for c, k in zip(cases["case"].astype(str), cases["n_loads"]):
+            if str(k).strip():
+                try:
+                    per_case_k[c] = int(float(k))
+                except ValueError:
+                    raise CrestInputError(Path(dataset) / "cases.csv", f"n_loads must be an integer, got {k!r}", case=c, field="n_loads") from None
+    return role, per_case_k
+
+
 def linear_density(cfg, out_dir) -> float:
     """The config's linear density, else DIR/calibration.parquet's; else a clear error."""
     if cfg.robot.linear_density is not None:
@@ -190,16 +205,7 @@ def estimate_tendon(cfg, dataset, out=None, *, n_loads=None, solver=None, log=pr
     rho = linear_density(cfg, out_dir)
     zeta = registration_prior(out_dir)
     shapes, tensions = read_ingested(out_dir)
-    cases = _cases_table(dataset)
-    role = dict(zip(cases["case"].astype(str), cases["role"].astype(str)))
-    per_case_k = {}
-    if "n_loads" in cases:
-        for c, k in zip(cases["case"].astype(str), cases["n_loads"]):
-            if str(k).strip():
-                try:
-                    per_case_k[c] = int(float(k))
-                except ValueError:
-                    raise CrestInputError(Path(dataset) / "cases.csv", f"n_loads must be an integer, got {k!r}", case=c, field="n_loads") from None
+    role, per_case_k = case_roles(dataset)
     cases = {}
     for case, markers in shapes.items():
         if role.get(case, "test") == "calibration":
