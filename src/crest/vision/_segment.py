@@ -29,9 +29,27 @@ _KNOTS = 12.0
 _OUTER_MAX = 0.3
 #: smallest coverage accepted in the inner half of a pass-2 edge zone (see `Edges.inner`)
 _INNER_MIN = 0.0
+#: a pass-2 section whose width is more than _WIDTH_K robust standard deviations (at least
+#: _WIDTH_FLOOR px) from the median is dropped (see `_width_consistent`).  Clean sections scatter by
+#: 0.01 (noise-free, the renderer's 1/3-px edge quantisation) to 0.05 px (default noise) to 0.12 px
+#: (noise 8); beside a peg or across a hole's rim one edge is off by 0.3 to 1.5 px.  The floor, 5 x
+#: the default noise's scatter, bounds what is kept to a centre bias of 0.125 px (0.025 mm at the
+#: bench's 0.2 mm/px)
+_WIDTH_K = 5.0
+_WIDTH_FLOOR = 0.25
+#: [px] width of the ring of background around the rod's end whose chroma scatter weights the
+#: tip's unmixing (see `_ring_scatter`)
+_TIP_BG = 5.0
+#: [grey levels^2] added to that scatter: background changes below ~5 grey levels of chroma (the
+#: contrast `_tip` requires between rod and background) are treated as isotropic noise
+_CHROMA_VAR = 25.0
 #: [px] longest stretch from the base to the first rod-like section that the spline may extrapolate
-#: (normally the first section is 2 px from the base)
+#: (the first section is 2 to 5 px from the base; the spline extrapolates only when it is rod-like)
 _BASE_GAP = 0.5 * _KNOTS
+#: [px] longest stretch with no rod-like section before the tip that the spline may extrapolate or
+#: bridge: sections past 2 px before the tip are dropped and they are SECTION_STEP apart, so the
+#: last one is normally 2 to 5 px before it
+_TIP_GAP = 2.0 + SECTION_STEP
 #: [px] stretch of section centres (from the first) that fixes the clamped start across such a gap
 _BASE_FIT = 4 * _KNOTS
 
@@ -156,6 +174,23 @@ def _valid(e, width_px):
     return np.isfinite(w) & (np.abs(w - width_px) <= 0.25 * width_px) & (np.abs(e.centre) <= 0.5 * width_px)
 
 
+def _width_consistent(width, keep):
+    """Sections (mask) whose width is within ``max(_WIDTH_K MAD, _WIDTH_FLOOR)`` of the median width
+    of the ``keep`` ones (the MAD scaled to a standard deviation).
+
+    The rod's diameter is constant, so a section whose edges are each measured right has the common
+    width to within the noise; one edge biased by a background that changes between it and where
+    the background is measured (a peg touching the rod, a hole's rim crossing the background zone
+    obliquely) shows as a width off by the bias, which shifts the centre by half of it.
+    """
+    if keep.sum() < 4:
+        return keep
+    w = width[keep]
+    med = float(np.median(w))
+    mad = 1.4826 * float(np.median(np.abs(w - med)))
+    return np.abs(width - med) <= max(_WIDTH_K * mad, _WIDTH_FLOOR)
+
+
 def segment_rod(
     bgr: np.ndarray,
     base_px,
@@ -229,6 +264,7 @@ def segment_rod(
     # and one over a dark hole reads the specular stripe as background: negative coverage on the rod,
     # the edge on that side pulled ~0.8 px inward
     keep = _valid(e, width_px) & (e.outer <= _OUTER_MAX) & (e.inner >= _INNER_MIN)
+    keep &= _width_consistent(e.width, keep)
     nu = np.stack([-tau[:, 1], tau[:, 0]], axis=1)
     cen = c[keep] + e.centre[keep][:, None] * nu[keep]
     if len(cen) < 4:
@@ -241,24 +277,46 @@ def segment_rod(
     # drop sections that overlap the tip (their along-window straddles the end)
     sel = lam <= l1 - 2.0
     # a gap with no rod-like section followed by less than a knot interval of sections before the
-    # tip (the rod's end over a dark hole): the spline's end, held by those few sections or none,
-    # would swing off by pixels; it stops at the gap and the rod continues straight from there
-    # (see `_FreeEnd`)
+    # tip (the rod's end over a dark hole; or only the last section dropped, e.g. narrowed by a
+    # blurred end): the spline's end, held by those few sections or none, would swing off by
+    # pixels (1.1 px over 5.5 px: blur 2 px, the last section dropped); it stops at the gap and
+    # the rod continues straight from there (see `_FreeEnd`)
     ls = lam[sel]
     nxt = np.append(ls[1:], l1)
-    gaps = np.nonzero((nxt - ls > _BASE_GAP) & (l1 - nxt < _KNOTS))[0]
+    gaps = np.nonzero((nxt - ls > _TIP_GAP) & (l1 - nxt < _KNOTS))[0]
     le = float(ls[gaps[-1]]) if gaps.size else l1
     fit = sel & (lam <= le)
-    if -l0 <= _BASE_GAP:
+    if keep[0] and -l0 <= _BASE_GAP:
         curve = smooth_curve(cen[fit], lam[fit], l0, le, _KNOTS)
     else:
-        # no rod-like section next to the clamp (a dark hole touching the rod there): a cubic
-        # extrapolated over the gap swings off by pixels; bridge it with the clamped start
+        # the section next to the clamp (2 to 5 px from it) is not rod-like (a dark hole touching the
+        # rod there): a cubic extrapolated over the gap, its first knot interval held by two or three
+        # sections, swings off (by 1.5 px over 5 px, bench 200 mm single-05 seed 1 once a second
+        # section there was dropped); bridge it with the clamped start
         curve = _ClampedStart(smooth_curve(cen[fit], lam[fit], 0.0, le, _KNOTS), base, tau0, l0, cen[fit])
     if gaps.size:
         curve = _FreeEnd(curve, le, cen[sel], lam[sel])
     s, pts = resample_even(curve, l0, l1, spacing_px)
     return RodShape(points=pts, s=s, length=float(s[-1]), width=width, centres=cen, track=tr, rise=e.rise, mask=mask.mask, step=step_px, expected_width=width_px)
+
+
+def _chroma(P):
+    """Chromaticity (..., 2) of BGR colours (..., 3): greys map to 0; linear, so mixing stays linear."""
+    return np.stack([P[..., 1] - 0.5 * (P[..., 0] + P[..., 2]), 0.8660254 * (P[..., 2] - P[..., 0])], axis=-1)
+
+
+def _ring_scatter(bgr, c, tau, u0, half_w, z):
+    """Covariance (2, 2) of the chroma of the background around the rod's end: samples 0.5 px apart
+    from ``z + 1`` to ``z + 1 + _TIP_BG`` px from the rod (beyond the end at ``u0`` along ``tau``
+    from ``c``, and beside its last 12 px), clear of its blurred outline."""
+    r = z + 1.0 + _TIP_BG
+    ug, tg = np.meshgrid(np.arange(u0 - 12.0, u0 + r + 1e-9, 0.5), np.arange(-half_w - r, half_w + r + 1e-9, 0.5), indexing="ij")
+    dist = np.hypot(np.maximum(ug - u0, 0.0), np.maximum(np.abs(tg) - half_w, 0.0))
+    ring = (dist >= z + 1.0) & (dist <= r)
+    nu = np.array([-tau[1], tau[0]])
+    px = c[0] + ug[ring] * tau[0] + tg[ring] * nu[0]
+    py = c[1] + ug[ring] * tau[1] + tg[ring] * nu[1]
+    return np.cov(_chroma(sample(bgr, px[None, :], py[None, :])[0]).T)
 
 
 def _tip(bgr, mask: LazyMask, c, tau, half_w, rise, paint, reach):
@@ -267,8 +325,9 @@ def _tip(bgr, mask: LazyMask, c, tau, half_w, rise, paint, reach):
     The colour along the axis (averaged over the inner part of the section,
     so constant on the rod) is projected in the chromaticity plane, where
     greys, glare and shading drop out, onto the line from the background
-    *beyond* the end to the rod's colour before it; that fraction is the
-    rod's coverage, integrated across the end (area method).
+    *beyond* the end to the rod's colour before it (weighted by the inverse
+    chroma scatter of the background around the end, see `_ring_scatter`);
+    that fraction is the rod's coverage, integrated across the end (area method).
     """
     u = np.arange(-8.0 - 2 * rise, reach + DT, DT)
     t = np.arange(-np.floor((half_w - 0.75) / DT), np.floor((half_w - 0.75) / DT) + 1) * DT
@@ -290,12 +349,19 @@ def _tip(bgr, mask: LazyMask, c, tau, half_w, rise, paint, reach):
     if not far.any() or not near.any():
         raise SegmentError("cannot locate the tip of the rod")
     # chromaticity plane (greys, glare and shading-free): linear in the pixel, so mixing stays linear
-    C = np.stack([P[:, 1] - 0.5 * (P[:, 0] + P[:, 2]), 0.8660254 * (P[:, 2] - P[:, 0])], axis=1)
+    C = _chroma(P)
     cf, cn = C[far].mean(axis=0), C[near].mean(axis=0)
     d = cn - cf
     ref = float(d @ d)
     if not ref > 25.0:  # < 5 grey levels of chroma contrast
         raise SegmentError("cannot locate the tip: the rod and what lies beyond it have the same colour")
-    f = (C - cf) @ d / ref
+    # the background next to the end need not be uniform (the end over a dark hole whose rim is a
+    # pixel or two past the tip: the far samples see the board, the end's transition the hole; plain
+    # projection counts the hole as ~20 % rod).  Weight the projection by the inverse scatter of the
+    # background's chroma in a ring around the end (generalised least squares): a colour change
+    # along some direction then does not count as rod.  Changes below ~5 grey levels (and any
+    # along or across d) leave it the plain projection onto d.
+    W = np.linalg.inv(_ring_scatter(bgr, c, tau, u0, half_w, z) + _CHROMA_VAR * np.eye(2))
+    f = (C - cf) @ (W @ d) / float(d @ W @ d)
     sel = (u >= u0 - z) & (u <= u0 + z)
     return end_offset(f[sel], u[sel], u[sel][0])
