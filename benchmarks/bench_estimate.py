@@ -224,7 +224,6 @@ def direct_port(q, s, rod, K=1, arc_lengths=True):
             dpz = -sn * vx + c * vz
             return [dpx, dpz, my / EI, 0.0, 0.0, -(dpz * nx - dpx * nz)]
 
-        sol_s, sol_y = [], []
         for i in range(len(knots) - 1):
             r = solve_ivp(f, (knots[i], knots[i + 1]), y, rtol=1e-6, atol=1e-9, dense_output=True)
             sel = (sq >= knots[i]) & ((sq < knots[i + 1]) | (i == len(knots) - 2))

@@ -14,7 +14,6 @@ import pytest
 
 from crest.control import (
     DISSERTATION_KD,
-    HangingMass,
     SensorNoise,
     Series,
     SpringEnvironment,
@@ -32,7 +31,7 @@ from crest.control import (
     stiffness_target,
 )
 from crest.mechanics import PCR, actuation_jacobian, forward_kinetostatics, nominal_pose, tip_compliance
-from crest.mechanics._lie import se3, se3_exp, se3_log, so3_exp
+from crest.mechanics._lie import se3, se3_exp, se3_log
 
 QUICK = {"axial_masses": (0.0, 0.3, 0.6), "transverse_masses": (0.0, 0.3, 0.6)}
 NONE = SensorNoise.none()

@@ -14,7 +14,7 @@ import numpy as np
 from ..mechanics import DEFAULT_STEPS, Rod
 from ._init import AngleData, fourier_start, point_load_starts
 from ._rod_problem import DiracModel, FourierModel, GaussianModel, RodShapeProblem
-from ._solvers import gauss_newton_covariance, iterated_ekf, levenberg_marquardt
+from ._solvers import iterated_ekf, levenberg_marquardt
 
 METHODS = ("fourier", "dirac", "gaussian")
 SOLVERS = ("lm", "ekf")
@@ -157,7 +157,6 @@ def _fourier_l1(P, x0, dof, max_iter):
     ds = np.full(s.size, s[1] - s[0])
     ds[[0, -1]] /= 2
     Phi = _fourier_basis(P, s)
-    ng = int(np.sum(P.free[: P.n_gamma]))
     gsel = np.flatnonzero(P.free[: P.n_gamma])
     x = x0.copy()
     tau = fourier_prior_tau(P.model, P.rod.EI, L)[gsel]

@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..mechanics import DEFAULT_STEPS, Dirac, Fourier, Gaussian, Rod, integrate
-from ..mechanics._loads import sigmoid_bound, sigmoid_bound_inverse, sine_bound, sine_bound_inverse
+from ..mechanics._loads import sigmoid_bound_inverse, sine_bound, sine_bound_inverse
 from ._closest import closest_points
 
 _D = np.array([1.0, -1.0, -1.0])  # diag of the frame flip between s and L - s
