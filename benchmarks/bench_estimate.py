@@ -7,7 +7,7 @@ against the truth, calibration of the 1-sigma, lm/ekf agreement, auto-K hits,
 median time per case, and the ratio to a direct port of the dissertation's
 fmincon approach (solve_ivp + SLSQP with finite differences).
 
-    python benchmarks/bench_estimate.py [--work DIR] [--no-port]
+    python benchmarks/bench_estimate.py [--work DIR] [--seed 0|1] [--no-port]
 """
 
 from __future__ import annotations
@@ -27,13 +27,13 @@ from crest.pipeline.segment import segment
 from crest.pipeline.simulate import simulate
 
 
-def build(work: Path):
+def build(work: Path, seed: int = 1):
     folders = write_bench(work / "spec")
     data = {}
     for L, d in folders.items():
         ds = work / f"rod-{L}"
         if not (ds / "truth.csv").exists():
-            simulate(d / "LOADS.csv", d / "crest.toml", ds, seed=1, overwrite=True, log=lambda m: None)
+            simulate(d / "LOADS.csv", d / "crest.toml", ds, seed=seed, overwrite=True, log=lambda m: None)
         segment(ds, verbosity=0)
         data[L] = ds
     return data
@@ -52,17 +52,23 @@ def score(est: pd.DataFrame, truth: pd.DataFrame):
         r = {"case": case, "double": double, "K_est": len(el), "rms_mm": e["rms_mm"].iloc[0] if len(e) else np.nan, "converged": bool(e["converged"].all()) if len(e) else False}
         if len(el) == len(tl) and len(el):
             r["loc_err"] = float(np.mean(np.abs(el["s_mm"].to_numpy() - tl["s_mm"].to_numpy())))
-            r["loc_in"] = list(np.abs(el["s_mm"].to_numpy() - tl["s_mm"].to_numpy()) <= el["s_std_mm"].to_numpy())
-            r["mag_in"] = list(np.abs(el["magnitude_N"].to_numpy() - tl["magnitude_N"].to_numpy()) <= el["magnitude_std_N"].to_numpy())
+            # |error| / sigma per load (coverage at 1 and 2 sigma from these)
+            r["loc_z"] = list(np.abs(el["s_mm"].to_numpy() - tl["s_mm"].to_numpy()) / el["s_std_mm"].to_numpy())
+            r["mag_z"] = list(np.abs(el["magnitude_N"].to_numpy() - tl["magnitude_N"].to_numpy()) / el["magnitude_std_N"].to_numpy())
+            r["loc_in"] = [z <= 1 for z in r["loc_z"]]
+            r["mag_in"] = [z <= 1 for z in r["mag_z"]]
             r["mag1_err"] = float(np.mean(np.abs(el["magnitude_N"].to_numpy() - tl["magnitude_N"].to_numpy())))
         else:
             r["loc_err"] = np.nan
             r["loc_in"] = []
             r["mag_in"] = []
+            r["loc_z"] = []
+            r["mag_z"] = []
             r["mag1_err"] = np.nan
         if len(e0):
             r["res_err"] = float(abs(e0["magnitude_N"].iloc[0] - t0["magnitude_N"]))
             r["res_in"] = bool(r["res_err"] <= e0["magnitude_std_N"].iloc[0])
+            r["res_z"] = float(r["res_err"] / e0["magnitude_std_N"].iloc[0])
         rows.append(r)
     return pd.DataFrame(rows)
 
@@ -117,6 +123,61 @@ def summary_table(results):
             f"{np.nanmean(sc['true_rms_mm']):.4f} | {np.mean(loc_in) * 100:.0f} % ({len(loc_in)}) | {np.mean(mag_in) * 100:.0f} % ({len(mag_in)}) | {int(sc['converged'].sum())}/{len(sc)} |"
         )
     return "\n".join(lines)
+
+
+def coverage_table(results):
+    """Truths within 1 and 2 sigma, split: peak/point-load locations, their magnitudes, base resultants."""
+    lines = [
+        "| run | locations 1σ / 2σ | load magnitudes 1σ / 2σ | resultants 1σ / 2σ |",
+        "|---|---|---|---|",
+    ]
+    for name, (sc, _, _) in results.items():
+        lz = np.array([v for l in sc["loc_z"] for v in l], float)
+        mz = np.array([v for l in sc["mag_z"] for v in l], float)
+        rz = sc["res_z"].dropna().to_numpy(float)
+
+        def c(z):
+            return f"{np.mean(z <= 1) * 100:.0f} % / {np.mean(z <= 2) * 100:.0f} % ({len(z)})"
+
+        lines.append(f"| {name} | {c(lz)} | {c(mz)} | {c(rz)} |")
+    return "\n".join(lines)
+
+
+def fourier_bias_split(data, results, name="fourier-lm"):
+    """Fourier error = representation bias + noise: the same fits on the noise-free true centrelines.
+
+    The true centreline (true_shapes.parquet) is sampled at the segmented shape's arc
+    lengths and fitted with the same settings; its peak errors are the series' own bias
+    (a 21-term series cannot represent a point load), the rest of the bench error is noise.
+    """
+    est_all = results[name][1]
+    rows = []
+    for L, ds in data.items():
+        shapes = read_shapes(ds / "crest-out" / "shapes.parquet")
+        true = pd.read_parquet(ds / "true_shapes.parquet")
+        truth = pd.read_csv(ds / "truth.csv")
+        rod = rod_for(L)
+        for case, (_, s) in shapes.items():
+            t = true[true["case"] == case]
+            tl = truth[(truth["case"] == case) & (truth["load"] > 0)].sort_values("s_mm")
+            q = np.stack([np.interp(s * 1e3, t["s_mm"], t[c]) * 1e-3 for c in ("x_mm", "y_mm", "z_mm")], axis=1)
+            q[:, 1] = 0.0
+            f = fit_rod(rod, q, s, method="fourier", K=len(tl))
+            nf = sorted(f.loads, key=lambda ld: ld.s)
+            e = est_all[(est_all["case"] == case) & (est_all["L"] == L) & (est_all["load"] > 0)].sort_values("s_mm")
+            if len(nf) != len(tl) or len(e) != len(tl):
+                continue
+            for ld, (_, tr), (_, er) in zip(nf, tl.iterrows(), e.iterrows()):
+                rows.append(dict(bias_F=ld.magnitude - tr["magnitude_N"], bias_s=ld.s * 1e3 - tr["s_mm"], err_F=er["magnitude_N"] - tr["magnitude_N"], err_s=er["s_mm"] - tr["s_mm"], sd_F=er["magnitude_std_N"], sd_s=er["s_std_mm"]))
+    df = pd.DataFrame(rows)
+    noise_F, noise_s = df["err_F"] - df["bias_F"], df["err_s"] - df["bias_s"]
+    return (
+        "| Fourier peaks (n = %d) | magnitude (N) | location (mm) |\n|---|---|---|\n" % len(df)
+        + f"| mean error, bench | {df['err_F'].mean():+.4f} (mean abs {df['err_F'].abs().mean():.4f}) | {df['err_s'].mean():+.3f} (mean abs {df['err_s'].abs().mean():.3f}) |\n"
+        + f"| bias: noise-free true shape | {df['bias_F'].mean():+.4f} (mean abs {df['bias_F'].abs().mean():.4f}) | {df['bias_s'].mean():+.3f} (mean abs {df['bias_s'].abs().mean():.3f}) |\n"
+        + f"| noise: bench minus noise-free, RMS | {np.sqrt(np.mean(noise_F**2)):.4f} | {np.sqrt(np.mean(noise_s**2)):.3f} |\n"
+        + f"| RMS reported σ | {np.sqrt(np.mean(df['sd_F']**2)):.4f} | {np.sqrt(np.mean(df['sd_s']**2)):.3f} |"
+    )
 
 
 def agreement(results, a="dirac-lm", b="dirac-ekf"):
@@ -263,11 +324,12 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--work", type=Path, default=None)
     ap.add_argument("--no-port", action="store_true")
+    ap.add_argument("--seed", type=int, default=1, help="noise seed of crest simulate (the bench uses 0 and 1)")
     args = ap.parse_args()
     work = args.work or Path(tempfile.mkdtemp(prefix="crest-bench-estimate-"))
     work.mkdir(parents=True, exist_ok=True)
     print(f"work folder: {work}\n")
-    data = build(work)
+    data = build(work, seed=args.seed)
     configs = {
         "dirac-lm": dict(method="dirac", solver="lm"),
         "dirac-ekf": dict(method="dirac", solver="ekf"),
@@ -278,6 +340,10 @@ def main():
     results = run_all(data, configs)
     print("## Accuracy on the virtual bench (24 cases, images -> segment -> estimate)\n")
     print(summary_table(results))
+    print("\n## Coverage (truth within the reported 1σ / 2σ; expected 68 % / 95 %)\n")
+    print(coverage_table(results))
+    print("\n## Fourier error split: representation bias vs noise\n")
+    print(fourier_bias_split(data, results))
     sc = results["dirac-auto"][0]
     true_k = np.where(sc["double"], 2, 1)
     print(f"\n`--n-loads auto`: true K picked on {int(np.sum(sc['K_est'] == true_k))}/{len(sc)} cases")

@@ -128,8 +128,9 @@ def test_fourier_uncertainty_over_noise_draws(shape_factory):
 
     Three single loads of Table 3.2 (300 mm: 173 mm / 0.99 N and 100 mm / 4.43 N;
     200 mm: 123 mm / 2.32 N), five noise draws each.  Measured: locations 80 %,
-    magnitudes 47 % (the large load near the base is represented by the 21-term
-    series ~3 % high, beyond its noise sigma: see docs/estimate.md).  30 Bernoulli
+    magnitudes 53 % (47 % without the load-model discrepancy: the large load near the
+    base is represented by the 21-term series ~3 % high, beyond its noise sigma; the
+    d^2 / 3 term covers it at 2 sigma, not 1: see docs/estimate.md).  30 Bernoulli
     draws: 0.40-0.93 as in the dirac test.
     """
     inside = []

@@ -8,6 +8,7 @@ converts at the file boundary.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from itertools import permutations
 
 import numpy as np
 
@@ -403,6 +404,47 @@ def _fourier_peaks(P, phys_free, cov, idx, n_peaks, L):
     return chosen, s, f
 
 
+#: add the load-model discrepancy of each Fourier peak's magnitude to its sigma (see _fourier_discrepancy)
+FOURIER_DISCREPANCY = True
+
+
+def _fourier_discrepancy(rod, P, x, s, loads, max_iter=200):
+    """Load-model discrepancy of Fourier peaks: point loads refitted on the Fourier fit's own curve.
+
+    The 21-term series cannot represent a point contact: its lobe integral is biased
+    (2-5 % high for large loads near the base), a systematic error the Gauss-Newton
+    covariance does not contain.  The Fourier fit's *noise-free* model curve at the
+    data's arc lengths ``s`` (N,) [m] is refitted with ``len(loads)`` sliding point
+    loads, the model that explains the same shape with a point contact; each peak is
+    paired with the point load nearest to it (one to one).  The shape does not tell
+    the two apart, so the force lies anywhere between the two answers: with
+    ``d = F_peak - F_point`` [N] and the truth uniform between them, the RMS error of
+    ``F_peak`` is ``|d| / sqrt(3)``.  Each load's ``magnitude_std`` becomes
+    ``sqrt(sigma_stat^2 + d^2 / 3)`` in place (locations keep their statistical sigma:
+    measured, their coverage is already at 1 sigma, docs/estimate.md).  Returns one
+    dict per load (``F_point`` [N], ``s_point`` [m], ``d_F`` [N], ``d_s`` [m],
+    ``rms_point`` [m]: how well the point loads reproduce the Fourier curve), or None
+    if the refit fails.
+    """
+    Kf = len(loads)
+    qf = P.model_curve(x, s)
+    if P.planar:
+        qf[:, 1] = 0.0
+    try:
+        d = fit_rod(rod, qf, s, method="dirac", K=Kf, max_iter=max_iter)
+    except (np.linalg.LinAlgError, ValueError, FloatingPointError):
+        return None
+    ps = [ld.s for ld in d.loads]
+    best = min(permutations(range(Kf)), key=lambda p: sum(abs(loads[i].s - ps[j]) for i, j in enumerate(p)))
+    out = []
+    for i, j in enumerate(best):
+        ld, pt = loads[i], d.loads[j]
+        dF = ld.magnitude - pt.magnitude
+        ld.magnitude_std = float(np.sqrt(ld.magnitude_std**2 + dF**2 / 3.0))
+        out.append(dict(F_point=pt.magnitude, s_point=pt.s, d_F=dF, d_s=ld.s - pt.s, rms_point=d.rms))
+    return out
+
+
 def fit_rod(
     rod: Rod,
     points,
@@ -505,11 +547,14 @@ def fit_rod(
     g = (n0 / n0n) @ dn0 if n0n > 0 else np.zeros(len(idx))
     res_std = float(np.sqrt(max(g @ cov @ g, 0.0)))
     loads = []
+    discrepancy = None
     if method == "fourier":
         lobes, _, _ = _fourier_peaks(P, phys, cov, idx, K, L)
         for height, mu, mag, mu_sd, mag_sd, sgn in lobes:
             Fv = sgn * mag * _local_x_at(P, x, mu)
             loads.append(LoadRow(s=mu, magnitude=mag, F=Fv, s_std=mu_sd, magnitude_std=mag_sd))
+        if loads and FOURIER_DISCREPANCY:
+            discrepancy = _fourier_discrepancy(rod, P, x, s, loads, max_iter=max_iter)
     elif Kp > 0:
         Kc = P.model.K
         full_phys = P.phys_full(P.full(x))[0]
@@ -572,6 +617,8 @@ def fit_rod(
         extra={"J_phys": Jp, "idx": idx, "phys": phys, "inflation": infl},
     )
     fit.extra["noise_data"] = noise
+    if discrepancy is not None:
+        fit.extra["fourier_discrepancy"] = discrepancy
     ok_noise = not np.isfinite(noise) or sigma <= noise_factor * noise + 1e-6 * P.sigma_ref
     fit.converged = bool(res.converged and rms <= max_rms and ok_noise)
     if not fit.converged:
