@@ -37,6 +37,9 @@ CALIBRATION_COLUMNS = {"parameter": "string", "value": "float64", "std": "float6
 TABLES = {"estimates": ESTIMATE_COLUMNS, "fits": FITS_COLUMNS}
 #: largest spacing of the fitted backbone's points in fits.parquet [m] (contract: 0.5 mm)
 FIT_SPACING = 0.5e-3
+#: bump when the estimator's numbers change, so cached results are recomputed
+#: (2: resultant/centre unknowns, grid starts, bounded centres)
+TENDON_ESTIMATOR_VERSION = 2
 #: a fit whose marker RMS exceeds this many times the nominal noise (x sqrt 3) is not accepted
 RMS_FACTOR = 4.0
 
@@ -217,6 +220,7 @@ def estimate_tendon(cfg, dataset, out=None, *, n_loads=None, solver=None, log=pr
         fp = digest_bytes(np.ascontiguousarray(markers).tobytes(), np.ascontiguousarray(tau).tobytes(), str(K))
         cases[case] = Case(fp, (case, cfg, tau, markers, rho, K, zeta, solver))
     settings = {
+        "estimator": TENDON_ESTIMATOR_VERSION,
         "solver": solver,
         "linear_density": rho,
         "registration_prior": [None if z is None else np.asarray(z).tolist() for z in zeta],

@@ -88,6 +88,11 @@ def read_image(path: Path) -> np.ndarray:
     return img
 
 
+#: bump when the extracted points change, so cached results are recomputed
+#: (2: rod ends over dark holes, outlying-width sections dropped)
+SEGMENTER_VERSION = 2
+
+
 def find_images(images_dir: Path):
     """``[(case, path)]`` sorted by case, and ``[(case, reason)]`` for unusable file names."""
     if not images_dir.is_dir():
@@ -229,6 +234,7 @@ def segment(dataset, out=None, *, spacing_mm: float | None = None, overlays: boo
     found, bad = find_images(dataset / "images")
     cases = {case: Case(digest_file(path), (case, path, cfg, spacing_mm, overlays)) for case, path in found}
     settings = {
+        "segmenter": SEGMENTER_VERSION,
         "spacing_mm": spacing_mm,
         "overlays": overlays,
         "segment": dataclasses.asdict(cfg.segment),
