@@ -98,3 +98,17 @@ def test_lm_reports_non_convergence():
     res = levenberg_marquardt(fun, np.array([1.0, -0.5, 0.0]), max_iter=2)
     assert not res.converged
     assert "no convergence after 2 iterations" in res.message
+
+
+def test_ekf_step_into_a_region_without_a_solution_is_damped():
+    # exp(x) = e, started far left: the first filter step (Gauss-Newton-like, ~50) lands
+    # where the "model" has no solution (non-finite residuals beyond x = 5); the filter must
+    # shrink the step (Q as damping) instead of propagating NaN into the next Jacobian
+    def fun(X):
+        X = np.atleast_2d(X)
+        r = np.exp(np.minimum(X, 5.0)) - np.e
+        return np.where(X > 5.0, np.inf, r)
+
+    res = iterated_ekf(fun, np.array([-3.0]), Q=1e-2 * np.eye(1), max_iter=200)
+    assert np.all(np.isfinite(res.x))
+    assert abs(res.x[0] - 1.0) < 1e-4  # the root, to the filter's step tolerance

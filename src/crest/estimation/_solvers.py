@@ -311,16 +311,27 @@ def iterated_ekf(
             if 0.5 * float(g @ np.linalg.lstsq(HtW @ H, g, rcond=1e-12)[0]) <= decrement_tol:
                 converged, message = True, "Gauss-Newton decrement below tolerance"
                 break
-        Sbar = Sigma + Qm
-        info = np.linalg.inv(Sbar) + HtW @ H
-        Sigma = np.linalg.inv(info)
-        Sigma = 0.5 * (Sigma + Sigma.T)
-        du = -Sigma @ (HtW @ r)
-        it += 1
-        u = u + du
         old_cost = 0.5 * float(r @ r)
-        r = _call(f, u[None, :])[0]
-        rows += 1
+        it += 1
+        for shrink in range(10):
+            # a step into a region where the model has no solution (non-finite
+            # residuals) is retried with the predicted covariance reduced tenfold:
+            # Q as the damping of eq. 4.2 (without this the next Jacobian was NaN and
+            # LAPACK failed: rod bench, seed 1, double-03)
+            scale = 0.1**shrink
+            Sbar = scale * (Sigma + Qm)
+            info = np.linalg.inv(Sbar) + HtW @ H
+            S_new = np.linalg.inv(info)
+            S_new = 0.5 * (S_new + S_new.T)
+            du = -S_new @ (HtW @ r)
+            r_new = _call(f, (u + du)[None, :])[0]
+            rows += 1
+            if np.all(np.isfinite(r_new)):
+                break
+        else:
+            message = "the filter step leaves the region where the model has a solution"
+            break
+        Sigma, u, r = S_new, u + du, r_new
         gain = old_cost - 0.5 * float(r @ r)
         small_gain = small_gain + 1 if (cost_atol is not None and 0 <= gain < cost_atol) else 0
         if small_gain >= 2:
