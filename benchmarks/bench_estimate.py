@@ -7,7 +7,10 @@ against the truth, calibration of the 1-sigma, lm/ekf agreement, auto-K hits,
 median time per case, and the ratio to a direct port of the dissertation's
 fmincon approach (solve_ivp + SLSQP with finite differences).
 
-    python benchmarks/bench_estimate.py [--work DIR] [--seed 0|1] [--no-port]
+    python benchmarks/bench_estimate.py [--work DIR] [--seed 0|1] [--no-port] [--model-covariance]
+
+``--model-covariance`` reports the sigmas of before the sandwich (every row one noise
+level, ``crest.estimation._estimate.SANDWICH = False``) for the before/after coverage.
 """
 
 from __future__ import annotations
@@ -95,7 +98,7 @@ def run_all(data, configs):
             out = ds / f"out-{name}"
             out.mkdir(exist_ok=True)
             (out / "shapes.parquet").write_bytes((ds / "crest-out" / "shapes.parquet").read_bytes())
-            est = estimate(ds, out, verbosity=0, **kw).read("estimates")
+            est = estimate(ds, out, verbosity=0, force=True, **kw).read("estimates")  # force: a cached run may have other sigmas (--model-covariance)
             truth = pd.read_csv(ds / "truth.csv")
             sc = score(est, truth)
             sc["L"] = L
@@ -325,7 +328,12 @@ def main():
     ap.add_argument("--work", type=Path, default=None)
     ap.add_argument("--no-port", action="store_true")
     ap.add_argument("--seed", type=int, default=1, help="noise seed of crest simulate (the bench uses 0 and 1)")
+    ap.add_argument("--model-covariance", action="store_true", help="sigmas without the HC3 sandwich (as before it), for before/after")
     args = ap.parse_args()
+    if args.model_covariance:
+        from crest.estimation import _estimate
+
+        _estimate.SANDWICH = False
     work = args.work or Path(tempfile.mkdtemp(prefix="crest-bench-estimate-"))
     work.mkdir(parents=True, exist_ok=True)
     print(f"work folder: {work}\n")

@@ -222,11 +222,27 @@ def _inverse(M):
     A pseudo-inverse would report *zero* variance along directions the data
     cannot see (e.g. a load pressed against the clamp), the opposite of the truth.
     """
+    resolved, unresolved = _inverse_split(M)
+    return resolved + unresolved
+
+
+def _inverse_split(M):
+    """:func:`_inverse` as ``(resolved part, unresolved part)``: the directions the data see, and
+    those given ~1e300 variance (kept apart so that products with them do not overflow)."""
     d = np.sqrt(np.clip(np.diag(M), 1e-300, None))
     Ms = M / d[:, None] / d[None, :]
     w, V = np.linalg.eigh(Ms)
-    w = np.where(w > 1e-15 * max(w.max(), 1e-300), w, 1e-300)
-    return (V / w) @ V.T / d[:, None] / d[None, :]
+    ok = w > 1e-15 * max(w.max(), 1e-300)
+    Vr, Vu = V[:, ok], V[:, ~ok]
+    res = (Vr / w[ok]) @ Vr.T / d[:, None] / d[None, :]
+    unres = (Vu / 1e-300) @ Vu.T / d[:, None] / d[None, :]
+    return res, unres
+
+
+# every data row with its own error level (leverage-corrected sandwich, :func:`sandwich_covariance`),
+# the residual noise level from the interior points; False: the model covariance of before (all
+# rows one noise level, times the correlation inflation), kept for the benchmark's before/after
+SANDWICH = True
 
 
 def _uncertainty(P: RodShapeProblem, x):
@@ -236,7 +252,13 @@ def _uncertainty(P: RodShapeProblem, x):
     ``J_p`` the prior rows (if any) and ``s`` the residual noise level (in
     units of ``sigma_ref``) over the effective degrees of freedom
     ``m - tr(hat)``; without a prior this is ``s^2 (J^T J)^-1``, the
-    Gauss-Newton covariance.  Returns ``(cov, dn0, phys, idx, J, sigma [m])``.
+    Gauss-Newton covariance.  With :data:`SANDWICH` and no prior, ``s`` is the interior
+    points' level (residuals and degrees of freedom of the interior rows) and
+    the reported covariance is the leverage-corrected sandwich of
+    :func:`sandwich_covariance` (each row's own error level, the interior's
+    inflated for correlation along the rod); without, ``cov`` times the
+    correlation inflation.
+    Returns ``(cov, dn0, phys, idx, J, sigma [m], inflation)``.
     """
     F = P.full(x)[0]
     Ph = P.phys_full(F)[0]
@@ -250,9 +272,20 @@ def _uncertainty(P: RodShapeProblem, x):
     dn0 = (ev.n0[1:] - ev.n0[0]).T / h[idx]  # (3, n)
     md = P.m_data
     Jd, Jp = J[:md], J[md:]
-    rss = float(np.sum(ev.r[0, :md] ** 2))
+    n_int = P.interior.shape[0] * (1 if P.planar else 3)  # interior rows; then the base and tip anchors
     A = Jd.T @ Jd
     Pp = Jp.T @ Jp
+    # the sandwich for the unregularized fits (dirac, gaussian); the Fourier fit (a prior) keeps
+    # the model covariance, to which its load-model discrepancy term was calibrated (with the
+    # sandwich its location coverage fell from 70 % to 60-63 % on the rod bench, seeds 0 and 1)
+    sandwich = SANDWICH and len(Jp) == 0
+    if sandwich:
+        # the noise level from the interior points alone (the anchors get their own, below)
+        rss = float(np.sum(ev.r[0, :n_int] ** 2))
+        A_s = Jd[:n_int].T @ Jd[:n_int]
+        m_s = P.m_eff - (md - n_int)
+    else:
+        rss, A_s, m_s = float(np.sum(ev.r[0, :md] ** 2)), A, P.m_eff
     n_eff = float(len(idx))
     # unknowns at an active bound (a Gaussian as narrow as allowed: the data say
     # "a point", and the width cannot go below zero) are held fixed in the
@@ -261,17 +294,60 @@ def _uncertainty(P: RodShapeProblem, x):
     keep = ~np.concatenate([active, np.zeros(P.n_full - P.n_gamma, bool)])[idx]
     unresolved = getattr(P.model, "unresolved", None)
     for it in range(3 if len(Jp) else 2 if unresolved else 1):
-        s2 = rss / max(P.m_eff - n_eff, 1.0)
+        s2 = rss / max(m_s - n_eff, 1.0)
         cov = np.zeros((len(idx), len(idx)))
         cov[np.ix_(keep, keep)] = _inverse((A / s2 + Pp)[np.ix_(keep, keep)])
-        n_eff = float(np.trace(A @ cov) / s2)
+        n_eff = float(np.trace(A_s @ cov) / s2)
         if unresolved is not None and it == 0:
             # a width not significantly above zero: the data see a point load; hold it
             sd = np.full(P.n_full, np.inf)
             sd[idx] = np.sqrt(np.clip(np.diag(cov), 0, None))
             keep &= ~np.concatenate([unresolved(Ph[: P.n_gamma], sd[: P.n_gamma]), np.zeros(P.n_full - P.n_gamma, bool)])[idx]
-    infl = correlation_inflation(ev.r[0, : P.interior.shape[0] * (1 if P.planar else 3)])
-    return cov * infl, dn0, Ph[idx], idx, J, float(np.sqrt(s2)) * P.sigma_ref, infl
+    infl = correlation_inflation(ev.r[0, :n_int])
+    if sandwich:
+        k = np.ix_(keep, keep)
+        cs = np.zeros_like(cov)
+        cs[k] = sandwich_covariance(Jd[:, keep], ev.r[0, :md], n_int, (A / s2 + Pp)[k], Pp[k], s2, infl)
+        cov = cs
+    else:
+        cov = cov * infl
+    return cov, dn0, Ph[idx], idx, J, float(np.sqrt(s2)) * P.sigma_ref, infl
+
+
+def sandwich_covariance(Jd, r, n_int, B, Pp, s2, infl):
+    """Leverage-corrected (HC3) sandwich covariance: each data row's error level from its own residual.
+
+    The model covariance ``cov = B^-1``, ``B = J^T J / s2 + J_p^T J_p``, gives every
+    point the same noise level ``s2``.  Centrelines from images are not like
+    that: the segmented base and tip points come from a different extraction
+    (the clamp, the tip) and on the virtual bench the base point sits 25-55 um
+    off the interior centreline's offset, the same way for every noise seed (3-8
+    interior sigmas, at leverage 0.15-0.5); single interior points near pegs
+    and holes are 20-40 um off.  Points of high leverage pull the curve towards
+    themselves and hide their error in a small residual, so each row's variance
+    is taken as ``v_i = (r_i / (1 - h_i))^2`` (HC3: the leave-one-out prediction
+    error), times the correlation inflation ``infl`` for the interior rows
+    (:func:`correlation_inflation`); the few anchor rows are never taken below the
+    interior level ``s2 infl`` (one residual can be near zero by chance).  Then
+    ``cov_s = cov (J^T diag(v / s2^2) J + J_p^T J_p) cov``, which is ``cov`` when
+    ``v = s2`` everywhere.
+
+    ``Jd`` (m, n) data rows of the Jacobian, ``r`` (m,) their residuals (whitened
+    by ``sigma_ref``), ``n_int`` the number of interior rows (then the anchors),
+    ``B`` (n, n), ``Pp`` (n, n) the prior's ``J_p^T J_p`` (zeros without one),
+    ``s2`` the interior residual variance (whitened).  Returns (n, n).  Directions the
+    data cannot see (:func:`_inverse` gives them ~1e300 variance, e.g. a third load the
+    data do not need) keep that variance, times ``infl``: the sandwich is formed on the
+    resolved part of ``B^-1`` only (a sandwich would give such a direction zero variance
+    where its Jacobian column is zero, and overflow otherwise).
+    """
+    cov, unres = _inverse_split(B)
+    h = np.einsum("ij,jk,ik->i", Jd, cov, Jd) / s2  # leverages
+    e2 = (r / np.maximum(1.0 - h, 0.05)) ** 2  # 1 - h >= 0.05: a fully determined row counts at most 20x its residual
+    v = e2 * infl
+    v[n_int:] = np.maximum(e2[n_int:], s2 * infl)
+    G = Jd @ cov
+    return G.T @ ((v / s2**2)[:, None] * G) + cov @ Pp @ cov + unres * infl
 
 
 def correlation_inflation(r, max_lag=None):

@@ -47,8 +47,9 @@ MIN_POINTS = 12
 #: a measured shape may exceed the rod length by this fraction (extraction error) before it is refused
 LENGTH_TOLERANCE = 0.03
 #: bump when the estimator's numbers change, so cached results are recomputed
-#: (2: Fourier peak magnitudes carry the series' model-discrepancy term)
-ESTIMATOR_VERSION = 2
+#: (2: Fourier peak magnitudes carry the series' model-discrepancy term; 3: dirac/gaussian
+#: sigmas from the leverage-corrected sandwich)
+ESTIMATOR_VERSION = 3
 
 
 def _case_n_loads(dataset: Path):
