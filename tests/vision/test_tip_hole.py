@@ -16,9 +16,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from crest.schemas import base_from_pixel, pixel_from_base
-from crest.schemas._config import CameraConfig
-from vision._holes import render_with_hole
+from crest.schemas import base_from_pixel
+from vision._holes import straight_rod_hole_at_tip
 from crest.vision import segment_rod
 
 MM_PER_PX = 0.21
@@ -29,16 +28,8 @@ DIR = np.array([np.sin(TILT), np.cos(TILT)])  # base-frame (x, z) direction of t
 
 @pytest.fixture(scope="module", params=[-1.5, 1.5], ids=["hole-above", "hole-below"])
 def hole_image(request):
-    cam = CameraConfig(mm_per_px=MM_PER_PX, base_px=BASE, base_direction_deg=0.0)
-    rad = 3.0 / MM_PER_PX  # the renderer's default hole radius [px]
-    s = np.arange(0.0, L_MM + 1e-9, 0.02)
-    xyz = np.stack([s * DIR[0], 0 * s, s * DIR[1]], axis=1) * 1e-3
-    tip = pixel_from_base(cam, xyz[-1:])[0]
-    tau = (tip - pixel_from_base(cam, xyz[:1])[0]) / (L_MM / MM_PER_PX)
-    nu = np.array([-tau[1], tau[0]])
-    centre = tip - (rad + 5.0) * tau + request.param * nu  # the rim 5 px before the tip
-    img = render_with_hole(cam, D_MM * 1e-3, xyz, centre, rad)
-    return cam, img
+    # the hole's right rim 5 px before the tip (centre radius + 5 px back)
+    return straight_rod_hole_at_tip(MM_PER_PX, BASE, L_MM, D_MM, DIR, 3.0 / MM_PER_PX + 5.0, request.param)
 
 
 def test_tip_over_a_hole(hole_image):

@@ -15,10 +15,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from crest.schemas import base_from_pixel, pixel_from_base
-from crest.schemas._config import CameraConfig
+from crest.schemas import base_from_pixel
 from crest.vision import segment_rod
-from vision._holes import render_with_hole
+from vision._holes import straight_rod_hole_at_tip
 
 MM_PER_PX = 0.2
 BASE = (100.0, 640.3)
@@ -28,16 +27,8 @@ DIR = np.array([np.sin(TILT), np.cos(TILT)])  # base-frame (x, z) direction of t
 
 @pytest.fixture(scope="module", params=[-4.5, 4.5], ids=["hole-above", "hole-below"])
 def hole_image(request):
-    cam = CameraConfig(mm_per_px=MM_PER_PX, base_px=BASE, base_direction_deg=0.0)
-    rad = 3.0 / MM_PER_PX  # the renderer's default hole radius [px]
-    s = np.arange(0.0, L_MM + 1e-9, 0.02)
-    xyz = np.stack([s * DIR[0], 0 * s, s * DIR[1]], axis=1) * 1e-3
-    tip = pixel_from_base(cam, xyz[-1:])[0]
-    tau = (tip - pixel_from_base(cam, xyz[:1])[0]) / (L_MM / MM_PER_PX)
-    nu = np.array([-tau[1], tau[0]])
-    centre = tip - 13.0 * tau + request.param * nu  # rim 1.3 px past the tip on the axis
-    img = render_with_hole(cam, D_MM * 1e-3, xyz, centre, rad)
-    return cam, img
+    # the hole's centre 13 px before the tip (radius 15 px: the rim 1.3 px past the tip on the axis)
+    return straight_rod_hole_at_tip(MM_PER_PX, BASE, L_MM, D_MM, DIR, 13.0, request.param)
 
 
 def test_tip_over_a_hole_with_its_rim_past_the_tip(hole_image):
