@@ -527,7 +527,7 @@ def _free(problem, u, xs, r, J):
     return ~problem.active(u * xs, J.T @ r)
 
 
-def solve_lm(problem: TendonProblem, x0, *, max_iter: int = 30, xtol: float = XTOL, ftol: float = FTOL, accel: bool = True) -> LeastSquaresResult:
+def solve_lm(problem: TendonProblem, x0, *, max_iter: int = 30, accel: bool = True) -> LeastSquaresResult:
     """Levenberg-Marquardt (Nielsen damping) with :meth:`TendonProblem.linearize` Jacobians.
 
     Load centres are bounded to [0, L] by projection: a centre on a bound that
@@ -591,7 +591,7 @@ def solve_lm(problem: TendonProblem, x0, *, max_iter: int = 30, xtol: float = XT
     return _result(problem, u * xs, r, J / xs[None], cost, it, converged, message)
 
 
-def solve_ekf(problem: TendonProblem, x0, *, max_iter: int = 30, xtol: float = XTOL, Q: float = 1e3, Sigma0: float = 1e3) -> LeastSquaresResult:
+def solve_ekf(problem: TendonProblem, x0, *, max_iter: int = 30, Q: float = 1e3, Sigma0: float = 1e3) -> LeastSquaresResult:
     """The iterated EKF of eq. 4.2 on time-invariant data (``W`` = whitening, ``Q`` = damping).
 
     ``Sigma_bar = Sigma + Q;  K = Sigma_bar H^T (H Sigma_bar H^T + I)^-1;
@@ -840,7 +840,6 @@ def estimate_case(problem: TendonProblem, *, solver: str = "ekf", x0=None, max_i
     u = np.array([F[k] @ resultant / (np.linalg.norm(F[k]) * nr) if nr > 0 and np.linalg.norm(F[k]) > 0 else 0.0 for k in range(K)])
     Gr = Gmag @ u
     r_std = float(np.sqrt(max(Gr @ cov @ Gr, 0.0)))
-    D = len(problem.markers)
     rm = res.r[: 3 * D] * problem.sigma
     rms = float(np.sqrt(np.mean(np.sum(rm.reshape(-1, 3) ** 2, axis=1))))
     ok = bool(np.all(np.isfinite(res.r)))

@@ -297,7 +297,7 @@ def straight_guess(robot: TendonRobot, tau, rho) -> np.ndarray:
     rho = np.asarray(rho, dtype=float).reshape(-1, 1)
     L, a_g, e3 = robot.L, np.asarray(robot.a_g, dtype=float), np.array([0.0, 0.0, 1.0])
     n0 = rho * L * a_g[None] - tau.sum(axis=1)[:, None] * e3[None]
-    m0 = rho * 0.5 * L**2 * np.cross(e3, a_g)[None] - tau @ np.cross(robot.r, e3) if robot.n_tendons else rho * 0.5 * L**2 * np.cross(e3, a_g)[None]
+    m0 = rho * 0.5 * L**2 * np.cross(e3, a_g)[None] - tau @ np.cross(robot.r, e3)  # (T = 0: an empty sum)
     return np.concatenate([n0, np.broadcast_to(m0, n0.shape)], axis=1)
 
 
