@@ -19,6 +19,7 @@ from typer.testing import CliRunner
 
 from _support.engine_data import tendon_dataset
 from crest.cli import app
+from _support.sample import copy_sample
 
 ROOT = Path(__file__).resolve().parents[2]
 ROD_CASES = {"single-01", "single-05", "double-02"}
@@ -30,7 +31,7 @@ LOADS = "case,load,s_mm,fx_N,fy_N\na,1,92,1.71,0\nb,1,67,4.0,0\n"
 def bases(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("bad-input-bases")
     rod = tmp / "rod"
-    shutil.copytree(ROOT / "sample_data" / "rod-200", rod)
+    copy_sample(ROOT / "sample_data" / "rod-200", rod)
     r = CliRunner().invoke(app, ["segment", str(rod), "--out", str(tmp / "rod-out"), "--no-overlays"])
     assert r.exit_code == 0, r.output
     tendon = tendon_dataset(tmp / "tendon")

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import inspect
-import shutil
 from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
 
 from crest.cli import app
+from _support.sample import copy_sample
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -24,7 +24,7 @@ def _on_engine(module: str, function: str) -> bool:
 @pytest.fixture(scope="module")
 def rod(tmp_path_factory):
     ds = tmp_path_factory.mktemp("real") / "rod-200"
-    shutil.copytree(ROOT / "sample_data" / "rod-200", ds)
+    copy_sample(ROOT / "sample_data" / "rod-200", ds)
     return ds
 
 

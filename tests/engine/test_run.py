@@ -17,6 +17,7 @@ from typer.testing import CliRunner
 from crest.cli import app
 from crest.pipeline._runner import read_manifest
 from crest.pipeline.run import STAGES, run, stages_for
+from _support.sample import copy_sample
 
 ROOT = Path(__file__).resolve().parents[2]
 HOSTILE = "<script>alert(1)</script>"
@@ -44,7 +45,7 @@ def _writable(d: Path):
 def ran(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("run")
     ds = tmp / "rod-200"
-    shutil.copytree(ROOT / "sample_data" / "rod-200", ds)
+    copy_sample(ROOT / "sample_data" / "rod-200", ds)
     cases = pd.read_csv(ds / "cases.csv")
     cases["note"] = [HOSTILE, "a\x07b", "../../x"]
     cases.to_csv(ds / "cases.csv", index=False)

@@ -13,6 +13,7 @@ from typer.testing import CliRunner
 from crest.cli import app
 from crest.mechanics import PointLoads, solve_cantilever
 from crest.pipeline.bench import rod_for
+from _support.sample import copy_sample
 
 SAMPLE = Path(__file__).resolve().parents[2] / "sample_data" / "rod-200"
 
@@ -25,7 +26,7 @@ def _run(*args):
 def sample(tmp_path_factory):
     """The 200 mm sample dataset, segmented once (images -> shapes.parquet)."""
     ds = tmp_path_factory.mktemp("est") / "rod-200"
-    shutil.copytree(SAMPLE, ds)
+    copy_sample(SAMPLE, ds)
     r = CliRunner().invoke(app, ["segment", str(ds)])
     assert r.exit_code == 0, r.output
     return ds
@@ -33,7 +34,7 @@ def sample(tmp_path_factory):
 
 def test_images_to_estimates_end_to_end(sample, tmp_path):
     ds = tmp_path / "ds"
-    shutil.copytree(sample, ds)
+    copy_sample(sample, ds)
     r = _run(ds, "--n-loads", "auto")
     assert r.exit_code == 0, r.output
     out = ds / "crest-out"
@@ -66,7 +67,7 @@ def test_images_to_estimates_end_to_end(sample, tmp_path):
 
 def test_fourier_writes_distribution(sample, tmp_path):
     ds = tmp_path / "ds"
-    shutil.copytree(sample, ds)
+    copy_sample(sample, ds)
     r = _run(ds, "--method", "fourier", "--n-loads", "1")
     assert r.exit_code in (0, 1), r.output
     dist = pd.read_parquet(ds / "crest-out" / "distribution.parquet")

@@ -1,6 +1,5 @@
 """crest simulate (kind tendon-tracker) and crest ingest: layout, truth, bad input per case."""
 
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +13,7 @@ from crest.pipeline.ingest import ingest
 from crest.pipeline.simulate import simulate
 from crest.pipeline.tendon_bench import write_bench_inputs
 from crest.schemas import load_config
+from _support.sample import copy_sample
 
 SAMPLE = Path(__file__).resolve().parents[2] / "sample_data" / "tendon-1dof"
 runner = CliRunner()
@@ -66,7 +66,7 @@ def test_simulated_markers_are_the_model_plus_noise(simulated):
 
 def test_ingest_sample(tmp_path):
     ds = tmp_path / "ds"
-    shutil.copytree(SAMPLE, ds)
+    copy_sample(SAMPLE, ds)
     r = runner.invoke(app, ["ingest", str(ds)])
     assert r.exit_code == 0, r.output
     sh = pd.read_parquet(ds / "crest-out" / "shapes.parquet")
@@ -123,7 +123,7 @@ def _corrupt(ds, case, what):
 )
 def test_bad_case_is_recorded_others_processed(tmp_path, what, words):
     ds = tmp_path / "ds"
-    shutil.copytree(SAMPLE, ds)
+    copy_sample(SAMPLE, ds)
     _corrupt(ds, "single-out-07", what)
     r = runner.invoke(app, ["ingest", str(ds)])
     assert r.exit_code == 1
@@ -136,7 +136,7 @@ def test_bad_case_is_recorded_others_processed(tmp_path, what, words):
 
 def test_whole_file_errors_are_one_line(tmp_path):
     ds = tmp_path / "ds"
-    shutil.copytree(SAMPLE, ds)
+    copy_sample(SAMPLE, ds)
     (ds / "tensions.csv").unlink()
     r = runner.invoke(app, ["ingest", str(ds)])
     assert r.exit_code == 1
@@ -147,7 +147,7 @@ def test_whole_file_errors_are_one_line(tmp_path):
 
 def test_ingest_leaves_dataset_untouched(tmp_path):
     ds = tmp_path / "ds"
-    shutil.copytree(SAMPLE, ds)
+    copy_sample(SAMPLE, ds)
     before = {p.name: p.read_bytes() for p in ds.iterdir() if p.is_file()}
     ingest(ds, tmp_path / "out", log=lambda m: None)
     after = {p.name: p.read_bytes() for p in ds.iterdir() if p.is_file()}

@@ -1,6 +1,5 @@
 """The README's main job on the bundled sample data, and that the data is what its README says."""
 
-import shutil
 from pathlib import Path
 
 import pandas as pd
@@ -8,23 +7,46 @@ import pytest
 from typer.testing import CliRunner
 
 from crest.cli import app
+from _support.sample import copy_sample
 
 SAMPLE = Path(__file__).resolve().parents[2] / "sample_data"
 runner = CliRunner()
 
 
-def test_sample_rod_data_regenerates_bit_identically(tmp_path):
+def test_sample_rod_data_regenerates(tmp_path):
+    """`crest simulate` remakes sample_data/rod-200 (sample_data/README.md), on any CPU.
+
+    The compiled kernel rounds differently on Intel and AMD (the 12th significant digit of a
+    load magnitude differs), so numbers are compared to 1e-9 relative, not as text. A round-off
+    change of the shape moves a pixel's anti-aliased coverage by ~1e-12, which can flip one
+    8-bit level, and JPEG spreads that over its 8x8 block: images are compared as decoded
+    pixels, at most 3 levels apart on at most 0.1 % of the pixels (bit-identical in practice).
+    """
+    import cv2
+    import numpy as np
+
     ds = SAMPLE / "rod-200"
-    res = runner.invoke(app, ["simulate", str(ds / "loads.csv"), "--config", str(ds / "crest.toml"), "--out", str(tmp_path / "ds"), "--jpeg-quality", "95", "--seed", "1"])
+    new = tmp_path / "ds"
+    res = runner.invoke(app, ["simulate", str(ds / "loads.csv"), "--config", str(ds / "crest.toml"), "--out", str(new), "--jpeg-quality", "95", "--seed", "1"])
     assert res.exit_code == 0, res.output
-    for img in (ds / "images").iterdir():
-        assert (tmp_path / "ds" / "images" / img.name).read_bytes() == img.read_bytes(), img.name
-    assert (tmp_path / "ds" / "truth.csv").read_text() == (ds / "truth.csv").read_text()
+    imgs = sorted(p.name for p in (ds / "images").iterdir())
+    assert sorted(p.name for p in (new / "images").iterdir()) == imgs
+    for name in imgs:
+        a = cv2.imread(str(new / "images" / name)).astype(int)
+        b = cv2.imread(str(ds / "images" / name)).astype(int)
+        assert a.shape == b.shape, name
+        d = np.abs(a - b)
+        assert d.max() <= 3 and (d > 0).mean() <= 1e-3, name
+    for table, key in (("truth.csv", ["case", "load"]), ("cases.csv", ["case"])):
+        got, want = (pd.read_csv(d / table).sort_values(key).reset_index(drop=True) for d in (new, ds))
+        pd.testing.assert_frame_equal(got, want, check_exact=False, rtol=1e-9, atol=1e-9)
+    got, want = (pd.read_parquet(d / "true_shapes.parquet") for d in (new, ds))
+    pd.testing.assert_frame_equal(got, want, check_exact=False, rtol=1e-9, atol=1e-9)
 
 
 def test_readme_main_job_recovers_the_truth(tmp_path):
     ds = tmp_path / "rod-200"
-    shutil.copytree(SAMPLE / "rod-200", ds)
+    copy_sample(SAMPLE / "rod-200", ds)
     res = runner.invoke(app, ["run", str(ds)])
     assert res.exit_code == 0, res.output
     out = ds / "crest-out"

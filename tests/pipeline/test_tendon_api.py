@@ -1,6 +1,5 @@
 """crest.api's tendon entry points set problems up exactly as ``crest estimate`` does."""
 
-import shutil
 
 import numpy as np
 import pandas as pd
@@ -9,6 +8,7 @@ import pytest
 import crest.api
 from crest.estimation import fit_tendon, track_tendon
 from crest.schemas import CrestInputError
+from _support.sample import copy_sample
 
 SAMPLE = "sample_data/tendon-1dof"
 
@@ -16,7 +16,7 @@ SAMPLE = "sample_data/tendon-1dof"
 @pytest.fixture(scope="module")
 def ds(tmp_path_factory):
     d = tmp_path_factory.mktemp("api") / "tendon-1dof"
-    shutil.copytree(SAMPLE, d)
+    copy_sample(SAMPLE, d)
     crest.api.calibrate(d)
     return d
 

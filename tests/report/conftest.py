@@ -1,8 +1,8 @@
-import shutil
 from pathlib import Path
 
 import pandas as pd
 import pytest
+from _support.sample import copy_sample
 
 SAMPLE = Path(__file__).resolve().parents[2] / "sample_data" / "rod-200"
 HOSTILE = "<script>document.title='PWNED'</script><img src=x onerror=\"document.title='PWNED'\">"
@@ -20,7 +20,7 @@ def reported_dataset(tmp_path_factory):
     from crest.pipeline.report import report
 
     ds = tmp_path_factory.mktemp("report") / "rod-200"
-    shutil.copytree(SAMPLE, ds)
+    copy_sample(SAMPLE, ds)
     cases = pd.read_csv(ds / "cases.csv")
     cases["note"] = [HOSTILE, "peg & <b>bold</b>", "plain"][: len(cases)]
     cases.to_csv(ds / "cases.csv", index=False)

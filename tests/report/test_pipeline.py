@@ -10,6 +10,7 @@ import pandas as pd
 import pytest
 
 from crest.report._html import fmt_number
+from _support.sample import copy_sample
 
 
 class _Rows(HTMLParser):
@@ -93,10 +94,9 @@ def _crest(*args, cwd=None):
 
 
 def test_no_estimates_says_which_stage_to_run(tmp_path):
-    import shutil
 
     ds = tmp_path / "ds"
-    shutil.copytree(Path(__file__).resolve().parents[2] / "sample_data" / "rod-200", ds)
+    copy_sample(Path(__file__).resolve().parents[2] / "sample_data" / "rod-200", ds)
     r = _crest("report", ds)
     assert r.returncode == 1
     lines = r.stderr.strip().splitlines()
@@ -191,12 +191,11 @@ def test_reproduce_tendon_subset_matches_committed_csvs(tmp_path):
 
 
 def test_every_case_failed_reports_the_failures(tmp_path):
-    import shutil
 
     from crest.pipeline._io import record_failures
 
     ds = tmp_path / "ds"
-    shutil.copytree(Path(__file__).resolve().parents[2] / "sample_data" / "rod-200", ds)
+    copy_sample(Path(__file__).resolve().parents[2] / "sample_data" / "rod-200", ds)
     record_failures(ds / "crest-out", "estimate", [("single-01", "fit failed: singular"), ("single-05", "no rod & <found>")])
     r = _crest("report", ds)
     assert r.returncode == 1 and "2 failure(s)" in r.stderr
