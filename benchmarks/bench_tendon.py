@@ -16,7 +16,7 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
-import tomllib
+from crest.schemas._config import tomllib  # tomli on Python 3.10
 from pathlib import Path
 
 import numpy as np

@@ -138,7 +138,7 @@ ROWS = [
     ("toml-not-utf8", "rod", SEG, write("crest.toml", b"contract = 1\n\xff\xfe"), 1, ["crest.toml", "cannot read"], None),
     ("toml-wrong-kind", "rod", SEG, edit("crest.toml", 'kind = "rod-image"', 'kind = "rod-imag"'), 1, ["crest.toml", "[dataset] kind", "rod-imag"], None),
     ("toml-kind-for-other-stage", "tendon", SEG, None, 1, ["crest.toml", "[dataset] kind", "tendon-tracker"], None),
-    ("toml-contract-2", "rod", SEG, edit("crest.toml", "contract = 1", "contract = 2"), 1, ["crest.toml", "contract"], None),
+    ("toml-contract-3", "rod", SEG, edit("crest.toml", "contract = 1", "contract = 3"), 1, ["crest.toml", "contract"], None),
     ("toml-negative-length", "rod", SEG, edit("crest.toml", "length_mm = 200.0", "length_mm = -200.0"), 1, ["crest.toml", "[rod] length_mm", "positive"], None),
     ("toml-length-in-metres", "rod", SEG, edit("crest.toml", "length_mm = 200.0", "length_mm = 0.2"), 1, ["crest.toml", "[rod] diameter_mm", "units"], None),
     ("toml-nan", "rod", SEG, edit("crest.toml", "mm_per_px = 0.15", "mm_per_px = nan"), 1, ["crest.toml", "[camera] mm_per_px", "finite"], None),

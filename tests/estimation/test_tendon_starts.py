@@ -5,7 +5,7 @@ load: the estimator's Gaussian (width prior 5 mm) against a point load is the on
 mismatch, so the answers must be close to exact.
 """
 
-import tomllib
+from crest.schemas._config import tomllib  # tomli on Python 3.10
 
 import numpy as np
 import pytest

@@ -64,7 +64,7 @@ def test_defaults_and_second_moment(tmp_path):
 
 
 BAD = [
-    ("contract = 1\n", "contract = 2\n", "contract"),
+    ("contract = 1\n", "contract = 3\n", "contract"),
     ("contract = 1\n", "", "contract"),
     ('kind = "rod-image"', 'kind = "rod-photo"', "[dataset] kind"),
     ("length_mm = 200.0", "length_mm = -200.0", "[rod] length_mm"),
@@ -107,3 +107,20 @@ def test_unreadable_files(tmp_path):
     (tmp_path / "bin.toml").write_bytes(b"\xff\xfe\x00")
     with pytest.raises(CrestInputError, match="cannot read"):
         load_config(tmp_path / "bin.toml")
+
+
+def test_contract_2_reads_a_contract_1_dataset_the_same(tmp_path):
+    """Contract 2 only adds keys: a contract-1 config relabelled 2 parses to the same values."""
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    (tmp_path / "a" / "crest.toml").write_text(GOOD)
+    (tmp_path / "b" / "crest.toml").write_text(GOOD.replace("contract = 1", "contract = 2"))
+    a, b = (load_config(tmp_path / d / "crest.toml") for d in "ab")
+    assert (a.rod, a.camera, a.segment, a.estimate) == (b.rod, b.camera, b.segment, b.estimate)
+
+
+@pytest.mark.parametrize("bad", ['kind = ["rod-image"]', "kind = 3", 'kind = { a = 1 }'])
+def test_kind_of_the_wrong_type_is_one_line(tmp_path, bad):
+    (tmp_path / "crest.toml").write_text(GOOD.replace('kind = "rod-image"', bad))
+    with pytest.raises(CrestInputError, match=r"\[dataset\] kind"):
+        load_config(tmp_path / "crest.toml")

@@ -7,7 +7,7 @@ check do not pay for importing pandas (~0.25 s).
 
 from importlib import import_module
 
-from ._config import CONTRACT, CameraConfig, Config, EstimateConfig, RodConfig, SegmentConfig, load_config, parse_config
+from ._config import CONTRACT, CONTRACTS, CameraConfig, Config, EstimateConfig, RodConfig, SegmentConfig, load_config, parse_config
 from ._errors import CrestInputError
 
 _LAZY = {
@@ -37,6 +37,7 @@ def __dir__():
 
 __all__ = [
     "CONTRACT",
+    "CONTRACTS",
     "FAILURES_COLUMNS",
     "SHAPES_COLUMNS",
     "TRUE_SHAPES_COLUMNS",

@@ -1,4 +1,4 @@
-"""``crest.toml``: typed, validated configuration (contract = 1), converted to SI here.
+"""``crest.toml``: typed, validated configuration (contracts 1 and 2), converted to SI here.
 
 Every error raised names the file and the field (``[section] key``).
 """
@@ -6,13 +6,20 @@ Every error raised names the file and the field (``[section] key``).
 from __future__ import annotations
 
 import math
-import tomllib
+
+try:  # Python >= 3.11
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10 (Ubuntu 22.04, ROS 2 Humble): the same parser, from PyPI
+    import tomli as tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ._errors import CrestInputError
 
-CONTRACT = 1
+#: the dataset contracts this crest reads (docs/datasets.md); contract 2 only adds keys to 1
+CONTRACTS = (1, 2)
+#: the contract crest's outputs follow (contract 2: base moment columns, Parquet metadata)
+CONTRACT = 2
 
 
 def _num(file, sec, key, value, *, positive=False, nonneg=False):
@@ -203,11 +210,11 @@ def parse_config(data: dict, file="crest.toml"):
     """Validate a decoded ``crest.toml`` (a dict) and convert it to SI."""
     if "contract" not in data:
         raise CrestInputError(file, "is required (contract = 1)", field="contract")
-    if data["contract"] != CONTRACT:
-        raise CrestInputError(file, f"this crest reads contract {CONTRACT}, got {data['contract']!r}", field="contract")
+    if isinstance(data["contract"], bool) or data["contract"] not in CONTRACTS:
+        raise CrestInputError(file, f"this crest reads contract {' or '.join(map(str, CONTRACTS))}, got {data['contract']!r}", field="contract")
     ds = _table(file, data, "dataset")
     kind = ds.get("kind")
-    if kind not in KIND_PARSERS:
+    if not isinstance(kind, str) or kind not in KIND_PARSERS:
         raise CrestInputError(file, f"must be one of {', '.join(KIND_PARSERS)}, got {kind!r}", field="[dataset] kind")
     name = ds.get("name", Path(file).resolve().parent.name if file else "dataset")
     if not isinstance(name, str):
