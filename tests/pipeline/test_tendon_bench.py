@@ -13,18 +13,13 @@ import pytest
 from typer.testing import CliRunner
 
 from crest.cli._app import app
-from crest.pipeline.simulate import simulate
-from crest.pipeline.tendon_bench import write_bench_inputs
+from crest.pipeline.tendon_bench import simulate_bench
 
 runner = CliRunner()
 
 
 def _run(root, robot, paired=False):
-    loads = write_bench_inputs(root / "in", robot, paired=paired)
-    ds = root / "ds"
-    assert simulate(loads, loads.with_name("crest.toml"), ds, log=lambda m: None) == []
-    text = (ds / "crest.toml").read_text().replace("linear_density_kg_per_m", "# linear_density_kg_per_m")
-    (ds / "crest.toml").write_text(text)  # the density comes from crest calibrate
+    ds = simulate_bench(root / "in", robot, root / "ds", paired=paired)  # the density comes from crest calibrate
     for cmd in ("calibrate", "estimate"):
         r = runner.invoke(app, [cmd, str(ds)])
         assert r.exit_code == 0, r.output

@@ -26,6 +26,6 @@ def reported_dataset(tmp_path_factory):
     cases.to_csv(ds / "cases.csv", index=False)
     out = ds / "crest-out"
     run(ds, out, upto="report", method="dirac", echo=lambda m: None)
-    record_failures(out, "segment", [("ghost-01", "image unreadable: <img src=y onerror=alert(1)>")])
+    record_failures(out, "segment", [("ghost-01", "image unreadable: <img src=y onerror=alert(1)>")], inputs_digest="test")
     report(ds, out, command="crest report rod-200")
     return ds, out

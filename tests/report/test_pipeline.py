@@ -184,6 +184,15 @@ def test_reproduce_tendon_subset_matches_committed_csvs(tmp_path):
     from crest.report._compare import tendon_comparison
 
     r = _tendon_task(tmp_path, "2dof", cases=["dof2-03"])
+    # honest: the bench dataset does not carry the simulator's density, so the estimates use
+    # what crest calibrate found (the manifest records the density the estimate used)
+    from crest.pipeline._runner import read_manifest
+    from crest.schemas import load_config
+
+    assert load_config(Path(r["dataset"]) / "crest.toml").robot.linear_density is None
+    cal = pd.read_parquet(Path(r["dataset"]) / "crest-out" / "calibration.parquet").set_index("parameter")
+    used = read_manifest(Path(r["dataset"]) / "crest-out")["stages"]["estimate"]["settings"]["linear_density"]
+    assert used == pytest.approx(cal.loc["linear_density", "value"], rel=1e-12) and used != pytest.approx(0.252, rel=1e-6)
     inp = read_inputs(r["dataset"])
     new = tendon_comparison("4.4", inp.estimates, inp.truth, inp.cases).set_index(["test", "load"]).loc[(3, 1)]
     old = pd.read_csv(committed / "table_4_4.csv").set_index(["test", "load"]).loc[(3, 1)]
@@ -196,7 +205,7 @@ def test_every_case_failed_reports_the_failures(tmp_path):
 
     ds = tmp_path / "ds"
     copy_sample(Path(__file__).resolve().parents[2] / "sample_data" / "rod-200", ds)
-    record_failures(ds / "crest-out", "estimate", [("single-01", "fit failed: singular"), ("single-05", "no rod & <found>")])
+    record_failures(ds / "crest-out", "estimate", [("single-01", "fit failed: singular"), ("single-05", "no rod & <found>")], inputs_digest="test")
     r = _crest("report", ds)
     assert r.returncode == 1 and "2 failure(s)" in r.stderr
     rows = parse(ds / "crest-out" / "report" / "index.html")["failures"]

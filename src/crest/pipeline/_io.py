@@ -43,12 +43,25 @@ def atomic_write_text(path, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
-def atomic_write_parquet(df: pd.DataFrame, path) -> None:
+def atomic_write_parquet(df: pd.DataFrame, path, *, inputs_digest: str, metadata=None) -> None:
+    """Write ``df`` (no index) to ``path`` atomically, with the contract-2 key-value metadata.
+
+    ``inputs_digest``: SHA-256 of the inputs and settings that made it
+    (:func:`crest.schemas._provenance.parquet_metadata`); ``metadata``: further keys.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from ..schemas._provenance import parquet_metadata
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = _tmp_sibling(path)
     try:
-        df.to_parquet(tmp, index=False)
+        table = pa.Table.from_pandas(df, preserve_index=False)
+        md = dict(table.schema.metadata or {})  # keeps pandas' own (dtypes round-trip)
+        md.update({k.encode(): v.encode() for k, v in parquet_metadata(df.columns, inputs_digest=inputs_digest, extra=metadata).items()})
+        pq.write_table(table.replace_schema_metadata(md), tmp)
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
@@ -88,20 +101,35 @@ def output_dir(dataset, out=None) -> Path:
     return Path(out) if out is not None else Path(dataset) / "crest-out"
 
 
-def record_failures(out_dir, stage: str, failures) -> pd.DataFrame:
+def record_failures(out_dir, stage: str, failures, *, inputs_digest: str) -> pd.DataFrame:
     """Replace ``stage``'s rows of ``DIR/failures.parquet`` with ``failures`` [(case, reason)].
 
-    Other stages' rows are kept; the file is removed when no failure is left.
+    Other stages' rows are kept; the file is removed when no failure is left. ``inputs_digest``:
+    what made ``stage``'s rows; the file's metadata keeps one per stage (``stage_digests``) and
+    their digest as its ``inputs_digest``.
     """
+    import hashlib
+    import json
+
+    import pyarrow.parquet as pq
+
     from ..schemas import FAILURES_COLUMNS, typed_frame
 
     path = Path(out_dir) / "failures.parquet"
     old = pd.read_parquet(path) if path.exists() else pd.DataFrame(columns=list(FAILURES_COLUMNS))
+    try:
+        stages = json.loads((pq.read_schema(path).metadata or {}).get(b"stage_digests", b"{}")) if path.exists() else {}
+    except (OSError, ValueError):
+        stages = {}
     old = old[old["stage"] != stage]
     new = pd.DataFrame([(str(c), stage, " ".join(str(r).split())) for c, r in failures], columns=list(FAILURES_COLUMNS))
     df = typed_frame(pd.concat([old, new], ignore_index=True) if len(old) else new, FAILURES_COLUMNS)
+    stages = {s: d for s, d in (stages if isinstance(stages, dict) else {}).items() if s in set(df["stage"])}
+    if len(new):
+        stages[stage] = inputs_digest
     if len(df):
-        atomic_write_parquet(df, path)
+        digest = hashlib.sha256(json.dumps(stages, sort_keys=True).encode()).hexdigest()
+        atomic_write_parquet(df, path, inputs_digest=digest, metadata={"stage_digests": stages})
     elif path.exists():
         path.unlink()
     return df

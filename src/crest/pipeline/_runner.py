@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
 import shutil
 import sys
@@ -160,6 +161,18 @@ def digest_settings(settings: Mapping) -> str:
     return digest_bytes(json.dumps(settings, sort_keys=True, default=_jsonable))
 
 
+def digest_inputs(base, patterns, settings: Mapping | None = None) -> str:
+    """One SHA-256 of the files under ``base`` matching ``patterns`` (by content, named
+    relative to ``base``, so the digest does not depend on where the dataset is), the
+    ``settings`` and the crest version: the ``inputs_digest`` of a whole-stage output."""
+    base = Path(base)
+    named = {}
+    for pat in patterns:
+        hits = sorted(p for p in base.glob(pat) if p.is_file()) if any(ch in pat for ch in "*?[") else [base / pat]
+        named.update({p.relative_to(base).as_posix(): p for p in hits})
+    return digest_bytes(json.dumps({"crest": __version__, "inputs": digest_paths(named), "settings": dict(settings or {})}, sort_keys=True, default=_jsonable))
+
+
 def _case_key(stage: str, settings_digest: str, fingerprint: str) -> str:
     return digest_bytes(str(ENGINE_FORMAT), stage, __version__, settings_digest, fingerprint)
 
@@ -193,11 +206,22 @@ def _one_line(x) -> str:
 # --------------------------------------------------------------------------- progress
 
 
+#: the :mod:`logging` level of a line shown from verbosity QUIET (failures), NORMAL, VERBOSE (details) on
+LOG_LEVELS = {QUIET: logging.WARNING, NORMAL: logging.INFO, VERBOSE: logging.DEBUG}
+# a library's logger: silent until the application configures logging (the CLI prints instead)
+logging.getLogger("crest").addHandler(logging.NullHandler())
+
+
 class _Reporter:
-    """Progress on stderr: a rich bar on a terminal, plain lines otherwise."""
+    """Progress on stderr: a rich bar on a terminal, plain lines otherwise.
+
+    Every line, whatever the verbosity, also goes to the logger ``crest.<stage>`` at
+    :data:`LOG_LEVELS` of its verbosity, for Python users (``logging.basicConfig(level=logging.INFO)``).
+    """
 
     def __init__(self, stage: str, total: int, verbosity: int, stream=None):
         self.stage, self.total, self.verbosity = stage, total, verbosity
+        self.logger = logging.getLogger(f"crest.{stage}")
         self.stream = stream if stream is not None else sys.stderr
         self.done = 0
         self.t0 = time.perf_counter()
@@ -222,6 +246,7 @@ class _Reporter:
             self._bar.start()
 
     def line(self, msg: str, level: int = NORMAL) -> None:
+        self.logger.log(LOG_LEVELS.get(level, logging.DEBUG), msg)
         if self.verbosity < level:
             return
         if self._bar is not None:
@@ -705,7 +730,7 @@ def run_stage(
         report = _Reporter(stage, 0, verbosity, stream)
         fails = [tuple(f) for f in entry.get("failures", [])]
         if _failures_on_disk(out_dir, stage) != fails:
-            record_failures(out_dir, stage, fails)
+            record_failures(out_dir, stage, fails, inputs_digest=_outputs_digest(stage, order, keys))
         for c, r in fails:
             report.line(f"{stage}: {_show(c)}: {r}", QUIET)
         entry["last_run"] = {"started_utc": started, "computed": 0, "reused": len(order), "elapsed_s": round(time.perf_counter() - t_start, 4)}
@@ -820,11 +845,12 @@ def run_stage(
         for c, r in pre_failures + bad_ids:
             report.line(f"{stage}: {_show(c)}: {r}", QUIET)
         out_digests = {}
+        made_by = _outputs_digest(stage, order, keys)
         for name, parts in frames.items():
             df = _combine(parts, tables[name])
             try:
                 if len(df) or name not in optional:
-                    atomic_write_parquet(df, outputs[name])
+                    atomic_write_parquet(df, outputs[name], inputs_digest=made_by, metadata={"stage": stage})
                 elif outputs[name].is_file():
                     outputs[name].unlink()  # an earlier run's rows would describe other results
             except IsADirectoryError:
@@ -833,7 +859,7 @@ def run_stage(
         for name, template in files.items():
             _place_files(out_dir, stage_dir, name, template, order, results)
         all_failures = _normal_failures(all_failures)
-        record_failures(out_dir, stage, all_failures)
+        record_failures(out_dir, stage, all_failures, inputs_digest=made_by)
         elapsed = time.perf_counter() - t_start
         computed = [c for c in order if c not in reused_set]
         cacheable = all(case_entries[c]["status"] in ("ok", "failed") for c in order)
@@ -859,6 +885,12 @@ def run_stage(
     n_fail = len(all_failures)
     report.line(f"{stage}: {len(order)} case(s): {len(computed)} computed, {len(reused)} reused, {n_fail} failed, {elapsed:.2f} s")
     return StageResult(stage, out_dir, outputs, all_failures, computed, reused, elapsed)
+
+
+def _outputs_digest(stage: str, order, keys) -> str:
+    """What made a stage's combined outputs: its cases' keys in output order (each digests the
+    case's input, the stage's settings and the crest version)."""
+    return digest_bytes(stage, *(keys[c] for c in order))
 
 
 def _describe(jobs, scheduler) -> str:
@@ -985,37 +1017,61 @@ def memo_current(out_dir, stage: str, key: str, outputs) -> dict | None:
     """The manifest entry of a whole-stage run with this ``key`` whose ``outputs`` are unchanged, else None."""
     m = read_manifest(out_dir)
     entry = m.get("stages", {}).get(stage)
-    if not isinstance(entry, dict) or entry.get("memo_key") != key:
+    run = _run_memo(entry)
+    if run is None or run.get("memo_key") != key:
         return None
     memo = m.get("file_digests", {})
-    if not isinstance(memo, dict) or digest_paths(outputs, memo) != entry.get("outputs"):
+    if not isinstance(memo, dict) or digest_paths(outputs, memo) != run.get("outputs"):
         return None
     return entry
 
 
+def _run_memo(entry) -> dict | None:
+    """The whole-stage memo of a manifest entry: the entry itself for a stage off the engine,
+    its ``run_memo`` for an engine stage that ``crest run`` ran (:func:`memo_record`)."""
+    if not isinstance(entry, dict):
+        return None
+    run = entry if entry.get("whole_stage") else entry.get("run_memo")
+    return run if isinstance(run, dict) else None
+
+
 def memo_record(out_dir, stage: str, key: str, *, inputs: dict, outputs, settings: Mapping, failures, elapsed: float, digest_memo: dict | None = None) -> None:
-    """Record a whole-stage run (a stage not on the per-case engine) in the manifest."""
+    """Record a whole-stage run of ``crest run`` in the manifest (its memo key: inputs and options).
+
+    A stage on the per-case engine has just written its own entry (per-case records, the full
+    settings): the memo is added to it as ``run_memo`` and nothing of it is lost. A stage off
+    the engine gets a whole-stage entry, with ``settings`` the options it was given.
+    """
     with _manifest_lock(Path(out_dir)):
         out_dir = Path(out_dir)
         m = read_manifest(out_dir)
         memo = m.get("file_digests", {}) if isinstance(m.get("file_digests"), dict) else {}
         memo.update(digest_memo or {})
-        entry = {
-            "crest_version": __version__,
-            "engine_format": ENGINE_FORMAT,
-            "whole_stage": True,
+        run = {
             "memo_key": key,
-            "settings": json.loads(json.dumps(dict(settings), default=_jsonable)),
+            "options": json.loads(json.dumps(dict(settings), default=_jsonable)),
             "inputs": inputs,
             "outputs": digest_paths(outputs, memo),
-            "failures": _normal_failures(failures),
-            "elapsed_s": round(elapsed, 4),
             "finished_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-            "last_run": {"computed": "all", "elapsed_s": round(elapsed, 4)},
         }
-        m["file_digests"] = memo
         if not isinstance(m.get("stages"), dict):
             m["stages"] = {}
+        engine = m["stages"].get(stage)
+        if isinstance(engine, dict) and not engine.get("whole_stage") and isinstance(engine.get("cases"), dict):
+            entry = dict(engine, run_memo=run)
+        else:
+            entry = {
+                "crest_version": __version__,
+                "engine_format": ENGINE_FORMAT,
+                "whole_stage": True,
+                **run,
+                "settings": run["options"],
+                "failures": _normal_failures(failures),
+                "elapsed_s": round(elapsed, 4),
+                "last_run": {"computed": "all", "elapsed_s": round(elapsed, 4)},
+            }
+            del entry["options"]
+        m["file_digests"] = memo
         m["stages"][stage] = entry
         m["format"] = ENGINE_FORMAT
         _mkdir(out_dir)
@@ -1055,6 +1111,7 @@ __all__ = [
     "digest_bytes",
     "digest_file",
     "digest_frame",
+    "digest_inputs",
     "digest_paths",
     "memo_current",
     "memo_record",

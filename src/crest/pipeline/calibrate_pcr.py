@@ -96,8 +96,11 @@ def calibrate_pcr(dataset, out=None, *, log=print):
         },
         CALIBRATION_COLUMNS,
     )
-    atomic_write_parquet(table, out_dir / "calibration.parquet")
-    record_failures(out_dir, "calibrate", failures)
+    from ._runner import digest_inputs
+
+    made_by = digest_inputs(dataset, ("crest.toml", "calibration.csv"))
+    atomic_write_parquet(table, out_dir / "calibration.parquet", inputs_digest=made_by)
+    record_failures(out_dir, "calibrate", failures, inputs_digest=made_by)
     return table, failures
 
 

@@ -265,7 +265,10 @@ def calibrate_tendon(dataset, out=None, *, log=print):
     })
     for c, t in CALIBRATION_COLUMNS.items():
         table[c] = table[c].astype(t)
-    atomic_write_parquet(table, out_dir / "calibration.parquet")
-    record_failures(out_dir, "calibrate", failures)
+    from ._runner import digest_inputs
+
+    made_by = digest_inputs(dataset, ("crest.toml", "cases.csv"), {"ingested": digest_inputs(out_dir, ("shapes.parquet", "tensions.parquet"))})
+    atomic_write_parquet(table, out_dir / "calibration.parquet", inputs_digest=made_by)
+    record_failures(out_dir, "calibrate", failures, inputs_digest=made_by)
     log(f"calibrate: linear density {res.rho:.5f} +- {res.rho_std:.5f} kg/m from {len(use)} case(s), marker RMS {res.rms * 1e3:.3f} mm")
     return table, failures

@@ -169,13 +169,20 @@ def tensions_frame(cfg, tensions) -> pd.DataFrame:
     return typed_frame(pd.DataFrame(rows, columns=list(TENSIONS_PARQUET_COLUMNS)), TENSIONS_PARQUET_COLUMNS)
 
 
+#: the dataset files ingest reads (DATASET-relative patterns): its outputs' ``inputs_digest``
+INGEST_INPUTS = ("crest.toml", "cases.csv", "tracker.csv", "tensions.csv", "tracker/*.csv")
+
+
 def ingest(dataset, out=None, *, log=print):
     """Run the stage; returns the list of ``(case, reason)`` failures."""
     cfg, shapes, tensions, failures = read_tracker_dataset(dataset)
     out_dir = output_dir(dataset, out)
-    atomic_write_parquet(shapes_frame(cfg, shapes), out_dir / "shapes.parquet")
-    atomic_write_parquet(tensions_frame(cfg, tensions), out_dir / "tensions.parquet")
-    record_failures(out_dir, "ingest", failures)
+    from ._runner import digest_inputs
+
+    made_by = digest_inputs(dataset, INGEST_INPUTS)
+    atomic_write_parquet(shapes_frame(cfg, shapes), out_dir / "shapes.parquet", inputs_digest=made_by)
+    atomic_write_parquet(tensions_frame(cfg, tensions), out_dir / "tensions.parquet", inputs_digest=made_by)
+    record_failures(out_dir, "ingest", failures, inputs_digest=made_by)
     for case, reason in failures:
         log(f"ingest: {case}: {reason}")
     return failures

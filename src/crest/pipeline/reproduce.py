@@ -93,13 +93,10 @@ def _rod_task(work: Path, L_mm: int, cases=None):
 def _tendon_task(work: Path, robot: str, cases=None):
     """The tendon bench of one robot (``cases``: a subset of its test cases; the
     calibration poses are always kept, so the calibration is the full run's)."""
-    from .simulate import simulate
-    from .tendon_bench import write_bench_inputs
+    from .tendon_bench import simulate_bench
 
-    loads = write_bench_inputs(work / f"inputs-{robot}", robot, only=cases)
-    ds = work / f"tendon-{robot}"
-    simulate(loads, loads.parent / "crest.toml", ds, log=_QUIET, overwrite=True)
-    _stages(ds, ds / "crest-out")
+    ds = simulate_bench(work / f"inputs-{robot}", robot, work / f"tendon-{robot}", log=_QUIET, only=cases)
+    _stages(ds, ds / "crest-out")  # the density from crest calibrate: the dataset does not carry it
     return {"dataset": str(ds)}
 
 

@@ -105,6 +105,18 @@ def pegs_for(sim: SimulatedCase, rod_diameter: float, peg_radius: float):
     return pegs
 
 
+def inputs_digest(loads_csv, config_path, **settings) -> str:
+    """The ``inputs_digest`` of a simulated dataset's ``true_shapes.parquet``: LOADS.csv, the
+    config (tensions.csv beside LOADS.csv for tendon robots) and the simulation settings."""
+    import json
+
+    from ._runner import _jsonable, digest_bytes, digest_file
+
+    loads_csv = Path(loads_csv)
+    files = [digest_file(loads_csv), digest_file(config_path), digest_file(loads_csv.with_name("tensions.csv"))]
+    return digest_bytes(*files, json.dumps(settings, sort_keys=True, default=_jsonable))
+
+
 def simulate(loads_csv, config_path, out, *, options: RenderOptions = RenderOptions(), seed: int = 0, overwrite: bool = False, log=print, tracker_noise_mm: float = 0.2, tension_noise_N: float = 0.05):
     """Build the dataset folder ``out``; returns the list of ``(case, reason)`` failures.
 
@@ -160,5 +172,6 @@ def simulate(loads_csv, config_path, out, *, options: RenderOptions = RenderOpti
         truth = typed_frame(pd.DataFrame(truth_rows, columns=list(TRUTH_COLUMNS)), TRUTH_COLUMNS)
         atomic_write_csv(truth, stage / "truth.csv")
         shapes = pd.concat(shape_frames, ignore_index=True) if shape_frames else pd.DataFrame(columns=list(TRUE_SHAPES_COLUMNS))
-        atomic_write_parquet(typed_frame(shapes, TRUE_SHAPES_COLUMNS), stage / "true_shapes.parquet")
+        made_by = inputs_digest(loads_csv, config_path, seed=seed, options=options)
+        atomic_write_parquet(typed_frame(shapes, TRUE_SHAPES_COLUMNS), stage / "true_shapes.parquet", inputs_digest=made_by)
     return failures

@@ -56,7 +56,7 @@ def _noise_rng(seed, case, what):
 
 def simulate_tendon(cfg, loads_csv, config_path, out, *, seed=0, overwrite=False, log=print, tracker_noise_mm=0.2, tension_noise_N=0.05):
     """Build the dataset folder ``out``; returns ``[(case, reason)]`` failures."""
-    from .simulate import read_loads
+    from .simulate import inputs_digest, read_loads
 
     rc = cfg.robot
     if rc.linear_density is None:
@@ -123,5 +123,6 @@ def simulate_tendon(cfg, loads_csv, config_path, out, *, seed=0, overwrite=False
         atomic_write_csv(cases_df, stage / "cases.csv")
         atomic_write_csv(typed_frame(pd.DataFrame(truth_rows, columns=list(TRUTH_COLUMNS)), TRUTH_COLUMNS), stage / "truth.csv")
         shapes = pd.concat(shape_frames, ignore_index=True) if shape_frames else pd.DataFrame(columns=list(TRUE_SHAPES_COLUMNS))
-        atomic_write_parquet(typed_frame(shapes, TRUE_SHAPES_COLUMNS), stage / "true_shapes.parquet")
+        made_by = inputs_digest(loads_csv, config_path, seed=seed, tracker_noise_mm=tracker_noise_mm, tension_noise_N=tension_noise_N)
+        atomic_write_parquet(typed_frame(shapes, TRUE_SHAPES_COLUMNS), stage / "true_shapes.parquet", inputs_digest=made_by)
     return failures

@@ -175,10 +175,14 @@ def stiffness_experiment(dataset=None, out=None, options: StiffnessOptions = Sti
             log(f"{case}: k = {k:.1f} N/m (desired {k_exp:.1f}, error {100 * (k - k_exp) / k_exp:+.2f} %)")
     pts = typed_frame(points, POINTS_COLUMNS) if points else typed_frame({}, POINTS_COLUMNS)
     fit = typed_frame(fits, FIT_COLUMNS) if fits else typed_frame({}, FIT_COLUMNS)
-    atomic_write_parquet(pts, out_dir / "stiffness.parquet")
-    atomic_write_parquet(fit, out_dir / "stiffness_fit.parquet")
+    from ._runner import digest_inputs
+
+    inputs = ("crest.toml", "calibration.csv") if dataset is not None else ()  # no dataset: the dissertation's robot
+    made_by = digest_inputs(dataset or out_dir, inputs, {"options": options, "model_E": model_E})
+    atomic_write_parquet(pts, out_dir / "stiffness.parquet", inputs_digest=made_by)
+    atomic_write_parquet(fit, out_dir / "stiffness_fit.parquet", inputs_digest=made_by)
     atomic_write_bytes(out_dir / "stiffness.png", figure_png(pts, fit))
-    record_failures(out_dir, "stiffness", failures)
+    record_failures(out_dir, "stiffness", failures, inputs_digest=made_by)
     return pts, fit, failures
 
 

@@ -195,3 +195,31 @@ def write_bench_inputs(folder, robot: str, tables=None, calibration: bool = True
     atomic_write_csv(tens, folder / "tensions.csv")
     atomic_write_csv(cases, folder / "cases.csv")
     return folder / "LOADS.csv"
+
+
+def hide_density(dataset) -> None:
+    """Comment out ``linear_density_kg_per_m`` in ``DATASET/crest.toml``.
+
+    The simulator needs the true density to apply gravity; a lab's dataset does not know it,
+    and ``crest estimate`` prefers the config's density over ``DIR/calibration.parquet``. So a
+    bench dataset that is to be judged as a lab's would be keeps the value only as a comment,
+    and the estimates use what ``crest calibrate`` found.
+    """
+    path = Path(dataset) / "crest.toml"
+    lines = path.read_text().splitlines()
+    out = [f"# {ln.strip()}  (simulated with it; left to crest calibrate)" if ln.strip().startswith("linear_density_kg_per_m") else ln for ln in lines]
+    atomic_write_text(path, "\n".join(out) + "\n")
+
+
+def simulate_bench(folder, robot: str, dataset, *, seed: int = 0, log=None, **inputs) -> Path:
+    """The bench dataset as a lab would have it: inputs written to ``folder``, simulated into
+    ``dataset`` (overwritten), the true density hidden (:func:`hide_density`). ``inputs`` go to
+    :func:`write_bench_inputs`. Returns ``dataset``."""
+    from .simulate import simulate
+
+    loads = write_bench_inputs(folder, robot, **inputs)
+    failures = simulate(loads, loads.with_name("crest.toml"), dataset, log=log or (lambda m: None), overwrite=True, seed=seed)
+    if failures:
+        raise RuntimeError(f"the {robot} bench did not simulate: {failures}")
+    hide_density(dataset)
+    return Path(dataset)
