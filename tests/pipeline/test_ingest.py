@@ -110,7 +110,6 @@ def _corrupt(ds, case, what):
 @pytest.mark.parametrize(
     "what, words",
     [
-        ("missing-marker", "marker(s) 4 missing"),
         ("marker-beyond", "beyond the 9 disks"),
         ("duplicate-marker", "listed twice"),
         ("nan", "not a finite number"),

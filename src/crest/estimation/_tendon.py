@@ -147,6 +147,9 @@ class TendonProblem:
         self._zw0 = float(self.gauss.pack([0.0], [0.0], [L / 2], [self.width0])[3]) if self.n_loads else 0.0
         self.tau = np.asarray(self.tau, dtype=float)
         self.markers = np.asarray(self.markers, dtype=float)
+        # a missing marker (a NaN row: not seen by the tracker) adds no residual
+        self.seen = np.all(np.isfinite(self.markers), axis=-1)
+        self._mk = np.where(self.seen[:, None], self.markers, 0.0)
         self.zeta0 = np.zeros(6) if self.zeta_prior is None else np.asarray(self.zeta_prior, dtype=float)
         if self.zeta_sigma is None:
             self.zsig = np.concatenate([np.full(3, self.registration_angle), np.full(3, self.registration)])
@@ -355,7 +358,7 @@ class TendonProblem:
             sol, P, alpha, ok = self.model(X, alpha_init, rescue)
         except (FloatingPointError, ValueError, np.linalg.LinAlgError):
             return np.full((B, 3 * len(self.markers) + 6 + self.n_loads + self.T), np.inf)
-        rm = ((P - self.markers[None]) / self.sigma).reshape(B, -1)
+        rm = self.marker_residuals(P)
         rm[~ok] = np.inf
         return self.residuals_from(rm, X)
 
@@ -414,7 +417,7 @@ class TendonProblem:
         D = P.shape[1]
         zeta = X[:, ng : ng + 6]
         Pr = register(P, np.repeat(zeta, R, axis=0))
-        rm = ((Pr - self.markers[None]) / self.sigma).reshape(B, R, 3 * D)
+        rm = self.marker_residuals(Pr).reshape(B, R, 3 * D)
         c = c.reshape(B, R, 6)
         dR_da = (rm[:, 1:7] - rm[:, :1]) / eps  # (B, 6, 3D)
         dc_da = (c[:, 1:7] - c[:, :1]) / eps  # (B, 6, 6)
@@ -427,7 +430,7 @@ class TendonProblem:
         # registration: perturb zeta on each row's base-point positions
         P0 = P.reshape(B, R, D, 3)[:, 0]
         Z = np.repeat(zeta, 6, axis=0) + np.tile(np.diag(eps * xs[ng : ng + 6]), (B, 1))
-        rz = ((register(np.repeat(P0, 6, axis=0), Z) - self.markers[None]) / self.sigma).reshape(B, 6, 3 * D)
+        rz = self.marker_residuals(register(np.repeat(P0, 6, axis=0), Z)).reshape(B, 6, 3 * D)
         Jm[:, :, ng : ng + 6] = np.swapaxes((rz - rm[:, :1]) / eps, 1, 2)
         # priors are linear in the unknowns
         r_full = self.residuals_from(rm[:, 0], X)
@@ -439,6 +442,10 @@ class TendonProblem:
         da_du[:, :, np.searchsorted(lt, cols)] = da
         return r_full, np.concatenate([Jm, np.broadcast_to(Jp, (B,) + Jp.shape)], axis=1), Jinv, da_du
 
+    def marker_residuals(self, P) -> np.ndarray:
+        """Whitened marker residuals ``(B, 3 D)`` of registered disk positions ``P`` (B, D, 3); 0 for a missing marker."""
+        return ((P - self._mk[None]) / self.sigma * self.seen[None, :, None]).reshape(len(P), -1)
+
     def residuals_from(self, rm, X):
         """Append the prior residuals to marker residuals ``rm`` (B, 3D)."""
         gamma, zeta, tau = self.split(X)
@@ -449,7 +456,7 @@ class TendonProblem:
 
     @property
     def dof(self) -> int:
-        return 3 * len(self.markers) - (4 * self.n_loads + 6)
+        return 3 * int(np.sum(self.seen)) - (4 * self.n_loads + 6)
 
     def start(self, mus) -> np.ndarray:
         """Unknowns for zero loads at centres ``mus`` (K,), the prior width, no registration, measured tensions."""
@@ -717,7 +724,7 @@ def fit_rows(problem: TendonProblem, X, alpha=None, *, iterations: int = 5, cent
             g_t, _, tau_t = problem.split(Xt)
             try:
                 sol, a_t, ok_t = problem.solve_alpha(g_t, tau_t, alpha_init=a_pred, Jinv=Jinv, tol=START_TOL)
-                rt = problem.residuals_from(((register(sol.disk_positions(), Xt[:, ng : ng + 6]) - problem.markers[None]) / problem.sigma).reshape(idx.size, -1), Xt)
+                rt = problem.residuals_from(problem.marker_residuals(register(sol.disk_positions(), Xt[:, ng : ng + 6])), Xt)
                 with np.errstate(over="ignore", invalid="ignore"):  # a wild trial row is simply rejected
                     ct = np.where(ok_t & np.all(np.isfinite(rt), axis=1), 0.5 * np.sum(rt**2, axis=1), np.inf)
                 ct = np.where(np.isfinite(ct), ct, np.inf)
@@ -782,7 +789,7 @@ def estimate_case(problem: TendonProblem, *, solver: str = "ekf", x0=None, max_i
     :func:`grid_starts` are solved in turn until one's marker RMS is within
     1.2x the noise (``sigma sqrt 3``); the lowest cost wins.
     """
-    D = len(problem.markers)
+    D, n_seen = len(problem.markers), max(int(np.sum(problem.seen)), 1)
 
     def run(start):
         res = _solve(problem, start, solver, min(max_iter, EKF_ITER) if solver == "ekf" and polish else max_iter)
@@ -804,7 +811,7 @@ def estimate_case(problem: TendonProblem, *, solver: str = "ekf", x0=None, max_i
 
     def rms_of(res):
         rm = res.r[: 3 * D] * problem.sigma
-        return float(np.sqrt(np.mean(np.sum(rm.reshape(-1, 3) ** 2, axis=1)))) if np.all(np.isfinite(rm)) else np.inf
+        return float(np.sqrt(np.sum(rm**2) / n_seen)) if np.all(np.isfinite(rm)) else np.inf
 
     good = 1.2 * problem.sigma * np.sqrt(3)  # a good fit has RMS ~ sigma sqrt(3 dof / 3D) < sigma sqrt 3
     res = None
@@ -841,7 +848,7 @@ def estimate_case(problem: TendonProblem, *, solver: str = "ekf", x0=None, max_i
     Gr = Gmag @ u
     r_std = float(np.sqrt(max(Gr @ cov @ Gr, 0.0)))
     rm = res.r[: 3 * D] * problem.sigma
-    rms = float(np.sqrt(np.mean(np.sum(rm.reshape(-1, 3) ** 2, axis=1))))
+    rms = float(np.sqrt(np.sum(rm**2) / n_seen))
     ok = bool(np.all(np.isfinite(res.r)))
     return TendonEstimate(
         x=x, cov=cov, s=mu, s_std=s_std, magnitude=mag, magnitude_std=m_std, force=F, resultant=resultant,
@@ -913,17 +920,17 @@ def calibrate_density(robot: TendonRobot, tensions, markers, *, sigma=0.2e-3, si
         for c, pb in enumerate(probs):
             dtau = X[:, 7 + c * T : 7 + (c + 1) * T]
             sol, _, ok = pb.solve_alpha(np.zeros((B, 0)), pb.tau[None] + dtau, rho)
-            rm = ((register(sol.disk_positions(), zeta) - Pm[c][None]) / sigma).reshape(B, -1)
+            rm = pb.marker_residuals(register(sol.disk_positions(), zeta))
             rm[~ok] = np.inf
             out.append(rm)
         out.append(np.concatenate([zeta[:, :3] / registration_angle, zeta[:, 3:] / registration], axis=1))
         out.append(X[:, 7:] / sigma_tau)
         return np.concatenate(out, axis=1)
 
-    dof = 3 * D * C - 7
+    dof = 3 * int(sum(np.sum(pb.seen) for pb in probs)) - 7
     res = levenberg_marquardt(fun, x0, x_scale=xs, max_iter=max_iter, ftol=FTOL, xtol=XTOL, step=FD_STEP, dof=dof)
     r = res.r[: 3 * D * C].reshape(C, D, 3) * sigma
-    per = np.sqrt(np.mean(np.sum(r**2, axis=2), axis=1))
+    per = np.sqrt(np.sum(r**2, axis=(1, 2)) / np.maximum([np.sum(pb.seen) for pb in probs], 1))
     return DensityCalibration(
         rho=float(res.x[0]), rho_std=float(np.sqrt(max(res.cov[0, 0], 0.0))), rms=float(np.sqrt(np.mean(per**2))),
         per_case_rms=per, converged=bool(np.all(np.isfinite(res.r))), iterations=res.iterations,

@@ -61,8 +61,8 @@ class TendonRobot:
 
     def __post_init__(self):
         d = np.asarray(self.disks, dtype=float)
-        if d.ndim != 1 or len(d) == 0 or np.any(np.diff(d) <= 0) or d[0] <= 0 or d[-1] > self.rod.L * (1 + 1e-12):
-            raise ValueError("disks must be increasing arc lengths within (0, L]")
+        if d.ndim != 1 or len(d) == 0 or np.any(np.diff(d) <= 0) or d[0] < 0 or d[-1] > self.rod.L * (1 + 1e-12):
+            raise ValueError("disks must be increasing arc lengths within [0, L]")
         for t in self.tendons:
             if np.min(np.abs(d - t.end)) > 1e-9:
                 raise ValueError(f"tendon {t.name or ''} must end at a disk, got {t.end}")

@@ -207,7 +207,7 @@ def estimate_tendon(cfg, dataset, out=None, *, n_loads=None, solver=None, log=pr
     out_dir = ensure_ingested(dataset, out, log=log)
     rho = linear_density(cfg, out_dir)
     zeta = registration_prior(out_dir)
-    shapes, tensions = read_ingested(out_dir)
+    shapes, tensions = read_ingested(out_dir, n_disks=len(cfg.robot.disks))
     role, per_case_k = case_roles(dataset)
     cases = {}
     for case, markers in shapes.items():
@@ -242,7 +242,7 @@ def calibrate_tendon(dataset, out=None, *, log=print):
     dataset = Path(dataset)
     cfg = load_config(dataset / "crest.toml")
     out_dir = ensure_ingested(dataset, out, log=log)
-    shapes, tensions = read_ingested(out_dir)
+    shapes, tensions = read_ingested(out_dir, n_disks=len(cfg.robot.disks))
     cases = _cases_table(dataset)
     cal = [str(c) for c, r in zip(cases["case"], cases["role"]) if r == "calibration"]
     if not cal:

@@ -13,11 +13,17 @@ docs/tendon.md)::
     sigma_mm = 0.2             # marker noise, 1 sigma (weights of eq. 4.1)
     registration_mm = 5.0      # prior 1 sigma of the tracker-to-base translation
     registration_deg = 2.0     # prior 1 sigma of its rotation
+    format = "crest"           # contract 2: crest (tracker.csv) | motive (tracker/<case>.csv)
+    units = "mm"               # contract 2, crest format: mm | m
+    base_markers_mm = { b1 = [30.0, 0.0, -5.0], ... }   # contract 2: >= 3 markers on the base
+    registration_max_mm = 1.0  # a base marker further than this from its registered position fails the case
+    spread_max_mm = 1.0        # motive: a marker whose frames spread (RMS) more than this is a warning
 """
 
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -25,6 +31,8 @@ from ._config import _check_sections, RodConfig, _check_keys, _num, _req, _table
 from ._errors import CrestInputError
 
 KIND = "tendon-tracker"
+#: ``[tracker]`` keys of contract 2 ("kind tendon-tracker: a real tracker")
+CONTRACT2_TRACKER_KEYS = ("format", "units", "base_markers_mm")
 
 
 @dataclass(frozen=True)
@@ -78,6 +86,15 @@ class TrackerConfig:
     sigma: float = 0.2e-3  # m
     registration: float = 5e-3  # m
     registration_angle: float = math.radians(2.0)  # rad
+    format: str = "crest"  # crest | motive
+    units: str = "mm"  # crest format: mm | m
+    base_markers: tuple = ()  # ((name, (x, y, z) m), ...) in the base frame; () = tracker.csv is in the base frame
+    registration_max: float = 1e-3  # m, largest base-marker residual of a case's rigid registration
+    spread_max: float = 1e-3  # m, RMS spread of a marker over a Motive take above which ingest warns
+
+    @property
+    def base_marker_names(self) -> tuple:
+        return tuple(n for n, _ in self.base_markers)
 
 
 @dataclass(frozen=True)
@@ -112,7 +129,8 @@ def _robot(file, t):
     disks_raw = _req(file, sec, t, "disks_mm")
     if not isinstance(disks_raw, list) or not disks_raw:
         raise CrestInputError(file, f"must be a non-empty list of arc lengths in mm, got {disks_raw!r}", field=f"[{sec}] disks_mm")
-    disks = tuple(_num(file, sec, f"disks_mm[{i}]", v, positive=True) * 1e-3 for i, v in enumerate(disks_raw))
+    # contract 2: the first disk (marker) may sit at 0.0, on the base at the clamp
+    disks = tuple(_num(file, sec, f"disks_mm[{i}]", v, nonneg=i == 0, positive=i > 0) * 1e-3 for i, v in enumerate(disks_raw))
     for i in range(1, len(disks)):
         if disks[i] <= disks[i - 1]:
             raise CrestInputError(file, f"must increase, {disks[i] * 1e3:g} mm follows {disks[i - 1] * 1e3:g} mm", field=f"[{sec}] disks_mm[{i}]")
@@ -156,26 +174,85 @@ def _estimate(file, t):
     return TendonEstimateConfig(method=method, n_loads=n_loads, solver=solver)
 
 
+#: a base-marker name must not read as a disk marker (``3``, ``disk3``) and must be usable in a CSV cell
+_BASE_NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_.\-]{0,63}$")
+_DISK_NAME_RE = re.compile(r"^(disk)?[0-9]+$", re.IGNORECASE)
+
+
+def _largest_triangle(P) -> float:
+    """Largest area [m^2] of a triangle of points ``P``: 0 when they lie on one line."""
+    best = 0.0
+    for i in range(len(P)):
+        for j in range(i + 1, len(P)):
+            for k in range(j + 1, len(P)):
+                u = [P[j][a] - P[i][a] for a in range(3)]
+                v = [P[k][a] - P[i][a] for a in range(3)]
+                c = (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
+                best = max(best, 0.5 * math.sqrt(sum(x * x for x in c)))
+    return best
+
+
+def _base_markers(file, sec, raw):
+    key = f"[{sec}] base_markers_mm"
+    if not isinstance(raw, dict) or len(raw) < 3:
+        raise CrestInputError(file, f"must be a table of three or more markers, name = [x, y, z] in mm (base frame), got {raw!r}", field=key)
+    out = []
+    for name, xyz in raw.items():
+        if not _BASE_NAME_RE.fullmatch(name) or _DISK_NAME_RE.fullmatch(name):
+            raise CrestInputError(file, f"marker name {name!r} must start with a letter and not read as a disk marker (k or disk<k>)", field=key)
+        out.append((name, tuple(v * 1e-3 for v in _vec(file, sec, f"base_markers_mm.{name}", xyz, 3))))
+    if _largest_triangle([p for _, p in out]) < 1e-6:  # m^2: (1 mm)^2
+        raise CrestInputError(file, "the base markers lie on one line (or on top of each other): a rigid registration needs three not in a line, spread by a few cm", field=key)
+    return tuple(out)
+
+
 def _tracker(file, t):
     sec = "tracker"
-    _check_keys(file, sec, t, {"sigma_mm", "registration_mm", "registration_deg"})
+    _check_keys(file, sec, t, {"sigma_mm", "registration_mm", "registration_deg", "format", "units", "base_markers_mm", "registration_max_mm", "spread_max_mm"})
     out = TrackerConfig()
+    fmt = t.get("format", out.format)
+    if fmt not in ("crest", "motive"):
+        raise CrestInputError(file, f"must be \"crest\" (tracker.csv) or \"motive\" (tracker/<case>.csv), got {fmt!r}", field=f"[{sec}] format")
+    units = t.get("units", out.units)
+    if units not in ("mm", "m"):
+        raise CrestInputError(file, f"must be \"mm\" or \"m\", got {units!r}", field=f"[{sec}] units")
+    if fmt == "motive" and "units" in t:
+        raise CrestInputError(file, "is for format = \"crest\" only: a Motive export states its length unit in its header", field=f"[{sec}] units")
+
+    def mm(key, default):
+        return _num(file, sec, key, t[key], positive=True) * 1e-3 if key in t else default
+
     return TrackerConfig(
-        sigma=_num(file, sec, "sigma_mm", t["sigma_mm"], positive=True) * 1e-3 if "sigma_mm" in t else out.sigma,
-        registration=_num(file, sec, "registration_mm", t["registration_mm"], positive=True) * 1e-3 if "registration_mm" in t else out.registration,
+        sigma=mm("sigma_mm", out.sigma),
+        registration=mm("registration_mm", out.registration),
         registration_angle=math.radians(_num(file, sec, "registration_deg", t["registration_deg"], positive=True)) if "registration_deg" in t else out.registration_angle,
+        format=fmt,
+        units=units,
+        base_markers=_base_markers(file, sec, t["base_markers_mm"]) if "base_markers_mm" in t else (),
+        registration_max=mm("registration_max_mm", out.registration_max),
+        spread_max=mm("spread_max_mm", out.spread_max),
     )
 
 
 def parse_tendon_tracker(file, data, name) -> TendonConfig:
     """Parser registered in ``KIND_PARSERS`` for kind ``tendon-tracker``."""
     _check_sections(file, data, KIND, {"contract", "dataset", "robot", "estimate", "tracker"})
+    robot = _robot(file, _table(file, data, "robot"))
+    tracker_t = _table(file, data, "tracker", required=False)
+    tracker = _tracker(file, tracker_t)
+    if data.get("contract") == 1:
+        # contract 2 only adds keys; a dataset that uses one says so
+        for key in CONTRACT2_TRACKER_KEYS:
+            if key in tracker_t:
+                raise CrestInputError(file, "is a contract-2 key: set contract = 2", field=f"[tracker] {key}")
+        if robot.disks[0] == 0.0:
+            raise CrestInputError(file, "a disk at 0.0 (a marker on the base) is contract 2: set contract = 2", field="[robot] disks_mm[0]")
     return TendonConfig(
         path=Path(file),
         kind=KIND,
         name=name,
-        robot=_robot(file, _table(file, data, "robot")),
+        robot=robot,
         estimate=_estimate(file, _table(file, data, "estimate", required=False)),
-        tracker=_tracker(file, _table(file, data, "tracker", required=False)),
+        tracker=tracker,
         raw=data,
     )
