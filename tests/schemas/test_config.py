@@ -124,3 +124,11 @@ def test_kind_of_the_wrong_type_is_one_line(tmp_path, bad):
     (tmp_path / "crest.toml").write_text(GOOD.replace('kind = "rod-image"', bad))
     with pytest.raises(CrestInputError, match=r"\[dataset\] kind"):
         load_config(tmp_path / "crest.toml")
+
+
+@pytest.mark.parametrize("section, line", [("[camera]", 'intrinsics = "cam.yml"'), ("[camera]", 'calibration_images = "v/*.png"'), ("[segment]", 'mode = "grey"')])
+def test_contract_2_camera_keys_not_implemented_say_so(tmp_path, section, line):
+    text = GOOD.replace("contract = 1", "contract = 2").replace(section + "\n", section + "\n" + line + "\n")
+    (tmp_path / "crest.toml").write_text(text)
+    with pytest.raises(CrestInputError, match="does not implement yet"):
+        load_config(tmp_path / "crest.toml")
