@@ -386,7 +386,8 @@ def tendon_section(results: dict, figs: dict) -> tuple[Section, dict]:
             labels, pm, digits = _compare_labels(c)
             sec.blocks.append(Table(f"table_{table.replace('.', '_')}", c, f"Table {table} on the virtual bench beside the published values (± one standard deviation)", labels, pm, digits, links={"case": f"tendon-{robot}-"}))
         if inp.calibration is not None and len(inp.calibration):
-            pub = {"1dof": (0.144, "section 4.2.1"), "2dof": (0.252, "section 4.3")}[robot]
+            dens = published("tendon_density").set_index("robot").loc[robot]
+            pub = (float(dens["linear_density"]), f"section {dens['section']}")
             for rec in inp.calibration.to_dict("records"):
                 p = pub if rec["parameter"] == "linear_density" else (np.nan, "")  # the dissertation calibrates rho only
                 cal_rows.append({"robot": robot, "parameter": rec["parameter"], "crest": rec["value"], "crest_std": rec["std"], "unit": rec["unit"],

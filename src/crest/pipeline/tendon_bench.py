@@ -71,11 +71,19 @@ def _disks(L_mm):
     return [round(L_mm * k / 9, 4) for k in range(1, 10)]
 
 
+def published_density(robot: str) -> float:
+    """The dissertation's calibrated linear density of ``robot`` [kg/m] (``published/tendon_density.csv``):
+    the bench simulates with it, crest calibrate has to find it."""
+    from ..report._published import published
+
+    return float(published("tendon_density").set_index("robot").loc[robot, "linear_density"])
+
+
 def config_text(robot: str) -> str:
     if robot == "1dof":
-        L, d, rho, tendons = 400.0, 1.4, 0.144, [("t1", 7.0, 0.0, 400.0)]
+        L, d, rho, tendons = 400.0, 1.4, published_density("1dof"), [("t1", 7.0, 0.0, 400.0)]
     elif robot == "2dof":
-        L, d, rho = 550.0, 2.5, 0.252
+        L, d, rho = 550.0, 2.5, published_density("2dof")
         tendons = [("t1", 25.0, 0.0, 550.0), ("t2", 25.0, 90.0, _disks(550.0)[4])]
     else:
         raise ValueError(robot)

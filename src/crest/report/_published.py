@@ -13,7 +13,7 @@ from pathlib import Path
 import pandas as pd
 
 _DIR = Path(__file__).with_name("published")
-TABLES = ("table_3_2", "table_3_3", "table_4_2", "table_4_3", "table_4_4", "quoted_means", "fig_2_6")
+TABLES = ("table_3_2", "table_3_3", "table_4_2", "table_4_3", "table_4_4", "quoted_means", "fig_2_6", "tendon_density")
 
 
 @lru_cache(maxsize=None)
