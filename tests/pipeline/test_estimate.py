@@ -39,7 +39,7 @@ def test_images_to_estimates_end_to_end(sample, tmp_path):
     assert r.exit_code == 0, r.output
     out = ds / "crest-out"
     est = pd.read_parquet(out / "estimates.parquet")
-    assert list(est.columns) == ["case", "method", "load", "s_mm", "magnitude_N", "fx_N", "fy_N", "fz_N", "s_std_mm", "magnitude_std_N", "rms_mm", "converged"]
+    assert list(est.columns) == ["case", "method", "load", "s_mm", "magnitude_N", "fx_N", "fy_N", "fz_N", "s_std_mm", "magnitude_std_N", "rms_mm", "converged", "mx_Nmm", "my_Nmm", "mz_Nmm"]
     assert est["converged"].all()
     truth = pd.read_csv(ds / "truth.csv")
     for case, t in truth.groupby("case"):
@@ -136,4 +136,4 @@ def test_usage_errors(tmp_path):
     r = _run(ds, "--n-loads", "two")
     assert r.exit_code == 2
     r = _run(ds, "--method", "spline")
-    assert r.exit_code == 1 and "--method" in r.output
+    assert r.exit_code == 2 and "--method" in r.output  # a usage error

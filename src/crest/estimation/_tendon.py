@@ -48,7 +48,7 @@ from scipy.special import erf
 
 from ..mechanics import Gaussian
 from ..mechanics._loads import sigmoid_bound_inverse
-from ..mechanics._tendon import TENDON_STEPS, TendonRobot, integrate_tendon, solve_tendon, wrench_scale
+from ..mechanics._tendon import TENDON_STEPS, TendonRobot, applied_resultant, integrate_tendon, solve_tendon, wrench_scale
 from ._solvers import LeastSquaresResult, gauss_newton_covariance, levenberg_marquardt
 
 #: forward-difference step in the scaled unknowns; the nested boundary-condition
@@ -483,6 +483,29 @@ class TendonEstimate:
     converged: bool
     iterations: int
     message: str
+    #: (3,) N m, base frame: the moment of the estimated loads about the base origin, the loads'
+    #: part of the backbone's base moment m(0) (as ``resultant`` is their part of n(0); gravity's
+    #: and the tendons' parts are left out of both) -- :func:`loads_wrench`
+    moment: np.ndarray | None = None
+
+
+def loads_wrench(problem: TendonProblem, x) -> np.ndarray:
+    """``(6,)`` [N, N m] force and moment about the base origin (base frame) of the estimated loads alone.
+
+    By global equilibrium: the model's base wrench ``[n(0), m(0)]`` at ``x`` (the
+    boundary-value solution, RK4: 4th order in the grid step) less the wrenches of gravity and
+    of the tendons' pull (:func:`crest.mechanics._tendon.applied_resultant` without loads:
+    the pull is exact, gravity is smooth).  Integrating ``p x f`` of the Gaussians on the
+    solution's grid instead is only 2nd order where the step changes at a load's centre
+    (measured on a 2-load case against a 16x finer grid: 8e-4 relative, against 2e-6 this way).
+    """
+    x = np.asarray(x, dtype=float)
+    sol, _, alpha, ok = problem.model(x[None])
+    if not bool(np.all(ok)):
+        return np.full(6, np.nan)
+    _, _, tau = problem.split(x[None])
+    rest = applied_resultant(sol, np.maximum(tau, 0.0), problem.rho, ())[0]
+    return alpha[0] * wrench_scale(problem.robot) - rest
 
 
 def _derived(problem: TendonProblem, X):
@@ -853,6 +876,7 @@ def estimate_case(problem: TendonProblem, *, solver: str = "ekf", x0=None, max_i
     return TendonEstimate(
         x=x, cov=cov, s=mu, s_std=s_std, magnitude=mag, magnitude_std=m_std, force=F, resultant=resultant,
         resultant_std=r_std, rms=rms, converged=ok, iterations=res.iterations, message=res.message,
+        moment=loads_wrench(problem, x)[3:] if ok else np.full(3, np.nan),
     )
 
 

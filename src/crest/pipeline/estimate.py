@@ -23,23 +23,10 @@ import numpy as np
 import pandas as pd
 
 from ..schemas import CrestInputError, load_config, read_csv
+from ..schemas._tables import ESTIMATES_COLUMNS  # contract columns, base moment included (re-exported)
 from ._io import output_dir
 
 STAGE = "estimate"
-ESTIMATES_COLUMNS = {
-    "case": "string",
-    "method": "string",
-    "load": "int64",
-    "s_mm": "float64",
-    "magnitude_N": "float64",
-    "fx_N": "float64",
-    "fy_N": "float64",
-    "fz_N": "float64",
-    "s_std_mm": "float64",
-    "magnitude_std_N": "float64",
-    "rms_mm": "float64",
-    "converged": "bool",
-}
 FITS_COLUMNS = {"case": "string", "s_mm": "float64", "x_mm": "float64", "y_mm": "float64", "z_mm": "float64"}
 DISTRIBUTION_COLUMNS = {"case": "string", "s_mm": "float64", "fx_N_per_mm": "float64", "fy_N_per_mm": "float64", "fz_N_per_mm": "float64"}
 #: fewest centreline points a fit accepts (the unknowns number up to ~50 for Fourier)
@@ -48,8 +35,8 @@ MIN_POINTS = 12
 LENGTH_TOLERANCE = 0.03
 #: bump when the estimator's numbers change, so cached results are recomputed
 #: (2: Fourier peak magnitudes carry the series' model-discrepancy term; 3: dirac/gaussian
-#: sigmas from the leverage-corrected sandwich)
-ESTIMATOR_VERSION = 3
+#: sigmas from the leverage-corrected sandwich; 4: the base moment mx/my/mz_Nmm on the load-0 row)
+ESTIMATOR_VERSION = 4
 
 
 def _case_n_loads(dataset: Path):
@@ -123,10 +110,10 @@ def fit_rows(case, fit, L):
     rows = []
     ok = bool(fit.converged)
     rms = fit.rms * 1e3
-    n0 = fit.n0
-    rows.append(dict(case=case, method=fit.method, load=0, s_mm=np.nan, magnitude_N=float(np.linalg.norm(n0)), fx_N=n0[0], fy_N=n0[1], fz_N=n0[2], s_std_mm=np.nan, magnitude_std_N=fit.resultant_std, rms_mm=rms, converged=ok))
+    n0, m0 = fit.n0, fit.m0 * 1e3  # the base wrench: internal n(0), m(0) at the clamp [N, N m -> N mm]
+    rows.append(dict(case=case, method=fit.method, load=0, s_mm=np.nan, magnitude_N=float(np.linalg.norm(n0)), fx_N=n0[0], fy_N=n0[1], fz_N=n0[2], s_std_mm=np.nan, magnitude_std_N=fit.resultant_std, rms_mm=rms, converged=ok, mx_Nmm=m0[0], my_Nmm=m0[1], mz_Nmm=m0[2]))
     for k, ld in enumerate(fit.loads, start=1):
-        rows.append(dict(case=case, method=fit.method, load=k, s_mm=ld.s * 1e3, magnitude_N=ld.magnitude, fx_N=ld.F[0], fy_N=ld.F[1], fz_N=ld.F[2], s_std_mm=ld.s_std * 1e3, magnitude_std_N=ld.magnitude_std, rms_mm=rms, converged=ok))
+        rows.append(dict(case=case, method=fit.method, load=k, s_mm=ld.s * 1e3, magnitude_N=ld.magnitude, fx_N=ld.F[0], fy_N=ld.F[1], fz_N=ld.F[2], s_std_mm=ld.s_std * 1e3, magnitude_std_N=ld.magnitude_std, rms_mm=rms, converged=ok, mx_Nmm=np.nan, my_Nmm=np.nan, mz_Nmm=np.nan))
     s_fit = np.linspace(0.0, L, int(round(L / 0.5e-3)) + 1)
     c = fit.curve(s_fit) * 1e3
     fits = pd.DataFrame({"case": case, "s_mm": s_fit * 1e3, "x_mm": c[:, 0], "y_mm": c[:, 1], "z_mm": c[:, 2]})
@@ -136,6 +123,16 @@ def fit_rows(case, fit, L):
         f = fit.distribution(s_d) * 1e-3  # N/m -> N/mm
         dist = pd.DataFrame({"case": case, "s_mm": s_d * 1e3, "fx_N_per_mm": f[:, 0], "fy_N_per_mm": f[:, 1], "fz_N_per_mm": f[:, 2]})
     return rows, fits, dist
+
+
+def case_line(method, loads, n0, n0_std, m0, rms_mm) -> str:
+    """The per-case line after ``estimate: <case>: `` (the engine prints the case id).
+
+    ``loads``: ``[(magnitude [N], its sigma, s [mm], its sigma)]``; ``n0`` [N] the base force
+    (load-0 row) with its sigma, ``m0`` [N mm] the base moment's norm, ``rms_mm`` the fit's RMS.
+    """
+    txt = ", ".join(f"{f:.3f}±{fs:.3f} N at {s:.1f}±{ss:.1f} mm" for f, fs, s, ss in loads)
+    return f"{method}: {txt or 'no loads'}; |n0| {n0:.3f}±{n0_std:.3f} N, |m0| {m0:.1f} N mm; rms {rms_mm:.3f} mm"
 
 
 def estimate_shape(payload):
@@ -160,9 +157,9 @@ def estimate_shape(payload):
     tables = {"estimates": pd.DataFrame(rows, columns=list(ESTIMATES_COLUMNS)), "fits": fits}
     if dist is not None:
         tables["distribution"] = dist
-    loads = ", ".join(f"{ld.magnitude:.3f}±{ld.magnitude_std:.3f} N at {ld.s * 1e3:.1f}±{ld.s_std * 1e3:.1f} mm" for ld in fit.loads)
     kk = f" (K = {fit.extra['auto_K']} by BIC)" if "auto_K" in fit.extra else ""
-    note = f"{case}: {method}{kk}: {loads or 'no loads'}; |n0| {np.linalg.norm(fit.n0):.3f} N; rms {fit.rms * 1e3:.3f} mm"
+    loads = [(ld.magnitude, ld.magnitude_std, ld.s * 1e3, ld.s_std * 1e3) for ld in fit.loads]
+    note = case_line(f"{method}{kk}", loads, np.linalg.norm(fit.n0), fit.resultant_std, np.linalg.norm(fit.m0) * 1e3, fit.rms * 1e3)
     return CaseOutput(tables=tables, failure=None if fit.converged else fit.message, note=note)
 
 

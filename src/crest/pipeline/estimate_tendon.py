@@ -25,21 +25,18 @@ import pandas as pd
 from ..schemas import CrestInputError, load_config, read_csv
 from ._io import atomic_write_parquet, record_failures
 from ._runner import NORMAL, Case, CaseFailed, CaseOutput, digest_bytes, run_stage
-from .estimate import FITS_COLUMNS
+from .estimate import ESTIMATES_COLUMNS, FITS_COLUMNS, case_line
 from .ingest import ensure_ingested, read_ingested
 
-ESTIMATE_COLUMNS = {
-    "case": "string", "method": "string", "load": "int64", "s_mm": "float64", "magnitude_N": "float64",
-    "fx_N": "float64", "fy_N": "float64", "fz_N": "float64", "s_std_mm": "float64", "magnitude_std_N": "float64",
-    "rms_mm": "float64", "converged": "bool",
-}
+ESTIMATE_COLUMNS = ESTIMATES_COLUMNS  # the contract columns, base moment included
 CALIBRATION_COLUMNS = {"parameter": "string", "value": "float64", "std": "float64", "unit": "string"}
 TABLES = {"estimates": ESTIMATE_COLUMNS, "fits": FITS_COLUMNS}
 #: largest spacing of the fitted backbone's points in fits.parquet [m] (contract: 0.5 mm)
 FIT_SPACING = 0.5e-3
 #: bump when the estimator's numbers change, so cached results are recomputed
-#: (2: resultant/centre unknowns, grid starts, bounded centres)
-TENDON_ESTIMATOR_VERSION = 2
+#: (2: resultant/centre unknowns, grid starts, bounded centres; 3: the loads' base moment
+#: mx/my/mz_Nmm on the load-0 row)
+TENDON_ESTIMATOR_VERSION = 3
 #: a fit whose marker RMS exceeds this many times the nominal noise (x sqrt 3) is not accepted
 RMS_FACTOR = 4.0
 
@@ -181,14 +178,17 @@ def estimate_tendon_case(payload) -> CaseOutput:
     order = np.argsort(est.s)
     for k, j in enumerate(order, start=1):
         F = est.force[j]
-        rows.append((case, "gaussian", k, est.s[j] * 1e3, est.magnitude[j], *F, est.s_std[j] * 1e3, est.magnitude_std[j], est.rms * 1e3, ok))
+        rows.append((case, "gaussian", k, est.s[j] * 1e3, est.magnitude[j], *F, est.s_std[j] * 1e3, est.magnitude_std[j], est.rms * 1e3, ok, np.nan, np.nan, np.nan))
     R = est.resultant
-    rows.append((case, "gaussian", 0, np.nan, float(np.linalg.norm(R)), *R, np.nan, est.resultant_std, est.rms * 1e3, ok))
+    M = est.moment * 1e3 if est.moment is not None else np.full(3, np.nan)  # N m -> N mm
+    rows.append((case, "gaussian", 0, np.nan, float(np.linalg.norm(R)), *R, np.nan, est.resultant_std, est.rms * 1e3, ok, *M))
     tables = {"estimates": pd.DataFrame(rows, columns=list(ESTIMATE_COLUMNS))}
     if curve is not None:
         s, p = curve[0] * 1e3, curve[1] * 1e3
         tables["fits"] = pd.DataFrame({"case": case, "s_mm": s, "x_mm": p[:, 0], "y_mm": p[:, 1], "z_mm": p[:, 2]})
-    return CaseOutput(tables=tables, failure=reason)
+    loads = [(est.magnitude[j], est.magnitude_std[j], est.s[j] * 1e3, est.s_std[j] * 1e3) for j in order]
+    note = case_line("gaussian", loads, np.linalg.norm(R), est.resultant_std, np.linalg.norm(M), est.rms * 1e3)
+    return CaseOutput(tables=tables, failure=reason, note=note)
 
 
 def estimate_tendon(cfg, dataset, out=None, *, n_loads=None, solver=None, log=print, force=False, jobs=1, scheduler=None, verbosity=NORMAL):

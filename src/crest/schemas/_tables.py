@@ -18,6 +18,13 @@ SHAPES_COLUMNS = {"case": "string", "point": "int64", "s_mm": "float64", "x_mm":
 TRUE_SHAPES_COLUMNS = {"case": "string", "s_mm": "float64", "x_mm": "float64", "y_mm": "float64", "z_mm": "float64"}
 TRUTH_COLUMNS = {"case": "string", "load": "int64", "s_mm": "float64", "magnitude_N": "float64"}
 FAILURES_COLUMNS = {"case": "string", "stage": "string", "reason": "string"}
+#: estimates.parquet, every kind: contract 1, then the contract-2 base moment (N mm, base frame;
+#: on the ``load = 0`` row only, NaN on the load rows)
+ESTIMATES_COLUMNS = {
+    "case": "string", "method": "string", "load": "int64", "s_mm": "float64", "magnitude_N": "float64",
+    "fx_N": "float64", "fy_N": "float64", "fz_N": "float64", "s_std_mm": "float64", "magnitude_std_N": "float64",
+    "rms_mm": "float64", "converged": "bool", "mx_Nmm": "float64", "my_Nmm": "float64", "mz_Nmm": "float64",
+}
 
 
 def check_case_id(case: str, file, row=None) -> str:
