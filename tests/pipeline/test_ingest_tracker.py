@@ -125,3 +125,154 @@ def test_one_bad_row_the_others_are_estimated(small, tmp_path):
     assert set(est.case) == {"single-in-04", "double-in-01"} and est.converged.all()
     f = pd.read_parquet(ds / "crest-out" / "failures.parquet")
     assert f.case.tolist() == ["single-out-09"] and f.stage.tolist() == ["ingest"]
+
+
+# --- contract 2: a marker on the base, tracker-frame data, base markers, Motive ----------
+
+BASE_MARKERS = "base_markers_mm = { b1 = [30.0, 0.0, -5.0], b2 = [-15.0, 26.0, -5.0], b3 = [-15.0, -26.0, -5.0], b4 = [0.0, 40.0, -12.0] }"
+
+
+def _sim(root, tracker="", *, base0=True, drops=None, noise=0.0, **kw):
+    """The three small cases simulated with a config edited to contract 2 (``tracker``: [tracker] lines)."""
+    from crest.pipeline.simulate_tendon import simulate_tendon
+    from crest.schemas import load_config
+
+    loads = write_bench_inputs(root / "in", "1dof", only=CASES, calibration=False)
+    toml = loads.with_name("crest.toml")
+    t = toml.read_text().replace("contract = 1", "contract = 2")
+    if base0:
+        t = t.replace("disks_mm = [", "disks_mm = [0, ")
+    toml.write_text(t + (f"\n[tracker]\n{tracker}\n" if tracker else ""))
+    if drops:
+        c = pd.read_csv(loads.with_name("cases.csv"))
+        c["drop_markers"] = c.case.map(drops).fillna("")
+        c.to_csv(loads.with_name("cases.csv"), index=False)
+    f = simulate_tendon(load_config(toml), loads, toml, root / "ds", seed=3, tracker_noise_mm=noise, **kw, **quiet)
+    assert f == []
+    return root / "ds"
+
+
+def _ingested(ds):
+    assert ingest(ds, **quiet) == []
+    return read_ingested(ds / "crest-out")[0]
+
+
+def test_kabsch_recovers_a_known_rotation():
+    from crest.estimation._registration import kabsch, registration_sigma, rotation_angle
+    from crest.pipeline.simulate_tendon import rotation_from_vector_deg
+
+    rng = np.random.default_rng(0)
+    Q = rng.normal(0.0, 0.05, (5, 3))
+    R = rotation_from_vector_deg([20.0, -35.0, 80.0])
+    t = np.array([0.9, 1.2, -0.4])
+    P = (Q - t) @ R  # tracker frame: Q = R P + t
+    fit = kabsch(P, Q)
+    np.testing.assert_allclose(fit.R, R, atol=1e-12)
+    np.testing.assert_allclose(fit.t, t, atol=1e-12)
+    assert np.linalg.det(fit.R) == pytest.approx(1.0) and fit.rms < 1e-12
+    assert rotation_angle(fit.R) == pytest.approx(np.radians(np.linalg.norm([20.0, -35.0, 80.0])), abs=1e-9)
+    # a mirrored set is fitted by a proper rotation (det +1), with a residual, not by a reflection
+    fit_m = kabsch(P * [1, 1, -1], Q)
+    assert np.linalg.det(fit_m.R) == pytest.approx(1.0) and fit_m.rms > 1e-3
+    # collinear points do not determine the rotation
+    with pytest.raises(ValueError, match="line"):
+        kabsch(np.outer(np.arange(4.0), [1, 2, 3]), np.outer(np.arange(4.0), [3, 2, 1]))
+    rot, tr = registration_sigma(Q, 1e-4)
+    assert np.all(rot > 0) and np.all(tr > 0)
+
+
+def test_tracker_frame_with_base_markers_equals_base_frame(tmp_path):
+    base = _ingested(_sim(tmp_path / "a"))
+    moved = _sim(tmp_path / "b", BASE_MARKERS)
+    tr = pd.read_csv(moved / "tracker.csv")
+    assert {"b1", "b2", "b3", "b4"} <= set(tr.marker.astype(str))
+    assert np.abs(tr[["x_mm", "y_mm", "z_mm"]].to_numpy()).max() > 500  # far from the base frame
+    reg = _ingested(moved)
+    for case in CASES:
+        assert base[case].shape == (10, 3) and np.all(np.abs(base[case][0]) < 1e-12)  # the marker on the base
+        np.testing.assert_allclose(reg[case] * 1e3, base[case] * 1e3, rtol=0, atol=1e-9)
+    r = pd.read_parquet(moved / "crest-out" / "registration.parquet")
+    assert list(r.columns) == ["case", "n_markers", "rms_mm", "max_mm", "worst_marker", "rotation_deg", "translation_mm"]
+    assert r.rms_mm.max() < 1e-9 and (r.n_markers == 4).all() and np.allclose(r.translation_mm, np.linalg.norm([850, 1100, -420]), rtol=0.05)
+
+
+def test_units_m(tmp_path):
+    base = _ingested(_sim(tmp_path / "a", noise=0.2))
+    ds = _sim(tmp_path / "b", 'units = "m"', noise=0.2)
+    assert pd.read_csv(ds / "tracker.csv").z_mm.abs().max() < 1.0
+    m = _ingested(ds)
+    for case in CASES:
+        np.testing.assert_allclose(m[case], base[case], rtol=0, atol=1e-12)
+
+
+def test_motive_round_trip_equals_crest_format(tmp_path):
+    crest_fmt = _ingested(_sim(tmp_path / "a", BASE_MARKERS, noise=0.2))
+    ds = _sim(tmp_path / "b", BASE_MARKERS + '\nformat = "motive"', noise=0.2)
+    assert not (ds / "tracker.csv").exists() and sorted(p.stem for p in (ds / "tracker").iterdir()) == sorted(CASES)
+    text = (ds / "tracker" / "single-in-04.csv").read_text().splitlines()
+    assert text[0].startswith("Format Version,1.23,") and "Length Units,Meters" in text[0] and text[1] == ""
+    assert text[6].startswith("Frame,Time (Seconds),X,Y,Z")
+    motive = _ingested(ds)
+    for case in CASES:
+        np.testing.assert_allclose(motive[case] * 1e3, crest_fmt[case] * 1e3, rtol=0, atol=1e-9)
+    mk = pd.read_parquet(ds / "crest-out" / "markers.parquet")
+    assert mk.seen.all() and (mk.n_frames >= 1).all() and (mk.spread_mm < 1.0).all()
+
+
+def test_motive_millimetres_and_a_moving_marker_warns(tmp_path):
+    ds = _sim(tmp_path / "b", 'format = "motive"', motive_units="Millimeters")
+    p = ds / "tracker" / "double-in-01.csv"
+    rows = p.read_text().splitlines()
+    assert "Length Units,Millimeters" in rows[0]
+    names = rows[3].split(",")
+    j = names.index("Subject:disk5")  # its X column
+    for i in range(7, len(rows), 2):  # every other frame 3 mm off
+        cells = rows[i].split(",")
+        if cells[j]:
+            cells[j] = repr(float(cells[j]) + 3.0)
+        rows[i] = ",".join(cells)
+    p.write_text("\n".join(rows) + "\n")
+    logs = []
+    assert ingest(ds, log=logs.append) == []
+    assert any("double-in-01: warning:" in m and "'disk5' moves during the take" in m for m in logs), logs
+
+
+def test_missing_markers_are_fitted_with_what_is_left(tmp_path):
+    ds = _sim(tmp_path / "b", BASE_MARKERS, drops={"single-in-04": "4 b2", "single-out-09": "1 2 3 4 5 6 7 8"}, noise=0.2)
+    r = runner.invoke(app, ["run", str(ds)])
+    assert r.exit_code == 1 and "Traceback" not in r.output
+    assert "single-in-04: warning:" in r.output and "disk marker(s) 4 missing" in r.output and "base marker(s) b2 missing" in r.output
+    f = pd.read_parquet(ds / "crest-out" / "failures.parquet").set_index("case")
+    assert list(f.index) == ["single-out-09"] and "only 2 of the 10 disk markers seen" in f.loc["single-out-09", "reason"]
+    assert "need at least 4" in f.loc["single-out-09", "reason"]
+    sh = pd.read_parquet(ds / "crest-out" / "shapes.parquet")
+    assert sorted(sh[sh.case == "single-in-04"].point) == [0, 1, 2, 4, 5, 6, 7, 8, 9]
+    mk = pd.read_parquet(ds / "crest-out" / "markers.parquet").set_index(["case", "marker"])
+    assert not mk.loc[("single-in-04", "4"), "seen"] and not mk.loc[("single-in-04", "b2"), "seen"]
+    est = pd.read_parquet(ds / "crest-out" / "estimates.parquet")
+    e = est[(est.case == "single-in-04") & (est.load == 1)].iloc[0]
+    truth = pd.read_csv(ds / "truth.csv").set_index(["case", "load"]).loc[("single-in-04", 1)]
+    assert e.converged and abs(e.magnitude_N - truth.magnitude_N) < 3 * e.magnitude_std_N + 0.05
+    assert abs(e.s_mm - truth.s_mm) < 3 * e.s_std_mm + 5
+
+
+def test_registration_residual_above_the_bound_names_the_marker(tmp_path):
+    ds = _sim(tmp_path / "b", BASE_MARKERS)
+    tr = pd.read_csv(ds / "tracker.csv", dtype=str, keep_default_na=False)
+    i = tr.index[(tr.case == "double-in-01") & (tr.marker == "b3")][0]
+    tr.loc[i, "x_mm"] = repr(float(tr.loc[i, "x_mm"]) + 4.0)
+    tr.to_csv(ds / "tracker.csv", index=False)
+    logs = []
+    f = dict(ingest(ds, log=logs.append))
+    assert list(f) == ["double-in-01"] and "registration residual above" in f["double-in-01"] and "b3 (" in f["double-in-01"]
+    r = pd.read_parquet(ds / "crest-out" / "registration.parquet").set_index("case")
+    assert r.loc["double-in-01", "worst_marker"] == "b3" and r.loc["double-in-01", "max_mm"] > 1.0
+
+
+def test_contract_2_keys_need_contract_2(tmp_path):
+    from crest.schemas import CrestInputError, load_config
+
+    ds = _sim(tmp_path / "b", BASE_MARKERS)
+    _set_toml(ds, "contract = 2", "contract = 1")
+    with pytest.raises(CrestInputError, match="contract-2 key"):
+        load_config(ds / "crest.toml")

@@ -8,6 +8,25 @@ solved with the config's linear density and gravity on a grid 4x finer than
 estimation's; the dataset gets ``tracker.csv`` (marker k at disk k, seeded
 Gaussian noise), ``tensions.csv`` (seeded noise, clipped at 0), ``cases.csv``,
 ``truth.csv`` and ``true_shapes.parquet``.
+
+Real-tracker data (contract 2), as the config's ``[tracker]`` describes it:
+
+* ``base_markers_mm``: the markers are written in a tracker frame -- the base
+  frame moved by the rigid pose ``tracker_pose`` (default :data:`TRACKER_POSE`:
+  rotated, ~1.4 m from the tracker's origin) -- together with the base markers
+  (``marker`` = their names), each with its own seeded noise.  The disk markers'
+  noise is the same draw as without base markers (paired comparisons).
+* ``units = "m"``: ``tracker.csv`` in metres.
+* ``format = "motive"``: one OptiTrack Motive export per case,
+  ``tracker/<case>.csv`` (:func:`crest.schemas._motive.motive_text`, unit
+  ``motive_units``), ``motive_frames`` frames that scatter about each marker's
+  noisy position with the tracker noise (per axis) and are occluded with
+  probability ``motive_occlusion`` (each marker is seen at least once); over the
+  frames where it is seen, a marker's mean is exactly the crest-format position.
+  A rigid body ``Base`` and an unlabeled marker are written too, as Motive does.
+* dropped markers: a column ``drop_markers`` in the ``cases.csv`` beside
+  LOADS.csv (disk numbers and base-marker names, separated by spaces or ``;``)
+  leaves those markers out of that case.
 """
 
 from __future__ import annotations
@@ -19,16 +38,52 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from scipy.spatial.transform import Rotation
 
 from ..mechanics import PointLoads, solve_tendon
 from ..mechanics._tendon import TENDON_STEPS
 from ..schemas import TRUE_SHAPES_COLUMNS, TRUTH_COLUMNS, CrestInputError, check_case_id, read_csv, typed_frame
-from ._io import atomic_write_csv, atomic_write_parquet, staged_directory
+from ._io import atomic_write_csv, atomic_write_parquet, atomic_write_text, staged_directory
 
 TRUTH_STEPS = 4 * TENDON_STEPS
 TRUE_SHAPE_SPACING = 0.25e-3
 TRACKER_COLUMNS = ["case", "marker", "x_mm", "y_mm", "z_mm"]
 TENSIONS_COLUMNS = ["case", "tendon", "tension_N"]
+#: default pose of the base frame in the tracker's frame: (rotation vector [deg], translation [mm])
+TRACKER_POSE = ((25.0, -40.0, 110.0), (850.0, 1100.0, -420.0))
+
+
+def rotation_from_vector_deg(rv) -> np.ndarray:
+    """Rotation matrix of a rotation vector [deg] (Rodrigues)."""
+    from ..estimation._tendon import rotation
+
+    return rotation(np.radians(np.asarray(rv, dtype=float))[None])[0]
+
+
+def _drops(extra_cases, case, cfg, path) -> set:
+    if extra_cases is None or "drop_markers" not in extra_cases:
+        return set()
+    vals = extra_cases.loc[extra_cases["case"] == case, "drop_markers"]
+    raw = str(vals.iloc[0]) if len(vals) else ""
+    labels = {x for x in raw.replace(";", " ").split() if x and x.lower() != "nan"}
+    known = {str(k) for k in range(1, len(cfg.robot.disks) + 1)} | set(cfg.tracker.base_marker_names)
+    bad = sorted(labels - known)
+    if bad:
+        raise CrestInputError(path, f"unknown marker(s) {', '.join(bad)} (disk numbers 1-{len(cfg.robot.disks)} or base-marker names)", case=case, field="drop_markers")
+    return labels
+
+
+def _motive_frames(markers, *, frames, noise_m, occlusion, rng):
+    """``{name: (frames, 3)}``: each marker's frames about its position, NaN where occluded; mean exact over the seen ones."""
+    out = {}
+    for name, p in markers.items():
+        seen = rng.random(frames) >= occlusion
+        seen[rng.integers(frames)] = True
+        dev = rng.normal(0.0, noise_m, (frames, 3))
+        dev[seen] -= dev[seen].mean(axis=0)
+        F = np.where(seen[:, None], p[None] + dev, np.nan)
+        out[name] = F
+    return out
 
 
 def read_tensions(path, names, cases=None) -> dict[str, np.ndarray]:
@@ -54,8 +109,16 @@ def _noise_rng(seed, case, what):
     return np.random.default_rng(zlib.crc32(f"{seed}:{what}:{case}".encode()))
 
 
-def simulate_tendon(cfg, loads_csv, config_path, out, *, seed=0, overwrite=False, log=print, tracker_noise_mm=0.2, tension_noise_N=0.05):
-    """Build the dataset folder ``out``; returns ``[(case, reason)]`` failures."""
+def simulate_tendon(
+    cfg, loads_csv, config_path, out, *, seed=0, overwrite=False, log=print, tracker_noise_mm=0.2, tension_noise_N=0.05,
+    tracker_pose=None, motive_frames=10, motive_units="Meters", motive_occlusion=0.1,
+):
+    """Build the dataset folder ``out``; returns ``[(case, reason)]`` failures.
+
+    ``tracker_pose`` ``(rotation vector [deg], translation [mm])`` of the base frame in
+    the tracker's frame (used only with ``[tracker] base_markers_mm``; default
+    :data:`TRACKER_POSE`); ``motive_*``: the Motive exports (``[tracker] format = "motive"``).
+    """
     from .simulate import inputs_digest, read_loads
 
     rc = cfg.robot
@@ -74,6 +137,14 @@ def simulate_tendon(cfg, loads_csv, config_path, out, *, seed=0, overwrite=False
     out = Path(out)
     if out.exists() and any(out.iterdir()) and not overwrite:
         raise CrestInputError(out, "output folder exists and is not empty (pass --overwrite to replace it)")
+    tc = cfg.tracker
+    if tc.base_markers:
+        rv, tt = TRACKER_POSE if tracker_pose is None else tracker_pose
+        pose_R, pose_t = rotation_from_vector_deg(rv), np.asarray(tt, dtype=float) * 1e-3
+    else:
+        pose_R, pose_t = np.eye(3), np.zeros(3)
+    unit = {"mm": 1e-3, "m": 1.0}[tc.units]
+    motive_files = {}
     failures = []
     tracker_rows, tension_rows, truth_rows, case_rows, shape_frames = [], [], [], [], []
     s_true = np.linspace(0.0, rc.length, int(np.ceil(rc.length / TRUE_SHAPE_SPACING)) + 1)
@@ -95,9 +166,23 @@ def simulate_tendon(cfg, loads_csv, config_path, out, *, seed=0, overwrite=False
             continue
         sol = res.solution
         disks = sol.disk_positions()[0]
-        noisy = disks * 1e3 + _noise_rng(seed, case, "tracker").normal(0.0, tracker_noise_mm, disks.shape)
-        for k, p in enumerate(noisy, start=1):
-            tracker_rows.append((case, k, *p))
+        noisy = disks + _noise_rng(seed, case, "tracker").normal(0.0, tracker_noise_mm, disks.shape) * 1e-3  # m
+        drop = _drops(extra_cases, case, cfg, cases_path)
+        seen = {str(k): p for k, p in enumerate(noisy, start=1)}
+        if tc.base_markers:
+            B = np.array([p for _, p in tc.base_markers])
+            Bn = B + _noise_rng(seed, case, "base").normal(0.0, tracker_noise_mm, B.shape) * 1e-3
+            seen.update(zip(tc.base_marker_names, Bn))
+        seen = {k: pose_R @ p + pose_t for k, p in seen.items() if k not in drop}  # tracker frame [m]
+        if tc.format == "motive":
+            frames = _motive_frames(
+                {(f"disk{k}" if k.isdigit() else k): p for k, p in seen.items()}, frames=motive_frames,
+                noise_m=tracker_noise_mm * 1e-3, occlusion=motive_occlusion, rng=_noise_rng(seed, case, "motive"),
+            )
+            motive_files[case] = frames
+        else:
+            for k, p in seen.items():
+                tracker_rows.append((case, int(k) if k.isdigit() else k, *(p / unit)))
         t_meas = np.maximum(tau + _noise_rng(seed, case, "tension").normal(0.0, tension_noise_N, tau.shape), 0.0)
         for name, t in zip(rc.tendon_names, t_meas):
             tension_rows.append((case, name, float(t)))
@@ -118,11 +203,25 @@ def simulate_tendon(cfg, loads_csv, config_path, out, *, seed=0, overwrite=False
         cases_df = cases_df[["case", "role", "n_loads"] + [c for c in cases_df.columns if c not in ("case", "role", "n_loads")]]
     with staged_directory(out, overwrite=True) as stage:
         shutil.copyfile(config_path, stage / "crest.toml")
-        atomic_write_csv(pd.DataFrame(tracker_rows, columns=TRACKER_COLUMNS), stage / "tracker.csv")
+        if tc.format == "motive":
+            from ..schemas._motive import motive_text
+
+            for case, frames in motive_files.items():
+                body = next(iter(frames.values()))
+                extra = {"Unlabeled 1000": np.where(np.arange(len(body))[:, None] % 3 == 0, body + 0.05, np.nan)}
+                quat = Rotation.from_matrix(pose_R).as_quat()  # x, y, z, w as Motive writes them
+                rigid = {"Base": np.tile(np.concatenate([quat, pose_t]), (len(body), 1))}
+                atomic_write_text(stage / "tracker" / f"{case}.csv", motive_text(frames, take_name=case, units=motive_units, rigid_bodies=rigid, unlabeled=extra))
+        else:
+            atomic_write_csv(pd.DataFrame(tracker_rows, columns=TRACKER_COLUMNS), stage / "tracker.csv")
         atomic_write_csv(pd.DataFrame(tension_rows, columns=TENSIONS_COLUMNS), stage / "tensions.csv")
         atomic_write_csv(cases_df, stage / "cases.csv")
         atomic_write_csv(typed_frame(pd.DataFrame(truth_rows, columns=list(TRUTH_COLUMNS)), TRUTH_COLUMNS), stage / "truth.csv")
         shapes = pd.concat(shape_frames, ignore_index=True) if shape_frames else pd.DataFrame(columns=list(TRUE_SHAPES_COLUMNS))
-        made_by = inputs_digest(loads_csv, config_path, seed=seed, tracker_noise_mm=tracker_noise_mm, tension_noise_N=tension_noise_N)
+        made_by = inputs_digest(
+            loads_csv, config_path, seed=seed, tracker_noise_mm=tracker_noise_mm, tension_noise_N=tension_noise_N,
+            tracker_pose=tracker_pose, motive=(motive_frames, motive_units, motive_occlusion) if tc.format == "motive" else None,
+            drops={c: sorted(_drops(extra_cases, c, cfg, cases_path)) for c in cases} if extra_cases is not None and "drop_markers" in extra_cases else None,
+        )
         atomic_write_parquet(typed_frame(shapes, TRUE_SHAPES_COLUMNS), stage / "true_shapes.parquet", inputs_digest=made_by)
     return failures

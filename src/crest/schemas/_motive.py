@@ -164,16 +164,34 @@ def read_motive(path) -> MotiveTake:
     return MotiveTake(path=path, metadata=meta, unit=unit, n_frames=len(data), markers=markers)
 
 
-def motive_text(markers: dict, *, take_name: str = "take", units: str = "Millimeters", frame_rate: float = 120.0, subject: str = "Subject") -> str:
+def motive_text(
+    markers: dict, *, take_name: str = "take", units: str = "Millimeters", frame_rate: float = 120.0, subject: str = "Subject",
+    rigid_bodies: dict | None = None, unlabeled: dict | None = None,
+) -> str:
     """A Motive-layout CSV export of ``markers`` {name: (F, 3) positions [m], NaN = not seen}.
+
+    ``rigid_bodies`` {name: (F, 7) quaternion x, y, z, w and position [m]} come first,
+    as Motive writes them; ``unlabeled`` {name: (F, 3)} markers last, with no asset prefix.
 
     Values are written in ``units`` at full precision (``repr``; Motive writes 6
     decimals, crest's round-trip test wants agreement to 1e-9 mm), one ``Marker``
     triplet per marker named ``subject:name``.
     """
     unit = LENGTH_UNITS[units.lower()]
-    names = list(markers)
-    F = max((len(np.atleast_2d(v)) for v in markers.values()), default=0)
+    rigid_bodies, unlabeled = rigid_bodies or {}, unlabeled or {}
+    cols = []  # (type, name, id, kind, axis, values (F,), scale)
+    for i, (n, v) in enumerate(rigid_bodies.items(), start=1):
+        v = np.atleast_2d(v)
+        for a, ax in enumerate("XYZW"):
+            cols.append(("Rigid Body", n, str(i), "Rotation", ax, v[:, a], 1.0))
+        for a, ax in enumerate("XYZ"):
+            cols.append(("Rigid Body", n, str(i), "Position", ax, v[:, 4 + a], unit))
+    for group, prefix in ((markers, f"{subject}:"), (unlabeled, "")):
+        for n, v in group.items():
+            v = np.atleast_2d(v)
+            for a, ax in enumerate("XYZ"):
+                cols.append(("Marker", prefix + n, prefix + n, "Position", ax, v[:, a], unit))
+    F = max((len(c[5]) for c in cols), default=0)
     rate = f"{frame_rate:.6f}"
     meta = [
         "Format Version", "1.23", "Take Name", take_name, "Take Notes", "", "Capture Frame Rate", rate,
@@ -185,15 +203,10 @@ def motive_text(markers: dict, *, take_name: str = "take", units: str = "Millime
     w = csv.writer(out, lineterminator="\n")
     w.writerow(meta)
     w.writerow([])
-    w.writerow(["", "Type"] + ["Marker"] * (3 * len(names)))
-    w.writerow(["", "Name"] + [f"{subject}:{n}" for n in names for _ in range(3)])
-    w.writerow(["", "ID"] + [f"{subject}:{n}" for n in names for _ in range(3)])
-    w.writerow(["", ""] + ["Position"] * (3 * len(names)))
-    w.writerow(["Frame", "Time (Seconds)"] + ["X", "Y", "Z"] * len(names))
+    for label, idx in (("Type", 0), ("Name", 1), ("ID", 2)):
+        w.writerow(["", label] + [c[idx] for c in cols])
+    w.writerow(["", ""] + [c[3] for c in cols])
+    w.writerow(["Frame", "Time (Seconds)"] + [c[4] for c in cols])
     for f in range(F):
-        row = [str(f), f"{f / frame_rate:.6f}"]
-        for n in names:
-            p = np.atleast_2d(markers[n])[f]
-            row += ["" if not np.all(np.isfinite(p)) else repr(float(v) / unit) for v in p]
-        w.writerow(row)
+        w.writerow([str(f), f"{f / frame_rate:.6f}"] + ["" if not np.isfinite(c[5][f]) else repr(float(c[5][f]) / c[6]) for c in cols])
     return out.getvalue()
