@@ -45,18 +45,13 @@ def provenance(config_path=None, command=None) -> dict:
 
 
 def _source_revision() -> str | None:
-    """``git <sha>[+local changes]`` when crest runs from a git checkout, else None."""
-    import subprocess
+    """``src/crest tree <id>``: the git tree id of the installed package's files
+    (:func:`crest._source.source_tree_id`), computed without running git; it equals
+    ``git rev-parse <commit>:src/crest`` for the commit the package was installed from."""
+    from .._source import source_tree_id
 
-    here = Path(__file__).resolve().parent
-    try:
-        sha = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5)
-        if sha.returncode != 0:
-            return None
-        dirty = subprocess.run(["git", "status", "--porcelain", "--", str(here.parent)], cwd=here, capture_output=True, text=True, timeout=10)
-        return f"git {sha.stdout.strip()}" + (" + local changes under src/crest" if dirty.stdout.strip() else "")
-    except (OSError, subprocess.SubprocessError):
-        return None
+    tree = source_tree_id()
+    return f"src/crest tree {tree[:12]}" if tree else None
 
 
 def _parquet(path: Path):
