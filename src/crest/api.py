@@ -19,10 +19,24 @@ Example::
 
 Engine options (``force``, ``jobs``, ``scheduler``) are passed on to stages that run on
 the per-case engine and ignored by the others.
+
+Logging: every message a stage prints on the command line also goes to the stdlib
+:mod:`logging` logger ``"crest"`` -- to its children ``"crest.<stage>"`` (``crest.segment``,
+``crest.estimate``, ... and ``crest.run``): failed cases at WARNING, progress and summaries at
+INFO, per-case details at DEBUG -- whether or not ``verbose`` is set (only the running
+progress counts need ``verbose=True``).  crest itself only adds a
+``NullHandler``, so nothing shows until you configure logging::
+
+    import logging
+    logging.basicConfig(level=logging.INFO)     # or attach a handler to logging.getLogger("crest")
+    crest.run("/tmp/rod-200")                   # the stage lines, through logging
+
+(``verbose=True`` prints them as well; use one or the other.)
 """
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import pandas as pd
@@ -32,8 +46,16 @@ from .pipeline._io import output_dir
 __all__ = ["calibrate", "estimate", "failures", "ingest", "read", "report", "run", "segment", "simulate", "stiffness", "tendon_frames", "tendon_problems"]
 
 
-def _log(verbose: bool):
-    return print if verbose else (lambda msg: None)
+def _log(verbose: bool, name: str = "crest"):
+    """A stage's ``log`` callback: every message to the logger ``name``, printed too when ``verbose``."""
+    logger = logging.getLogger(name)
+
+    def log(msg):
+        logger.info(msg)
+        if verbose:
+            print(msg)
+
+    return log
 
 
 def _stage(module: str, function: str, dataset, out, options: dict, verbose: bool):
@@ -44,7 +66,7 @@ def _stage(module: str, function: str, dataset, out, options: dict, verbose: boo
 
     fn = getattr(importlib.import_module(f"crest.pipeline.{module}"), function)
     options = dict(options, verbosity=NORMAL if verbose else QUIET)
-    return call_stage(fn, dataset, out, options, log=_log(verbose))
+    return call_stage(fn, dataset, out, options, log=_log(verbose, f"crest.{module}"))
 
 
 def read(dataset, table: str, out=None) -> pd.DataFrame:
@@ -72,7 +94,7 @@ def simulate(loads, config, out, *, seed: int = 0, overwrite: bool = False, verb
     from .synth import RenderOptions
 
     tendon = {k: options.pop(k) for k in ("tracker_noise_mm", "tension_noise_N") if k in options}
-    run_sim(loads, config, out, options=RenderOptions(**options), seed=seed, overwrite=overwrite, log=_log(verbose), **tendon)
+    run_sim(loads, config, out, options=RenderOptions(**options), seed=seed, overwrite=overwrite, log=_log(verbose, "crest.simulate"), **tendon)
     return pd.read_parquet(Path(out) / "true_shapes.parquet")
 
 
@@ -173,7 +195,7 @@ def stiffness(dataset=None, out=None, *, verbose: bool = False, **options) -> pd
     """
     from .pipeline.stiffness import StiffnessOptions, stiffness_experiment
 
-    _points, fits, _failures = stiffness_experiment(dataset, out, StiffnessOptions(**options), log=_log(verbose))
+    _points, fits, _failures = stiffness_experiment(dataset, out, StiffnessOptions(**options), log=_log(verbose, "crest.stiffness"))
     return fits
 
 
@@ -188,6 +210,6 @@ def run(dataset, out=None, *, verbose: bool = False, **options) -> dict:
     from .pipeline._runner import NORMAL, QUIET
     from .pipeline.run import run as run_all
 
-    run_all(dataset, out, verbosity=NORMAL if verbose else QUIET, echo=_log(verbose) if verbose else (lambda m: None), **options)
+    run_all(dataset, out, verbosity=NORMAL if verbose else QUIET, echo=print if verbose else (lambda m: None), **options)  # run() logs its messages itself
     d = output_dir(dataset, out)
     return {p.stem: pd.read_parquet(p) for p in sorted(d.glob("*.parquet"))}

@@ -3,18 +3,17 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
-
 import typer
 
 from ._app import app
 from ._common import EXIT_FAILED, err, user_errors
+from ._options import Out
 
 
 @app.command(no_args_is_help=True)
 def calibrate(
     dataset: Path = typer.Argument(..., help="Dataset folder: role = calibration cases in cases.csv (tendon-tracker) or calibration.csv (pcr)."),
-    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output folder DIR (default DATASET/crest-out)."),
+    out: Out = None,
 ):
     """Fit the model parameters a kind needs from its calibration cases.
 

@@ -3,35 +3,22 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import typer
 
 from ._app import app
 from ._common import EXIT_FAILED, err, user_errors
-from ._options import Force, Jobs, Out, Quiet, Scheduler, Verbose, engine_options, finish
-
-
-def _n_loads(value: Optional[str]):
-    if value is None or value == "auto":
-        return value
-    try:
-        k = int(value)
-    except ValueError:
-        raise typer.BadParameter(f"must be a non-negative integer or auto, got {value!r}") from None
-    if k < 0:
-        raise typer.BadParameter(f"must be a non-negative integer or auto, got {value!r}")
-    return k
+from ._options import FourierTerms, Force, Jobs, Method, NLoads, Out, Quiet, Scheduler, Solver, Verbose, engine_options, finish, value
 
 
 @app.command(no_args_is_help=True)
 def estimate(
     dataset: Path = typer.Argument(..., help="Dataset folder (kind rod-image: crest.toml, images/)."),
     out: Out = None,
-    method: Optional[str] = typer.Option(None, "--method", "-m", help="fourier | dirac | gaussian (default: crest.toml \\[estimate] method, else dirac)."),
-    n_loads: Optional[str] = typer.Option(None, "--n-loads", "-k", help="Number of loads K, or auto (BIC). Default: cases.csv n_loads, else crest.toml."),
-    solver: Optional[str] = typer.Option(None, "--solver", help="lm (Levenberg-Marquardt) | ekf (iterated EKF, eq. 4.2). Default: lm for rods, ekf for tendon robots."),
-    fourier_terms: Optional[int] = typer.Option(None, "--fourier-terms", min=1, help="Fourier series terms N (default 21)."),
+    method: Method = None,
+    n_loads: NLoads = None,
+    solver: Solver = None,
+    fourier_terms: FourierTerms = None,
     force: Force = False,
     jobs: Jobs = 1,
     scheduler: Scheduler = None,
@@ -53,10 +40,9 @@ def estimate(
     from ..pipeline._io import output_dir
     from ..pipeline.estimate import estimate as run
 
-    k = _n_loads(n_loads)
     opts = engine_options(force, jobs, scheduler, quiet, verbose)
     with user_errors():
-        result = run(dataset, out, method=method, n_loads=k, solver=solver, fourier_terms=fourier_terms, log=lambda m: typer.echo(m, err=True), **opts)
+        result = run(dataset, out, method=value(method), n_loads=n_loads, solver=value(solver), fourier_terms=fourier_terms, log=lambda m: typer.echo(m, err=True), **opts)
     if isinstance(result, tuple):  # kinds whose estimate is not on the engine return (table, failures)
         _, failures = result
         typer.echo(f"wrote {output_dir(dataset, out) / 'estimates.parquet'}")

@@ -3,18 +3,17 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
-
 import typer
 
 from ._app import app
 from ._common import EXIT_FAILED, err, user_errors
+from ._options import Out
 
 
 @app.command(no_args_is_help=True)
 def ingest(
     dataset: Path = typer.Argument(..., help="Dataset folder (kind tendon-tracker: crest.toml, tracker.csv, tensions.csv)."),
-    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output folder DIR (default DATASET/crest-out)."),
+    out: Out = None,
 ):
     """Read tracked disk markers and tendon tensions into shapes.parquet and tensions.parquet.
 

@@ -7,16 +7,28 @@ from pathlib import Path
 import typer
 
 from ._app import app
-from ._common import EXIT_USAGE, err, user_errors
+from ._common import user_errors
+from ._options import number
+
+
+def _parts(text: str) -> tuple:
+    """``--only``: comma-separated part names, at least one."""
+    from ..pipeline.reproduce import PARTS
+
+    parts = tuple(p.strip() for p in text.split(",") if p.strip())
+    bad = [p for p in parts if p not in PARTS]
+    if bad or not parts:
+        raise typer.BadParameter(f"unknown part {bad[0]!r} (choose from {', '.join(PARTS)})" if bad else "name at least one part")
+    return parts
 
 
 @app.command()
 def reproduce(
     out: Path = typer.Option(Path("reports"), "--out", "-o", help="Report folder (replaced atomically)."),
-    only: str = typer.Option("mechanics,rod,tendon,stiffness", help="Comma-separated parts: mechanics (Figs. 3.2-3.6), rod (Tables 3.2/3.3), tendon (Tables 4.2-4.4), stiffness (Fig. 2.6)."),
+    only: str = typer.Option("mechanics,rod,tendon,stiffness", callback=_parts, help="Comma-separated parts: mechanics (Figs. 3.2-3.6), rod (Tables 3.2/3.3), tendon (Tables 4.2-4.4), stiffness (Fig. 2.6)."),
     jobs: int = typer.Option(2, "--jobs", "-j", min=1, help="Worker processes for the bench parts."),
     work: Path = typer.Option(None, "--work", help="Keep the bench datasets here (default: a temporary folder, removed afterwards)."),
-    budget: float = typer.Option(270.0, help="Seconds after which bench parts still running are stopped and left out (the page says so); 0 = no limit."),
+    budget: float = typer.Option(270.0, callback=number(0.0), help="Seconds after which bench parts still running are stopped and left out (the page says so); 0 = no limit."),
 ):
     """Regenerate the dissertation's figures and tables and compare them with the published numbers.
 
@@ -24,13 +36,8 @@ def reproduce(
 
     Example: crest reproduce --out reports/
     """
-    from ..pipeline.reproduce import PARTS, reproduce as run
+    from ..pipeline.reproduce import reproduce as run
 
-    parts = tuple(p.strip() for p in only.split(",") if p.strip())
-    bad = [p for p in parts if p not in PARTS]
-    if bad or not parts:
-        err(f"--only: unknown part {bad[0]!r} (choose from {', '.join(PARTS)})" if bad else "--only: name at least one part")
-        raise typer.Exit(EXIT_USAGE)
     with user_errors():
-        times = run(out, only=parts, jobs=jobs, work=work, budget=budget or None, log=lambda m: typer.echo(m, err=True))
+        times = run(out, only=only, jobs=jobs, work=work, budget=budget or None, log=lambda m: typer.echo(m, err=True))
     typer.echo(f"wrote {out / 'index.html'} in {times['total (wall)']:.0f} s")

@@ -8,20 +8,15 @@ import typer
 
 from ._app import app
 from ._common import user_errors
-from ._options import Force, Jobs, Out, Quiet, Scheduler, Verbose, engine_options, finish
+from ._options import Force, Jobs, Out, Overlays, Quiet, Scheduler, SpacingMm, Verbose, engine_options, finish
 
 
 @app.command(no_args_is_help=True)
 def segment(
     dataset: Path = typer.Argument(..., help="Dataset folder (kind rod-image): crest.toml and images/<case>.png|jpg|tif|bmp."),
     out: Out = None,
-    spacing_mm: float = typer.Option(
-        None,
-        "--spacing-mm",
-        help="Arc-length spacing of the points in mm (default: 13.75 px in the image, the dissertation's window step: "
-        "98 points on a 200 mm rod at 0.15 mm/px).",
-    ),
-    overlays: bool = typer.Option(True, "--overlays/--no-overlays", help="Write the QA pictures DIR/segment/<case>.png."),
+    spacing_mm: SpacingMm = None,
+    overlays: Overlays = True,
     force: Force = False,
     jobs: Jobs = 1,
     scheduler: Scheduler = None,
@@ -41,8 +36,6 @@ def segment(
     """
     from ..pipeline.segment import segment as run
 
-    if spacing_mm is not None and not spacing_mm > 0:
-        raise typer.BadParameter("must be a positive number of millimetres", param_hint="--spacing-mm")
     opts = engine_options(force, jobs, scheduler, quiet, verbose)
     with user_errors():
         result = run(dataset, out, spacing_mm=spacing_mm, overlays=overlays, **opts)

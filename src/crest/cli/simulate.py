@@ -8,6 +8,9 @@ import typer
 
 from ._app import app
 from ._common import EXIT_FAILED, err, user_errors
+from ._options import number
+
+_SIGMA = number(0.0)  # a noise level, blur or gradient: finite, >= 0
 
 
 @app.command(no_args_is_help=True)
@@ -15,14 +18,14 @@ def simulate(
     loads: Path = typer.Argument(..., help="LOADS.csv: columns case, load, s_mm, fx_N, fy_N (local normal-plane components)."),
     config: Path = typer.Option(..., "--config", "-c", help="crest.toml describing the rod and camera (kind rod-image) or the tendon robot (kind tendon-tracker; reads tensions.csv beside LOADS.csv)."),
     out: Path = typer.Option(..., "--out", "-o", help="Dataset folder to create."),
-    noise: float = typer.Option(3.0, help="Sensor noise, grey levels (1 sigma)."),
-    blur_px: float = typer.Option(0.0, "--blur-px", help="Gaussian blur sigma in pixels (defocus)."),
-    light_gradient: float = typer.Option(0.35, "--light-gradient", help="Relative illumination change across the frame."),
-    jpeg_quality: int = typer.Option(0, "--jpeg-quality", help="Write JPEG at this quality (1-100) instead of PNG; 0 = PNG."),
+    noise: float = typer.Option(3.0, callback=_SIGMA, help="Sensor noise, grey levels (1 sigma)."),
+    blur_px: float = typer.Option(0.0, "--blur-px", callback=_SIGMA, help="Gaussian blur sigma in pixels (defocus)."),
+    light_gradient: float = typer.Option(0.35, "--light-gradient", callback=_SIGMA, help="Relative illumination change across the frame."),
+    jpeg_quality: int = typer.Option(0, "--jpeg-quality", min=0, max=100, help="Write JPEG at this quality (1-100) instead of PNG; 0 = PNG."),
     distractor: bool = typer.Option(False, help="Add a green object away from the rod."),
-    seed: int = typer.Option(0, help="Seed of the image noise (results are reproducible)."),
-    tracker_noise_mm: float = typer.Option(0.2, "--tracker-noise-mm", help="Kind tendon-tracker: marker noise, mm (1 sigma)."),
-    tension_noise_n: float = typer.Option(0.05, "--tension-noise-N", help="Kind tendon-tracker: tension noise, N (1 sigma)."),
+    seed: int = typer.Option(0, min=0, help="Seed of the image noise (results are reproducible)."),
+    tracker_noise_mm: float = typer.Option(0.2, "--tracker-noise-mm", callback=_SIGMA, help="Kind tendon-tracker: marker noise, mm (1 sigma)."),
+    tension_noise_n: float = typer.Option(0.05, "--tension-noise-N", callback=_SIGMA, help="Kind tendon-tracker: tension noise, N (1 sigma)."),
     overwrite: bool = typer.Option(False, help="Replace OUT if it exists."),
 ):
     """Make a synthetic dataset with known truth: solve each case, render camera images.
@@ -35,8 +38,6 @@ def simulate(
     from ..pipeline.simulate import simulate as run
     from ..synth import RenderOptions
 
-    if not 0 <= jpeg_quality <= 100:
-        raise typer.BadParameter("must be within 0-100", param_hint="--jpeg-quality")
     opts = RenderOptions(noise=noise, blur_px=blur_px, light_gradient=light_gradient, distractor=distractor, jpeg_quality=jpeg_quality or None)
     with user_errors():
         failures = run(loads, config, out, options=opts, seed=seed, overwrite=overwrite, log=lambda m: typer.echo(m, err=True), tracker_noise_mm=tracker_noise_mm, tension_noise_N=tension_noise_n)

@@ -13,6 +13,7 @@ import importlib
 import importlib.util
 import inspect
 import json
+import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -21,7 +22,7 @@ from pathlib import Path
 from .. import __version__
 from ..schemas import CrestInputError, load_config, read_csv
 from ._io import output_dir
-from ._runner import NORMAL, QUIET, digest_bytes, digest_paths, file_digest_memo, memo_current, memo_record, memo_touch
+from ._runner import LOG_LEVELS, NORMAL, QUIET, VERBOSE, digest_bytes, digest_paths, file_digest_memo, memo_current, memo_record, memo_touch
 
 
 def _always(dataset: Path, cfg) -> bool:
@@ -181,14 +182,22 @@ def run(dataset, out=None, *, verbosity: int = NORMAL, echo=print, upto: str | N
     a whole (bad input: CrestInputError) stops the chain, since later stages need its
     output.  ``upto``: stop before the stage of that name (used by a stage to bring
     its inputs up to date).
+
+    Messages: the stages' lines and ``run: <stage>`` lines go to ``echo`` as far as
+    ``verbosity`` allows (the module of each stage only at VERBOSE), and every one of
+    them, whatever the verbosity, to the :mod:`logging` logger ``crest.run`` or
+    ``crest.<stage>`` (failures at WARNING, the rest at INFO, details at DEBUG).
+    crest installs only a ``NullHandler``: configure logging to see them.
     """
     dataset = Path(dataset)
     cfg = load_config(dataset / "crest.toml")
     plan = stages_for(cfg.kind, dataset, cfg, upto=upto)
     if not plan and upto is None:
         raise CrestInputError(dataset / "crest.toml", f"no stage of this crest installation processes kind {cfg.kind!r}", field="[dataset] kind")
-    def log(msg):
-        if verbosity >= NORMAL:
+    def say(msg, level=NORMAL, stage="run"):
+        """``echo`` ``msg`` when ``verbosity`` reaches ``level``; always log it (logger ``crest.<stage>``)."""
+        logging.getLogger(f"crest.{stage}").log(LOG_LEVELS[level], msg)
+        if verbosity >= level:
             echo(msg)
 
     out_dir = output_dir(dataset, out)
@@ -205,27 +214,24 @@ def run(dataset, out=None, *, verbosity: int = NORMAL, echo=print, upto: str | N
             if entry is not None:
                 failures = [tuple(f) for f in entry.get("failures", [])]
                 memo_touch(out_dir, st.name, time.perf_counter() - t)
-                if verbosity >= NORMAL:
-                    echo(f"run: {st.name}: up to date, nothing to do")
+                say(f"run: {st.name}: up to date, nothing to do")
                 for case, reason in failures:
-                    echo(f"{st.name}: {case}: {reason}")
+                    say(f"{st.name}: {case}: {reason}", QUIET, st.name)
                 runs.append(StageRun(st.name, failures, time.perf_counter() - t, 0))
                 continue
             memo = (key, inputs, opts, digest_memo)
         fn = st.load()
         if fn is None:
-            if verbosity >= NORMAL:
-                echo(f"run: {st.name}: {st.module}.{st.function} not found; skipped")
+            say(f"run: {st.name}: not installed; skipped" + (f" ({st.module}.{st.function} not found)" if verbosity >= VERBOSE else ""))
             continue
-        if verbosity >= NORMAL:
-            echo(f"run: {st.name} ({st.module})")
-        failures, computed = call_stage(fn, dataset, out, dict(options, verbosity=verbosity), log=log)
+        say(f"run: {st.name}" + (f" ({st.module}.{st.function})" if verbosity >= VERBOSE else ""))
+        failures, computed = call_stage(fn, dataset, out, dict(options, verbosity=verbosity), log=lambda msg, stage=st.name: say(msg, NORMAL, stage))
         elapsed = time.perf_counter() - t
         if memo is not None:
             key, inputs, opts, digest_memo = memo
             memo_record(out_dir, st.name, key, inputs=inputs, outputs=_paths(st, "outputs", dataset, out_dir), settings=opts, failures=failures, elapsed=elapsed, digest_memo=digest_memo)
         runs.append(StageRun(st.name, failures, elapsed, computed))
-        if verbosity < NORMAL and computed is None:  # a stage off the engine logs its failures via `log`
+        if verbosity < NORMAL and computed is None:  # a stage off the engine logs its failures via `log` (logged there)
             for case, reason in failures:
                 echo(f"{st.name}: {case}: {reason}")
     return runs
