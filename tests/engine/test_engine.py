@@ -29,6 +29,7 @@ from crest.pipeline._runner import (
     run_stage,
 )
 from crest.schemas import CrestInputError
+from crest.schemas._errors import printable
 
 TESTS = Path(__file__).resolve().parents[1]
 
@@ -171,7 +172,7 @@ def test_hostile_ids_never_name_a_path(tmp_path, bad):
     cases = {"ok": Case("1", (1.0, 0.05, 20, 0.0, False)), bad: Case("2", (1.0, 0.05, 20, 0.0, False))}
     err = io.StringIO()
     res = run_stage("osc", out, cases, es.oscillator, tables=es.TABLES, verbosity=QUIET, stream=err)
-    assert res.failures[0][0] == bad and "case id" in res.failures[0][1]
+    assert res.failures[0][0] == printable(bad, collapse=False) and "case id" in res.failures[0][1]
     everything = [p for p in tmp_path.rglob("*")]
     assert all(out in p.parents or p == out or p in out.parents for p in everything), everything
     # printed escaped, on one line

@@ -41,7 +41,8 @@ import pyarrow.parquet as pq
 
 from .. import __version__
 from ..schemas import CrestInputError, check_case_id, typed_frame
-from ._io import atomic_write_bytes, atomic_write_parquet, record_failures
+from ..schemas._errors import printable
+from ._io import HELD_FDS, _read_own_failures, atomic_write_bytes, atomic_write_parquet, check_inside, jail, record_failures, remove_stale_temps
 
 #: cache folder inside DIR
 CACHE_DIR = ".crest-cache"
@@ -200,7 +201,8 @@ def _execute(worker, payload):
 
 
 def _one_line(x) -> str:
-    return " ".join(str(x).split()) or type(x).__name__
+    """A message on one line, control characters escaped (it is printed and stored)."""
+    return printable(x) or type(x).__name__
 
 
 # --------------------------------------------------------------------------- progress
@@ -284,6 +286,7 @@ def _show(case: str) -> str:
 
 def _mkdir(path: Path) -> Path:
     """``mkdir -p`` whose failures are one-line input errors naming the path."""
+    check_inside(path)
     try:
         path.mkdir(parents=True, exist_ok=True)
     except FileExistsError:
@@ -443,16 +446,15 @@ def _failures_on_disk(out_dir: Path, stage: str):
     path = out_dir / "failures.parquet"
     if not path.exists():
         return []
-    try:
-        df = pd.read_parquet(path)
-    except Exception:
-        return None
+    df, _ = _read_own_failures(path)
+    if not len(df):
+        return None  # crest never leaves an empty failures.parquet: damaged or foreign, rewritten
     df = df[df["stage"] == stage]
     return [(str(c), str(r)) for c, r in zip(df["case"], df["reason"])]
 
 
 def _normal_failures(failures):
-    return [(str(c), " ".join(str(r).split())) for c, r in failures]
+    return [(printable(c, collapse=False), printable(r)) for c, r in failures]
 
 
 # --------------------------------------------------------------------------- the runner
@@ -539,20 +541,53 @@ def ctypes_address(fn) -> int:
     return ctypes.cast(fn, ctypes.c_void_p).value or id(fn)
 
 
-def _worker_init() -> None:
-    """Pool-worker initializer: ignore Ctrl-C (the parent stops the workers; no traceback
-    from each of them), drop the inherited DIR locks (a worker outliving a killed parent
-    must not block the next run), then one BLAS thread per process."""
+def _worker_init(parent: int | None = None) -> None:
+    """Pool-worker initializer: die with the parent (a ``kill -9`` of crest must not leave
+    workers computing for minutes), ignore Ctrl-C (the parent stops the workers; no traceback
+    from each of them), drop the inherited DIR locks (a worker must never keep the next run
+    out), then one BLAS thread per process."""
     import signal
 
+    _die_with_parent(parent)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    for fd in list(_LOCK_FDS):
-        try:
-            os.close(fd)  # this process's copy only: the parent keeps its lock
-        except OSError:
-            pass
-    _LOCK_FDS.clear()
+    for fds in (_LOCK_FDS, HELD_FDS):
+        for fd in list(fds):
+            try:
+                os.close(fd)  # this process's copy only: the parent keeps its lock
+            except OSError:
+                pass
+        fds.clear()
     _single_thread_blas()
+
+
+def _die_with_parent(parent: int | None) -> None:
+    """Linux: the kernel kills this process when its parent dies (``PR_SET_PDEATHSIG``).
+    Elsewhere (or if prctl fails) a daemon thread polls the parent pid.  Either way, a
+    parent already gone when this runs ends the worker at once."""
+    import signal
+    import threading
+
+    armed = False
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            armed = libc.prctl(1, int(signal.SIGKILL), 0, 0, 0) == 0  # 1 = PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            armed = False
+    if parent is None:
+        return
+    if os.getppid() != parent:  # the parent died before the signal was armed
+        os._exit(1)
+    if not armed:
+
+        def watch():
+            while os.getppid() == parent:
+                time.sleep(1.0)
+            os._exit(1)
+
+        threading.Thread(target=watch, name="crest-parent-watch", daemon=True).start()
 
 
 def _single_thread_blas() -> None:
@@ -577,7 +612,7 @@ def _pool(jobs: int):
     key = (jobs, method)
     ex = _POOL.get(key)
     if ex is None or getattr(ex, "_broken", False) or getattr(ex, "_shutdown_thread", False):
-        ex = ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context(method), initializer=_worker_init)
+        ex = ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context(method), initializer=_worker_init, initargs=(os.getpid(),))
         if not _POOL:
             atexit.register(_close_pools)
         _POOL[key] = ex
@@ -593,7 +628,24 @@ def _close_pools(terminate: bool = False) -> None:
         _POOL.pop(key, None)
 
 
+#: the failure of a case whose worker process died under it (killed, out of memory, a crash in C)
+WORKER_DIED = "internal error: the worker process died while running this case (killed, out of memory, or a crash in a library); rerun to retry"
+
+
+def _drop_pool(key) -> None:
+    ex = _POOL.pop(key, None)
+    if ex is not None:
+        ex.shutdown(wait=False, cancel_futures=True)
+
+
 def _iter_pool(worker, todo, cases, jobs):
+    """Run ``todo`` in the process pool, yielding ``(case, result)`` as they finish.
+
+    A worker that dies (SIGKILL, out of memory) breaks the whole pool, and every case in
+    flight then fails with it.  Those cases are rerun one at a time in a rebuilt pool, so
+    only the case that kills its worker again gets a failure row (:data:`WORKER_DIED`);
+    the rest of the batch goes on in the rebuilt pool.
+    """
     from concurrent.futures import FIRST_COMPLETED, wait
     from concurrent.futures.process import BrokenProcessPool
 
@@ -601,20 +653,55 @@ def _iter_pool(worker, todo, cases, jobs):
     pending = {}
     rank = {c: i for i, c in enumerate(todo)}
     queue = list(reversed(todo))
+    suspects = []  # cases in flight when a worker died: rerun alone
     window = 4 * jobs
     clean = False
+
+    def fresh():
+        _drop_pool(key)
+        return _pool(jobs)
+
     try:
-        while queue or pending:
-            while queue and len(pending) < window:
+        while queue or pending or suspects:
+            if suspects and not pending:
+                c = suspects.pop(0)
+                try:
+                    result = ex.submit(_execute, worker, cases[c].payload).result()
+                except BrokenProcessPool:
+                    result = ("error", WORKER_DIED, None, 0.0)
+                    key, ex = fresh()
+                yield c, result
+                continue
+            while queue and len(pending) < window and not suspects:
                 c = queue.pop()
-                pending[ex.submit(_execute, worker, cases[c].payload)] = c
+                try:
+                    pending[ex.submit(_execute, worker, cases[c].payload)] = c
+                except (BrokenProcessPool, RuntimeError):  # broken (or shut down) since the last case
+                    queue.append(c)
+                    key, ex = fresh()
+                    break
+            if not pending:
+                continue
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            broke = False
             for fut in sorted(done, key=lambda f: rank[pending[f]]):
                 c = pending.pop(fut)
                 try:
-                    yield c, fut.result()
+                    result = fut.result()
                 except BrokenProcessPool:
-                    yield c, ("error", "internal error: a worker process died (out of memory?); rerun to retry", None, 0.0)
+                    suspects.append(c)
+                    broke = True
+                    continue
+                yield c, result
+            if broke:  # every other case in flight fails with the pool: collect them, then rebuild
+                for fut in list(pending):
+                    try:
+                        yield pending[fut], fut.result()
+                    except BrokenProcessPool:
+                        suspects.append(pending[fut])
+                    del pending[fut]
+                suspects.sort(key=rank.get)
+                key, ex = fresh()
         clean = True
     finally:
         if not clean:  # Ctrl-C or an error in the parent: stop the workers now (they ignore SIGINT)
@@ -697,6 +784,7 @@ def run_stage(
     Returns a :class:`StageResult`; its ``exit_code`` is 1 when any case failed.
     """
     t_start = time.perf_counter()
+    _wall_start = time.time()
     started = datetime.now(timezone.utc).isoformat(timespec="seconds")
     out_dir = Path(out_dir)
     settings = dict(settings or {})
@@ -722,6 +810,7 @@ def run_stage(
         keys[cid] = _case_key(stage, sdig, str(c.fingerprint))
     cases = norm
     order = list(cases)
+    jail(out_dir)
     _mkdir(out_dir)
     outputs = {name: out_dir / f"{name}.parquet" for name in tables}
     # ---- fast path: the manifest says everything is current and the outputs are intact
@@ -742,6 +831,8 @@ def run_stage(
     stage_dir = _mkdir(out_dir / CACHE_DIR / stage)
     with _Lock(stage_dir / ".lock"):
         _clean_stale_temps(stage_dir)
+        for path in [*outputs.values(), out_dir / "failures.parquet", out_dir / MANIFEST]:
+            remove_stale_temps(path, before=_wall_start)  # temporary siblings of a killed run
         report = _Reporter(stage, len(order), verbosity, stream)
         results = {}  # case -> (marker, {table: Arrow table} | None until loaded)
         todo = []
@@ -960,12 +1051,17 @@ def _combine(parts, cols) -> pd.DataFrame:
 
 
 def _place_files(out_dir, stage_dir, name, template, order, results) -> None:
-    """Copy each case's side file from its cache entry to ``DIR/template``; remove stale ones."""
+    """Copy each case's side file from its cache entry to ``DIR/template``; remove stale ones
+    (and the temporary files a killed run left in the side files' folders)."""
+    for folder in {(out_dir / template.format(case=c)).parent for c in order}:
+        check_inside(folder)
+        if folder.is_dir() and not folder.is_symlink():
+            for p in folder.glob(".*.tmp"):  # written only under this stage's lock, which we hold: dead
+                if p.is_file() and not p.is_symlink():
+                    p.unlink(missing_ok=True)
     for c in order:
         marker, _ = results[c]
-        target = out_dir / template.format(case=c)
-        if not target.resolve().is_relative_to(out_dir.resolve()):
-            continue  # cannot happen for a checked id; never write outside DIR
+        target = check_inside(out_dir / template.format(case=c))  # never write or delete outside DIR
         src = stage_dir / c / f"{name}.bin"
         if marker["status"] == "ok" and name in marker.get("files", []):
             data = src.read_bytes()
