@@ -93,7 +93,12 @@ def registration_prior(out_dir):
     The tracker and the robot's base do not move between the calibration poses and
     the test cases of a dataset, so the registration fitted by ``crest calibrate``
     is the prior of every case's (eq. 4.1) twist: its sigma plus a small drift.
+    Not so when crest ingest registered each case through its base markers
+    (DIR/registration.parquet): each case's registration error is its own, and its
+    prior is that rigid fit's error ([tracker] registration_mm / _deg defaults).
     """
+    if (Path(out_dir) / "registration.parquet").exists():
+        return None, None
     path = Path(out_dir) / "calibration.parquet"
     if not path.exists():
         return None, None

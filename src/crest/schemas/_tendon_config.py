@@ -222,16 +222,39 @@ def _tracker(file, t):
     def mm(key, default):
         return _num(file, sec, key, t[key], positive=True) * 1e-3 if key in t else default
 
+    sigma = mm("sigma_mm", out.sigma)
+    base = _base_markers(file, sec, t["base_markers_mm"]) if "base_markers_mm" in t else ()
+    reg, reg_angle = out.registration, out.registration_angle
+    if base:
+        # ingest registers each case through its base markers: what is left for the estimator's
+        # registration unknowns is that rigid fit's own error, not a tracker frame metres away
+        reg, reg_angle = base_registration_sigma(base, sigma)
     return TrackerConfig(
-        sigma=mm("sigma_mm", out.sigma),
-        registration=mm("registration_mm", out.registration),
-        registration_angle=math.radians(_num(file, sec, "registration_deg", t["registration_deg"], positive=True)) if "registration_deg" in t else out.registration_angle,
+        sigma=sigma,
+        registration=mm("registration_mm", reg),
+        registration_angle=math.radians(_num(file, sec, "registration_deg", t["registration_deg"], positive=True)) if "registration_deg" in t else reg_angle,
         format=fmt,
         units=units,
-        base_markers=_base_markers(file, sec, t["base_markers_mm"]) if "base_markers_mm" in t else (),
+        base_markers=base,
         registration_max=mm("registration_max_mm", out.registration_max),
         spread_max=mm("spread_max_mm", out.spread_max),
     )
+
+
+#: floor of the registration prior with base markers: their surveyed base-frame positions
+#: are not exact either (1 sigma: translation [m], rotation [rad])
+BASE_REGISTRATION_FLOOR = (0.05e-3, math.radians(0.01))
+
+
+def base_registration_sigma(base_markers, sigma) -> tuple[float, float]:
+    """``(translation [m], rotation [rad])``: the largest one-sigma component of the rigid
+    registration through ``base_markers`` (Kabsch with marker noise ``sigma``, at the base
+    origin; :func:`crest.estimation._registration.registration_sigma`), floored by
+    :data:`BASE_REGISTRATION_FLOOR`."""
+    from ..estimation._registration import registration_sigma
+
+    rot, tr = registration_sigma([p for _, p in base_markers], sigma)
+    return max(float(max(tr)), BASE_REGISTRATION_FLOOR[0]), max(float(max(rot)), BASE_REGISTRATION_FLOOR[1])
 
 
 def parse_tendon_tracker(file, data, name) -> TendonConfig:
