@@ -21,6 +21,26 @@ CONTRACTS = (1, 2)
 #: the contract crest's outputs follow (contract 2: base moment columns, Parquet metadata)
 CONTRACT = 2
 
+#: resource limits (docs/engine.md, "Limits"): a value beyond one is refused naming the field and the bound
+N_LOADS_MAX = 10  # point loads fitted per case (each adds unknowns and a fit's run time grows fast)
+FOURIER_TERMS_MAX = 101  # Fourier series terms
+CONFIG_MAX_BYTES = 1 << 20  # a crest.toml larger than 1 MiB is not a config (e.g. a link to /dev/zero)
+#: physically plausible ranges of crest.toml numbers, by key (the file's units): (low, high), inclusive
+BOUNDS = {
+    "length_mm": (1e-3, 1e5),  # 1 um .. 100 m
+    "diameter_mm": (1e-4, 1e4),
+    "backbone_diameter_mm": (1e-4, 1e4),
+    "second_moment_mm4": (1e-16, 1e16),
+    "youngs_modulus_gpa": (1e-6, 1e4),  # 1 kPa .. 10 000 GPa (diamond: 1 220)
+    "shear_modulus_gpa": (1e-6, 1e4),
+    "mm_per_px": (1e-4, 1e3),  # 0.1 um .. 1 m per pixel
+    "linear_density_kg_per_m": (0.0, 1e4),
+    "offset_mm": (0.0, 1e4),
+    "end_mm": (0.0, 1e5),
+    "base_direction_deg": (-3600.0, 3600.0),
+    "angle_deg": (-3600.0, 3600.0),
+}
+
 
 def _num(file, sec, key, value, *, positive=False, nonneg=False):
     where = f"[{sec}] {key}"
@@ -33,6 +53,9 @@ def _num(file, sec, key, value, *, positive=False, nonneg=False):
         raise CrestInputError(file, f"must be positive, got {value!r}", field=where)
     if nonneg and v < 0:
         raise CrestInputError(file, f"must not be negative, got {value!r}", field=where)
+    lo, hi = BOUNDS.get(key.split("[")[0], (-math.inf, math.inf))
+    if not lo <= v <= hi:
+        raise CrestInputError(file, f"must be between {lo:g} and {hi:g} (crest's plausible range), got {value!r}", field=where)
     return v
 
 
@@ -183,11 +206,11 @@ def _estimate(file, t):
     if method not in ("fourier", "dirac", "gaussian"):
         raise CrestInputError(file, f"must be fourier, dirac or gaussian, got {method!r}", field=f"[{sec}] method")
     n_loads = t.get("n_loads", 1)
-    if n_loads != "auto" and (isinstance(n_loads, bool) or not isinstance(n_loads, int) or n_loads < 1):
-        raise CrestInputError(file, f"must be a positive integer or \"auto\", got {n_loads!r}", field=f"[{sec}] n_loads")
+    if n_loads != "auto" and (isinstance(n_loads, bool) or not isinstance(n_loads, int) or not 1 <= n_loads <= N_LOADS_MAX):
+        raise CrestInputError(file, f"must be an integer from 1 to {N_LOADS_MAX} or \"auto\", got {n_loads!r}", field=f"[{sec}] n_loads")
     terms = t.get("fourier_terms", 21)
-    if isinstance(terms, bool) or not isinstance(terms, int) or terms < 1:
-        raise CrestInputError(file, f"must be a positive integer, got {terms!r}", field=f"[{sec}] fourier_terms")
+    if isinstance(terms, bool) or not isinstance(terms, int) or not 1 <= terms <= FOURIER_TERMS_MAX:
+        raise CrestInputError(file, f"must be an integer from 1 to {FOURIER_TERMS_MAX}, got {terms!r}", field=f"[{sec}] fourier_terms")
     return EstimateConfig(method=method, n_loads=n_loads, fourier_terms=terms)
 
 
@@ -235,7 +258,11 @@ def load_config(path) -> Config:
     """Read and validate a ``crest.toml`` file."""
     path = Path(path)
     try:
-        text = path.read_bytes().decode("utf-8")
+        with open(path, "rb") as f:  # at most the limit: a link to /dev/zero or a huge file is refused
+            data = f.read(CONFIG_MAX_BYTES + 1)
+        if len(data) > CONFIG_MAX_BYTES:
+            raise CrestInputError(path, f"larger than {CONFIG_MAX_BYTES >> 20} MiB: not a crest.toml")
+        text = data.decode("utf-8")
     except FileNotFoundError:
         raise CrestInputError(path, "file not found") from None
     except IsADirectoryError:
