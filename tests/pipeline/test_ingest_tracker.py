@@ -276,3 +276,37 @@ def test_contract_2_keys_need_contract_2(tmp_path):
     _set_toml(ds, "contract = 2", "contract = 1")
     with pytest.raises(CrestInputError, match="contract-2 key"):
         load_config(ds / "crest.toml")
+
+
+@pytest.mark.parametrize(
+    "tracker, words",
+    [
+        ("base_markers_mm = { b1 = [30.0, 0.0, 0.0], b2 = [-15.0, 26.0, 0.0] }", "three or more markers"),
+        ("base_markers_mm = { b1 = [0.0, 0.0, 0.0], b2 = [10.0, 0.0, 0.0], b3 = [20.0, 0.0, 0.0] }", "lie on one line"),
+        ("base_markers_mm = { disk3 = [30.0, 0.0, 0.0], b2 = [-15.0, 26.0, 0.0], b3 = [-15.0, -26.0, 0.0] }", "not read as a disk marker"),
+        ('format = "motive"\nunits = "m"', "Motive export states its length unit"),
+        ('format = "c3d"', "must be \"crest\""),
+        ('units = "cm"', "must be \"mm\" or \"m\""),
+    ],
+)
+def test_tracker_config_errors_name_the_field(tmp_path, tracker, words):
+    from crest.schemas import CrestInputError, parse_config
+    from crest.pipeline.tendon_bench import config_text
+    from crest.schemas._config import tomllib
+
+    text = config_text("1dof").replace("contract = 1", "contract = 2") + f"\n[tracker]\n{tracker}\n"
+    with pytest.raises(CrestInputError, match="tracker") as e:
+        parse_config(tomllib.loads(text))
+    assert words in str(e.value)
+
+
+def test_base_markers_set_the_registration_prior():
+    from crest.schemas import parse_config
+    from crest.pipeline.tendon_bench import config_text
+    from crest.schemas._config import tomllib
+
+    text = config_text("1dof").replace("contract = 1", "contract = 2") + f"\n[tracker]\n{BASE_MARKERS}\n"
+    tr = parse_config(tomllib.loads(text)).tracker
+    assert 0.05e-3 <= tr.registration < 0.3e-3 and np.radians(0.1) < tr.registration_angle < np.radians(0.5)
+    tr2 = parse_config(tomllib.loads(text + "registration_mm = 2.0\n")).tracker
+    assert tr2.registration == pytest.approx(2e-3) and tr2.registration_angle == tr.registration_angle
