@@ -127,8 +127,12 @@ def test_kind_of_the_wrong_type_is_one_line(tmp_path, bad):
 
 
 @pytest.mark.parametrize("section, line", [("[camera]", 'intrinsics = "cam.yml"'), ("[camera]", 'calibration_images = "v/*.png"'), ("[segment]", 'mode = "grey"')])
-def test_contract_2_camera_keys_not_implemented_say_so(tmp_path, section, line):
-    text = GOOD.replace("contract = 1", "contract = 2").replace(section + "\n", section + "\n" + line + "\n")
+def test_contract_2_camera_keys_read_in_contract_2_refused_in_1(tmp_path, section, line):
+    text = GOOD.replace(section + "\n", section + "\n" + line + "\n")
+    if section == "[segment]" and section not in GOOD:
+        text += "\n[segment]\n" + line + "\n"
     (tmp_path / "crest.toml").write_text(text)
-    with pytest.raises(CrestInputError, match="does not implement yet"):
+    with pytest.raises(CrestInputError, match="contract-2 key: set contract = 2"):
         load_config(tmp_path / "crest.toml")
+    (tmp_path / "crest.toml").write_text(text.replace("contract = 1", "contract = 2"))
+    load_config(tmp_path / "crest.toml")

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import sys
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -160,15 +161,27 @@ def overlay(img: np.ndarray, shape: RodShape, margin: int = 40) -> np.ndarray:
     return out
 
 
-def segment_case(img: np.ndarray, cfg, spacing_mm: float | None = None, hsv_low=None, hsv_high=None) -> RodShape:
-    """:func:`crest.vision.segment_rod` with the dataset's camera, rod and [segment] settings."""
+#: [px] spacing of the centreline handed from the image to the camera model (resampled in mm after)
+CAMERA_DENSE_PX = 1.0
+
+
+def segment_case(img: np.ndarray, cfg, spacing_mm: float | None = None, hsv_low=None, hsv_high=None, model=None) -> RodShape:
+    """:func:`crest.vision.segment_rod` with the dataset's camera, rod and [segment] settings.
+
+    ``model``: a contract-2 camera (:class:`crest.vision._camera.PlaneCamera`); the rod is then
+    followed in the image as taken with the local scale at the base, and its centreline returned
+    every ``CAMERA_DENSE_PX`` px, to be mapped to millimetres by :func:`shape_frame`.
+    """
     cam = cfg.camera
     h, w = img.shape[:2]
     bx, by = cam.base_px
     if not (0 <= bx <= w - 1 and 0 <= by <= h - 1):
         raise SegmentError(f"{cfg.path.as_posix()}: field '[camera] base_px': ({bx:g}, {by:g}) is outside the {w}x{h} image")
-    k = 1e3 / cam.mm_per_px  # px per metre
-    spacing_px = DEFAULT_STEP_PX if spacing_mm is None else spacing_mm / cam.mm_per_px
+    scale = cam.mm_per_px if model is None else model.mm_per_px_at(cam.base_px)
+    k = 1e3 / scale  # px per metre
+    spacing_px = DEFAULT_STEP_PX if spacing_mm is None else spacing_mm / scale
+    if model is not None:
+        spacing_px = CAMERA_DENSE_PX
     return segment_rod(
         img,
         cam.base_px,
@@ -181,12 +194,34 @@ def segment_case(img: np.ndarray, cfg, spacing_mm: float | None = None, hsv_low=
     )
 
 
-def shape_frame(case: str, shape: RodShape, cam) -> pd.DataFrame:
-    """Contract rows of one case: millimetres in the base frame (image x-z plane, y = 0)."""
-    p = base_from_pixel(cam, shape.points) * 1e3
-    return pd.DataFrame(
-        {"case": case, "point": np.arange(len(p)), "s_mm": shape.s * cam.mm_per_px, "x_mm": p[:, 0], "y_mm": p[:, 1], "z_mm": p[:, 2]}
-    )
+def _through_camera(shape: RodShape, model, spacing_mm: float):
+    """``(s_mm, points_mm (N, 3))``: the dense pixel centreline mapped to the rod's plane by the
+    lens and the homography, resampled there at even arc-length spacing (both ends kept)."""
+    from scipy.interpolate import CubicSpline
+
+    from ..vision import chord_length, resample_even
+
+    p = model.base_from_pixel(shape.points) * 1e3
+    xz = p[:, [0, 2]]
+    lam = chord_length(xz)
+    s, q = resample_even(CubicSpline(lam, xz), 0.0, float(lam[-1]), spacing_mm)
+    return s, np.stack([q[:, 0], np.zeros(len(q)), q[:, 1]], axis=1)
+
+
+def shape_frame(case: str, shape: RodShape, cam, model=None, spacing_mm: float | None = None) -> pd.DataFrame:
+    """Contract rows of one case: millimetres in the base frame (image x-z plane, y = 0).
+
+    With a camera ``model`` the points are mapped through it and resampled at ``spacing_mm``
+    (default: ``DEFAULT_STEP_PX`` at the local scale of the base).
+    """
+    if model is None:
+        p = base_from_pixel(cam, shape.points) * 1e3
+        s = shape.s * cam.mm_per_px
+    else:
+        if spacing_mm is None:
+            spacing_mm = DEFAULT_STEP_PX * model.mm_per_px_at(cam.base_px)
+        s, p = _through_camera(shape, model, spacing_mm)
+    return pd.DataFrame({"case": case, "point": np.arange(len(p)), "s_mm": s, "x_mm": p[:, 0], "y_mm": p[:, 1], "z_mm": p[:, 2]})
 
 
 #: fast lossless PNG for the overlays (noisy photos: SUB filter + Huffman only is 3x faster than level 1)
@@ -199,26 +234,31 @@ def segment_image(payload) -> CaseOutput:
     Decodes and segments one image; returns its ``shapes`` rows, its QA overlay and the
     report line.  Bad input raises :class:`CaseFailed` with a one-line reason naming the file.
     """
-    case, path, cfg, spacing_mm, overlays = payload
+    case, path, cfg, spacing_mm, overlays, *rest = payload
+    model = rest[0] if rest else None
     try:
         img = read_image(path)
-        shape = segment_case(img, cfg, spacing_mm)
+        shape = segment_case(img, cfg, spacing_mm, model=model)
     except (ValueError, np.linalg.LinAlgError) as e:  # SegmentError, or a numerical dead end on a strange image
         msg = str(e) if isinstance(e, SegmentError) else f"cannot follow the rod: {e}"
         raise CaseFailed(msg if msg.startswith(cfg.path.as_posix()) else f"{Path(path).as_posix()}: {msg}") from None
-    rows = shape_frame(case, shape, cfg.camera)
+    rows = shape_frame(case, shape, cfg.camera, model, spacing_mm)
     L_mm = cfg.rod.length * 1e3
     length = float(rows["s_mm"].iloc[-1])
-    note = CaseSummary(case, len(rows), length, length / L_mm - 1.0, shape.width, shape.width * cfg.camera.mm_per_px).line(L_mm)
+    scale = cfg.camera.mm_per_px if model is None else model.mm_per_px_at(cfg.camera.base_px)
+    note = CaseSummary(case, len(rows), length, length / L_mm - 1.0, shape.width, shape.width * scale).line(L_mm)
     files = {}
     if overlays:
+        if model is not None:  # the output points, drawn where they are in the image
+            p = rows[["x_mm", "y_mm", "z_mm"]].to_numpy() * 1e-3
+            shape = dataclasses.replace(shape, points=model.pixel_from_base(p))
         ok, buf = cv2.imencode(".png", overlay(img, shape), _PNG_FAST)
         if ok:
             files["overlay"] = buf.tobytes()
     return CaseOutput(tables={"shapes": rows}, files=files, note=note.split(": ", 1)[1])
 
 
-def segment(dataset, out=None, *, spacing_mm: float | None = None, overlays: bool = True, force: bool = False, jobs: int = 1, scheduler=None, verbosity: int = NORMAL):
+def segment(dataset, out=None, *, spacing_mm: float | None = None, overlays: bool = True, force: bool = False, jobs: int = 1, scheduler=None, verbosity: int = NORMAL, log=None):
     """Segment every image of ``dataset`` on the batch engine; returns its :class:`StageResult`.
 
     Cached per image (content hash) and per setting (camera, rod, ``[segment]``,
@@ -232,7 +272,14 @@ def segment(dataset, out=None, *, spacing_mm: float | None = None, overlays: boo
     if spacing_mm is not None and not (np.isfinite(spacing_mm) and spacing_mm > 0):
         raise CrestInputError(None, f"--spacing-mm must be a positive number, got {spacing_mm!r}")
     found, bad = find_images(dataset / "images")
-    cases = {case: Case(digest_file(path), (case, path, cfg, spacing_mm, overlays)) for case, path in found}
+    model = None
+    if cfg.camera.real:  # contract 2: the camera from DIR/camera.yml, calibrated first when missing or stale
+        from .calibrate_camera import camera_model
+
+        say = log if log is not None else (lambda m: print(m, file=sys.stderr) if verbosity >= NORMAL else None)
+        model, camera_digest = camera_model(dataset, cfg, output_dir(dataset, out), log=say)
+    extra = (model,) if model is not None else ()
+    cases = {case: Case(digest_file(path), (case, path, cfg, spacing_mm, overlays, *extra)) for case, path in found}
     settings = {
         "segmenter": SEGMENTER_VERSION,
         "spacing_mm": spacing_mm,
@@ -242,6 +289,8 @@ def segment(dataset, out=None, *, spacing_mm: float | None = None, overlays: boo
         "rod": dataclasses.asdict(cfg.rod),
         "config_file": cfg.path.as_posix(),  # failure reasons name it
     }
+    if model is not None:
+        settings["camera_model"] = camera_digest
     return run_stage(
         STAGE,
         output_dir(dataset, out),

@@ -77,10 +77,7 @@ def _table(file, data, sec, required=True):
 
 
 #: contract-2 keys this crest does not implement yet (docs/datasets.md, "What this version implements")
-_NOT_YET = {
-    ("camera", "intrinsics"), ("camera", "calibration_images"), ("camera", "plane"),
-    ("segment", "mode"), ("segment", "polarity"),
-}
+_NOT_YET: set = set()
 
 
 def _check_keys(file, sec, table, allowed):
@@ -122,16 +119,40 @@ class RodConfig:
 
 
 @dataclass(frozen=True)
+class PlaneConfig:
+    """``[camera.plane]`` (contract 2): a chessboard lying in the rod's plane."""
+
+    image: str  # path relative to the dataset folder
+    inner_corners: tuple  # (per row, per column)
+    square_mm: float
+
+
+@dataclass(frozen=True)
 class CameraConfig:
-    mm_per_px: float
+    mm_per_px: float | None  # None: the scale comes from [camera.plane]
     base_px: tuple  # (column, row)
     base_direction_deg: float
+    intrinsics: str | None = None  # contract 2: OpenCV FileStorage YAML (relative to the dataset)
+    calibration_images: str | None = None  # contract 2: glob of chessboard views (relative to the dataset)
+    plane: PlaneConfig | None = None  # contract 2
+
+    @property
+    def real(self) -> bool:
+        """Whether a camera model (lens and/or plane homography) must be built: any contract-2 key."""
+        return self.plane is not None or self.intrinsics is not None or self.calibration_images is not None
+
+
+#: contract-2 keys of [camera] (a contract = 1 file that uses one is refused)
+CONTRACT2_CAMERA_KEYS = ("intrinsics", "calibration_images", "plane")
+CONTRACT2_SEGMENT_KEYS = ("mode", "polarity")
 
 
 @dataclass(frozen=True)
 class SegmentConfig:
     hsv_low: tuple = (35, 60, 40)
     hsv_high: tuple = (90, 255, 255)
+    mode: str = "hsv"  # contract 2: "hsv" (a painted rod) | "grey"
+    polarity: str = "dark"  # contract 2, mode grey: the rod darker ("dark") or lighter ("light") than the board
 
 
 @dataclass(frozen=True)
@@ -175,19 +196,64 @@ def _rod(file, t, sec="rod"):
     return RodConfig(length=L, diameter=d, E=E, G=G, I=I)
 
 
-def _camera(file, t):
-    sec = "camera"
-    _check_keys(file, sec, t, {"mm_per_px", "base_px", "base_direction_deg"})
-    return CameraConfig(
-        mm_per_px=_num(file, sec, "mm_per_px", _req(file, sec, t, "mm_per_px"), positive=True),
-        base_px=_vec(file, sec, "base_px", _req(file, sec, t, "base_px"), 2),
-        base_direction_deg=_num(file, sec, "base_direction_deg", t.get("base_direction_deg", 0.0)),
+def _str(file, sec, key, value):
+    if not isinstance(value, str) or not value.strip():
+        raise CrestInputError(file, f"must be a non-empty string (a path relative to the dataset folder), got {value!r}", field=f"[{sec}] {key}")
+    return value
+
+
+def _plane(file, t):
+    sec = "camera.plane"
+    if not isinstance(t, dict):
+        raise CrestInputError(file, "must be a table", field=f"[{sec}]")
+    _check_keys(file, sec, t, {"image", "inner_corners", "square_mm"})
+    inner = _req(file, sec, t, "inner_corners")
+    if not (isinstance(inner, list) and len(inner) == 2 and all(isinstance(v, int) and not isinstance(v, bool) and v >= 2 for v in inner)):
+        raise CrestInputError(file, f"must be two integers of at least 2 (inner corners per row and per column), got {inner!r}", field=f"[{sec}] inner_corners")
+    return PlaneConfig(
+        image=_str(file, sec, "image", _req(file, sec, t, "image")),
+        inner_corners=tuple(inner),
+        square_mm=_num(file, sec, "square_mm", _req(file, sec, t, "square_mm"), positive=True),
     )
 
 
-def _segment(file, t):
+def _camera(file, t, contract=2):
+    sec = "camera"
+    _check_keys(file, sec, t, {"mm_per_px", "base_px", "base_direction_deg", *CONTRACT2_CAMERA_KEYS})
+    if contract == 1:
+        for key in CONTRACT2_CAMERA_KEYS:
+            if key in t:
+                raise CrestInputError(file, "is a contract-2 key: set contract = 2", field=f"[{sec}] {key}")
+    plane = _plane(file, t["plane"]) if "plane" in t else None
+    if "mm_per_px" in t or plane is None:
+        mm = _num(file, sec, "mm_per_px", _req(file, sec, t, "mm_per_px"), positive=True)
+    else:
+        mm = None
+    return CameraConfig(
+        mm_per_px=mm,
+        base_px=_vec(file, sec, "base_px", _req(file, sec, t, "base_px"), 2),
+        base_direction_deg=_num(file, sec, "base_direction_deg", t.get("base_direction_deg", 0.0)),
+        intrinsics=_str(file, sec, "intrinsics", t["intrinsics"]) if "intrinsics" in t else None,
+        calibration_images=_str(file, sec, "calibration_images", t["calibration_images"]) if "calibration_images" in t else None,
+        plane=plane,
+    )
+
+
+def _segment(file, t, contract=2):
     sec = "segment"
-    _check_keys(file, sec, t, {"hsv_low", "hsv_high"})
+    _check_keys(file, sec, t, {"hsv_low", "hsv_high", *CONTRACT2_SEGMENT_KEYS})
+    if contract == 1:
+        for key in CONTRACT2_SEGMENT_KEYS:
+            if key in t:
+                raise CrestInputError(file, "is a contract-2 key: set contract = 2", field=f"[{sec}] {key}")
+    mode = t.get("mode", "hsv")
+    if mode not in ("hsv", "grey"):
+        raise CrestInputError(file, f"must be \"hsv\" (a painted rod) or \"grey\", got {mode!r}", field=f"[{sec}] mode")
+    polarity = t.get("polarity", "dark")
+    if polarity not in ("dark", "light"):
+        raise CrestInputError(file, f"must be \"dark\" (the rod darker than the board) or \"light\", got {polarity!r}", field=f"[{sec}] polarity")
+    if "polarity" in t and mode != "grey":
+        raise CrestInputError(file, "applies to mode = \"grey\" only", field=f"[{sec}] polarity")
     out = SegmentConfig()
     lo = _vec(file, sec, "hsv_low", t["hsv_low"], 3, nonneg=True) if "hsv_low" in t else out.hsv_low
     hi = _vec(file, sec, "hsv_high", t["hsv_high"], 3, nonneg=True) if "hsv_high" in t else out.hsv_high
@@ -196,7 +262,7 @@ def _segment(file, t):
             raise CrestInputError(file, f"must be at most {top}, got {b:g}", field=f"[{sec}] hsv_high[{i}]")
         if a > b:
             raise CrestInputError(file, f"low {a:g} above high {b:g}", field=f"[{sec}] hsv_low[{i}]")
-    return SegmentConfig(hsv_low=tuple(int(v) for v in lo), hsv_high=tuple(int(v) for v in hi))
+    return SegmentConfig(hsv_low=tuple(int(v) for v in lo), hsv_high=tuple(int(v) for v in hi), mode=mode, polarity=polarity)
 
 
 def _estimate(file, t):
@@ -216,14 +282,15 @@ def _estimate(file, t):
 
 def _parse_rod_image(file, data, name) -> Config:
     kind = "rod-image"
-    _check_sections(file, data, kind, {"contract", "dataset", "rod", "camera", "segment", "estimate"})
+    # [simulate]: read by crest simulate only (crest.synth._camera_sim)
+    _check_sections(file, data, kind, {"contract", "dataset", "rod", "camera", "segment", "estimate", "simulate"})
     return Config(
         path=Path(file),
         kind=kind,
         name=name,
         rod=_rod(file, _table(file, data, "rod")),
-        camera=_camera(file, _table(file, data, "camera")),
-        segment=_segment(file, _table(file, data, "segment", required=False)),
+        camera=_camera(file, _table(file, data, "camera"), data.get("contract")),
+        segment=_segment(file, _table(file, data, "segment", required=False), data.get("contract")),
         estimate=_estimate(file, _table(file, data, "estimate", required=False)),
         raw=data,
     )

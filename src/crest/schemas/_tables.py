@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import math
 import re
 from pathlib import Path
@@ -34,21 +35,51 @@ def check_case_id(case: str, file, row=None) -> str:
     return case
 
 
+def check_case_ids(df: pd.DataFrame, file) -> pd.DataFrame:
+    """``df`` if every id in its ``case`` column is safe (:func:`check_case_id`), else a one-line error.
+
+    For crest's own tables read back from DIR (``estimates.parquet`` ...) before their ids
+    name files: a file that holds ``../../x`` was not written by crest, and is not trusted.
+    """
+    if "case" in df.columns:
+        for c in pd.unique(df["case"].astype(str)):
+            check_case_id(c, file)
+    return df
+
+
+#: CSV limits (docs/engine.md, "Limits"): bytes read at most, and data rows
+CSV_MAX_BYTES = 128 << 20
+CSV_MAX_ROWS = 1_000_000
+
+
 def read_csv(path, columns: dict, *, what: str = "file") -> pd.DataFrame:
     """Read a CSV and check ``columns`` (name -> "str" | "int" | "float" | "float?").
 
     ``float?`` allows empty cells (NaN).  Rows are numbered as in a spreadsheet
-    (header is row 1).  Extra columns are kept untouched.
+    (header is row 1).  Extra columns are kept untouched.  At most :data:`CSV_MAX_BYTES`
+    are read (a link to ``/dev/zero`` is refused, not read until memory runs out) and at
+    most :data:`CSV_MAX_ROWS` data rows are accepted.
     """
     path = Path(path)
     try:
-        df = pd.read_csv(path, dtype=str, keep_default_na=False, skipinitialspace=True)
+        with open(path, "rb") as f:
+            data = f.read(CSV_MAX_BYTES + 1)
     except FileNotFoundError:
         raise CrestInputError(path, f"{what} not found") from None
+    except IsADirectoryError:
+        raise CrestInputError(path, f"is a folder, expected the {what} (CSV)") from None
+    except OSError as e:
+        raise CrestInputError(path, f"cannot read: {e.strerror or type(e).__name__}") from None
+    if len(data) > CSV_MAX_BYTES:
+        raise CrestInputError(path, f"larger than {CSV_MAX_BYTES >> 20} MiB, crest's limit for a CSV file")
+    try:
+        df = pd.read_csv(io.BytesIO(data), dtype=str, keep_default_na=False, skipinitialspace=True)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, OSError) as e:
         raise CrestInputError(path, f"cannot parse CSV: {str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
+    if len(df) > CSV_MAX_ROWS:
+        raise CrestInputError(path, f"{len(df)} rows: more than {CSV_MAX_ROWS}, crest's limit for a CSV file")
     # pandas renames a repeated header "x" to "x.1"; check the header as written
-    header = [str(c).strip() for c in pd.read_csv(path, header=None, nrows=1, dtype=str, keep_default_na=False).iloc[0]] if len(df.columns) else []
+    header = [str(c).strip() for c in pd.read_csv(io.BytesIO(data), header=None, nrows=1, dtype=str, keep_default_na=False).iloc[0]] if len(df.columns) else []
     df.columns = [c.strip() for c in df.columns]
     dup = [c for i, c in enumerate(header) if c in header[:i]]
     if len(dup):
@@ -94,3 +125,41 @@ def typed_frame(rows: dict | pd.DataFrame, columns: dict) -> pd.DataFrame:
         df[col] = df[col].astype(dt)
     rest = [c for c in df.columns if c not in columns]
     return df[list(columns) + rest].reset_index(drop=True)
+
+
+def n_loads_value(value, *, low: int = 0, auto: bool = True):
+    """A per-case ``n_loads`` (cases.csv, ``--n-loads``): an integer from ``low`` to
+    :data:`~crest.schemas._config.N_LOADS_MAX`, or ``"auto"`` when ``auto``; else ``ValueError``
+    whose message names the bound (``0``, ``-1``, ``1.5``, ``inf``, ``two`` all are)."""
+    from ._config import N_LOADS_MAX
+
+    v = str(value).strip()
+    if auto and v == "auto":
+        return "auto"
+    want = f"must be an integer from {low} to {N_LOADS_MAX}" + (" or auto" if auto else "")
+    try:
+        x = float(v)
+    except ValueError:
+        raise ValueError(f"{want}, got {v!r}") from None
+    if not math.isfinite(x) or x != int(x) or not low <= int(x) <= N_LOADS_MAX:
+        raise ValueError(f"{want}, got {v!r}")
+    return int(x)
+
+
+#: a text cell a spreadsheet would run as a formula starts with one of these (OWASP CSV injection)
+_FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
+
+
+def formula_safe(df: pd.DataFrame) -> pd.DataFrame:
+    """``df`` for a CSV a person may open in a spreadsheet: every *text* cell that starts like a
+    formula (``=``, ``+``, ``-``, ``@``, tab, CR) is prefixed with ``'``; numbers are untouched."""
+    out = None
+    for col in df.columns:
+        s = df[col]
+        if not (pd.api.types.is_object_dtype(s) or pd.api.types.is_string_dtype(s)):
+            continue
+        hit = s.map(lambda v: isinstance(v, str) and v.startswith(_FORMULA_START))
+        if hit.any():
+            out = df.copy() if out is None else out
+            out[col] = s.astype(object).where(~hit, "'" + s.astype(str))
+    return df if out is None else out
