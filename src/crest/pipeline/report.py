@@ -18,7 +18,7 @@ import pandas as pd
 
 from .. import __version__
 from ..report import Figure, Page, ReportInputs, dataset_page, iter_blocks, render_html, save_png, table_csvs
-from ..schemas import TRUTH_COLUMNS, CrestInputError, load_config, pixel_from_base, read_csv
+from ..schemas import TRUTH_COLUMNS, CrestInputError, check_case_ids, load_config, pixel_from_base, read_csv
 from ._io import atomic_write_text, output_dir, staged_directory
 
 IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
@@ -58,9 +58,10 @@ def _parquet(path: Path):
     if not path.exists():
         return None
     try:
-        return pd.read_parquet(path)
+        df = pd.read_parquet(path)
     except Exception as e:  # corrupt or foreign file: one line, not a traceback
         raise CrestInputError(path, f"cannot read Parquet: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from None
+    return check_case_ids(df, path)  # its ids name the report's files: checked like input ids
 
 
 def _image_path(folder: Path, case: str):

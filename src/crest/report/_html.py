@@ -226,10 +226,13 @@ def iter_tables(page: Page):
 
 
 def table_csvs(page: Page) -> dict[str, str]:
-    """``{file name: CSV text}`` of every table on the page (full precision)."""
+    """``{file name: CSV text}`` of every table on the page (full precision; text cells that a
+    spreadsheet would run as formulas prefixed with ``'``, :func:`crest.schemas.formula_safe`)."""
+    from ..schemas import formula_safe
+
     out = {}
     for t in iter_tables(page):
         if f"{t.name}.csv" in out:
             raise ValueError(f"two tables named {t.name!r}")
-        out[f"{t.name}.csv"] = t.df.to_csv(index=False, lineterminator="\n")
+        out[f"{t.name}.csv"] = formula_safe(t.df).to_csv(index=False, lineterminator="\n")
     return out
