@@ -77,15 +77,17 @@ def number(low: float | None = None, *, strict: bool = False, what: str | None =
 
 
 def n_loads(text: Optional[str]):
-    """``--n-loads``: a non-negative integer or ``auto`` (None: not given)."""
+    """``--n-loads``: an integer from 0 to ``N_LOADS_MAX`` (10) or ``auto`` (None: not given)."""
+    from ..schemas._config import N_LOADS_MAX
+
     if text is None or text == "auto":
         return text
     try:
         k = int(text)
     except ValueError:
         k = -1
-    if k < 0:
-        raise typer.BadParameter(f"must be a non-negative integer or auto, got {text!r}")
+    if not 0 <= k <= N_LOADS_MAX:
+        raise typer.BadParameter(f"must be an integer from 0 to {N_LOADS_MAX} or auto, got {text!r}")
     return k
 
 
@@ -132,7 +134,7 @@ Solver = Annotated[
         help="lm (Levenberg-Marquardt) or ekf (iterated EKF, eq. 4.2). Default: lm for rods, ekf for tendon robots.",
     ),
 ]
-FourierTerms = Annotated[Optional[int], typer.Option("--fourier-terms", min=1, help="Fourier series terms N (default 21).", show_default=False)]
+FourierTerms = Annotated[Optional[int], typer.Option("--fourier-terms", min=1, max=101, help="Fourier series terms N (default 21, at most 101).", show_default=False)]
 SpacingMm = Annotated[
     Optional[float],
     typer.Option(

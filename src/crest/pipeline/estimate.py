@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..schemas import CrestInputError, load_config, read_csv
+from ..schemas import CrestInputError, load_config, n_loads_column, read_csv
 from ..schemas._tables import ESTIMATES_COLUMNS  # contract columns, base moment included (re-exported)
 from ._io import output_dir
 
@@ -40,29 +40,12 @@ ESTIMATOR_VERSION = 4
 
 
 def _case_n_loads(dataset: Path):
-    """Per-case ``n_loads`` from ``cases.csv`` (optional file and column)."""
+    """Per-case ``n_loads`` from ``cases.csv`` (optional file and column): ``({case: K}, {case: reason})``,
+    a bad value failing only its case (:func:`crest.schemas.n_loads_column`)."""
     path = dataset / "cases.csv"
     if not path.exists():
-        return {}
-    df = read_csv(path, {"case": "str"}, what="cases file")
-    if "n_loads" not in df.columns:
-        return {}
-    out = {}
-    for i, (case, v) in enumerate(zip(df["case"], df["n_loads"])):
-        v = str(v).strip()
-        if v == "":
-            continue
-        if v == "auto":
-            out[str(case)] = "auto"
-            continue
-        try:
-            k = int(v)
-        except ValueError:
-            raise CrestInputError(path, f"must be a non-negative integer or auto, got {v!r}", case=str(case), row=i + 2, field="n_loads") from None
-        if k < 0:
-            raise CrestInputError(path, f"must be a non-negative integer or auto, got {v!r}", case=str(case), row=i + 2, field="n_loads")
-        out[str(case)] = k
-    return out
+        return {}, {}
+    return n_loads_column(read_csv(path, {"case": "str"}, what="cases file"), path)
 
 
 def _stale(shapes: Path, dataset: Path) -> bool:
@@ -198,10 +181,12 @@ def estimate(dataset, out=None, *, method=None, n_loads=None, solver=None, fouri
             log("estimate: shapes.parquet is missing or stale; running crest segment first")
         segment(dataset, out, jobs=jobs, scheduler=scheduler, verbosity=verbosity)
     shapes = read_shapes(shapes_path)
-    per_case = _case_n_loads(dataset) if n_loads is None else {}
+    per_case, bad_k = _case_n_loads(dataset) if n_loads is None else ({}, {})
     rod = cfg.rod.rod()
     cases = {}
     for case, (q, s) in shapes.items():
+        if case in bad_k:
+            continue  # a failure row (below), not a dropped case
         K = n_loads if n_loads is not None else per_case.get(case, cfg.estimate.n_loads)
         fp = digest_bytes(np.ascontiguousarray(q).tobytes(), np.ascontiguousarray(s).tobytes(), str(K).encode())
         cases[case] = Case(fp, (case, q, s, rod, method, K, solver, terms))
@@ -216,6 +201,7 @@ def estimate(dataset, out=None, *, method=None, n_loads=None, solver=None, fouri
         tables={"estimates": ESTIMATES_COLUMNS, "fits": FITS_COLUMNS, "distribution": DISTRIBUTION_COLUMNS},
         settings=settings,
         optional=("distribution",),
+        failures=[(c, r) for c, r in bad_k.items() if c in shapes],
         force=force,
         jobs=jobs,
         scheduler=scheduler,

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..schemas import CrestInputError, load_config, read_csv
+from ..schemas import CrestInputError, load_config, n_loads_column, read_csv
 from ._io import atomic_write_parquet, record_failures
 from ._runner import NORMAL, Case, CaseFailed, CaseOutput, digest_bytes, run_stage
 from .estimate import ESTIMATES_COLUMNS, FITS_COLUMNS, case_line
@@ -59,15 +59,14 @@ def case_roles(dataset) -> tuple[dict, dict]:
     """``({case: role}, {case: n_loads})`` from DATASET/cases.csv (either may be empty)."""
     cases = _cases_table(dataset)
     role = dict(zip(cases["case"].astype(str), cases["role"].astype(str)))
-    per_case_k = {}
-    if "n_loads" in cases:
-        for c, k in zip(cases["case"].astype(str), cases["n_loads"]):
-            if str(k).strip():
-                try:
-                    per_case_k[c] = int(float(k))
-                except ValueError:
-                    raise CrestInputError(Path(dataset) / "cases.csv", f"n_loads must be an integer, got {k!r}", case=c, field="n_loads") from None
+    per_case_k, _ = n_loads_column(cases, Path(dataset) / "cases.csv", auto=False)  # bad ones: bad_n_loads
     return role, per_case_k
+
+
+def bad_n_loads(dataset) -> dict:
+    """``{case: reason}`` for the cases.csv ``n_loads`` values that are not an integer 0..10:
+    each fails its own case in ``crest estimate`` (never a dropped case nor a whole-stage error)."""
+    return n_loads_column(_cases_table(dataset), Path(dataset) / "cases.csv", auto=False)[1]
 
 
 def linear_density(cfg, out_dir) -> float:
@@ -214,12 +213,18 @@ def estimate_tendon(cfg, dataset, out=None, *, n_loads=None, solver=None, log=pr
     zeta = registration_prior(out_dir)
     shapes, tensions = read_ingested(out_dir, n_disks=len(cfg.robot.disks))
     role, per_case_k = case_roles(dataset)
-    cases = {}
+    bad_k = bad_n_loads(dataset) if n_loads is None else {}
+    cases, failures = {}, []
     for case, markers in shapes.items():
         if role.get(case, "test") == "calibration":
             continue
+        if case in bad_k:
+            failures.append((case, bad_k[case]))
+            continue
         K = int(n_loads) if n_loads is not None else per_case_k.get(case, cfg.estimate.n_loads)
-        if K < 1:
+        if K < 1:  # a test case needs a load to estimate: a failure row, never a dropped case
+            where = f"--n-loads {n_loads}" if n_loads is not None else "cases.csv: field 'n_loads'"
+            failures.append((case, f"{where}: a test case needs at least 1 load, got {K} (role = calibration cases have none)"))
             continue
         tau = tensions[case]
         fp = digest_bytes(np.ascontiguousarray(markers).tobytes(), np.ascontiguousarray(tau).tobytes(), str(K))
@@ -235,7 +240,7 @@ def estimate_tendon(cfg, dataset, out=None, *, n_loads=None, solver=None, log=pr
         "tables": sorted(TABLES),
     }
     return run_stage(
-        "estimate", out_dir, cases, estimate_tendon_case, tables=TABLES, settings=settings,
+        "estimate", out_dir, cases, estimate_tendon_case, tables=TABLES, settings=settings, failures=failures,
         force=force, jobs=jobs, scheduler=scheduler, verbosity=verbosity,
     )
 

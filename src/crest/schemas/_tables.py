@@ -146,6 +146,23 @@ def n_loads_value(value, *, low: int = 0, auto: bool = True):
     return int(x)
 
 
+def n_loads_column(cases: pd.DataFrame, file, *, auto: bool = True):
+    """``({case: K}, {case: reason})`` from the ``n_loads`` column of a cases table (empty
+    cells: not set).  A bad value (``0`` is allowed here; ``-1``, ``1.5``, ``inf``, ``two``, ``11``
+    are not) fails only its case: the reason names the file, case, row, field and bound."""
+    ok, bad = {}, {}
+    if "n_loads" not in cases.columns:
+        return ok, bad
+    for i, (c, v) in enumerate(zip(cases["case"].astype(str), cases["n_loads"])):
+        if v is None or (isinstance(v, float) and math.isnan(v)) or not str(v).strip():
+            continue
+        try:
+            ok[c] = n_loads_value(v, auto=auto)
+        except ValueError as e:
+            bad[c] = str(CrestInputError(file, str(e), case=c, row=i + 2, field="n_loads"))
+    return ok, bad
+
+
 #: a text cell a spreadsheet would run as a formula starts with one of these (OWASP CSV injection)
 _FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
 
