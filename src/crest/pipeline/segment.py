@@ -23,6 +23,7 @@ import pandas as pd
 
 from ..schemas import SHAPES_COLUMNS, CrestInputError, base_from_pixel, check_case_id, load_config
 from ..vision import DEFAULT_STEP_PX, RodShape, SegmentError, segment_rod
+from ..vision._image_header import check_image_size
 from ._io import output_dir
 from ._runner import NORMAL, Case, CaseFailed, CaseOutput, digest_file, run_stage
 
@@ -77,6 +78,9 @@ def read_image(path: Path) -> np.ndarray:
         raise SegmentError(f"cannot read the file: {e.strerror or e}") from None
     if not data:
         raise SegmentError("the image file is empty")
+    too_big = check_image_size(data)
+    if too_big:
+        raise SegmentError(too_big)
     ext = path.suffix.lower()
     if ext == ".png" and data.startswith(b"\x89PNG") and b"IEND" not in data[-32:]:
         raise SegmentError("truncated PNG (no IEND chunk at the end)")
