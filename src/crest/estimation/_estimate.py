@@ -86,12 +86,14 @@ class RodFit:
 
 
 def noise_from_data(q, s, window=9):
-    """Model-free estimate [m] of the per-point noise normal to a planar (x-z) shape.
+    """Model-free estimate [m] of the per-point noise normal to the shape, per normal component.
 
-    Fits a cubic in ``s`` to ``x`` and ``z`` over sliding windows of ``window``
+    Fits a cubic in ``s`` to each coordinate over sliding windows of ``window``
     points and takes the centre residuals, corrected for the fit's leverage.
     Curvature varies slowly over ~16 mm of a rod, so the cubic's bias is far
-    below the noise.
+    below the noise.  Planar (x-z) data: the signed in-plane normal residual;
+    3-D data: the residual's part normal to the local chord, RMS per normal
+    component (two of them).
     """
     q = np.asarray(q, dtype=float)
     s = np.asarray(s, dtype=float)
@@ -99,6 +101,7 @@ def noise_from_data(q, s, window=9):
     h = window // 2
     if n < window + 2:
         return np.nan
+    planar = bool(np.all(np.abs(q[:, 1]) <= 1e-9))
     res = []
     for i in range(h, n - h):
         sl = slice(i - h, i + h + 1)
@@ -106,11 +109,15 @@ def noise_from_data(q, s, window=9):
         V = np.vander(t / (t[-1] - t[0]), 4)
         P = V @ np.linalg.pinv(V)
         lev = P[h, h]
-        ex = q[i, 0] - P[h] @ q[sl, 0]
-        ez = q[i, 2] - P[h] @ q[sl, 2]
+        e = q[i] - P[h] @ q[sl]
         d = q[i + 1] - q[i - 1]
-        nu = np.array([d[2], -d[0]]) / np.hypot(d[0], d[2])
-        res.append((ex * nu[0] + ez * nu[1]) / np.sqrt(1.0 - lev))
+        if planar:
+            nu = np.array([d[2], -d[0]]) / np.hypot(d[0], d[2])
+            res.append((e[0] * nu[0] + e[2] * nu[1]) / np.sqrt(1.0 - lev))
+        else:
+            tng = d / np.linalg.norm(d)
+            en = e - (e @ tng) * tng
+            res.append(np.linalg.norm(en) / np.sqrt(2.0 * (1.0 - lev)))
     return float(np.sqrt(np.mean(np.square(res))))
 
 
@@ -132,43 +139,58 @@ FOURIER_IRLS = 6
 
 
 def _fourier_basis(P, s):
-    """In-plane Fourier shape functions of the free coefficients at ``s`` (M,), shape (M, n_free_gamma)."""
+    """Fourier shape functions of the free coefficients at ``s`` (M,): ``(Phi_x, Phi_y)``, each (M, n_free_gamma).
+
+    ``Phi_x @ g`` is the distribution's local-x component, ``Phi_y @ g`` its local-y one
+    (zero columns for the other component's coefficients; planar fits have no y ones).
+    """
     N, L = P.model.N, P.rod.L
     k = np.arange(1, N + 1)
-    full = np.zeros((P.n_gamma, s.size))
-    full[0] = 1.0
-    full[1 : N + 1] = np.sin(np.pi / L * k[:, None] * s)
-    full[2 * N + 2 : 3 * N + 2] = np.cos(np.pi / L * k[:, None] * s)
-    full[N + 1] = 1.0
-    full[N + 2 : 2 * N + 2] = full[1 : N + 1]
-    full[3 * N + 2 :] = full[2 * N + 2 : 3 * N + 2]
-    return full[P.free[: P.n_gamma]].T
+    fx = np.zeros((P.n_gamma, s.size))
+    fx[0] = 1.0
+    fx[1 : N + 1] = np.sin(np.pi / L * k[:, None] * s)
+    fx[2 * N + 2 : 3 * N + 2] = np.cos(np.pi / L * k[:, None] * s)
+    fy = np.zeros_like(fx)
+    fy[N + 1] = 1.0
+    fy[N + 2 : 2 * N + 2] = fx[1 : N + 1]
+    fy[3 * N + 2 :] = fx[2 * N + 2 : 3 * N + 2]
+    sel = P.free[: P.n_gamma]
+    return fx[sel].T, fy[sel].T
 
 
-def _fourier_l1(P, x0, dof, max_iter):
+def _fourier_l1(P, x0, dof, max_iter, noise=None):
     """Iteratively reweighted least squares for ``lambda int |f| ds`` on the distribution.
 
     A point contact is sparse along the rod; an L1 norm keeps the 21-term series
     from spreading it into side lobes (which a Gaussian prior does).  Each
     reweighting is a warm-started LM solve; the last weights stay as the
-    problem's regularization rows (so the covariance includes them).
+    problem's regularization rows (so the covariance includes them).  ``|f|`` is the
+    norm of the local (x, y) force per length (a group L1 in 3-D).  The weight
+    ``lambda`` = :data:`FOURIER_L1` per newton is in units of the *data's own* noise
+    chi^2: the rows are scaled by ``noise / sigma_ref`` (``noise`` the model-free
+    estimate, :func:`noise_from_data`), so the balance of data and regularization does
+    not change with the noise level (issue 15: with a fixed weight in ``sigma_ref``
+    units, 0.1 mm of noise made it 25x weaker and the fit put newtons into noise lobes).
     """
     L = P.rod.L
     s = np.linspace(0.0, L, 201)
     ds = np.full(s.size, s[1] - s[0])
     ds[[0, -1]] /= 2
-    Phi = _fourier_basis(P, s)
+    Phx, Phy = _fourier_basis(P, s)
     gsel = np.flatnonzero(P.free[: P.n_gamma])
     x = x0.copy()
     tau = fourier_prior_tau(P.model, P.rod.EI, L)[gsel]
+    scale = 1.0 if noise is None or not np.isfinite(noise) or noise <= 0 else noise / P.sigma_ref
     for it in range(FOURIER_IRLS):
         g = P.full(x)[0, gsel]
-        f = Phi @ g
-        eps = max(1e-2 * np.max(np.abs(f)), P.rod.EI / L**3 * 0.1)
-        w = FOURIER_L1 / np.maximum(np.abs(f), eps)
-        M = np.sqrt(w * ds)[:, None] * Phi
-        M = np.concatenate([M, np.diag(1.0 / (100 * tau))])  # a weak ridge keeps the normal equations regular
-        P.set_prior_matrix(M)
+        f = np.hypot(Phx @ g, Phy @ g)
+        eps = max(1e-2 * np.max(f), P.rod.EI / L**3 * 0.1)
+        w = FOURIER_L1 / np.maximum(f, eps)
+        rows = [np.sqrt(w * ds)[:, None] * Phx]
+        if not P.planar:
+            rows.append(np.sqrt(w * ds)[:, None] * Phy)
+        M = np.concatenate(rows + [np.diag(1.0 / (100 * tau))])  # a weak ridge keeps the normal equations regular
+        P.set_prior_matrix(scale * M)
         res = levenberg_marquardt(P.residuals, x, x_scale=P.x_scale, max_iter=max_iter, dof=dof, decrement_tol=1e-6, cost_atol=COST_ATOL, covariance=False)
         x = res.x
     return x
@@ -389,7 +411,8 @@ def _fourier_peaks(P, phys_free, cov, idx, n_peaks, L):
     N = P.model.N
     s = np.linspace(0.0, L, 2001)
     k = np.arange(1, N + 1)
-    # in-plane shape functions for the free coefficients (a^x then b^x)
+    # shape functions of the local-x coefficients (a^x then b^x); the local-y ones are the same
+    # functions on the y coefficients
     basis_full = np.zeros((P.n_full, s.size))
     basis_full[0] = 1.0
     basis_full[1 : N + 1] = np.sin(np.pi / L * k[:, None] * s)
@@ -401,6 +424,25 @@ def _fourier_peaks(P, phys_free, cov, idx, n_peaks, L):
     d2 = np.zeros_like(basis_full)
     d2[1 : N + 1] = -((np.pi / L * k) ** 2)[:, None] * np.sin(np.pi / L * k[:, None] * s)
     d2[2 * N + 2 : 3 * N + 2] = -((np.pi / L * k) ** 2)[:, None] * np.cos(np.pi / L * k[:, None] * s)
+    direction = np.array([1.0, 0.0])
+    if not P.planar:
+        # 3-D: the distribution's principal direction in the local (x, y) plane, and the
+        # lobes of its component along it (a point contact has one direction)
+        ymap = np.zeros(P.n_full, int)
+        ymap[0], ymap[1 : N + 1], ymap[2 * N + 2 : 3 * N + 2] = N + 1, np.arange(N + 2, 2 * N + 2), np.arange(3 * N + 2, 4 * N + 2)
+        full = np.zeros(P.n_full)
+        full[idx] = phys_free
+        xs = np.r_[0, 1 : N + 1, 2 * N + 2 : 3 * N + 2]
+        cx_full, cy_full = np.zeros(P.n_full), np.zeros(P.n_full)
+        cx_full[xs] = full[xs]
+        cy_full[xs] = full[ymap[xs]]
+        fx, fy = cx_full @ basis_full, cy_full @ basis_full
+        S = np.array([[fx @ fx, fx @ fy], [fx @ fy, fy @ fy]])
+        direction = np.linalg.eigh(S)[1][:, -1]
+        proj = np.zeros((P.n_full, P.n_full))
+        proj[xs, xs] = direction[0]
+        proj[ymap[xs], xs] = direction[1]
+        basis_full, d1, d2 = proj @ basis_full, proj @ d1, proj @ d2
     B, B1, B2 = basis_full[idx], d1[idx], d2[idx]
     c = phys_free
     f = c @ B
@@ -475,7 +517,7 @@ def _fourier_peaks(P, phys_free, cov, idx, n_peaks, L):
         # sigma^2: noise propagated through the extended integral, plus the ambiguity of the
         # lobe's extent (with or without its side lobes) in quadrature
         var_m = float(g_ext @ cov @ g_ext) + (ext - integ) ** 2
-        chosen.append((lb["height"], lb["mu"], abs(ext), np.sqrt(max(lb["var_mu"], 0.0)), np.sqrt(max(var_m, 0.0)), np.sign(integ)))
+        chosen.append((lb["height"], lb["mu"], abs(ext), np.sqrt(max(lb["var_mu"], 0.0)), np.sqrt(max(var_m, 0.0)), np.sign(integ) * direction))
     chosen.sort(key=lambda t: -t[0])
     return chosen, s, f
 
@@ -597,7 +639,7 @@ def fit_rod(
         noise = np.inf
     best = None
     if method == "fourier" and FOURIER_L1 > 0:
-        starts = [_fourier_l1(P, starts[0], dof, max_iter)]
+        starts = [_fourier_l1(P, starts[0], dof, max_iter, noise=noise)]
     for x0 in starts:
         P._last_s = None
         if solver == "lm":
@@ -627,7 +669,8 @@ def fit_rod(
     if method == "fourier":
         lobes, _, _ = _fourier_peaks(P, phys, cov, idx, K, L)
         for height, mu, mag, mu_sd, mag_sd, sgn in lobes:
-            Fv = sgn * mag * _local_x_at(P, x, mu)
+            ex, ey = _local_x_at(P, x, mu, both=True)
+            Fv = mag * (sgn[0] * ex + sgn[1] * ey)
             loads.append(LoadRow(s=mu, magnitude=mag, F=Fv, s_std=mu_sd, magnitude_std=mag_sd))
         if loads and FOURIER_DISCREPANCY:
             discrepancy = _fourier_discrepancy(rod, P, x, s, loads, max_iter=max_iter)
@@ -707,13 +750,15 @@ def fit_rod(
     return fit
 
 
-def _local_x_at(P, x, mu):
-    """Unit base-frame direction of the local x axis at arc length ``mu``."""
+def _local_x_at(P, x, mu, both=False):
+    """Unit base-frame direction of the local x axis at arc length ``mu`` (``both``: and of the local y axis)."""
     ev = P.evaluate(np.atleast_2d(x))
     sol, inv = ev.solution
     s_rev = sol.s[inv[0]]
     j = int(np.argmin(np.abs(s_rev - (P.rod.L - mu))))
     R = sol.R[inv[0], j] * np.array([1.0, -1.0, -1.0])[None, :]
+    if both:
+        return ev.R_T[0] @ R[:, 0], ev.R_T[0] @ R[:, 1]
     return ev.R_T[0] @ R[:, 0]
 
 
