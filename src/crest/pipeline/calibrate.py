@@ -22,8 +22,22 @@ def _pcr(dataset, out=None, *, log=print):
     return calibrate_pcr(dataset, out, log=log)
 
 
+def _rod_image(dataset, out=None, *, log=print):
+    from .calibrate_camera import calibrate_camera, needs_calibrating
+
+    cfg = load_config(Path(dataset) / "crest.toml")
+    if not needs_calibrating(dataset, cfg):
+        raise CrestInputError(
+            cfg.path,
+            "crest calibrate has nothing to calibrate: this camera is frontal (mm_per_px); give [camera.plane] and "
+            "calibration_images or intrinsics for a real camera (docs/own-data.md)",
+            field="[camera]",
+        )
+    return calibrate_camera(dataset, out, log=log, force=True)
+
+
 #: kind -> calibrator
-CALIBRATORS = {"tendon-tracker": _tendon, "pcr": _pcr}
+CALIBRATORS = {"tendon-tracker": _tendon, "pcr": _pcr, "rod-image": _rod_image}
 
 
 def calibrate(dataset, out=None, *, log=print):

@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 
 from ..schemas import CrestInputError, load_config, typed_frame
-from ..vision._camera import DIST_LENGTHS, Lens, PlaneCamera, calibrate_lens, find_chessboard, frontal_homography, plane_homography, plane_pose_tilt_deg
+from ..vision._camera import DIST_LENGTHS, Lens, PlaneCamera, calibrate_lens, find_chessboard, frontal_homography, plane_homography, plane_tilt_deg
 from ._io import atomic_write_bytes, atomic_write_parquet, atomic_write_text, output_dir, record_failures
 
 #: bump when the camera written for the same inputs changes
@@ -245,9 +245,11 @@ def calibrate_camera(dataset, out=None, *, log=print, force: bool = False):
         row("plane_rms_mm", pf.rms_mm, "mm")
         row("plane_corners", pf.n_corners, "count")
     row("mm_per_px_at_base", model.mm_per_px_at(cam.base_px), "mm/px")
-    row("tilt_at_base_deg", model.tilt_at_deg(cam.base_px), "deg")
-    if pf is not None and source != "none":
-        row("plane_tilt_deg", plane_pose_tilt_deg(lens, corners, cam.plane.inner_corners, cam.plane.square_mm), "deg")
+    row("anisotropy_at_base", model.anisotropy_at(cam.base_px), "")
+    tilt = float("nan")
+    if pf is not None:
+        tilt = plane_tilt_deg(H, lens.K if source != "none" else None, size)
+        row("plane_tilt_deg", tilt, "deg")
     warnings = []
     for name, v in ((r[0], r[1]) for r in rows):
         if name in ("reprojection_rms_px", "plane_reprojection_rms_px") and v > REPROJECTION_WARN_PX:
@@ -271,7 +273,7 @@ def calibrate_camera(dataset, out=None, *, log=print, force: bool = False):
     log(
         f"calibrate: camera ({source} lens{', plane board' if pf is not None else ''}): "
         + (f"plane RMS {pf.rms_px:.3f} px ({pf.rms_mm:.4f} mm), " if pf is not None else "")
-        + f"{model.mm_per_px_at(cam.base_px):.5f} mm/px and tilt {model.tilt_at_deg(cam.base_px):.2f} deg at the base"
+        + f"{model.mm_per_px_at(cam.base_px):.5f} mm/px at the base, the plane tilted {tilt:.2f} deg from the image plane"
     )
     return table, []
 

@@ -95,6 +95,10 @@ def read_inputs(dataset, out=None) -> ReportInputs:
     )
     if est is not None and cfg.kind == "rod-image" and getattr(cfg, "camera", None) is not None:
         cam = cfg.camera
+        if cam.real:  # contract 2: through the calibrated camera (DIR/camera.yml)
+            from .calibrate_camera import camera_model
+
+            cam = camera_model(dataset, cfg, d)[0]
         inp.to_px = lambda p_mm: pixel_from_base(cam, np.asarray(p_mm, float) * 1e-3)
         for case in dict.fromkeys(est["case"].astype(str)):
             path = _image_path(dataset / "images", case)

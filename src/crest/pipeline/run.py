@@ -38,6 +38,12 @@ def has_calibration_cases(dataset: Path, cfg) -> bool:
     return "role" in df.columns and bool((df["role"].str.strip() == "calibration").any())
 
 
+def camera_needs_calibrating(dataset: Path, cfg) -> bool:
+    """True for a rod-image dataset whose ``[camera]`` has a lens or a plane board to measure (contract 2)."""
+    cam = getattr(cfg, "camera", None)
+    return bool(getattr(cam, "real", False))
+
+
 @dataclass(frozen=True)
 class Stage:
     """A registry entry: ``module.function(dataset, out, **options)`` runs the stage.
@@ -79,6 +85,8 @@ ROD, TENDON = "rod-image", "tendon-tracker"
 #: in run order; a kind runs the entries listing it whose function exists
 _TOML, _CASES = "DATASET/crest.toml", "DATASET/cases.csv"
 STAGES: tuple = (
+    # kind rod-image, contract-2 camera: lens and plane board -> DIR/camera.yml (cached by its own inputs digest)
+    Stage("calibrate", "crest.pipeline.calibrate_camera", "calibrate_camera", (ROD,), camera_needs_calibrating),
     Stage("segment", "crest.pipeline.segment", "segment", (ROD,), inputs=(_TOML, "DATASET/images/*"), outputs=("shapes.parquet", "segment/*"), options=("spacing_mm", "overlays")),
     Stage(
         "ingest", "crest.pipeline.ingest", "ingest", (TENDON,),

@@ -30,7 +30,7 @@ from ..schemas import (
 )
 from ..synth import RenderOptions, encode_image, render_rod_image
 from ..synth._render import HEIGHT, WIDTH
-from ._io import atomic_write_csv, atomic_write_parquet, staged_directory
+from ._io import atomic_write_csv, atomic_write_parquet, atomic_write_text, staged_directory
 
 #: RK4 steps between loads for ground truth (4x estimation's default; converged to ~1e-10 L)
 TRUTH_STEPS = 192
@@ -134,6 +134,9 @@ def simulate(loads_csv, config_path, out, *, options: RenderOptions = RenderOpti
     if out.exists() and any(out.iterdir()) and not overwrite:
         raise CrestInputError(out, "output folder exists and is not empty (pass --overwrite to replace it)")
     L = cfg.rod.length
+    from ..synth._camera_sim import rig_for
+
+    rig = rig_for(cfg, config_path)  # [simulate.camera]: a real camera (None: the frontal one)
     failures = []
     truth_rows, shape_frames, case_rows = [], [], []
     with staged_directory(out, overwrite=True) as stage:
@@ -154,20 +157,25 @@ def simulate(loads_csv, config_path, out, *, options: RenderOptions = RenderOpti
             truth_rows.append({"case": case, "load": 0, "s_mm": np.nan, "magnitude_N": float(np.linalg.norm(sim.n0))})
             case_rows.append({"case": case, "role": "test", "n_loads": len(sim.s)})
             centre = sim.solution.positions_at(s_render)[0]
-            px = pixel_from_base(cfg.camera, centre)
+            px = pixel_from_base(cfg.camera, centre) if rig is None else rig.pixel_from_base(centre)
             if px[:, 0].min() < 0 or px[:, 0].max() > WIDTH - 1 or px[:, 1].min() < 0 or px[:, 1].max() > HEIGHT - 1:
                 log(f"simulate: warning: {case}: the rod leaves the {WIDTH}x{HEIGHT} frame")
-            img = render_rod_image(
-                cfg.camera,
-                cfg.rod.diameter,
-                centre,
-                pegs_for(sim, cfg.rod.diameter, options.peg_radius_mm * 1e-3),
-                options,
-                seed=zlib.crc32(f"{seed}:{case}".encode()),
-            )
+            pegs = pegs_for(sim, cfg.rod.diameter, options.peg_radius_mm * 1e-3)
+            case_seed = zlib.crc32(f"{seed}:{case}".encode())
+            if rig is None:
+                img = render_rod_image(cfg.camera, cfg.rod.diameter, centre, pegs, options, seed=case_seed)
+            else:
+                img = rig.render_rod(cfg.rod.diameter, centre, pegs, options, seed=case_seed)
             data, ext = encode_image(img, options)
             (stage / "images" / f"{case}{ext}").write_bytes(data)
-        shutil.copyfile(config_path, stage / "crest.toml")
+        if rig is None:
+            shutil.copyfile(config_path, stage / "crest.toml")
+        else:
+            from ..synth._camera_sim import dataset_config, toml_text, write_calibration_images
+
+            if rig.calibration:
+                write_calibration_images(stage, cfg, rig, options, seed, lambda im: encode_image(im, RenderOptions())[0])
+            atomic_write_text(stage / "crest.toml", toml_text(dataset_config(cfg, rig, None)))
         atomic_write_csv(pd.DataFrame(case_rows, columns=["case", "role", "n_loads"]), stage / "cases.csv")
         truth = typed_frame(pd.DataFrame(truth_rows, columns=list(TRUTH_COLUMNS)), TRUTH_COLUMNS)
         atomic_write_csv(truth, stage / "truth.csv")

@@ -21,7 +21,13 @@ def _axes(cam: CameraConfig):
 
 
 def pixel_from_base(cam: CameraConfig, p) -> np.ndarray:
-    """``(..., 2)`` pixel (column, row) of base-frame points ``p`` (..., 3) [m]; ``y`` is ignored."""
+    """``(..., 2)`` pixel (column, row) of base-frame points ``p`` (..., 3) [m]; ``y`` is ignored.
+
+    ``cam``: the contract-1 frontal camera, or a contract-2 camera model
+    (:class:`crest.vision._camera.PlaneCamera`, which maps through its lens and homography).
+    """
+    if hasattr(cam, "pixel_from_base"):
+        return cam.pixel_from_base(p)
     p = np.asarray(p, dtype=float)
     dx, dz = _axes(cam)
     k = 1e3 / cam.mm_per_px
@@ -29,7 +35,9 @@ def pixel_from_base(cam: CameraConfig, p) -> np.ndarray:
 
 
 def base_from_pixel(cam: CameraConfig, px) -> np.ndarray:
-    """``(..., 3)`` base-frame points [m] (``y = 0``) of pixels ``px`` (..., 2)."""
+    """``(..., 3)`` base-frame points [m] (``y = 0``) of pixels ``px`` (..., 2) (``cam`` as in :func:`pixel_from_base`)."""
+    if hasattr(cam, "base_from_pixel"):
+        return cam.base_from_pixel(px)
     q = (np.asarray(px, dtype=float) - np.asarray(cam.base_px)) * cam.mm_per_px * 1e-3
     dx, dz = _axes(cam)
     x = q @ dx

@@ -98,7 +98,13 @@ def _rod(img, cam: CameraConfig, centre_px: np.ndarray, radius_px: float, ss: in
     last = len(centre_px) - 1
     outside_end = ((i == 0) & (along < 0)) | ((i == last) & (along > 0))
     inside = (np.abs(cross) <= radius_px) & ~outside_end
-    c = np.clip(cross / radius_px, -1, 1)
+    composite_rod(img, rows, cols, inside, np.clip(cross / radius_px, -1, 1), ss)
+
+
+def composite_rod(img, rows, cols, inside, c, ss: int):
+    """Blend the shaded rod into ``img`` at pixels ``(rows, cols)``: ``inside`` (n ss^2,) says which
+    of each pixel's ``ss`` x ``ss`` sub-samples are on the rod, ``c`` (n ss^2,) their position across
+    it (-1 to 1, for the cylinder's shading and specular stripe)."""
     nz = np.sqrt(1 - c**2)
     light = np.array([0.35, 0.94])
     lam = np.clip(c * light[0] + nz * light[1], 0, 1)
@@ -152,6 +158,12 @@ def render_rod_image(
     _rod(img, cam, pixel_from_base(cam, centreline), 0.5 * diameter * k, options.supersample)
     if options.glints > 0:
         _glints(img, pixel_from_base(cam, centreline), diameter * k, options, rng)
+    return finish(img, options, rng)
+
+
+def finish(img, options: RenderOptions, rng) -> np.ndarray:
+    """Uneven lighting, blur and sensor noise of ``options`` on a float image; 8-bit result."""
+    HEIGHT, WIDTH = img.shape[:2]
     # uneven lighting: a linear gradient plus vignette
     xx = np.arange(WIDTH, dtype=np.float32)[None, :]
     yy = np.arange(HEIGHT, dtype=np.float32)[:, None]

@@ -196,21 +196,14 @@ class PlaneCamera:
         q = self.plane_from_pixel(p[None, :] + d)
         return np.stack([(q[0] - q[1]) / (2 * h), (q[2] - q[3]) / (2 * h)], axis=1)
 
-    def ideal_jacobian(self, px, h: float = 1e-3) -> np.ndarray:
-        """``d(board mm) / d(ideal px)`` (2, 2) at one image pixel: the plane's own foreshortening."""
-        q0 = self.lens.ideal_from_pixel(np.asarray(px, float))
-        d = np.array([[h, 0.0], [-h, 0.0], [0.0, h], [0.0, -h]])
-        q = apply_homography(self.H, q0[None, :] + d)
-        return np.stack([(q[0] - q[1]) / (2 * h), (q[2] - q[3]) / (2 * h)], axis=1)
-
     def mm_per_px_at(self, px) -> float:
         """Local scale [mm/px] at an image pixel: the square root of the area ratio."""
         return float(np.sqrt(abs(np.linalg.det(self.jacobian(px)))))
 
-    def tilt_at_deg(self, px) -> float:
-        """The plane's local foreshortening at ``px`` as a tilt: ``arccos(s_min / s_max)`` of the ideal Jacobian."""
-        s = np.linalg.svd(self.ideal_jacobian(px), compute_uv=False)
-        return float(np.degrees(np.arccos(np.clip(s[1] / s[0], -1.0, 1.0))))
+    def anisotropy_at(self, px) -> float:
+        """``1 - s_min / s_max`` of the local scale at ``px`` (0: the same mm/px in every direction)."""
+        s = np.linalg.svd(self.jacobian(px), compute_uv=False)
+        return float(1.0 - s[1] / s[0])
 
     def base_from_pixel(self, px) -> np.ndarray:
         """``(..., 3)`` base-frame points [m] (``y = 0``) of image pixels ``px`` (..., 2)."""
@@ -322,12 +315,31 @@ def plane_homography(lens: Lens, corners, inner, square_mm: float) -> PlaneFit:
     )
 
 
-def plane_pose_tilt_deg(lens: Lens, corners, inner, square_mm: float) -> float:
-    """Angle [deg] between the plane board's normal and the optical axis (pose by ``cv2.solvePnP``)."""
-    obj = np.zeros((len(corners), 3))
-    obj[:, :2] = board_points(inner, square_mm)
-    ok, rvec, _ = cv2.solvePnP(obj, np.asarray(corners, float), lens.K, lens.dist)
-    if not ok:
-        return float("nan")
-    R, _ = cv2.Rodrigues(rvec)
-    return float(np.degrees(np.arccos(np.clip(abs(R[2, 2]), 0.0, 1.0))))
+def plane_tilt_deg(H, K=None, image_size=None) -> float:
+    """Angle [deg] between the rod plane's normal and the optical axis, from ``H`` (ideal px -> mm).
+
+    ``H^-1 = K [r1 r2 t]`` up to scale.  With ``K`` unknown (no lens given) the principal point is
+    taken at the image centre and the pixels square, and the focal length follows from
+    ``r1 . r2 = 0`` and ``|r1| = |r2|`` (least squares); a frontal plane gives 0.
+    """
+    G = np.linalg.inv(np.asarray(H, float))
+    if K is None:
+        w, h = image_size
+        T = np.array([[1.0, 0.0, -(w - 1) / 2], [0.0, 1.0, -(h - 1) / 2], [0.0, 0.0, 1.0]])
+        g = T @ G
+        g1, g2 = g[:, 0], g[:, 1]
+        a = np.array([g1[2] * g2[2], g2[2] ** 2 - g1[2] ** 2])  # coefficients of f^2
+        rhs = np.array([-(g1[0] * g2[0] + g1[1] * g2[1]), g1[0] ** 2 + g1[1] ** 2 - g2[0] ** 2 - g2[1] ** 2])
+        scale2 = max(g1[0] ** 2 + g1[1] ** 2, g2[0] ** 2 + g2[1] ** 2)
+        if float(a @ a) * scale2 < 1e-18 * float(rhs @ rhs + 1e-300):
+            return 0.0
+        f2 = float(a @ rhs / (a @ a))
+        if not f2 > 0:
+            return 0.0
+        Kinv = np.diag([1 / np.sqrt(f2), 1 / np.sqrt(f2), 1.0])
+        r = Kinv @ g
+    else:
+        r = np.linalg.inv(np.asarray(K, float)) @ G
+    r1, r2 = r[:, 0] / np.linalg.norm(r[:, 0]), r[:, 1] / np.linalg.norm(r[:, 1])
+    n = np.cross(r1, r2)
+    return float(np.degrees(np.arccos(np.clip(abs(n[2]) / np.linalg.norm(n), 0.0, 1.0))))
