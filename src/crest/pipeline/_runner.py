@@ -950,6 +950,7 @@ def run_stage(
         for name, template in files.items():
             _place_files(out_dir, stage_dir, name, template, order, results)
         all_failures = _normal_failures(all_failures)
+        counts = _account(stage, order, results, pre_failures + bad_ids, all_failures)
         record_failures(out_dir, stage, all_failures, inputs_digest=made_by)
         elapsed = time.perf_counter() - t_start
         computed = [c for c in order if c not in reused_set]
@@ -964,6 +965,7 @@ def run_stage(
             "elapsed_s": round(elapsed, 4),
             "backend": _describe(jobs, scheduler),
             "counts": {"cases": len(order), "computed": len(computed), "reused": len(reused), "failed": len(all_failures)},
+            "accounted": counts,
             "complete": cacheable,
             "pre_failures": pre_failures + bad_ids,
             "failures": all_failures,
@@ -974,8 +976,24 @@ def run_stage(
         }
         _write_manifest_entry(out_dir, stage, entry)
     n_fail = len(all_failures)
-    report.line(f"{stage}: {len(order)} case(s): {len(computed)} computed, {len(reused)} reused, {n_fail} failed, {elapsed:.2f} s")
+    extra = f" (+{counts['listed'] - len(order)} not run: bad id or input)" if counts["listed"] > len(order) else ""
+    report.line(f"{stage}: {len(order)} case(s){extra}: {len(computed)} computed, {len(reused)} reused, {n_fail} failed, {elapsed:.2f} s")
     return StageResult(stage, out_dir, outputs, all_failures, computed, reused, elapsed)
+
+
+def _account(stage: str, order, results, not_run, failures) -> dict:
+    """Every case the stage was given ends with rows (status ok) or a failure row: check it.
+
+    Returns ``{"listed", "ok", "failed_cases"}`` for the manifest's counts; a case in neither
+    (which the engine never makes) is an internal error, not a silently dropped case.
+    """
+    failed = {c for c, _ in failures}
+    ok = {c for c in order if results[c][0]["status"] == "ok"}
+    listed = set(order) | {printable(c, collapse=False) for c, _ in not_run}
+    lost = sorted(c for c in order if c not in ok and printable(c, collapse=False) not in failed)
+    if lost:
+        raise RuntimeError(f"{stage}: internal error: case(s) {', '.join(lost[:5])} ended with neither rows nor a failure row")
+    return {"listed": len(listed), "ok": len(ok), "failed_cases": len(listed - ok)}
 
 
 def _outputs_digest(stage: str, order, keys) -> str:
