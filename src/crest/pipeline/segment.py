@@ -29,8 +29,18 @@ from ._runner import NORMAL, Case, CaseFailed, CaseOutput, digest_file, run_stag
 
 STAGE = "segment"
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
-#: recovered length differing from ``[rod] length_mm`` by more than this is reported
-LENGTH_WARN = 0.01
+#: recovered length differing from ``[rod] length_mm`` by more than this is reported (a warning;
+#: a failure above ``[segment] max_length_error_pct``)
+LENGTH_WARN = 0.005
+#: apparent width differing from ``[rod] diameter_mm`` by more than this is reported
+WIDTH_WARN = 0.10
+#: contract-1 camera: the apparent width changing by more than this from base to tip is reported
+#: (perspective: the camera is not square to the rod's plane).  A frontal camera gives |0.1-0.45| %
+#: on the sample and bench renders, 3 deg of tilt about the screen's vertical axis ~3 %
+WIDTH_TREND_WARN = 0.015
+#: [px] rod-coloured track behind ``base_px`` (away from the rod) beyond which the base pixel is
+#: reported as not at the rod's end
+BEHIND_WARN_PX = 4.0
 
 
 @dataclass
@@ -41,6 +51,7 @@ class CaseSummary:
     length_error: float  # relative to [rod] length_mm
     width_px: float
     width_mm: float
+    warnings: list = dataclasses.field(default_factory=list)
 
     def line(self, rod_length_mm: float) -> str:
         pct = f"{100 * self.length_error:+.2f}".replace("-0.00", "+0.00")
@@ -48,9 +59,83 @@ class CaseSummary:
             f"{self.case}: {self.n_points} points, length {self.length_mm:.2f} mm "
             f"({pct} % of {rod_length_mm:g} mm), width {self.width_px:.2f} px ({self.width_mm:.3f} mm)"
         )
-        if abs(self.length_error) > LENGTH_WARN:
-            msg += f"; warning: length differs from [rod] length_mm by more than {100 * LENGTH_WARN:g} %"
+        for w in self.warnings:
+            msg += f"; warning: {w}"
         return msg
+
+
+def width_trend(shape: RodShape) -> float:
+    """Relative change of the rod's apparent width from base to tip (a straight-line fit over the sections)."""
+    from ..vision import chord_length
+
+    if shape.widths is None or len(shape.widths) < 8:
+        return 0.0
+    lam = chord_length(shape.centres)
+    A = np.stack([np.ones_like(lam), lam / max(lam[-1], 1e-9)], axis=1)
+    (c0, c1), *_ = np.linalg.lstsq(A, shape.widths, rcond=None)
+    return float(c1 / c0) if c0 > 0 else 0.0
+
+
+def behind_base(img: np.ndarray, cfg, shape: RodShape) -> float:
+    """[px] how far the rod's colour continues from ``base_px`` away from the rod (0: the base is at its end)."""
+    from ..vision import LazyMask
+    from ..vision._profile import sample
+
+    bx, by = cfg.camera.base_px
+    th = np.deg2rad(cfg.camera.base_direction_deg)
+    tau = np.array([np.cos(th), -np.sin(th)])
+    nu = np.array([-tau[1], tau[0]])
+    half = 0.5 * shape.expected_width
+    reach = 60.0 + 2 * shape.expected_width
+    u = np.arange(1.0, reach, 1.0)
+    t = np.linspace(-0.6 * half, 0.6 * half, 7)
+    base = np.asarray(shape.points[0], float)
+    px = base[0] - u[:, None] * tau[0] + t[None, :] * nu[0]
+    py = base[1] - u[:, None] * tau[1] + t[None, :] * nu[1]
+    m, (ox, oy) = LazyMask(img, cfg.segment.hsv_low, cfg.segment.hsv_high).crop(int(px.min()) - 2, int(py.min()) - 2, int(px.max()) + 3, int(py.max()) + 3)
+    if m.size == 0:
+        return 0.0
+    frac = sample(m, px - ox, py - oy)[..., 0].mean(axis=1) / 255.0
+    off = np.nonzero(frac < 0.5)[0]
+    return float(u[off[0]] - 1.0) if off.size else float(reach)
+
+
+def sanity(img: np.ndarray, shape: RodShape, cfg, length_mm: float, width_mm: float, model=None) -> list:
+    """The warnings of one segmented image (docs/segment.md, "Warnings"): length, width, perspective, base pixel."""
+    out = []
+    L_mm, d_mm = cfg.rod.length * 1e3, cfg.rod.diameter * 1e3
+    rl, rw = length_mm / L_mm - 1.0, width_mm / d_mm - 1.0
+    trend = width_trend(shape) if model is None else 0.0
+    behind = behind_base(img, cfg, shape)
+    if abs(rl) > LENGTH_WARN:
+        why = "the rod partly hidden, or the wrong [rod] length_mm"
+        if behind > BEHIND_WARN_PX:
+            why = "the base pixel is not at the rod's end (see the base warning)"
+        elif model is None and abs(trend) > WIDTH_TREND_WARN:
+            why = "the camera is probably not square to the rod's plane (see the width warning); calibrate it with [camera.plane] (docs/own-data.md)"
+        elif model is None and abs(rw - rl) < 0.02:
+            why = f"the width is off by as much ({100 * rw:+.1f} %): [camera] mm_per_px is probably off by {100 * rl:+.1f} %"
+        elif model is None:
+            why = "the camera tilted or the lens distorting (calibrate it: [camera.plane], docs/own-data.md), " + why
+        out.append(f"length differs from [rod] length_mm by more than {100 * LENGTH_WARN:g} % ({100 * rl:+.2f} %): {why}")
+    if abs(rw) > WIDTH_WARN:
+        scale = "[camera] mm_per_px off, " if model is None else ""
+        out.append(f"apparent width {width_mm:.3f} mm differs from [rod] diameter_mm {d_mm:g} by {100 * rw:+.0f} %: {scale}a blurred outline, or the wrong diameter")
+    if abs(trend) > WIDTH_TREND_WARN:
+        out.append(
+            f"the rod's apparent width changes by {100 * trend:+.1f} % from base to tip: the image scale is not uniform, "
+            "the camera is probably tilted relative to the rod's plane (perspective); a single mm_per_px cannot describe it: "
+            "calibrate the camera with [camera.plane] (docs/own-data.md)"
+        )
+    if behind > BEHIND_WARN_PX:
+        out.append(
+            f"the rod continues {behind:.0f} px behind [camera] base_px (away from the tip): the base pixel is not at the rod's end "
+            "(the clamp exit), so arc lengths and load locations are offset by about that much"
+        )
+    side = float(np.linalg.norm(np.asarray(shape.points[0]) - np.asarray(cfg.camera.base_px)))
+    if side > 0.5 * shape.expected_width:
+        out.append(f"[camera] base_px is {side:.1f} px beside the rod's centreline")
+    return out
 
 
 @contextmanager
@@ -249,8 +334,19 @@ def segment_image(payload) -> CaseOutput:
     rows = shape_frame(case, shape, cfg.camera, model, spacing_mm)
     L_mm = cfg.rod.length * 1e3
     length = float(rows["s_mm"].iloc[-1])
-    scale = cfg.camera.mm_per_px if model is None else model.mm_per_px_at(cfg.camera.base_px)
-    note = CaseSummary(case, len(rows), length, length / L_mm - 1.0, shape.width, shape.width * scale).line(L_mm)
+    if model is None:
+        width_mm = shape.width * cfg.camera.mm_per_px
+    else:  # each section at its own local scale
+        idx = np.linspace(0, len(shape.centres) - 1, min(24, len(shape.centres))).astype(int)
+        width_mm = float(np.mean([shape.widths[i] * model.mm_per_px_at(shape.centres[i]) for i in idx]))
+    warnings = sanity(img, shape, cfg, length, width_mm, model)
+    err = length / L_mm - 1.0
+    if abs(err) > cfg.segment.max_length_error_pct / 100:
+        raise CaseFailed(
+            f"{Path(path).as_posix()}: the segmented length {length:.2f} mm differs from [rod] length_mm {L_mm:g} by {100 * err:+.2f} % "
+            f"(more than [segment] max_length_error_pct = {cfg.segment.max_length_error_pct:g}): " + "; ".join(warnings)
+        )
+    note = CaseSummary(case, len(rows), length, err, shape.width, width_mm, warnings).line(L_mm)
     files = {}
     if overlays:
         if model is not None:  # the output points, drawn where they are in the image

@@ -153,6 +153,7 @@ class SegmentConfig:
     hsv_high: tuple = (90, 255, 255)
     mode: str = "hsv"  # contract 2: "hsv" (a painted rod) | "grey"
     polarity: str = "dark"  # contract 2, mode grey: the rod darker ("dark") or lighter ("light") than the board
+    max_length_error_pct: float = 5.0  # a segmented length further than this from [rod] length_mm fails the case
 
 
 @dataclass(frozen=True)
@@ -241,7 +242,7 @@ def _camera(file, t, contract=2):
 
 def _segment(file, t, contract=2):
     sec = "segment"
-    _check_keys(file, sec, t, {"hsv_low", "hsv_high", *CONTRACT2_SEGMENT_KEYS})
+    _check_keys(file, sec, t, {"hsv_low", "hsv_high", "max_length_error_pct", *CONTRACT2_SEGMENT_KEYS})
     if contract == 1:
         for key in CONTRACT2_SEGMENT_KEYS:
             if key in t:
@@ -262,7 +263,8 @@ def _segment(file, t, contract=2):
             raise CrestInputError(file, f"must be at most {top}, got {b:g}", field=f"[{sec}] hsv_high[{i}]")
         if a > b:
             raise CrestInputError(file, f"low {a:g} above high {b:g}", field=f"[{sec}] hsv_low[{i}]")
-    return SegmentConfig(hsv_low=tuple(int(v) for v in lo), hsv_high=tuple(int(v) for v in hi), mode=mode, polarity=polarity)
+    tol = _num(file, sec, "max_length_error_pct", t.get("max_length_error_pct", out.max_length_error_pct), positive=True)
+    return SegmentConfig(hsv_low=tuple(int(v) for v in lo), hsv_high=tuple(int(v) for v in hi), mode=mode, polarity=polarity, max_length_error_pct=tol)
 
 
 def _estimate(file, t):

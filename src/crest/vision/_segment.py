@@ -132,6 +132,7 @@ class RodShape:
     mask: np.ndarray  # (H, W) uint8 HSV mask (only the tiles the tracker visited are filled)
     step: float  # the tracker's window advance [px]
     expected_width: float  # the rod width it was told [px]
+    widths: np.ndarray | None = None  # (K,) widths [px] of the sections at `centres`
 
 
 def _sections(curve, lam0, lam1, step, beyond=0.0):
@@ -297,7 +298,7 @@ def segment_rod(
     if gaps.size:
         curve = _FreeEnd(curve, le, cen[sel], lam[sel])
     s, pts = resample_even(curve, l0, l1, spacing_px)
-    return RodShape(points=pts, s=s, length=float(s[-1]), width=width, centres=cen, track=tr, rise=e.rise, mask=mask.mask, step=step_px, expected_width=width_px)
+    return RodShape(points=pts, s=s, length=float(s[-1]), width=width, centres=cen, track=tr, rise=e.rise, mask=mask.mask, step=step_px, expected_width=width_px, widths=e.width[keep])
 
 
 def _chroma(P):
