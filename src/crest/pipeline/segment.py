@@ -195,6 +195,8 @@ def find_images(images_dir: Path):
             bad.append((p.stem, f"{p.as_posix()}: case {p.stem!r}: broken symbolic link (to {os.readlink(p)})"))
             continue
         if not p.is_file():
+            if p.exists() and not p.is_dir():  # a device, a FIFO: never read (a link to /dev/zero), never dropped
+                bad.append((p.stem, f"{p.as_posix()}: case {p.stem!r}: not a regular file (a device or a pipe); crest reads image files only"))
             continue
         case = p.stem
         try:
