@@ -8,7 +8,6 @@ for a bad *case* -- the good cases' outputs still written.
 
 from __future__ import annotations
 
-import os
 import shutil
 from pathlib import Path
 
@@ -20,6 +19,7 @@ from typer.testing import CliRunner
 from _support.engine_data import tendon_dataset
 from crest.cli import app
 from _support.sample import copy_sample
+from _support.mutations import both, edit, remove, snapshot as _snapshot, truncate, unreadable, write
 
 ROOT = Path(__file__).resolve().parents[2]
 ROD_CASES = {"single-01", "single-05", "double-02"}
@@ -42,49 +42,7 @@ def bases(tmp_path_factory):
     return {"rod": rod, "rod-out": tmp / "rod-out", "tendon": tendon, "loads": loads}
 
 
-# ------------------------------------------------------------------ mutations
-
-
-def edit(rel, old, new):
-    def f(ds: Path):
-        p = ds / rel
-        text = p.read_text()
-        assert old in text, (rel, old)
-        p.write_text(text.replace(old, new, 1))
-
-    return f
-
-
-def write(rel, data):
-    def f(ds: Path):
-        p = ds / rel
-        p.parent.mkdir(parents=True, exist_ok=True)
-        p.write_bytes(data if isinstance(data, bytes) else data.encode())
-
-    return f
-
-
-def remove(rel):
-    def f(ds: Path):
-        p = ds / rel
-        shutil.rmtree(p) if p.is_dir() else p.unlink()
-
-    return f
-
-
-def truncate(rel):
-    def f(ds: Path):
-        p = ds / rel
-        p.write_bytes(p.read_bytes()[: p.stat().st_size // 2])
-
-    return f
-
-
-def rename(rel, new):
-    def f(ds: Path):
-        (ds / rel).rename(ds / new)
-
-    return f
+# ------------------------------------------------------------------ mutations (shared: _support.mutations)
 
 
 def shapes(fn):
@@ -106,23 +64,6 @@ def _microns(df):
     m = df["case"] == "double-02"
     df.loc[m, ["s_mm", "x_mm", "y_mm", "z_mm"]] *= 1000.0
     return df
-
-
-def unreadable(rel):
-    def f(ds: Path):
-        if os.geteuid() == 0:
-            pytest.skip("root reads files whatever their permissions")
-        (ds / rel).chmod(0)
-
-    return f
-
-
-def both(*fs):
-    def f(ds):
-        for g in fs:
-            g(ds)
-
-    return f
 
 
 SEG = ["segment", "{ds}", "--no-overlays"]
@@ -222,11 +163,3 @@ def _in_dir(rel: str) -> bool:
     return rel == "crest-out" or rel.startswith("crest-out/") or rel.startswith("new") or rel.startswith("blocker")
 
 
-def _snapshot(ds: Path) -> dict:
-    out = {}
-    for dirpath, dirnames, filenames in os.walk(ds):
-        for n in dirnames + filenames:
-            p = Path(dirpath) / n
-            rel = p.relative_to(ds).as_posix()
-            out[rel] = p.read_bytes() if p.is_file() else "dir"
-    return out

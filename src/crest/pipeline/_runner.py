@@ -278,7 +278,7 @@ def _show(case: str) -> str:
     try:
         return check_case_id(case, None)
     except CrestInputError:
-        return repr(case)
+        return f"'{printable(case, collapse=False)}'"  # the same for a raw id and one already escaped
 
 
 # --------------------------------------------------------------------------- cache
