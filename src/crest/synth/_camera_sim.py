@@ -13,7 +13,8 @@ calibration = true         # write chessboard images and a contract-2 [camera]; 
                            # [camera] with base_px, base_direction_deg and the local mm_per_px at the base
 views = 10                 # chessboard views for the lens (calibration/views/view-NN.png)
 board_inner = [9, 6]       # inner corners per row and per column
-board_square_mm = 10.0     # optional; default: the board (with its margin) spans ~40 % of the field's width
+board_square_mm = 10.0     # optional, the views' squares; default: the board (with its margin) spans ~40 % of the field's width
+plane_square_mm = 16.0     # optional, the plane board's; default: the board spans 80 % of the rod, within 3/4 of the field
 ```
 
 The frontal camera of ``[camera]`` (``mm_per_px``, ``base_px``, ``base_direction_deg``) places
@@ -41,7 +42,7 @@ from ._render import BOARD_BGR, CLAMP_BGR, HEIGHT, HOLE_BGR, PAINT_BGR, PEG_BGR,
 #: base frame -> the rod plane's frame (z_b, x_b, y_b): a proper rotation, the plane is its z = 0
 _P = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 _GRID = 8  # px between the exact ray casts of a full-frame map (interpolated bicubically between)
-_KEYS = {"distance_mm", "focal_px", "tilt_deg", "k1", "k2", "p1", "p2", "calibration", "views", "board_inner", "board_square_mm"}
+_KEYS = {"distance_mm", "focal_px", "tilt_deg", "k1", "k2", "p1", "p2", "calibration", "views", "board_inner", "board_square_mm", "plane_square_mm"}
 
 
 def _rot(axis: int, deg: float) -> np.ndarray:
@@ -66,6 +67,8 @@ class CameraRig:
     inner: tuple
     square_mm: float
     aim: np.ndarray  # base-frame point [m] at the image centre
+    size: tuple = (WIDTH, HEIGHT)  # (width, height) px of the images
+    plane_square_mm: float | None = None  # the plane board's squares (None: square_mm, the views')
 
     @property
     def centre(self) -> np.ndarray:
@@ -89,6 +92,7 @@ class CameraRig:
         return C + lam[..., None] * v, v
 
     def _plane_maps(self, R, t):
+        WIDTH, HEIGHT = self.size
         """``(a, b)`` full-frame maps [m] of the plane z = 0 of a frame F (``X_cam = R X_F + t``): spline-interpolated ray casts."""
         ys = np.arange(-_GRID, HEIGHT + 2 * _GRID, _GRID, dtype=float)
         xs = np.arange(-_GRID, WIDTH + 2 * _GRID, _GRID, dtype=float)
@@ -110,6 +114,7 @@ class CameraRig:
     def render_rod(self, diameter: float, centreline: np.ndarray, pegs=(), options: RenderOptions = RenderOptions(), seed: int = 0) -> np.ndarray:
         """BGR uint8 (HEIGHT, WIDTH, 3) image of the rod (centreline (M, 3) base frame [m]) through this camera."""
         rng = np.random.default_rng(seed)
+        WIDTH, HEIGHT = self.size
         (zb, _, _), (xb, _, _) = self._plane_maps(self.R @ _P.T, self.t)  # F = (z_b, x_b, y_b)
         s = self.scale_mm_per_px * 1e-3  # m per px, for the anti-aliasing ramps
         img = np.empty((HEIGHT, WIDTH, 3), np.float32)
@@ -138,7 +143,7 @@ class CameraRig:
 
     def _rod(self, img, centreline, r: float, ss: int):
         px = self.pixel_from_base(centreline)
-        band = np.zeros((HEIGHT, WIDTH), np.uint8)
+        band = np.zeros(img.shape[:2], np.uint8)
         depth = (centreline @ self.R.T + self.t)[:, 2]
         r_px = r * self.lens.K[0, 0] / depth.min() * 1.2
         S = 4
@@ -169,10 +174,10 @@ class CameraRig:
 
     # -- chessboards -------------------------------------------------------------------------
 
-    def render_board(self, R, t, options: RenderOptions, seed: int) -> np.ndarray:
-        """A chessboard (``inner`` corners, ``square_mm``) whose frame is ``X_cam = R X_board + t`` [m]."""
+    def render_board(self, R, t, options: RenderOptions, seed: int, square_mm: float | None = None) -> np.ndarray:
+        """A chessboard (``inner`` corners, ``square_mm``, default the views') whose frame is ``X_cam = R X_board + t`` [m]."""
         rng = np.random.default_rng(seed)
-        sq = self.square_mm * 1e-3
+        sq = (square_mm or self.square_mm) * 1e-3
         (a, ar, ac), (b, br, bc) = self._plane_maps(R, t)
         a, b = a / sq, b / sq
         ga, gb = np.hypot(ar, ac) / sq, np.hypot(br, bc) / sq  # squares per pixel
@@ -195,9 +200,9 @@ class CameraRig:
         return finish(img, opts, rng)
 
     def plane_board_pose(self, centre_base):
-        """Pose of the plane board lying in the rod's plane, centred at ``centre_base`` [m]: board axes along z_b, x_b."""
+        """Pose of the plane board (``plane_square_mm``) lying in the rod's plane, centred at ``centre_base`` [m]: board axes along z_b, x_b."""
         cols, rows = self.inner
-        sq = self.square_mm * 1e-3
+        sq = (self.plane_square_mm or self.square_mm) * 1e-3
         o = np.asarray(centre_base, float) - (0.5 * (cols - 1) * sq) * np.array([0.0, 0.0, 1.0]) - (0.5 * (rows - 1) * sq) * np.array([1.0, 0.0, 0.0])
         Rb = self.R @ _P.T  # board (u, w, n) = (z_b, x_b, y_b)
         return Rb, self.R @ o + self.t
@@ -208,10 +213,12 @@ class CameraRig:
         cols, rows = self.inner
         sq = self.square_mm * 1e-3
         K = self.lens.K
+        WIDTH, HEIGHT = self.size
         D = float(np.linalg.norm(self.centre - self.aim))
         targets = [(0.5, 0.5), (0.25, 0.25), (0.75, 0.25), (0.25, 0.75), (0.75, 0.75), (0.5, 0.25), (0.5, 0.75), (0.25, 0.5), (0.75, 0.5)]
         poses = []
-        for i in range(self.views * 20):
+        grow = 1.0  # each pose that does not fit moves the next draw farther away
+        for i in range(self.views * 30):
             if len(poses) == self.views:
                 break
             tx, ty = targets[len(poses) % len(targets)]
@@ -220,7 +227,8 @@ class CameraRig:
             axis = np.array([np.cos(phi), np.sin(phi), 0.0])
             Rv, _ = cv2.Rodrigues(axis * np.deg2rad(ang))
             Rv = Rv @ _rot(2, rng.uniform(-20, 20))
-            Z = D * rng.uniform(0.75, 1.05)
+            Z = D * rng.uniform(0.75, 1.05) * grow
+            grow *= 1.04
             c = np.array([((tx + rng.uniform(-0.05, 0.05)) * WIDTH - K[0, 2]) / K[0, 0] * Z, ((ty + rng.uniform(-0.05, 0.05)) * HEIGHT - K[1, 2]) / K[1, 1] * Z, Z])
             mid = np.array([0.5 * (cols - 1) * sq, 0.5 * (rows - 1) * sq, 0.0])
             tv = c - Rv @ mid
@@ -232,6 +240,7 @@ class CameraRig:
             if px[:, 0].min() < 5 or px[:, 1].min() < 5 or px[:, 0].max() > WIDTH - 6 or px[:, 1].max() > HEIGHT - 6:
                 continue
             poses.append((Rv, tv))
+            grow = 1.0
         return poses
 
 
@@ -272,16 +281,32 @@ def rig_for(cfg, file=None) -> CameraRig | None:
         raise CrestInputError(file, f"must be two integers of at least 3, got {inner!r}", field=f"[{sec}] board_inner")
     sq = t.get("board_square_mm")
     sq = _num(file, sec, "board_square_mm", sq, positive=True) if sq is not None else round(2 * 0.4 * WIDTH * cam.mm_per_px / (inner[0] + 3)) / 2
-    K = np.array([[f, 0.0, (WIDTH - 1) / 2], [0.0, f, (HEIGHT - 1) / 2], [0.0, 0.0, 1.0]])
+    psq = t.get("plane_square_mm")
+    if psq is not None:
+        psq = _num(file, sec, "plane_square_mm", psq, positive=True)
+    else:  # as large as the rod (80 % of it), within three quarters of the field
+        fw, fh = WIDTH * cam.mm_per_px, HEIGHT * cam.mm_per_px
+        psq = round(2 * min(0.8 * cfg.rod.length * 1e3 / (inner[0] + 1), 0.75 * fh / (inner[1] + 3), 0.75 * fw / (inner[0] + 3))) / 2
+    rig = make_rig(cam, D, f, tilt, dist, calibration=calib, views=views, inner=tuple(inner), square_mm=float(sq))
+    rig.plane_square_mm = float(psq)
+    return rig
+
+
+def make_rig(cam, distance: float, focal_px: float, tilt_deg=(0.0, 0.0), dist=(0.0, 0.0, 0.0, 0.0, 0.0), *, calibration=True, views=10, inner=(9, 6), square_mm=10.0, size=(WIDTH, HEIGHT)) -> CameraRig:
+    """The real camera that replaces the frontal ``cam`` (a CameraConfig): it looks at the plane point
+    ``cam`` shows at the centre of a ``size`` image, from ``distance`` [m] along its optical axis,
+    turned ``tilt_deg`` about its row and column axes; principal point at the image centre."""
+    from ..schemas import base_from_pixel
+
+    w, h = size
+    K = np.array([[focal_px, 0.0, (w - 1) / 2], [0.0, focal_px, (h - 1) / 2], [0.0, 0.0, 1.0]])
     # the frontal camera: rows of R0 are the camera axes (col, row, forward) in the base frame
     th = np.deg2rad(cam.base_direction_deg)
     R0 = np.array([[-np.sin(th), 0.0, np.cos(th)], [-np.cos(th), 0.0, -np.sin(th)], [0.0, -1.0, 0.0]])
-    from ..schemas import base_from_pixel
-
-    aim = base_from_pixel(cam, np.array([(WIDTH - 1) / 2, (HEIGHT - 1) / 2]))
-    R = _rot(0, tilt[0]) @ _rot(1, tilt[1]) @ R0
-    C = aim - D * R[2]  # on the optical axis, D before the aim point
-    return CameraRig(Lens(K, dist), R, -R @ C, cam.mm_per_px, calib, views, tuple(inner), float(sq), aim)
+    aim = base_from_pixel(cam, np.array([(w - 1) / 2, (h - 1) / 2]))
+    R = _rot(0, tilt_deg[0]) @ _rot(1, tilt_deg[1]) @ R0
+    C = aim - distance * R[2]  # on the optical axis, `distance` before the aim point
+    return CameraRig(Lens(K, np.asarray(dist, float)), R, -R @ C, cam.mm_per_px, calibration, views, tuple(inner), float(square_mm), aim, tuple(size))
 
 
 def toml_text(data: dict) -> str:
@@ -325,7 +350,7 @@ def dataset_config(cfg, rig: CameraRig, base_dir_px) -> dict:
         data["contract"] = 2
         if rig.views:
             cam["calibration_images"] = "calibration/views/*.png"
-        cam["plane"] = {"image": "calibration/plane.png", "inner_corners": list(rig.inner), "square_mm": rig.square_mm}
+        cam["plane"] = {"image": "calibration/plane.png", "inner_corners": list(rig.inner), "square_mm": rig.plane_square_mm or rig.square_mm}
     else:
         x = rig.pixel_from_base(np.array([1e-5, 0.0, 0.0])) - b
         cam = {"mm_per_px": float(np.sqrt(1e-10 / abs(e[0] * x[1] - e[1] * x[0])) * 1e3), **cam}
@@ -337,13 +362,10 @@ def write_calibration_images(stage, cfg, rig: CameraRig, options: RenderOptions,
     """``calibration/plane.png`` (the board in the rod's plane, near the rod) and ``calibration/views/view-NN.png``."""
     d = stage / "calibration"
     (d / "views").mkdir(parents=True, exist_ok=True)
-    mid = 0.5 * cfg.rod.length  # the board centred on the straight rod's middle, or the image centre if nearer
-    centre = np.array([0.0, 0.0, min(mid, float(rig.aim[2]) if rig.aim[2] > 0 else mid)])
-    centre[0] = float(rig.aim[0]) * 0.5
-    Rb, tb = rig.plane_board_pose(centre)
-    (d / "plane.png").write_bytes(encode(rig.render_board(Rb, tb, options, seed)))
+    Rb, tb = rig.plane_board_pose(np.array([float(rig.aim[0]), 0.0, float(rig.aim[2])]))  # centred on the image
+    (d / "plane.png").write_bytes(encode(rig.render_board(Rb, tb, options, seed, rig.plane_square_mm)))
     for k, (Rv, tv) in enumerate(rig.view_poses(seed), start=1):
         (d / "views" / f"view-{k:02d}.png").write_bytes(encode(rig.render_board(Rv, tv, options, seed + k)))
 
 
-__all__ = ["CameraRig", "dataset_config", "rig_for", "toml_text", "write_calibration_images"]
+__all__ = ["CameraRig", "dataset_config", "make_rig", "rig_for", "toml_text", "write_calibration_images"]
