@@ -28,10 +28,11 @@ def test_fourier_sigma_covers_the_series_bias_near_the_base(shape_factory, monke
     assert disc["rms_point"] < 0.01e-3
     # no blanket inflation: d / sqrt(3) leaves the sigma below the error (measured 0.088 vs 0.136 N)
     assert ld.magnitude_std < err
-    # location sigma is the statistical one (unchanged by the term)
+    # the location sigma adds the point-load bound and the location discrepancy (issue 15)
+    assert ld.s_std == pytest.approx(np.sqrt(fit.extra["fourier_stat_s_std"][0] ** 2 + disc["s_crb"] ** 2 + disc["d_s"] ** 2 / 3))
     monkeypatch.setattr(_estimate, "FOURIER_DISCREPANCY", False)
     stat = fit_rod(rod, q, s, method="fourier", K=1).loads[0]
-    assert stat.s_std == ld.s_std and stat.magnitude == ld.magnitude
+    assert stat.s_std == pytest.approx(fit.extra["fourier_stat_s_std"][0]) and stat.magnitude == ld.magnitude
     # without the term this case is not covered (guards that the case shows the bias)
     assert err > 2 * stat.magnitude_std
     assert ld.magnitude_std == pytest.approx(np.sqrt(stat.magnitude_std**2 + disc["d_F"] ** 2 / 3))

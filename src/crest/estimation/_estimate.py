@@ -64,6 +64,9 @@ class RodFit:
     bic: float
     converged: bool = False
     extra: dict = field(default_factory=dict)
+    #: the data determine the reported loads (:func:`undetermined_reason`); False makes ``converged`` False
+    determined: bool = True
+    reason: str = ""
 
     def curve(self, s):
         """Fitted centreline at ``s`` (M,) [m] in the base frame, (M, 3) [m]."""
@@ -526,7 +529,11 @@ def _fourier_peaks(P, phys_free, cov, idx, n_peaks, L):
 FOURIER_DISCREPANCY = True
 
 
-def _fourier_discrepancy(rod, P, x, s, loads, max_iter=200):
+#: Fourier peak locations: add the point-load location bound and the location discrepancy (issue 15)
+FOURIER_LOCATION_CRB = True
+
+
+def _fourier_discrepancy(rod, P, x, s, loads, max_iter=200, sigma=None, infl=1.0):
     """Load-model discrepancy of Fourier peaks: point loads refitted on the Fourier fit's own curve.
 
     The 21-term series cannot represent a point contact: its lobe integral is biased
@@ -538,11 +545,16 @@ def _fourier_discrepancy(rod, P, x, s, loads, max_iter=200):
     the two apart, so the force lies anywhere between the two answers: with
     ``d = F_peak - F_point`` [N] and the truth uniform between them, the RMS error of
     ``F_peak`` is ``|d| / sqrt(3)``.  Each load's ``magnitude_std`` becomes
-    ``sqrt(sigma_stat^2 + d^2 / 3)`` in place (locations keep their statistical sigma:
-    measured, their coverage is already at 1 sigma, docs/estimate.md).  Returns one
-    dict per load (``F_point`` [N], ``s_point`` [m], ``d_F`` [N], ``d_s`` [m],
-    ``rms_point`` [m]: how well the point loads reproduce the Fourier curve), or None
-    if the refit fails.
+    ``sqrt(sigma_stat^2 + d^2 / 3)`` in place.  With ``sigma`` (the Fourier fit's residual
+    noise level [m]) and :data:`FOURIER_LOCATION_CRB`, each location's ``s_std`` becomes
+    ``sqrt(sigma_stat^2 + sigma_crb^2 + d_s^2 / 3)``: ``sigma_crb`` the point load's location
+    bound at the data's noise (the refit's Gauss-Newton covariance at ``sigma``, times the
+    correlation inflation ``infl``) -- the L1 fit's posterior is conditional on the support
+    its weights found and left the location sigma *shrinking* with the noise (0.5 mm at
+    0.2 mm noise for errors of 1-4 mm, issue 15) -- and ``d_s`` the peak's offset from the
+    point load (its load-model discrepancy, as for the magnitude).  Returns one dict per load
+    (``F_point`` [N], ``s_point`` [m], ``d_F`` [N], ``d_s`` [m], ``s_crb`` [m], ``rms_point``
+    [m]: how well the point loads reproduce the Fourier curve), or None if the refit fails.
     """
     Kf = len(loads)
     qf = P.model_curve(x, s)
@@ -554,12 +566,30 @@ def _fourier_discrepancy(rod, P, x, s, loads, max_iter=200):
         return None
     ps = [ld.s for ld in d.loads]
     best = min(permutations(range(Kf)), key=lambda p: sum(abs(loads[i].s - ps[j]) for i, j in enumerate(p)))
+    # the point loads' location bound with the data's noise: the refit's Gauss-Newton
+    # covariance at the Fourier fit's residual level and correlation inflation
+    crb = np.zeros(Kf)
+    if sigma is not None and FOURIER_LOCATION_CRB:
+        Pd = d.problem
+        J = d.extra["J_phys"][: Pd.m_data]
+        cov_pt = _inverse(J.T @ J) * (sigma / Pd.sigma_ref) ** 2 * infl
+        idx_d = list(d.extra["idx"])
+        Kd = Pd.model.K
+        order = np.argsort([Pd.phys_full(Pd.full(d.x))[0][2 * Kd + k] for k in range(Kd)])  # d.loads is sorted by s
+        for j in range(Kd):
+            k = int(order[j])
+            if 2 * Kd + k in idx_d:
+                ii = idx_d.index(2 * Kd + k)
+                crb[j] = float(np.sqrt(max(cov_pt[ii, ii], 0.0)))
     out = []
     for i, j in enumerate(best):
         ld, pt = loads[i], d.loads[j]
         dF = ld.magnitude - pt.magnitude
+        ds_ = ld.s - pt.s
         ld.magnitude_std = float(np.sqrt(ld.magnitude_std**2 + dF**2 / 3.0))
-        out.append(dict(F_point=pt.magnitude, s_point=pt.s, d_F=dF, d_s=ld.s - pt.s, rms_point=d.rms))
+        if sigma is not None and FOURIER_LOCATION_CRB:
+            ld.s_std = float(np.sqrt(ld.s_std**2 + crb[j] ** 2 + ds_**2 / 3.0))
+        out.append(dict(F_point=pt.magnitude, s_point=pt.s, d_F=dF, d_s=ds_, rms_point=d.rms, s_crb=crb[j]))
     return out
 
 
@@ -672,8 +702,9 @@ def fit_rod(
             ex, ey = _local_x_at(P, x, mu, both=True)
             Fv = mag * (sgn[0] * ex + sgn[1] * ey)
             loads.append(LoadRow(s=mu, magnitude=mag, F=Fv, s_std=mu_sd, magnitude_std=mag_sd))
+        extra_stat = [ld.s_std for ld in loads]
         if loads and FOURIER_DISCREPANCY:
-            discrepancy = _fourier_discrepancy(rod, P, x, s, loads, max_iter=max_iter)
+            discrepancy = _fourier_discrepancy(rod, P, x, s, loads, max_iter=max_iter, sigma=sigma, infl=infl)
     elif Kp > 0:
         Kc = P.model.K
         full_phys = P.phys_full(P.full(x))[0]
@@ -736,11 +767,17 @@ def fit_rod(
         extra={"J_phys": Jp, "idx": idx, "phys": phys, "inflation": infl},
     )
     fit.extra["noise_data"] = noise
+    if method == "fourier":
+        fit.extra["fourier_stat_s_std"] = extra_stat  # the locations' posterior sigma alone
     if discrepancy is not None:
         fit.extra["fourier_discrepancy"] = discrepancy
     ok_noise = not np.isfinite(noise) or sigma <= noise_factor * noise + 1e-6 * P.sigma_ref
     fit.converged = bool(res.converged and rms <= max_rms and ok_noise)
-    if not fit.converged:
+    why = undetermined_reason(fit) if fit.converged else None
+    if why:
+        fit.determined, fit.reason = False, why
+        fit.converged, fit.message = False, f"not determined by the data: {why}"
+    elif not fit.converged:
         if not res.converged:
             fit.message = f"{res.message}, rms {rms * 1e3:.3g} mm"
         elif rms > max_rms:
@@ -748,6 +785,40 @@ def fit_rod(
         else:
             fit.message = f"residual noise {sigma * 1e3:.3g} mm is {sigma / noise:.1f}x the data's own ({noise * 1e3:.3g} mm): the model does not explain the shape"
     return fit
+
+
+#: a load is determined when its magnitude is at least this many sigmas from zero ...
+DETERMINED_Z = 3.0
+#: ... and its location's sigma at most this fraction of the rod
+DETERMINED_S = 0.1
+#: Fourier: the distribution's total |f| at most this multiple of what the reported peaks carry
+DETERMINED_TV = 2.0
+
+
+def undetermined_reason(fit) -> str | None:
+    """Why the data do not determine ``fit``'s loads, or None (issue 15: "converged" means determined).
+
+    A load whose magnitude is within :data:`DETERMINED_Z` sigma of zero (a force the shape
+    cannot tell from none, e.g. pressed against the clamp, or a K the data do not support);
+    a location sigma above :data:`DETERMINED_S` of the rod; a Fourier distribution whose
+    total ``int |f| ds`` exceeds :data:`DETERMINED_TV` times the reported peaks' magnitudes
+    (it oscillates: the peaks are lobes of noise, not loads).
+    """
+    L = fit.problem.rod.L
+    for k, ld in enumerate(fit.loads, start=1):
+        if not (np.isfinite(ld.magnitude_std) and ld.magnitude >= DETERMINED_Z * ld.magnitude_std):
+            return f"load {k}: {ld.magnitude:.3g} +- {ld.magnitude_std:.2g} N is within {DETERMINED_Z:g} sigma of zero"
+        if not (np.isfinite(ld.s_std) and ld.s_std <= DETERMINED_S * L):
+            return f"load {k}: location sigma {ld.s_std * 1e3:.3g} mm is more than {DETERMINED_S:.0%} of the rod"
+    if fit.method == "fourier" and fit.loads:
+        s = np.linspace(0.0, L, 601)
+        f = np.linalg.norm(fit.distribution(s), axis=1)
+        tv = float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(s)))
+        peaks = sum(ld.magnitude for ld in fit.loads)
+        fit.extra["fourier_total_N"] = tv
+        if tv > DETERMINED_TV * peaks:
+            return f"the distribution oscillates: int |f| ds = {tv:.3g} N, {tv / max(peaks, 1e-300):.1f}x the {peaks:.3g} N of its reported peaks"
+    return None
 
 
 def _local_x_at(P, x, mu, both=False):

@@ -35,8 +35,10 @@ MIN_POINTS = 12
 LENGTH_TOLERANCE = 0.03
 #: bump when the estimator's numbers change, so cached results are recomputed
 #: (2: Fourier peak magnitudes carry the series' model-discrepancy term; 3: dirac/gaussian
-#: sigmas from the leverage-corrected sandwich; 4: the base moment mx/my/mz_Nmm on the load-0 row)
-ESTIMATOR_VERSION = 4
+#: sigmas from the leverage-corrected sandwich; 4: the base moment mx/my/mz_Nmm on the load-0 row;
+#: 5: Fourier weight in the data's noise units, 3-D group L1, peak-location sigma, undetermined fits
+#: reported as converged = false with the reason)
+ESTIMATOR_VERSION = 5
 
 
 def _case_n_loads(dataset: Path):

@@ -1,0 +1,135 @@
+"""Estimates you can trust on real data (issue 15): accuracy and sigma coverage on shapes crest did not make.
+
+Shapes from the independent reference of ``tests/_support/reference.py`` (scipy DOP853 at rtol
+1e-10; matches the exact elastica to 1e-12 L): the issue's case, a 300 mm, 1.4 mm spring-steel
+rod (E 207 GPa, G 79 GPa) with 1 N at 173 mm, 134 points, planar, plus the 3-D registered case
+(base registration off by 0.5 mm / 1 deg, 0.05 mm noise, the load 30 deg out of the image plane).
+Seeds 0-3 were used to tune (the Fourier weight, the sigma rules); the tables use held-out seeds
+(100 and up).  Coverage: share of |error| <= k sigma over locations and magnitudes, with the
+binomial standard deviation.
+
+    python benchmarks/bench_trust.py [--seeds 10] [--methods dirac,gaussian,fourier] [--noise 0.01,0.05,0.1,0.2]
+                                     [--smooth 0] [--mismatch] [--three-d]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+from _support.reference import ISSUE_ROD, RefRod, issue_3d, issue_planar, measure, solve_reference  # noqa: E402
+
+from crest.estimation import fit_rod  # noqa: E402
+from crest.mechanics import Rod  # noqa: E402
+
+TRUE_S, TRUE_F = 0.173, 1.0
+
+
+def one(rod, q, s, method):
+    t = time.perf_counter()
+    f = fit_rod(rod, q, s, method=method, K=1)
+    dt = time.perf_counter() - t
+    ld = f.loads[0]
+    return dict(ds=ld.s - TRUE_S, dF=ld.magnitude - TRUE_F, ss=ld.s_std, sF=ld.magnitude_std, conv=f.converged, det=f.determined, t=dt, reason=f.reason)
+
+
+def cover(z, k):
+    z = np.asarray(z, float)
+    p = float(np.mean(z <= k))
+    return p, float(np.sqrt(max(p * (1 - p), 1e-12) / len(z)))
+
+
+def summary(rows):
+    ds = np.array([r["ds"] for r in rows]) * 1e3
+    dF = np.array([r["dF"] for r in rows])
+    z = np.concatenate([np.abs(ds) / (np.array([r["ss"] for r in rows]) * 1e3), np.abs(dF) / np.array([r["sF"] for r in rows])])
+    zl = np.abs(ds) / (np.array([r["ss"] for r in rows]) * 1e3)
+    zm = np.abs(dF) / np.array([r["sF"] for r in rows])
+    c1, e1 = cover(z, 1)
+    c2, e2 = cover(z, 2)
+    return (
+        f"{np.mean(np.abs(ds)):.2f} / {np.sqrt(np.mean(ds**2)):.2f} mm | {np.mean(np.abs(dF)):.3f} / {np.sqrt(np.mean(dF**2)):.3f} N | "
+        f"{100 * c1:.0f} ± {100 * e1:.0f} % | {100 * c2:.0f} ± {100 * e2:.0f} % | {100 * np.mean(zl <= 1):.0f} / {100 * np.mean(zm <= 1):.0f} % | "
+        f"{sum(r['conv'] for r in rows)}/{len(rows)} | {np.median([r['t'] for r in rows]):.2f} s"
+    )
+
+
+HEADER = "| method | noise (mm) | location error mean / RMS | magnitude error mean / RMS | 1σ coverage | 2σ coverage | 1σ loc / mag | converged | median time |\n|---|---|---|---|---|---|---|---|---|"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--first-seed", type=int, default=100)
+    ap.add_argument("--methods", default="dirac,gaussian,fourier")
+    ap.add_argument("--noise", default="0.01,0.05,0.1,0.2")
+    ap.add_argument("--smooth", type=float, default=0.0, help="smooth error RMS as a multiple of the white noise")
+    ap.add_argument("--mismatch", action="store_true")
+    ap.add_argument("--three-d", action="store_true")
+    a = ap.parse_args(argv)
+    seeds = range(a.first_seed, a.first_seed + a.seeds)
+    noises = [float(x) * 1e-3 for x in a.noise.split(",") if x]
+    print(f"held-out seeds {seeds.start}-{seeds.stop - 1}, smooth error {a.smooth:g} x noise\n")
+    print(HEADER)
+    for method in a.methods.split(","):
+        for nz in noises:
+            rows = []
+            for seed in seeds:
+                rod, q, s, _ = issue_planar(nz, seed, smooth=a.smooth * nz)
+                rows.append(one(rod, q, s, method))
+            print(f"| {method} | {nz * 1e3:g} | {summary(rows)} |", flush=True)
+    if a.three_d:
+        print("\n3-D registered case (0.5 mm / 1 deg, 0.05 mm noise): per seed\n")
+        print("| method | seed | location | magnitude | converged (reason) | time |\n|---|---|---|---|---|---|")
+        for method in a.methods.split(","):
+            for seed in list(seeds)[:4]:
+                rod, q, s, _ = issue_3d(seed)
+                r = one(rod, q, s, method)
+                print(f"| {method} | {seed} | {(TRUE_S + r['ds']) * 1e3:.2f} ± {r['ss'] * 1e3:.2f} mm | {TRUE_F + r['dF']:.4f} ± {r['sF']:.4f} N | {r['conv']} {r['reason']} | {r['t']:.2f} s |", flush=True)
+    if a.mismatch:
+        mismatch(a.methods.split(","), seeds, 0.05e-3)
+
+
+def mismatch(methods, seeds, nz):
+    """Load error and coverage when the model the estimator is given is off."""
+    R0 = ISSUE_ROD
+    base = solve_reference(R0, [(TRUE_S, [TRUE_F, 0, 0])])
+    # compliant clamp: a rotational spring at the base (k = 20 EI / L: the base turns by m0 / k)
+    k_clamp = 20 * R0.EI / R0.L
+    cases = {
+        "none": dict(),
+        "E +5 %": dict(rod=Rod.circular(L=R0.L, diameter=R0.diameter, E=1.05 * R0.E, G=R0.G)),
+        "E -5 %": dict(rod=Rod.circular(L=R0.L, diameter=R0.diameter, E=0.95 * R0.E, G=R0.G)),
+        "diameter +2 %": dict(rod=Rod.circular(L=R0.L, diameter=1.02 * R0.diameter, E=R0.E, G=R0.G)),
+        "diameter -2 %": dict(rod=Rod.circular(L=R0.L, diameter=0.98 * R0.diameter, E=R0.E, G=R0.G)),
+        "camera scale +1 %": dict(scale=1.01),
+        "camera scale -1 %": dict(scale=0.99),
+        "base angle +1°": dict(rot=1.0),
+        "compliant clamp (20 EI/L)": dict(clamp=k_clamp),
+    }
+    print(f"\nmodel mismatch, noise {nz * 1e3:g} mm, held-out seeds {seeds.start}-{seeds.stop - 1}\n")
+    print(HEADER.replace("noise (mm)", "mismatch"))
+    for method in methods:
+        for name, c in cases.items():
+            rows = []
+            for seed in seeds:
+                rot = c.get("rot", 0.0)
+                if "clamp" in c:
+                    rot = np.degrees(base.m0[1] / c["clamp"])
+                q, s = measure(base, 134, noise=nz, seed=seed, rot_deg=(0.0, rot, 0.0))
+                if rot:
+                    q[:, 1] = 0.0
+                if "scale" in c:
+                    q, s = q * c["scale"], s * c["scale"]
+                rows.append(one(c.get("rod", R0.crest()), q, s, method))
+            print(f"| {method} | {name} | {summary(rows)} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
