@@ -170,7 +170,7 @@ def test_published_transcription_matches_the_quoted_means():
     # disagrees with itself there; the reproduce page shows both numbers.
 
 
-def test_tendon_dataset_page_with_3d_figures(frames, tmp_path):
+def test_tendon_dataset_page_with_projection_figures(frames, tmp_path):
     from crest.report import ReportInputs, dataset_page, save_png
 
     est, truth, cases = frames
@@ -185,6 +185,11 @@ def test_tendon_dataset_page_with_3d_figures(frames, tmp_path):
     assert list(zip(loads["case"], loads["load"], loads["actuation_cm"])) == [("b", 1, 5.0), ("b", 2, 5.0), ("a", 1, -11.5)]
     # per-load magnitude errors for tendon robots: |8-8|, |1.1-1|, |4.2-4| -> 0.1 N
     assert tables["summary"].df["magnitude_error_N"].iloc[0] == pytest.approx(0.1)
+    # the base wrench of every case (these frames predate contract 2: no moment columns)
+    bw = tables["base_wrench"].df
+    assert list(bw["case"]) == ["b", "a"] and list(bw["magnitude_N"]) == [9.0, 4.2] and bw["moment_Nmm"].isna().all()
     assert set(figs) == {"case-a.png", "case-b.png"}
-    w, h = save_png(figs["case-b.png"](), tmp_path / "b.png")
-    assert w > 300 and h > 250 and (tmp_path / "b.png").stat().st_size > 5000
+    fig = figs["case-b.png"]()
+    assert [a.get_ylabel() for a in fig.axes] == ["x [mm]", "y [mm]"]  # two 2-D projections (was one 3-D view)
+    w, h = save_png(fig, tmp_path / "b.png")
+    assert w >= 900 and h > 250 and (tmp_path / "b.png").stat().st_size > 5000  # was 448 x 352

@@ -3,7 +3,6 @@
 import math
 import subprocess
 import sys
-from html.parser import HTMLParser
 from pathlib import Path
 
 import pandas as pd
@@ -11,39 +10,7 @@ import pytest
 
 from crest.report._html import fmt_number
 from _support.sample import copy_sample
-
-
-class _Rows(HTMLParser):
-    """Rows of every table: lists of (data-col, data-value, data-std, text)."""
-
-    def __init__(self):
-        super().__init__()
-        self.tables, self._cell = {}, None
-
-    def handle_starttag(self, tag, attrs):
-        a = dict(attrs)
-        if tag == "table":
-            self._t = self.tables.setdefault(a["id"][2:], [])
-        elif tag == "tr":
-            self._row = {}
-            self._t.append(self._row)
-        elif tag == "td":
-            self._cell = [a.get("data-col"), a.get("data-value"), a.get("data-std"), ""]
-
-    def handle_data(self, data):
-        if self._cell is not None:
-            self._cell[3] += data
-
-    def handle_endtag(self, tag):
-        if tag == "td":
-            self._row[self._cell[0]] = self._cell
-            self._cell = None
-
-
-def parse(index: Path):
-    p = _Rows()
-    p.feed(index.read_text(encoding="utf-8"))
-    return {k: [r for r in v if r] for k, v in p.tables.items()}
+from ._html_rows import parse
 
 
 def test_html_numbers_equal_the_parquet(reported_dataset):

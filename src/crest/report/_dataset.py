@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 
 from ._html import Figure, Page, Section, Table, Text
-from ._tables import error_summary, extra_case_columns, methods_of, rod_tables, tendon_table
+from ._tables import base_wrench_table, error_summary, extra_case_columns, load_table, methods_of, rod_tables, tendon_table
 
 METHOD_NAMES = {"fourier": "Fourier series", "dirac": "Sliding Dirac delta", "gaussian": "Gaussian"}
 
@@ -50,8 +50,9 @@ class ReportInputs:
     notes: list = field(default_factory=list)
 
 
-def _group_labels(df: pd.DataFrame, methods, extras) -> tuple[dict, dict]:
-    """(labels, pm) for a result table with the dissertation's grouped headers."""
+def _group_labels(df: pd.DataFrame, methods, extras, magnitude: str = "Magnitude (N)") -> tuple[dict, dict]:
+    """(labels, pm) for a result table with the dissertation's grouped headers (``magnitude``: the
+    header of the magnitude columns, e.g. the base force of Tables 3.2/3.3 or a load's own)."""
     labels, pm = {"case": (None, "case"), "load": (None, "load")}, {}
     for x in extras:
         labels[x] = (None, x)
@@ -72,8 +73,49 @@ def _group_labels(df: pd.DataFrame, methods, extras) -> tuple[dict, dict]:
             k = head[1:]
             labels[c] = (f"Arc-length location{(' ' + k) if k else ''} (mm)", name)
         elif head == "magnitude":
-            labels[c] = ("Magnitude (N)", name)
+            labels[c] = (magnitude, name)
     return labels, pm
+
+
+BASE_FORCE = "Base force |n0| (N)"
+LOAD_MAGNITUDE = "Load magnitude (N)"
+_WRENCH_CAPTION = {
+    "rod-image": "Base wrench (the load = 0 row): the force n(0) and moment m(0) the loads put on the clamp, in the base frame "
+                 "(z along the base tangent, x in the image plane) -- what a 6-axis sensor at the clamp reads (its reaction is the negative); "
+                 "± one standard deviation",
+    "tendon-tracker": "Base wrench of the estimated loads (the load = 0 row): their resultant and their moment about the base, base frame; "
+                      "the robot's own weight and the tendons' pull, which a sensor at the clamp also feels, are not included; "
+                      "± one standard deviation",
+}
+
+
+def base_wrench_block(est, truth, cases, kind) -> Table:
+    """The table of every case's base force and moment (:func:`~._tables.base_wrench_table`)."""
+    tab = base_wrench_table(est, truth, cases)
+    tab["method"] = tab["method"].map(method_name)
+    if kind == "tendon-tracker":  # the loads' part of the backbone's n(0), m(0) (gravity and tendons left out)
+        (f, nf), (m, nm) = ("Base force of the loads (N)", "|F|"), ("Base moment of the loads (N mm)", "|M|")
+    else:
+        (f, nf), (m, nm) = (BASE_FORCE, "|n0|"), ("Base moment |m0| (N mm)", "|m0|")
+    labels = {"case": (None, "case"), "method": (None, "method"), "magnitude_true_N": (f, "ground truth"), "magnitude_N": (f, nf),
+              "fx_N": (f, "x"), "fy_N": (f, "y"), "fz_N": (f, "z"), "moment_Nmm": (m, nm), "mx_Nmm": (m, "x"), "my_Nmm": (m, "y"), "mz_Nmm": (m, "z")}
+    caption = _WRENCH_CAPTION.get(kind, _WRENCH_CAPTION["rod-image"])
+    if tab["moment_Nmm"].isna().all():
+        caption += ". This estimates.parquet carries no base moment (written before contract 2): run crest estimate again"
+    digits = {c: 1 for c in ("moment_Nmm", "mx_Nmm", "my_Nmm", "mz_Nmm")}
+    return Table("base_wrench", tab, caption, labels, {"magnitude_N": "magnitude_std_N"}, digits, links={"case": "case-"})
+
+
+def truth_beside(df: pd.DataFrame) -> pd.DataFrame:
+    """A per-load table's columns grouped by quantity, ground truth first in each group:
+    ``..., load, s_true, s_<m>..., magnitude_true, magnitude_<m>..., rms_<m>...`` (the header
+    groups of :func:`_group_labels` join consecutive columns only)."""
+    cols = list(df.columns)
+    quantity = [c for c in cols if c.startswith(("s_", "magnitude_", "rms_"))]
+    lead = [c for c in cols if c not in quantity]
+    key = {"s": 0, "magnitude": 1, "rms": 2}
+    ordered = sorted(quantity, key=lambda c: (key[c.split("_")[0]], "_true_" not in c and not c.endswith("_true_N")))
+    return df[lead + ordered]
 
 
 def digits_for(df: pd.DataFrame) -> dict:
@@ -123,16 +165,22 @@ def dataset_page(inp: ReportInputs) -> tuple[Page, dict]:
             tabs = rod_tables(est, inp.truth, inp.cases)
             for key, title, ref in (("single", "Single-load cases", "Table 3.2"), ("multi", "Multi-load cases", "Table 3.3")):
                 if key in tabs:
-                    labels, pm = _group_labels(tabs[key], methods, extras)
-                    results.blocks.append(Table(f"{key}_load", tabs[key], f"{title} (layout of the dissertation's {ref}; ± one standard deviation)", labels, pm, digits_for(tabs[key]), links={"case": "case-"}))
+                    labels, pm = _group_labels(tabs[key], methods, extras, BASE_FORCE)
+                    results.blocks.append(Table(f"{key}_load", tabs[key], f"{title} (layout of the dissertation's {ref}; ± one standard deviation). "
+                                                "The magnitude is the base force |n0|, the resultant of the loads at the clamp, as in the dissertation; "
+                                                "every load's own magnitude is in the table of every load below", labels, pm, digits_for(tabs[key]), links={"case": "case-"}))
+            tab = truth_beside(load_table(est, inp.truth, inp.cases))
+            labels, pm = _group_labels(tab, methods, extras, LOAD_MAGNITUDE)
+            results.blocks.append(Table("loads", tab, "Every estimated load: arc-length location and its own magnitude (± one standard deviation), beside the truth", labels, pm, digits_for(tab), links={"case": "case-"}))
             subsets = {k: tabs[k]["case"] for k in tabs}
             base_force = True
         else:
-            tab = tendon_table(est, inp.truth, inp.cases)
-            labels, pm = _group_labels(tab, methods, extras)
+            tab = truth_beside(tendon_table(est, inp.truth, inp.cases))
+            labels, pm = _group_labels(tab, methods, extras, LOAD_MAGNITUDE)
             results.blocks.append(Table("loads", tab, "Estimated loads (layout of the dissertation's Tables 4.2-4.4; ± one standard deviation)", labels, pm, digits_for(tab), links={"case": "case-"}))
             subsets = {"all": None}
             base_force = False
+        results.blocks.append(base_wrench_block(est, inp.truth, inp.cases, inp.kind))
         if has_truth:
             rows = []
             for key, sub in subsets.items():

@@ -170,7 +170,9 @@ def tendon_table(estimates: pd.DataFrame, truth: pd.DataFrame | None = None, cas
     """Tables 4.2-4.4: one row per (case, load) with the cases.csv columns (e.g. actuation).
 
     Per method ``magnitude_<m>_N`` (+ ``_std``), ``s_<m>_mm`` (+ ``_std``) and the
-    case's ``rms_<m>_mm``; truth as ``magnitude_true_N``, ``s_true_mm``.
+    case's ``rms_<m>_mm``; truth as ``magnitude_true_N``, ``s_true_mm``.  Any kind: for
+    rods it is the list of every individual load (:func:`load_table`), which the Tables
+    3.2/3.3 layout leaves out (it shows the base force).
     """
     methods = methods_of(estimates)
     meta, extras = _case_meta(estimates, cases, truth)
@@ -228,3 +230,42 @@ def error_summary(estimates: pd.DataFrame, truth: pd.DataFrame, *, base_force: b
             "unmatched_loads": int(loc.isna().sum()),
         })
     return pd.DataFrame(rows)
+
+
+#: every individual load of every case, any kind (the layout of Tables 4.2-4.4)
+load_table = tendon_table
+
+WRENCH_COLUMNS = ("fx_N", "fy_N", "fz_N", "mx_Nmm", "my_Nmm", "mz_Nmm")
+
+
+def base_wrench_table(estimates: pd.DataFrame, truth: pd.DataFrame | None = None, cases: pd.DataFrame | None = None) -> pd.DataFrame:
+    """One row per (case, method): the ``load = 0`` row, the base force and (contract 2) moment.
+
+    Columns ``case, method, magnitude_N`` (+ ``magnitude_std_N``), ``fx_N, fy_N, fz_N``,
+    ``moment_Nmm`` (the moment's norm), ``mx_Nmm, my_Nmm, mz_Nmm`` and ``magnitude_true_N``
+    (truth ``load = 0``; NaN without).  An estimates file written before contract 2 has no
+    moment columns: they are NaN.
+    """
+    meta, _ = _case_meta(estimates, cases, truth)
+    e0 = estimates[estimates["load"] == 0].copy()
+    e0["case"] = e0["case"].astype(str)
+    for c in WRENCH_COLUMNS:
+        if c not in e0:
+            e0[c] = np.nan
+    e0["moment_Nmm"] = np.sqrt((e0[["mx_Nmm", "my_Nmm", "mz_Nmm"]].to_numpy(float) ** 2).sum(axis=1))
+    t0 = {}
+    if truth is not None and len(truth):
+        t = truth[truth["load"] == 0]
+        t0 = dict(zip(t["case"].astype(str), t["magnitude_N"].astype(float)))
+    order = {c: i for i, c in enumerate(meta["case"])}
+    meth = {m: i for i, m in enumerate(methods_of(estimates))}
+    e0 = e0.assign(_c=e0["case"].map(order), _m=e0["method"].astype(str).map(meth)).sort_values(["_c", "_m"], kind="stable")
+    out = pd.DataFrame({
+        "case": e0["case"].to_numpy(), "method": e0["method"].astype(str).to_numpy(),
+        "magnitude_true_N": [t0.get(c, np.nan) for c in e0["case"]],
+        "magnitude_N": e0["magnitude_N"].to_numpy(float), "magnitude_std_N": e0["magnitude_std_N"].to_numpy(float),
+        **{c: e0[c].to_numpy(float) for c in ("fx_N", "fy_N", "fz_N")},
+        "moment_Nmm": e0["moment_Nmm"].to_numpy(float),
+        **{c: e0[c].to_numpy(float) for c in ("mx_Nmm", "my_Nmm", "mz_Nmm")},
+    })
+    return out
