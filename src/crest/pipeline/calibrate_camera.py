@@ -210,6 +210,7 @@ def calibrate_camera(dataset, out=None, *, log=print, force: bool = False):
             raise CrestInputError(cfg.path, f"{ppath.as_posix()}: file not found", field="[camera.plane] image")
         plane_img = _read_grey(ppath, cfg, "[camera.plane] image")
         size = (plane_img.shape[1], plane_img.shape[0])
+        _check_base(cfg, size)
     lens, fit, source = _lens(dataset, cfg, size, log)
     rows = []
 
@@ -224,10 +225,8 @@ def calibrate_camera(dataset, out=None, *, log=print, force: bool = False):
         corners, pf = None, None
         # a lens and a frontal scale: mm_per_px about the image's ideal pixels
         H = frontal_homography(cam.mm_per_px)
-    w, h = size if size is not None else (None, None)
-    bx, by = cam.base_px
-    if w is not None and not (0 <= bx <= w - 1 and 0 <= by <= h - 1):
-        raise CrestInputError(cfg.path, f"({bx:g}, {by:g}) is outside the {w}x{h} image", field="[camera] base_px")
+    if size is not None:
+        _check_base(cfg, size)
     model = PlaneCamera(lens, H, cam.base_px, cam.base_direction_deg)
     K, d = lens.K, lens.dist
     if source != "none":
@@ -276,6 +275,13 @@ def calibrate_camera(dataset, out=None, *, log=print, force: bool = False):
         + f"{model.mm_per_px_at(cam.base_px):.5f} mm/px at the base, the plane tilted {tilt:.2f} deg from the image plane"
     )
     return table, []
+
+
+def _check_base(cfg, size):
+    w, h = size
+    bx, by = cfg.camera.base_px
+    if not (0 <= bx <= w - 1 and 0 <= by <= h - 1):
+        raise CrestInputError(cfg.path, f"({bx:g}, {by:g}) is outside the {w}x{h} image", field="[camera] base_px")
 
 
 def _current(out_dir: Path, digest: str) -> bool:
