@@ -12,14 +12,18 @@ from ._options import Out
 
 @app.command(no_args_is_help=True)
 def ingest(
-    dataset: Path = typer.Argument(..., help="Dataset folder (kind tendon-tracker: crest.toml, tracker.csv, tensions.csv)."),
+    dataset: Path = typer.Argument(..., help="Dataset folder (kind tendon-tracker: crest.toml, tracker.csv or tracker/<case>.csv, tensions.csv)."),
     out: Out = None,
 ):
     """Read tracked disk markers and tendon tensions into shapes.parquet and tensions.parquet.
 
-    Marker k (1-based) is the disk at disks_mm[k-1]; every case needs one marker
-    per disk and one tension per tendon. Bad cases go to DIR/failures.parquet
-    (exit 1); the others are written.
+    Marker k (1-based) is the disk at disks_mm[k-1] (a disk may sit at 0.0, on the base).
+    Markers may be in the tracker's own frame when [tracker] base_markers_mm names markers
+    fixed to the base (each case is registered onto the base frame, DIR/registration.parquet);
+    [tracker] format = "motive" reads one OptiTrack Motive export per case, tracker/<case>.csv.
+    A case missing some disk markers is fitted with the ones it has (DIR/markers.parquet says
+    which); a bad row fails only its case. Bad cases go to DIR/failures.parquet (exit 1); the
+    others are written. docs/tendon.md, "Your own tracker data", has the details.
 
     Example: crest ingest sample_data/tendon-1dof
     """

@@ -90,7 +90,8 @@ STAGES: tuple = (
     Stage("segment", "crest.pipeline.segment", "segment", (ROD,), inputs=(_TOML, "DATASET/images/*"), outputs=("shapes.parquet", "segment/*"), options=("spacing_mm", "overlays")),
     Stage(
         "ingest", "crest.pipeline.ingest", "ingest", (TENDON,),
-        inputs=(_TOML, _CASES, "DATASET/tracker.csv", "DATASET/tensions.csv"), outputs=("shapes.parquet", "tensions.parquet"),
+        inputs=(_TOML, _CASES, "DATASET/tracker.csv", "DATASET/tracker/*.csv", "DATASET/tensions.csv"),
+        outputs=("shapes.parquet", "tensions.parquet", "registration.parquet", "markers.parquet"),
     ),
     Stage(
         "calibrate", "crest.pipeline.calibrate", "calibrate", (TENDON,), has_calibration_cases,
@@ -102,7 +103,7 @@ STAGES: tuple = (
     ),
     Stage(
         "estimate", "crest.pipeline.estimate", "estimate", (ROD, TENDON),
-        inputs=(_TOML, _CASES, "DIR/shapes.parquet", "DIR/tensions.parquet", "DIR/calibration.parquet"),
+        inputs=(_TOML, _CASES, "DIR/shapes.parquet", "DIR/tensions.parquet", "DIR/calibration.parquet", "DIR/registration.parquet"),
         outputs=("estimates.parquet", "fits.parquet", "distribution.parquet"),
         options=("method", "n_loads", "solver", "fourier_terms"),
     ),
