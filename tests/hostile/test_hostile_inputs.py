@@ -19,29 +19,10 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from _support.engine_data import tendon_dataset
 from _support.mutations import both, edit, remove, snapshot, write
-from _support.sample import copy_sample
 from crest.cli import app
 
 ROD = {"single-01", "single-05", "double-02"}
-LOADS = "case,load,s_mm,fx_N,fy_N\na,1,92,1.71,0\nb,1,67,4.0,0\n"
-
-
-@pytest.fixture(scope="module")
-def bases(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("hostile-bases")
-    rod = copy_sample("rod-200", tmp / "rod")
-    r = CliRunner().invoke(app, ["segment", str(rod), "--out", str(tmp / "rod-out"), "--no-overlays"])
-    assert r.exit_code == 0, r.output
-    shutil.copytree(tmp / "rod-out", tmp / "rod-est")
-    r = CliRunner().invoke(app, ["estimate", str(rod), "--out", str(tmp / "rod-est")])
-    assert r.exit_code == 0, r.output
-    loads = tmp / "loads"
-    loads.mkdir()
-    (loads / "loads.csv").write_text(LOADS)
-    shutil.copyfile(rod / "crest.toml", loads / "crest.toml")
-    return {"rod": rod, "rod-out": tmp / "rod-out", "rod-est": tmp / "rod-est", "tendon": tendon_dataset(tmp / "tendon"), "loads": loads}
 
 
 # ------------------------------------------------------------------ hostile mutations

@@ -269,7 +269,13 @@ def staged_directory(target, *, overwrite: bool = False):
                         raise FileExistsError(target)
                     old = target.with_name(f".{target.name}.{uuid.uuid4().hex[:12]}.old")
                     os.replace(target, old)
-                os.replace(stage, target)
+                try:
+                    os.replace(stage, target)
+                except BaseException:
+                    if old is not None:  # put the previous folder back: never left without one
+                        os.replace(old, target)
+                        old = None
+                    raise
         except BaseException as e:
             shutil.rmtree(stage, ignore_errors=True)
             if isinstance(e, OSError) and not isinstance(e, FileExistsError):
