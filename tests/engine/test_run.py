@@ -15,6 +15,7 @@ import pytest
 from typer.testing import CliRunner
 
 from crest.cli import app
+from crest.schemas import load_config
 from crest.pipeline._runner import read_manifest
 from crest.pipeline.run import STAGES, run, stages_for
 from _support.sample import copy_sample
@@ -60,8 +61,10 @@ def ran(tmp_path_factory):
 def test_run_chains_the_rod_stages(ran):
     ds, out, _, r = ran
     assert r.exit_code == 0, r.output
-    names = [st.name for st in stages_for("rod-image")]
+    # a frontal contract-1 camera needs no calibration: segment, then estimate
+    names = [st.name for st in stages_for("rod-image", ds, load_config(ds / "crest.toml"))]
     assert names[:2] == ["segment", "estimate"]
+    assert "calibrate" in [st.name for st in stages_for("rod-image")]  # a real camera is calibrated first
     for f in ("shapes.parquet", "estimates.parquet", "manifest.json"):
         assert (out / f).exists()
     est = pd.read_parquet(out / "estimates.parquet")
