@@ -110,6 +110,7 @@ ROWS = [
     ("shapes-hostile-id", "rod", EST, table("shapes", _rename_case("double-02", "../x")), 1, ["case id", "'../x'"], ("estimates.parquet", {"single-01", "single-05"}), {}),
     ("run-n-loads-100", "rod", ["run", "{ds}", "--n-loads", "100"], None, 2, ["--n-loads", "from 0 to 10"], None, {}),
     ("estimate-fourier-terms-1000", "rod", ["estimate", "{ds}", "--fourier-terms", "1000"], None, 2, ["--fourier-terms", "101"], None, {}),
+    ("scheduler-garbage", "rod", ["segment", "{ds}", "--scheduler", "garbage://::"], None, 2, ["--scheduler", "not a scheduler address", "garbage://::"], None, {}),
     ("dir-is-a-symlink", "rod", SEG, link("crest-out", "outside/elsewhere"), 1, ["crest-out", "symbolic link", "remove the link"], None, {}),
     ("dir-subfolder-symlink", "rod", ["segment", "{ds}"], link("crest-out/segment", "outside/overlays"), 1, ["crest-out/segment", "refused", "outside the output folder"], None, {}),
     ("dir-cache-symlink", "rod", SEG, link("crest-out/.crest-cache", "outside/cache"), 1, [".crest-cache", "refused", "outside the output folder"], None, {}),

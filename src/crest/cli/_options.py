@@ -104,12 +104,25 @@ Jobs = Annotated[
     int,
     typer.Option("--jobs", "-j", help="Worker processes for the cases (0 = one per CPU). Results are identical to a serial run.", min=0),
 ]
+def scheduler_address(text: Optional[str]):
+    """``--scheduler``: a dask scheduler address (a malformed one is a usage error, not a 20 s hang)."""
+    if text is None:
+        return text
+    from ..pipeline._runner import check_scheduler
+
+    try:
+        return check_scheduler(text)
+    except ValueError as e:
+        raise typer.BadParameter(str(e)) from None
+
+
 Scheduler = Annotated[
     Optional[str],
     typer.Option(
         "--scheduler",
         help="Send the cases to a running dask.distributed cluster at this address (tcp://host:8786); needs crest\\[dask].",
         show_default=False,
+        callback=scheduler_address,
     ),
 ]
 Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="Print only failures and errors.")]

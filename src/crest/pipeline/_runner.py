@@ -710,7 +710,23 @@ def _iter_pool(worker, todo, cases, jobs):
             _POOL.pop(key, None)
 
 
+#: what ``--scheduler`` accepts: ``[tcp|tls|ws|wss|ucx://]HOST:PORT`` (IPv6 in brackets) or ``inproc://...``
+_SCHEDULER_RE = __import__("re").compile(r"^(?:(?:tcp|tls|ws|wss|ucx)://)?(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.\-]+):\d{1,5}$|^inproc://\S+$")
+
+
+def check_scheduler(address: str) -> str:
+    """``address`` if it is a dask.distributed scheduler address, else ``ValueError`` (a malformed
+    one, e.g. ``garbage://::``, would otherwise make dask hang 20 s and print an ignored error)."""
+    if not isinstance(address, str) or not _SCHEDULER_RE.match(address.strip()):
+        raise ValueError(f"not a scheduler address (tcp://HOST:PORT, e.g. tcp://10.0.0.5:8786), got {address!r}")
+    return address.strip()
+
+
 def _iter_dask(worker, todo, cases, scheduler, stage):
+    try:
+        scheduler = check_scheduler(scheduler)
+    except ValueError as e:
+        raise CrestInputError(None, f"--scheduler: {e}") from None
     try:
         from distributed import Client, as_completed
     except ImportError:
