@@ -121,6 +121,7 @@ ROWS = [
     ("simulate-out-is-a-file", "loads", SIM, write("new", "precious"), 1, ["new", "in the way"], None, {}),
     ("tendon-n-loads-zero-and-inf", "tendon", EST, write("cases.csv", "case,role,n_loads\np1,test,1\np2,test,0\np3,test,inf\n"), 1, ["p2", "at least 1 load"], ("estimates.parquet", {"p1"}), {}),
     ("tendon-flag-n-loads-zero", "tendon", ["estimate", "{ds}", "--n-loads", "0"], None, 1, ["--n-loads 0", "at least 1 load"], None, {}),
+    ("tendon-toml-n-loads-20", "tendon", ING, edit("crest.toml", "disks_mm", "disks_mm = [100.0, 200.0, 300.0, 400.0]\n[estimate]\nn_loads = 20\n#"), 1, ["[estimate] n_loads", "from 1 to 10"], None, {}),
     ("tracker-is-dev-zero", "tendon", ING, link("tracker.csv", "/dev/zero"), 1, ["tracker.csv", "larger than 1 MiB"], None, SMALL_CSV),
     ("tracker-too-many-rows", "tendon", ING, None, 1, ["tracker.csv", "12 rows", "more than 7"], None, {"crest.schemas._tables.CSV_MAX_ROWS": 7}),
 ]

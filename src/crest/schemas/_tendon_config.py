@@ -27,7 +27,7 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ._config import _check_sections, RodConfig, _check_keys, _num, _req, _table, _vec
+from ._config import N_LOADS_MAX, _check_sections, RodConfig, _check_keys, _num, _req, _table, _vec
 from ._errors import CrestInputError
 
 KIND = "tendon-tracker"
@@ -166,8 +166,8 @@ def _estimate(file, t):
     if method != "gaussian":
         raise CrestInputError(file, f"kind {KIND} estimates Gaussian loads (eq. 4.3): must be \"gaussian\", got {method!r}", field=f"[{sec}] method")
     n_loads = t.get("n_loads", 1)
-    if isinstance(n_loads, bool) or not isinstance(n_loads, int) or n_loads < 1:
-        raise CrestInputError(file, f"must be a positive integer, got {n_loads!r}", field=f"[{sec}] n_loads")
+    if isinstance(n_loads, bool) or not isinstance(n_loads, int) or not 1 <= n_loads <= N_LOADS_MAX:
+        raise CrestInputError(file, f"must be an integer from 1 to {N_LOADS_MAX}, got {n_loads!r}", field=f"[{sec}] n_loads")
     solver = t.get("solver", "ekf")
     if solver not in ("ekf", "lm"):
         raise CrestInputError(file, f"must be \"ekf\" or \"lm\", got {solver!r}", field=f"[{sec}] solver")
