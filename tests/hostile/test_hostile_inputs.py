@@ -62,6 +62,16 @@ def jpeg_header(w: int, h: int) -> bytes:
     return b"\xff\xd8" + sof + b"\x00" * 32 + b"\xff\xd9"
 
 
+def replace_old(rel, src):
+    """``rel`` gets ``src``'s bytes and a modification time in the year 2001 (older than any output)."""
+
+    def f(ds: Path):
+        (ds / rel).write_bytes((ds / src).read_bytes())
+        os.utime(ds / rel, (1e9, 1e9))
+
+    return f
+
+
 def table(name, fn):
     """Change DIR/<name>.parquet (crest's own output, read back) with ``fn(df) -> df``."""
 
@@ -108,6 +118,8 @@ ROWS = [
     ("cases-is-dev-zero", "rod", EST, link("cases.csv", "/dev/zero"), 1, ["cases.csv", "larger than 1 MiB"], None, SMALL_CSV),
     ("cases-too-many-rows", "rod", EST, None, 1, ["cases.csv", "3 rows", "more than 2"], None, {"crest.schemas._tables.CSV_MAX_ROWS": 2}),
     ("shapes-hostile-id", "rod", EST, table("shapes", _rename_case("double-02", "../x")), 1, ["case id", "'../x'"], ("estimates.parquet", {"single-01", "single-05"}), {}),
+    ("stale-image-deleted", "rod", EST, remove("images/single-05.jpg"), 0, ["stale", "running crest segment first"], ("estimates.parquet", {"single-01", "double-02"}), {}),
+    ("stale-image-replaced-older-mtime", "rod", EST, replace_old("images/single-01.jpg", "images/double-02.jpg"), 1, ["single-01", "rms", "above the limit"], ("estimates.parquet", ROD), {}),  # the new image, fitted (two loads in it, n_loads 1)
     ("run-n-loads-100", "rod", ["run", "{ds}", "--n-loads", "100"], None, 2, ["--n-loads", "from 0 to 10"], None, {}),
     ("estimate-fourier-terms-1000", "rod", ["estimate", "{ds}", "--fourier-terms", "1000"], None, 2, ["--fourier-terms", "101"], None, {}),
     ("scheduler-garbage", "rod", ["segment", "{ds}", "--scheduler", "garbage://::"], None, 2, ["--scheduler", "not a scheduler address", "garbage://::"], None, {}),

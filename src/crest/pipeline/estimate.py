@@ -55,7 +55,30 @@ def _stale(shapes: Path, dataset: Path) -> bool:
         return True
     t = shapes.stat().st_mtime
     deps = [dataset / "crest.toml"] + sorted((dataset / "images").glob("*")) if (dataset / "images").is_dir() else [dataset / "crest.toml"]
-    return any(p.stat().st_mtime > t for p in deps if p.exists())
+    if any(p.stat().st_mtime > t for p in deps if p.exists()):
+        return True
+    return _images_changed(shapes.parent, dataset)
+
+
+def _images_changed(out_dir: Path, dataset: Path) -> bool:
+    """Content, not mtime: whether the images differ from those ``crest segment`` last recorded in
+    DIR's manifest (a case added or removed, an image replaced -- whatever its modification time).
+    Shapes without a segment record (written by hand or by another tool) are taken as they are."""
+    from ._runner import digest_paths, file_digest_memo, read_manifest
+    from .segment import find_images
+
+    entry = read_manifest(out_dir).get("stages", {}).get("segment")
+    if not isinstance(entry, dict) or not isinstance(entry.get("cases"), dict):
+        return False
+    try:
+        found, _ = find_images(dataset / "images")
+    except CrestInputError:
+        return True  # segment reports it
+    recorded = {c: v.get("input") if isinstance(v, dict) else None for c, v in entry["cases"].items()}
+    if {c for c, _ in found} != set(recorded):
+        return True
+    digests = digest_paths(dict(found), file_digest_memo(out_dir))
+    return any(digests[c] != recorded[c] for c in recorded)
 
 
 def read_shapes(path: Path) -> dict:
