@@ -16,6 +16,7 @@ from ..mechanics import DEFAULT_STEPS, Rod
 from ._init import AngleData, fourier_start, point_load_starts
 from ._rod_problem import DiracModel, FourierModel, GaussianModel, RodShapeProblem
 from ._solvers import iterated_ekf, levenberg_marquardt
+from ._threads import one_blas_thread
 
 METHODS = ("fourier", "dirac", "gaussian")
 SOLVERS = ("lm", "ekf")
@@ -593,6 +594,7 @@ def _fourier_discrepancy(rod, P, x, s, loads, max_iter=200, sigma=None, infl=1.0
     return out
 
 
+@one_blas_thread
 def fit_rod(
     rod: Rod,
     points,
@@ -838,6 +840,7 @@ def _significant(fit, z=3.0):
     return all(np.isfinite(ld.magnitude_std) and ld.magnitude > z * ld.magnitude_std for ld in fit.loads)
 
 
+@one_blas_thread
 def estimate_rod(rod, points, s, *, method="dirac", n_loads=1, solver="lm", fourier_terms=21, max_k=3, **kw) -> RodFit:
     """Fit with ``n_loads`` loads, or choose K in ``0..max_k`` when ``n_loads == "auto"``.
 

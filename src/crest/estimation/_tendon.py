@@ -50,6 +50,7 @@ from ..mechanics import Gaussian
 from ..mechanics._loads import sigmoid_bound_inverse
 from ..mechanics._tendon import TENDON_STEPS, TendonRobot, applied_resultant, integrate_tendon, solve_tendon, wrench_scale
 from ._solvers import LeastSquaresResult, gauss_newton_covariance, levenberg_marquardt
+from ._threads import one_blas_thread
 
 #: forward-difference step in the scaled unknowns; the nested boundary-condition
 #: solve is exact to ~1e-12, so derivatives carry ~1e-7 relative noise
@@ -805,6 +806,7 @@ def grid_starts(problem: TendonProblem, *, n_best: int = 3, points: int | None =
     return [(float(cost[i]), X[i], alpha[i]) for i in order]
 
 
+@one_blas_thread
 def estimate_case(problem: TendonProblem, *, solver: str = "ekf", x0=None, max_iter: int = 80, polish: bool = True) -> TendonEstimate:
     """Solve eq. 4.1 for one case.
 
@@ -880,6 +882,7 @@ def estimate_case(problem: TendonProblem, *, solver: str = "ekf", x0=None, max_i
     )
 
 
+@one_blas_thread
 def track(problems, *, solver: str = "ekf", max_iter: int = 2):
     """Tracking mode: estimate a sequence of frames, each warm-started from the last.
 
@@ -912,6 +915,7 @@ class DensityCalibration:
     zeta_std: np.ndarray = field(default_factory=lambda: np.zeros(6))
 
 
+@one_blas_thread
 def calibrate_density(robot: TendonRobot, tensions, markers, *, sigma=0.2e-3, sigma_tau=0.05, registration=5e-3, registration_angle=np.radians(2.0), rho0=0.1, steps=TENDON_STEPS, max_iter=40) -> DensityCalibration:
     """Fit ``rho`` to C gravity-only poses at once (eq. 4.1 with ``gamma = rho``), by LM as in sec. 4.2.1.
 
