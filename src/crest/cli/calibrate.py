@@ -12,7 +12,7 @@ from ._options import Out
 
 @app.command(no_args_is_help=True)
 def calibrate(
-    dataset: Path = typer.Argument(..., help="Dataset folder: role = calibration cases in cases.csv (tendon-tracker) or calibration.csv (pcr)."),
+    dataset: Path = typer.Argument(..., help="Dataset folder: role = calibration cases in cases.csv (tendon-tracker), calibration.csv (pcr) or a real camera's chessboards (rod-image, contract 2)."),
     out: Out = None,
 ):
     """Fit the model parameters a kind needs from its calibration cases.
@@ -26,6 +26,12 @@ def calibrate(
     on the plate, measured deflections), by bounded scalar minimisation like
     fminbnd, with its 1-sigma error (see docs/pcr.md); crest stiffness
     --use-calibration uses it.
+
+    Kind rod-image with a real camera (contract 2: [camera] intrinsics or
+    calibration_images, [camera.plane]): the lens (cv2.calibrateCamera on the
+    chessboard views) and the homography to mm in the rod's plane; writes
+    DIR/calibration.parquet, DIR/camera.yml and DIR/calibrate/camera.png (see
+    docs/own-data.md); crest segment and crest run use it.
 
     Example: crest calibrate sample_data/tendon-1dof
              crest calibrate my-pcr-data --out results/
