@@ -87,7 +87,7 @@ _TOML, _CASES = "DATASET/crest.toml", "DATASET/cases.csv"
 STAGES: tuple = (
     # kind rod-image, contract-2 camera: lens and plane board -> DIR/camera.yml (cached by its own inputs digest)
     Stage("calibrate", "crest.pipeline.calibrate_camera", "calibrate_camera", (ROD,), camera_needs_calibrating),
-    Stage("segment", "crest.pipeline.segment", "segment", (ROD,), inputs=(_TOML, "DATASET/images/*"), outputs=("shapes.parquet", "segment/*"), options=("spacing_mm", "overlays")),
+    Stage("segment", "crest.pipeline.segment", "segment", (ROD,), inputs=(_TOML, "DATASET/images/*", "DIR/camera.yml"), outputs=("shapes.parquet", "segment/*"), options=("spacing_mm", "overlays")),
     Stage(
         "ingest", "crest.pipeline.ingest", "ingest", (TENDON,),
         inputs=(_TOML, _CASES, "DATASET/tracker.csv", "DATASET/tracker/*.csv", "DATASET/tensions.csv"),
