@@ -185,3 +185,19 @@ def test_contract_1_sample_shapes_unchanged(tmp_path):
     assert list(new["case"]) == list(ref["case"]) and list(new["point"]) == list(ref["point"])
     cols = ["s_mm", "x_mm", "y_mm", "z_mm"]
     assert np.abs(new[cols].to_numpy() - ref[cols].to_numpy()).max() <= 1e-12
+
+
+def test_calibrate_on_a_frontal_rod_dataset_says_there_is_nothing_to_calibrate(tmp_path):
+    ds = copy_sample("rod-200", tmp_path / "ds")
+    r = _cli("calibrate", ds)
+    assert r.exit_code == 1 and "nothing to calibrate: this camera is frontal" in r.output
+    assert not (ds / "crest-out").exists()
+
+
+@pytest.mark.parametrize("line, field", [("tilt = 3.0", "[simulate.camera] tilt"), ("tilt_deg = [70.0, 0.0]", "[simulate.camera] tilt_deg"), ("views = -1", "[simulate.camera] views")])
+def test_bad_simulate_camera_is_one_line(tmp_path, line, field):
+    (tmp_path / "loads.csv").write_text(LOADS)
+    (tmp_path / "sim.toml").write_text((SAMPLE_DATA / "rod-200" / "crest.toml").read_text() + "\n[simulate.camera]\n" + line + "\n")
+    r = _cli("simulate", tmp_path / "loads.csv", "--config", tmp_path / "sim.toml", "--out", tmp_path / "ds")
+    assert r.exit_code == 1 and repr(field) in r.output and len(r.output.strip().splitlines()) == 1, r.output
+    assert not (tmp_path / "ds").exists()
