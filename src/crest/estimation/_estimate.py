@@ -106,22 +106,21 @@ def noise_from_data(q, s, window=9):
     if n < window + 2:
         return np.nan
     planar = bool(np.all(np.abs(q[:, 1]) <= 1e-9))
-    res = []
-    for i in range(h, n - h):
-        sl = slice(i - h, i + h + 1)
-        t = s[sl] - s[i]
-        V = np.vander(t / (t[-1] - t[0]), 4)
-        P = V @ np.linalg.pinv(V)
-        lev = P[h, h]
-        e = q[i] - P[h] @ q[sl]
-        d = q[i + 1] - q[i - 1]
-        if planar:
-            nu = np.array([d[2], -d[0]]) / np.hypot(d[0], d[2])
-            res.append((e[0] * nu[0] + e[2] * nu[1]) / np.sqrt(1.0 - lev))
-        else:
-            tng = d / np.linalg.norm(d)
-            en = e - (e @ tng) * tng
-            res.append(np.linalg.norm(en) / np.sqrt(2.0 * (1.0 - lev)))
+    c = np.arange(h, n - h)
+    win = c[:, None] + np.arange(-h, h + 1)[None, :]  # (W, window) indices of each window
+    t = s[win] - s[c][:, None]
+    V = (t / (t[:, -1] - t[:, 0])[:, None])[:, :, None] ** np.arange(3, -1, -1)  # np.vander per window
+    Ph = np.einsum("wk,wkj->wj", V[:, h], np.linalg.pinv(V))  # the centre row of each hat matrix
+    lev = Ph[:, h]
+    e = q[c] - np.einsum("wj,wjd->wd", Ph, q[win])
+    d = q[c + 1] - q[c - 1]
+    if planar:
+        nu = np.stack([d[:, 2], -d[:, 0]], axis=1) / np.hypot(d[:, 0], d[:, 2])[:, None]
+        res = (e[:, 0] * nu[:, 0] + e[:, 2] * nu[:, 1]) / np.sqrt(1.0 - lev)
+    else:
+        tng = d / np.linalg.norm(d, axis=1)[:, None]
+        en = e - np.sum(e * tng, axis=1)[:, None] * tng
+        res = np.linalg.norm(en, axis=1) / np.sqrt(2.0 * (1.0 - lev))
     return float(np.sqrt(np.mean(np.square(res))))
 
 
@@ -140,6 +139,9 @@ def fourier_prior_tau(model, EI, L):
 #: weight of the L1 norm of the distribution, in chi^2 units per newton (0: Gaussian prior only)
 FOURIER_L1 = 32.0
 FOURIER_IRLS = 6
+#: each reweighting but the last stops when the Gauss-Newton decrement is below this (chi^2 / 2
+#: units: the weights move on anyway), warm-started with the previous solve's damping
+FOURIER_IRLS_DECREMENT = 0.05
 
 
 def _fourier_basis(P, s):
@@ -185,6 +187,7 @@ def _fourier_l1(P, x0, dof, max_iter, noise=None):
     x = x0.copy()
     tau = fourier_prior_tau(P.model, P.rod.EI, L)[gsel]
     scale = 1.0 if noise is None or not np.isfinite(noise) or noise <= 0 else noise / P.sigma_ref
+    mu = None
     for it in range(FOURIER_IRLS):
         g = P.full(x)[0, gsel]
         f = np.hypot(Phx @ g, Phy @ g)
@@ -195,8 +198,11 @@ def _fourier_l1(P, x0, dof, max_iter, noise=None):
             rows.append(np.sqrt(w * ds)[:, None] * Phy)
         M = np.concatenate(rows + [np.diag(1.0 / (100 * tau))])  # a weak ridge keeps the normal equations regular
         P.set_prior_matrix(scale * M)
-        res = levenberg_marquardt(P.residuals, x, x_scale=P.x_scale, max_iter=max_iter, dof=dof, decrement_tol=1e-6, cost_atol=COST_ATOL, covariance=False)
-        x = res.x
+        last = it == FOURIER_IRLS - 1
+        res = levenberg_marquardt(
+            P.residuals, x, x_scale=P.x_scale, max_iter=max_iter, dof=dof, decrement_tol=1e-6 if last else FOURIER_IRLS_DECREMENT, cost_atol=COST_ATOL, covariance=False, mu0=mu
+        )
+        x, mu = res.x, res.extra.get("mu")
     return x
 
 
@@ -562,7 +568,9 @@ def _fourier_discrepancy(rod, P, x, s, loads, max_iter=200, sigma=None, infl=1.0
     if P.planar:
         qf[:, 1] = 0.0
     try:
-        d = fit_rod(rod, qf, s, method="dirac", K=Kf, max_iter=max_iter)
+        # one start for one load (the data are noise-free: the starts' early exit never fires, and
+        # the three starts found the same minimum to 1e-6 chi^2 on the issue-15 case)
+        d = fit_rod(rod, qf, s, method="dirac", K=Kf, max_iter=max_iter, n_starts=1 if Kf == 1 else 3)
     except (np.linalg.LinAlgError, ValueError, FloatingPointError):
         return None
     ps = [ld.s for ld in d.loads]

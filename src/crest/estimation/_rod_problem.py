@@ -252,6 +252,16 @@ class FourierModel(LoadModel):
         return np.full(self.load.n_params, 1e-6 * Fc / L)
 
 
+def _unique_rows(A):
+    """``(unique rows, inverse)`` of ``A`` (B, n) in order of first appearance: ``np.unique(axis=0)``
+    without its sort of structured views (a quarter of a Fourier fit's time, issue 15)."""
+    first: dict = {}
+    inv = np.fromiter((first.setdefault(row.tobytes(), len(first)) for row in np.ascontiguousarray(A)), dtype=np.intp, count=len(A))
+    keep = np.zeros(len(first), dtype=np.intp)
+    keep[inv[::-1]] = np.arange(len(A))[::-1]
+    return A[keep], inv
+
+
 # --------------------------------------------------------------------------- problem
 
 
@@ -350,8 +360,7 @@ class RodShapeProblem:
         ng = self.n_gamma
         gam = F[:, :ng]
         # rows differing only in registration share one integration
-        uniq, inv = np.unique(gam, axis=0, return_inverse=True)
-        inv = np.ravel(inv)
+        uniq, inv = _unique_rows(gam)
         sol = self._integrate(uniq)
         L = self.rod.L
         # reversed grid s' ascending -> forward s = L - s' ascending after flipping

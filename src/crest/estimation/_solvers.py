@@ -124,6 +124,7 @@ def levenberg_marquardt(
     decrement_tol: float | None = None,
     cost_atol: float | None = None,
     covariance: bool = True,
+    mu0: float | None = None,
 ) -> LeastSquaresResult:
     """Levenberg-Marquardt on a batched residual ``fun((B, n)) -> (B, m)``.
 
@@ -146,6 +147,9 @@ def levenberg_marquardt(
     load pressed to the tip, ``mu = L`` with the flat sine bound) keeps a finite
     decrement while the steps shrink geometrically.  ``covariance=False`` skips
     the final covariance (``cov`` is NaN) for callers that compute their own.
+    ``mu0``: the initial damping (scaled unknowns; default ``1e-3 max diag J^T J``), e.g. the
+    ``extra["mu"]`` a previous solve of a nearly equal problem ended with (a warm start that
+    does not spend its first steps shrinking a cold damping).
     """
     xs = np.broadcast_to(np.asarray(x_scale, dtype=float), np.shape(x0)).copy()
     f = _scaled(fun, xs)
@@ -166,7 +170,7 @@ def levenberg_marquardt(
     cost = 0.5 * float(r @ r)
     A = J.T @ J
     g = J.T @ r
-    mu = 1e-3 * max(float(np.max(np.diag(A))), 1e-12)
+    mu = 1e-3 * max(float(np.max(np.diag(A))), 1e-12) if mu0 is None else float(mu0)
     nu = 2.0
     trial = np.asarray(trial_dampings, dtype=float)
     it = 0
@@ -241,7 +245,7 @@ def levenberg_marquardt(
     else:
         cov, sigma = np.full((n, n), np.nan), (float(np.sqrt(np.sum(r**2) / d)) if d > 0 else np.nan)
     return LeastSquaresResult(
-        x=u * xs, r=r, J=Jx, cov=cov, sigma=sigma, cost=cost, iterations=it, n_rows=rows, converged=converged, message=message
+        x=u * xs, r=r, J=Jx, cov=cov, sigma=sigma, cost=cost, iterations=it, n_rows=rows, converged=converged, message=message, extra={"mu": mu}
     )
 
 
