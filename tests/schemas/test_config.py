@@ -126,7 +126,7 @@ def test_kind_of_the_wrong_type_is_one_line(tmp_path, bad):
         load_config(tmp_path / "crest.toml")
 
 
-@pytest.mark.parametrize("section, line", [("[camera]", 'intrinsics = "cam.yml"'), ("[camera]", 'calibration_images = "v/*.png"')])
+@pytest.mark.parametrize("section, line", [("[camera]", 'intrinsics = "cam.yml"'), ("[camera]", 'calibration_images = "v/*.png"'), ("[segment]", 'mode = "grey"')])
 def test_contract_2_camera_keys_read_in_contract_2_refused_in_1(tmp_path, section, line):
     text = GOOD.replace(section + "\n", section + "\n" + line + "\n")
     if section == "[segment]" and section not in GOOD:

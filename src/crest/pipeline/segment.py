@@ -92,7 +92,7 @@ def behind_base(img: np.ndarray, cfg, shape: RodShape) -> float:
     base = np.asarray(shape.points[0], float)
     px = base[0] - u[:, None] * tau[0] + t[None, :] * nu[0]
     py = base[1] - u[:, None] * tau[1] + t[None, :] * nu[1]
-    m, (ox, oy) = LazyMask(img, cfg.segment.hsv_low, cfg.segment.hsv_high).crop(int(px.min()) - 2, int(py.min()) - 2, int(px.max()) + 3, int(py.max()) + 3)
+    m, (ox, oy) = LazyMask(img, cfg.segment.hsv_low, cfg.segment.hsv_high, shape.threshold).crop(int(px.min()) - 2, int(py.min()) - 2, int(px.max()) + 3, int(py.max()) + 3)
     if m.size == 0:
         return 0.0
     frac = sample(m, px - ox, py - oy)[..., 0].mean(axis=1) / 255.0
@@ -282,6 +282,8 @@ def segment_case(img: np.ndarray, cfg, spacing_mm: float | None = None, hsv_low=
         hsv_low=cfg.segment.hsv_low if hsv_low is None else hsv_low,
         hsv_high=cfg.segment.hsv_high if hsv_high is None else hsv_high,
         spacing_px=spacing_px,
+        mode=cfg.segment.mode,
+        polarity=cfg.segment.polarity,
     )
 
 

@@ -77,13 +77,13 @@ def _table(file, data, sec, required=True):
 
 
 #: contract-2 keys this crest does not implement yet (docs/datasets.md, "What this version implements")
-_NOT_YET = {("segment", "mode"), ("segment", "polarity")}
+_NOT_YET: set = set()
 
 
 def _check_keys(file, sec, table, allowed):
     for k in table:
         if (sec, k) in _NOT_YET:
-            raise CrestInputError(file, "a contract-2 key this version of crest does not implement yet (grey images); see docs/datasets.md", field=f"[{sec}] {k}")
+            raise CrestInputError(file, "a contract-2 key this version of crest does not implement yet; see docs/datasets.md", field=f"[{sec}] {k}")
         if k not in allowed:
             raise CrestInputError(file, f"unknown key (allowed: {', '.join(sorted(allowed))})", field=f"[{sec}] {k}")
 

@@ -77,6 +77,28 @@ def coverage(prof: np.ndarray, t: np.ndarray, outer: float, paint: np.ndarray, o
     return 1.0 - np.einsum("ntc,ntc->nt", prof, w)
 
 
+def grey_coverage(prof: np.ndarray, t: np.ndarray, outer: float, half_width: float) -> np.ndarray:
+    """Rod coverage ``a`` (n, len(t)) of grey profiles, per side ``(I - background) / (rod - background)``.
+
+    A grey image has no colour to tell the paint's shading from coverage.  Each side's background
+    is the mean beyond ``outer``; its rod level the grey furthest from that background on that
+    half of the section (the edge of a lit cylinder is its darkest part, and a specular stripe
+    in the middle is not used), so the coverage rises from 0 to 1 across each edge.
+    """
+    g = prof.mean(axis=-1)
+    left, right = t <= -outer, t >= outer
+    bl, br = g[:, left].mean(axis=1), g[:, right].mean(axis=1)
+    mid = np.abs(t) <= max(half_width - 1.5, 0.5)
+    sgn = np.sign(np.median(g[:, mid], axis=1) - 0.5 * (bl + br))[:, None]  # -1: a dark rod
+    hl, hr = (t < 0) & (t > -outer), (t > 0) & (t < outer)
+    rl = bl + sgn[:, 0] * np.max(sgn * (g[:, hl] - bl[:, None]), axis=1)
+    rr = br + sgn[:, 0] * np.max(sgn * (g[:, hr] - br[:, None]), axis=1)
+    side = t[None, :] > 0
+    bg = np.where(side, br[:, None], bl[:, None])
+    den = np.where(side, rr[:, None], rl[:, None]) - bg
+    return (g - bg) / np.where(np.abs(den) > 1e-6, den, 1e-6)
+
+
 def _first_crossing(a: np.ndarray, t: np.ndarray, level: float) -> np.ndarray:
     """Per row, the first ``t`` where ``a`` rises through ``level`` (linear interpolation); NaN if none."""
     above = a >= level

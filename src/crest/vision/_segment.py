@@ -7,8 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._arc import chord_length, resample_even, smooth_curve
-from ._profile import DT, coverage, edges, end_offset, paint_direction, profiles, sample
-from ._threshold import LazyMask
+from ._profile import DT, coverage, edges, end_offset, grey_coverage, paint_direction, profiles, sample
+from ._threshold import LazyMask, relative_grey
 from ._track import SegmentError, Track, track_rod
 
 #: the dissertation's window advance: N_p = 98 for 200 mm at 0.15 mm/px, 134 for 300 mm at ~0.164 mm/px
@@ -133,6 +133,7 @@ class RodShape:
     step: float  # the tracker's window advance [px]
     expected_width: float  # the rod width it was told [px]
     widths: np.ndarray | None = None  # (K,) widths [px] of the sections at `centres`
+    threshold: tuple | None = None  # mode grey: the mask's (level, polarity, window, dilation) (see LazyMask)
 
 
 def _sections(curve, lam0, lam1, step, beyond=0.0):
@@ -163,6 +164,9 @@ def _measure(bgr, c, tau, half_w, zone, paint=None):
         T = lo + 1.5
     t = np.arange(-np.ceil(T / DT), np.ceil(T / DT) + 1) * DT
     prof = profiles(bgr, c, tau, t, _U)
+    if isinstance(paint, str):  # "grey"
+        a = grey_coverage(prof, t, lo, half_w)
+        return edges(a, t, half_w, zone), paint
     if paint is None:
         paint = paint_direction(prof, t, half_w)
     a = coverage(prof, t, lo, paint)
@@ -202,6 +206,8 @@ def segment_rod(
     hsv_high=(90, 255, 255),
     spacing_px: float = DEFAULT_STEP_PX,
     step_px: float = DEFAULT_STEP_PX,
+    mode: str = "hsv",
+    polarity: str = "dark",
 ) -> RodShape:
     """Centreline of the rod in ``bgr`` (H, W, 3) uint8, from the base to the tip.
 
@@ -209,7 +215,9 @@ def segment_rod(
     direction of the base tangent, counter-clockwise from +column; ``width_px``
     and ``length_px``: the rod's expected diameter and length in pixels;
     ``spacing_px``: arc-length spacing of the output points; ``step_px``: the
-    tracker's window advance.  Raises :class:`SegmentError` (one-line reason)
+    tracker's window advance; ``mode = "grey"``: the rod is the part darker
+    (``polarity = "dark"``) or lighter than the board, thresholded halfway between
+    the two as they are at the base.  Raises :class:`SegmentError` (one-line reason)
     when there is no rod at the base, the rod cannot be followed, or it runs
     off the image before its tip.
     """
@@ -223,7 +231,8 @@ def segment_rod(
     tau0 = np.array([np.cos(th), -np.sin(th)])
     half_w = 0.5 * width_px
 
-    mask = LazyMask(bgr, hsv_low, hsv_high)
+    grey = _grey_level(bgr, base, tau0, width_px, step_px, polarity) if mode == "grey" else None
+    mask = LazyMask(bgr, hsv_low, hsv_high, grey)
     tr = track_rod(mask, base, tau0, width_px, step_px, length_px)
     if tr.end == "frame":
         got = float(chord_length(np.vstack([base, tr.points]))[-1])
@@ -241,7 +250,7 @@ def segment_rod(
     ext = np.vstack([coarse, coarse[-1] + step_px * (coarse[-1] - coarse[-2]) / np.linalg.norm(coarse[-1] - coarse[-2])])
     curve = smooth_curve(ext, np.append(lam, end), 0.0, end, 2 * step_px)
     _, c, tau = _sections(curve, 2.0, end, _PASS1_STEP)
-    e, paint = _measure(bgr, c, tau, half_w, None)
+    e, paint = _measure(bgr, c, tau, half_w, None, "grey" if grey is not None else None)
     ok = _valid(e, width_px)
     zone = float(np.clip(0.75 + 1.0 * e.rise, 1.5, max(half_w - 0.25, 1.5)))
     if ok.sum() < 4:
@@ -298,7 +307,37 @@ def segment_rod(
     if gaps.size:
         curve = _FreeEnd(curve, le, cen[sel], lam[sel])
     s, pts = resample_even(curve, l0, l1, spacing_px)
-    return RodShape(points=pts, s=s, length=float(s[-1]), width=width, centres=cen, track=tr, rise=e.rise, mask=mask.mask, step=step_px, expected_width=width_px, widths=e.width[keep])
+    return RodShape(points=pts, s=s, length=float(s[-1]), width=width, centres=cen, track=tr, rise=e.rise, mask=mask.mask, step=step_px, expected_width=width_px, widths=e.width[keep], threshold=grey)
+
+
+def _grey_level(bgr, base, tau0, width_px, step_px, polarity):
+    """``(level, polarity, window, close)`` of :class:`LazyMask`'s grey threshold: halfway between
+    the rod's relative grey just past the base and the board's beside it (see `relative_grey`);
+    ``close``: a closing that fills a glossy rod's specular stripe."""
+    window = int(2 * round(1.5 * width_px) + 1)
+    nu = np.array([-tau0[1], tau0[0]])
+    u = np.arange(2.0, 2.0 + step_px, 1.0)[:, None]
+    on = base[None, None, :] + u[:, :, None] * tau0 + (np.linspace(-0.3, 0.3, 7) * width_px)[None, :, None] * nu
+    off = np.concatenate([base[None, None, :] + u[:, :, None] * tau0 + (sgn * np.linspace(1.5, 2.5, 5) * width_px)[None, :, None] * nu for sgn in (-1, 1)], axis=1)
+    h, w = bgr.shape[:2]
+    x0, y0 = int(max(min(on[..., 0].min(), off[..., 0].min()) - window, 0)), int(max(min(on[..., 1].min(), off[..., 1].min()) - window, 0))
+    x1, y1 = int(min(max(on[..., 0].max(), off[..., 0].max()) + window + 1, w)), int(min(max(on[..., 1].max(), off[..., 1].max()) + window + 1, h))
+    rel = relative_grey(bgr[y0:y1, x0:x1], window, polarity)  # near the base only
+    vals = sample(rel, on[..., 0] - x0, on[..., 1] - y0).ravel()
+    board = float(np.median(sample(rel, off[..., 0] - x0, off[..., 1] - y0)))
+    # the polarity, on the grey itself (a specular stripe is a third of a glossy rod at most)
+    g = bgr[y0:y1, x0:x1].mean(axis=2).astype(np.float32) if bgr.ndim == 3 else bgr[y0:y1, x0:x1].astype(np.float32)
+    mid = float(np.median(sample(g, on[..., 0] - x0, on[..., 1] - y0)))
+    side = float(np.median(sample(g, off[..., 0] - x0, off[..., 1] - y0)))
+    if (polarity == "dark" and mid > 0.9 * side) or (polarity == "light" and mid < 1.1 * side):
+        raise SegmentError(
+            f"no rod at the base pixel ({base[0]:.1f}, {base[1]:.1f}): its grey is {mid / max(side, 1.0):.0%} of the board's beside it: "
+            f"the rod is not {'darker' if polarity == 'dark' else 'lighter'} than the board by 10 % "
+            "(check [camera] base_px, base_direction_deg and [segment] polarity)"
+        )
+    rod = float(np.quantile(vals, 0.25 if polarity == "dark" else 0.75))  # clear of a specular stripe
+    # 60 % of the way to the board: the lit half of a shaded rod is nearly as light as the board
+    return rod + 0.6 * (board - rod), polarity, window, int(2 * round(0.3 * width_px) + 1)
 
 
 def _chroma(P):
@@ -343,12 +382,19 @@ def _tip(bgr, mask: LazyMask, c, tau, half_w, rise, paint, reach):
     below = np.nonzero((M < 0.5) & (u > -2.0))[0]
     if below.size == 0:
         raise SegmentError(f"cannot locate the tip: the rod continues {reach:.0f} px past the end of the track")
-    u0 = u[below[0]]
+    u0 = u[below[0]] - 0.5 * max(mask.close - 1, 0)  # a grey mask is dilated past the end
     z = 0.5 + rise  # the end's transition (anti-aliasing, blur) lies within u0 +- z
     far = (u >= u0 + z) & (u <= u0 + z + 1.5)
     near = (u >= u0 - z - 3.0) & (u <= u0 - z)
     if not far.any() or not near.any():
         raise SegmentError("cannot locate the tip of the rod")
+    sel = (u >= u0 - z) & (u <= u0 + z)
+    if isinstance(paint, str):  # grey: the plain projection of the grey level
+        G = P.mean(axis=1)
+        d = float(G[near].mean() - G[far].mean())
+        if abs(d) < 5.0:
+            raise SegmentError("cannot locate the tip: the rod and what lies beyond it have the same grey")
+        return end_offset((G[sel] - G[far].mean()) / d, u[sel], u[sel][0])
     # chromaticity plane (greys, glare and shading-free): linear in the pixel, so mixing stays linear
     C = _chroma(P)
     cf, cn = C[far].mean(axis=0), C[near].mean(axis=0)

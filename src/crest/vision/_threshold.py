@@ -19,6 +19,22 @@ def hsv_mask(bgr: np.ndarray, low, high) -> np.ndarray:
     return cv2.inRange(hsv, np.array(low, np.uint8), np.array(high, np.uint8))
 
 
+def relative_grey(bgr: np.ndarray, window: int, polarity: str = "dark") -> np.ndarray:
+    """Grey level over the local background: the image closed (a dark rod) or opened (a light one)
+    with a ``window``-px disc, which removes structures narrower than it -- the rod -- and keeps
+    wider ones (a clamp, a pegboard hole); uneven lighting divides out."""
+    g = (bgr.mean(axis=2) if bgr.ndim == 3 else bgr).astype(np.float32)
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (window, window))
+    bg = cv2.morphologyEx(g, cv2.MORPH_CLOSE if polarity == "dark" else cv2.MORPH_OPEN, k)
+    return g / np.maximum(bg, 1.0)
+
+
+def grey_mask(rel: np.ndarray, level: float, polarity: str = "dark") -> np.ndarray:
+    """``uint8`` mask (0/255) of the pixels of a relative grey image below (``"dark"``) or above ``level``."""
+    m = rel <= level if polarity == "dark" else rel >= level
+    return m.astype(np.uint8) * 255
+
+
 def clean_mask(mask: np.ndarray) -> np.ndarray:
     """Remove isolated speckle (3x3 opening) and fill pinholes (3x3 closing)."""
     k = np.ones((3, 3), np.uint8)
@@ -33,9 +49,14 @@ class LazyMask:
     box ``[x0, x1) x [y0, y1)`` (clipped to the image) and its top-left corner.
     """
 
-    def __init__(self, bgr: np.ndarray, low, high):
+    def __init__(self, bgr: np.ndarray, low, high, grey: tuple | None = None):
         self.bgr = bgr
         self.low, self.high = low, high
+        self.grey = grey  # (level, polarity, window, close): a threshold of the relative grey instead of the HSV box
+        # grey: a dilation that fills the specular stripe and the lit half of a shaded rod
+        self.close = grey[3] if grey is not None else 0
+        # (a closing by a window-px square reads a window around each pixel)
+        self.apron = _APRON + self.close + (grey[2] if grey is not None else 0)
         h, w = bgr.shape[:2]
         self.shape = (h, w)
         self.mask = np.zeros((h, w), np.uint8)
@@ -45,9 +66,16 @@ class LazyMask:
         h, w = self.shape
         y0, x0 = ty * TILE, tx * TILE
         y1, x1 = min(y0 + TILE, h), min(x0 + TILE, w)
-        a0, b0 = max(y0 - _APRON, 0), max(x0 - _APRON, 0)
-        a1, b1 = min(y1 + _APRON, h), min(x1 + _APRON, w)
-        m = clean_mask(hsv_mask(self.bgr[a0:a1, b0:b1], self.low, self.high))
+        a0, b0 = max(y0 - self.apron, 0), max(x0 - self.apron, 0)
+        a1, b1 = min(y1 + self.apron, h), min(x1 + self.apron, w)
+        tile = self.bgr[a0:a1, b0:b1]
+        if self.grey is not None:
+            level, polarity, window, _ = self.grey
+            m = clean_mask(grey_mask(relative_grey(tile, window, polarity), level, polarity))
+        else:
+            m = clean_mask(hsv_mask(tile, self.low, self.high))
+        if self.close:
+            m = cv2.dilate(m, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (self.close, self.close)))
         self.mask[y0:y1, x0:x1] = m[y0 - a0 : y1 - a0, x0 - b0 : x1 - b0]
         self.done[ty, tx] = True
 
