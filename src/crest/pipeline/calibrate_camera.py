@@ -28,7 +28,7 @@ from ..vision._camera import DIST_LENGTHS, Lens, PlaneCamera, calibrate_lens, fi
 from ._io import atomic_write_bytes, atomic_write_parquet, atomic_write_text, output_dir, record_failures
 
 #: bump when the camera written for the same inputs changes
-CALIBRATOR_VERSION = 1
+CALIBRATOR_VERSION = 2
 #: fewest chessboard views ``calibration_images`` must give (OpenCV's docs suggest 10 or more)
 MIN_VIEWS = 5
 #: a reprojection RMS above this [px] is reported as a warning
@@ -223,8 +223,12 @@ def calibrate_camera(dataset, out=None, *, log=print, force: bool = False):
         H = pf.H
     else:
         corners, pf = None, None
-        # a lens and a frontal scale: mm_per_px about the image's ideal pixels
-        H = frontal_homography(cam.mm_per_px)
+        # a lens and a frontal scale: mm_per_px is the image's local scale at the base (a ruler
+        # there), about the undistorted pixels
+        b, e = np.asarray(cam.base_px, float), 0.5
+        q = lens.ideal_from_pixel(b[None, :] + np.array([[e, 0.0], [-e, 0.0], [0.0, e], [0.0, -e]]))
+        m = np.sqrt(abs(np.linalg.det(np.stack([(q[0] - q[1]) / (2 * e), (q[2] - q[3]) / (2 * e)], axis=1))))
+        H = frontal_homography(cam.mm_per_px / m)
     if size is not None:
         _check_base(cfg, size)
     model = PlaneCamera(lens, H, cam.base_px, cam.base_direction_deg)
@@ -272,7 +276,8 @@ def calibrate_camera(dataset, out=None, *, log=print, force: bool = False):
     log(
         f"calibrate: camera ({source} lens{', plane board' if pf is not None else ''}): "
         + (f"plane RMS {pf.rms_px:.3f} px ({pf.rms_mm:.4f} mm), " if pf is not None else "")
-        + f"{model.mm_per_px_at(cam.base_px):.5f} mm/px at the base, the plane tilted {tilt:.2f} deg from the image plane"
+        + f"{model.mm_per_px_at(cam.base_px):.5f} mm/px at the base"
+        + (f", the plane tilted {tilt:.2f} deg from the image plane" if pf is not None else " (no [camera.plane]: a tilt is not measured)")
     )
     return table, []
 

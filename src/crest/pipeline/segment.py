@@ -117,6 +117,8 @@ def sanity(img: np.ndarray, shape: RodShape, cfg, length_mm: float, width_mm: fl
             why = f"the width is off by as much ({100 * rw:+.1f} %): [camera] mm_per_px is probably off by {100 * rl:+.1f} %"
         elif model is None:
             why = "the camera tilted or the lens distorting (calibrate it: [camera.plane], docs/own-data.md), " + why
+        elif cfg.camera.plane is None:
+            why = "without [camera.plane] a tilt of the camera is not measured, and mm_per_px must be the scale at the base; " + why
         out.append(f"length differs from [rod] length_mm by more than {100 * LENGTH_WARN:g} % ({100 * rl:+.2f} %): {why}")
     if abs(rw) > WIDTH_WARN:
         scale = "[camera] mm_per_px off, " if model is None else ""
