@@ -25,9 +25,10 @@ CONDITIONS = [(t, k) for t in (0.0, 3.0, 6.0, 10.0) for k in (-0.15, 0.0, 0.1)]
 TILT_AXES = (0.6, 0.8)
 
 
-def camera_section(tilt: float, k1: float, views: int = 10, distance_mm: float = 400.0) -> str:
+def camera_section(tilt: float, k1: float, views: int = 10, distance_mm: float = 400.0, calibration: bool = True) -> str:
     a, b = (round(tilt * w, 6) for w in TILT_AXES)
-    return f"\n[simulate.camera]\ndistance_mm = {distance_mm}\ntilt_deg = [{a}, {b}]\nk1 = {k1}\nviews = {views}\n"
+    text = f"\n[simulate.camera]\ndistance_mm = {distance_mm}\ntilt_deg = [{a}, {b}]\nk1 = {k1}\nviews = {views}\n"
+    return text if calibration else text + "calibration = false\n"
 
 
 def _errors(ds: Path, out: Path) -> pd.DataFrame:
@@ -68,8 +69,11 @@ def segment_time(ds: Path, out: Path, repeat: int = 3) -> float:
     return float(np.median(times))
 
 
-def run_condition(root, L_mm: int, cases, condition: tuple | None, *, seed: int = 0, views: int = 10, log=lambda m: None) -> dict:
-    """Simulate, calibrate, segment and estimate one rod with one camera ``(tilt, k1)`` (None: frontal)."""
+def run_condition(root, L_mm: int, cases, condition: tuple | None, *, seed: int = 0, views: int = 10, calibration: bool = True, log=lambda m: None) -> dict:
+    """Simulate, calibrate, segment and estimate one rod with one camera ``(tilt, k1)`` (None: frontal).
+
+    ``calibration = False``: the same camera on a contract-1 dataset (``mm_per_px`` the true local
+    scale at the base, as a ruler there gives it): what crest did before issue 14, and its warnings."""
     from .run import run
     from .simulate import simulate
 
@@ -77,9 +81,9 @@ def run_condition(root, L_mm: int, cases, condition: tuple | None, *, seed: int 
     src = write_bench(root / "_bench")[L_mm]
     loads = bench_loads(L_mm)
     loads = loads[loads["case"].isin(cases)]
-    camera = None if condition is None else camera_section(*condition, views=views)
-    name = "frontal" if condition is None else f"tilt {condition[0]:g} deg, k1 {condition[1]:+g}"
-    d = root / (f"rod-{L_mm}-" + ("frontal" if condition is None else f"t{condition[0]:g}-k{condition[1]:+g}"))
+    camera = None if condition is None else camera_section(*condition, views=views, calibration=calibration)
+    name = "frontal" if condition is None else f"tilt {condition[0]:g} deg, k1 {condition[1]:+g}" + ("" if calibration else " (contract 1, mm_per_px)")
+    d = root / (f"rod-{L_mm}-" + ("frontal" if condition is None else f"t{condition[0]:g}-k{condition[1]:+g}") + ("" if calibration else "-c1"))
     d.mkdir(parents=True, exist_ok=True)
     atomic_write_csv(loads, d / "LOADS.csv")
     atomic_write_text(d / "sim.toml", (src / "crest.toml").read_text() + (camera or ""))
@@ -87,7 +91,9 @@ def run_condition(root, L_mm: int, cases, condition: tuple | None, *, seed: int 
     failures = simulate(d / "LOADS.csv", d / "sim.toml", d / "ds", seed=seed, overwrite=True, log=log)
     t_sim = time.perf_counter() - t
     out = d / "ds" / "crest-out"
-    runs = run(d / "ds", out, verbosity=0, echo=log)
+    lines = []
+    runs = run(d / "ds", out, verbosity=1, echo=lines.append)
+    warned = sum("warning:" in ln for ln in lines if ln.startswith("segment: "))
     t_cal = sum(r.elapsed for r in runs if r.name == "calibrate")
     err = _errors(d / "ds", out)
     fails = sum(len(r.failures) for r in runs) + len(failures)
@@ -95,7 +101,7 @@ def run_condition(root, L_mm: int, cases, condition: tuple | None, *, seed: int 
     if (out / "calibration.parquet").exists():
         c = pd.read_parquet(out / "calibration.parquet").set_index("parameter")["value"]
         cal = {k: float(c[k]) for k in ("reprojection_rms_px", "plane_reprojection_rms_px", "plane_tilt_deg") if k in c}
-    return {"L": L_mm, "camera": name, "errors": err, "failures": fails, "t_sim": t_sim, "t_calibrate": t_cal, "t_segment": segment_time(d / "ds", out), **cal}
+    return {"L": L_mm, "camera": name, "errors": err, "failures": fails, "warned": warned, "t_sim": t_sim, "t_calibrate": t_cal, "t_segment": segment_time(d / "ds", out), **cal}
 
 
 def summary(results: list) -> pd.DataFrame:
@@ -114,18 +120,19 @@ def summary(results: list) -> pd.DataFrame:
             "F_cover_pct": 100 * good["F_cover"].mean() if len(good) else np.nan,
             "reproj_px": max((r.get("reprojection_rms_px", np.nan) for r in rs), default=np.nan),
             "plane_px": max((r.get("plane_reprojection_rms_px", np.nan) for r in rs), default=np.nan),
+            "warned": sum(r["warned"] for r in rs),
             "t_calibrate_s": max(r["t_calibrate"] for r in rs),
             "t_segment_ms": 1e3 * float(np.mean([r["t_segment"] for r in rs])),
         })  # fmt: skip
     return pd.DataFrame(rows)
 
 
-def run_bench(root, cases: dict, conditions=CONDITIONS, *, seed: int = 0, views: int = 10, log=lambda m: None) -> pd.DataFrame:
-    """``cases``: ``{L_mm: [case ids]}``; the frontal camera first, then ``conditions``."""
+def run_bench(root, cases: dict, conditions=CONDITIONS, *, seed: int = 0, views: int = 10, calibration: bool = True, frontal: bool = True, log=lambda m: None) -> pd.DataFrame:
+    """``cases``: ``{L_mm: [case ids]}``; the frontal camera first (unless ``frontal = False``), then ``conditions``."""
     results = []
-    for cond in [None] + list(conditions):
+    for cond in ([None] if frontal else []) + list(conditions):
         for L_mm, ids in cases.items():
-            r = run_condition(root, L_mm, ids, cond, seed=seed, views=views, log=log)
+            r = run_condition(root, L_mm, ids, cond, seed=seed, views=views, calibration=calibration, log=log)
             results.append(r)
             log(f"{r['camera']} rod-{L_mm}: {len(r['errors'])} loads, {r['failures']} failures")
     return summary(results)
