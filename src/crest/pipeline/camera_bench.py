@@ -91,9 +91,21 @@ def run_condition(root, L_mm: int, cases, condition: tuple | None, *, seed: int 
     failures = simulate(d / "LOADS.csv", d / "sim.toml", d / "ds", seed=seed, overwrite=True, log=log)
     t_sim = time.perf_counter() - t
     out = d / "ds" / "crest-out"
+    import logging
+
     lines = []
-    runs = run(d / "ds", out, verbosity=1, echo=lines.append)
-    warned = sum("warning:" in ln for ln in lines if ln.startswith("segment: "))
+    handler = logging.Handler(logging.INFO)
+    handler.emit = lambda rec: lines.append(rec.getMessage())
+    logger = logging.getLogger("crest.segment")
+    logger.addHandler(handler)
+    old_level = logger.level
+    logger.setLevel(logging.INFO)
+    try:
+        runs = run(d / "ds", out, verbosity=0, echo=log)
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(old_level)
+    warned = sum("warning:" in ln for ln in lines)
     t_cal = sum(r.elapsed for r in runs if r.name == "calibrate")
     err = _errors(d / "ds", out)
     fails = sum(len(r.failures) for r in runs) + len(failures)
