@@ -178,6 +178,10 @@ def atomic_write_csv(df: pd.DataFrame, path) -> None:
     atomic_write_text(path, df.to_csv(index=False, lineterminator="\n"))
 
 
+#: POSIX flock available (not on Windows: staging folders are then not locked, and not cleaned)
+_HAS_FLOCK = __import__("importlib.util").util.find_spec("fcntl") is not None
+
+
 def _flock(fd: int, blocking: bool = True) -> bool:
     """An exclusive ``flock`` on ``fd`` (True), or False when another process holds it (non-blocking)."""
     try:
@@ -193,7 +197,10 @@ def _flock(fd: int, blocking: bool = True) -> bool:
 
 @contextmanager
 def _dir_locked(folder: Path):
-    """Hold an exclusive lock on ``folder`` itself (no lock file is left anywhere)."""
+    """Hold an exclusive lock on ``folder`` itself (no lock file is left anywhere; POSIX only)."""
+    if not _HAS_FLOCK:
+        yield
+        return
     fd = os.open(folder, os.O_RDONLY)
     HELD_FDS.add(fd)
     try:
@@ -213,6 +220,8 @@ def _remove_dead_stages(target: Path) -> None:
         if p.is_symlink() or not p.is_dir():
             continue
         if p.name.endswith(".partial"):
+            if not _HAS_FLOCK:
+                continue  # no way to tell a live one: left alone
             try:
                 fd = os.open(p, os.O_RDONLY)
             except OSError:
@@ -245,9 +254,10 @@ def staged_directory(target, *, overwrite: bool = False):
         with _dir_locked(target.parent):  # made and locked under the parent's lock: no cleaner sees it unlocked
             _remove_dead_stages(target)
             stage = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".partial", dir=target.parent))
-            fd = os.open(stage, os.O_RDONLY)
-            HELD_FDS.add(fd)
-            _flock(fd)
+            fd = os.open(stage, os.O_RDONLY) if _HAS_FLOCK else None
+            if fd is not None:
+                HELD_FDS.add(fd)
+                _flock(fd)
     except OSError as e:
         raise _named(e, target) from None
     root = Path(os.path.abspath(stage))
@@ -285,8 +295,9 @@ def staged_directory(target, *, overwrite: bool = False):
             shutil.rmtree(old, ignore_errors=True)
     finally:
         _ROOTS.pop(root, None)
-        HELD_FDS.discard(fd)
-        os.close(fd)
+        if fd is not None:
+            HELD_FDS.discard(fd)
+            os.close(fd)
 
 
 def output_dir(dataset, out=None) -> Path:
