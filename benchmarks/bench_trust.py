@@ -9,7 +9,10 @@ Seeds 0-3 were used to tune (the Fourier weight, the sigma rules); the tables us
 binomial standard deviation.
 
     python benchmarks/bench_trust.py [--seeds 10] [--methods dirac,gaussian,fourier] [--noise 0.01,0.05,0.1,0.2]
-                                     [--smooth 0] [--mismatch] [--three-d]
+                                     [--smooth 0,1] [--mismatch] [--three-d]
+
+``--smooth 1``: a smooth error along the rod (a random Fourier series of modes 1-6,
+``tests/_support/reference.smooth_error``) of the same RMS as the white noise, added to it.
 """
 
 from __future__ import annotations
@@ -69,29 +72,35 @@ def main(argv=None):
     ap.add_argument("--first-seed", type=int, default=100)
     ap.add_argument("--methods", default="dirac,gaussian,fourier")
     ap.add_argument("--noise", default="0.01,0.05,0.1,0.2")
-    ap.add_argument("--smooth", type=float, default=0.0, help="smooth error RMS as a multiple of the white noise")
+    ap.add_argument("--smooth", default="0", help="smooth error RMS as a multiple of the white noise (comma list: one table block each)")
     ap.add_argument("--mismatch", action="store_true")
     ap.add_argument("--three-d", action="store_true")
     a = ap.parse_args(argv)
     seeds = range(a.first_seed, a.first_seed + a.seeds)
     noises = [float(x) * 1e-3 for x in a.noise.split(",") if x]
-    print(f"held-out seeds {seeds.start}-{seeds.stop - 1}, smooth error {a.smooth:g} x noise\n")
-    print(HEADER)
-    for method in a.methods.split(","):
-        for nz in noises:
-            rows = []
-            for seed in seeds:
-                rod, q, s, _ = issue_planar(nz, seed, smooth=a.smooth * nz)
-                rows.append(one(rod, q, s, method))
-            print(f"| {method} | {nz * 1e3:g} | {summary(rows)} |", flush=True)
-    if a.three_d:
-        print("\n3-D registered case (0.5 mm / 1 deg, 0.05 mm noise): per seed\n")
-        print("| method | seed | location | magnitude | converged (reason) | time |\n|---|---|---|---|---|---|")
+    print(f"held-out seeds {seeds.start}-{seeds.stop - 1}\n")
+    print(HEADER.replace("| noise (mm) |", "| noise (mm) | smooth |").replace("|---|", "|---|---|", 1))
+    for smooth in [float(x) for x in a.smooth.split(",") if x]:
         for method in a.methods.split(","):
-            for seed in list(seeds)[:4]:
+            for nz in noises:
+                rows = []
+                for seed in seeds:
+                    rod, q, s, _ = issue_planar(nz, seed, smooth=smooth * nz)
+                    rows.append(one(rod, q, s, method))
+                print(f"| {method} | {nz * 1e3:g} | {smooth:g}x | {summary(rows)} |", flush=True)
+    if a.three_d:
+        print("\n3-D registered case (0.5 mm / 1 deg, 0.05 mm noise), per seed and pooled\n")
+        print("| method | seed | location | magnitude | converged (reason) | time |\n|---|---|---|---|---|---|")
+        pooled = {}
+        for method in a.methods.split(","):
+            for seed in seeds:
                 rod, q, s, _ = issue_3d(seed)
                 r = one(rod, q, s, method)
+                pooled.setdefault(method, []).append(r)
                 print(f"| {method} | {seed} | {(TRUE_S + r['ds']) * 1e3:.2f} ± {r['ss'] * 1e3:.2f} mm | {TRUE_F + r['dF']:.4f} ± {r['sF']:.4f} N | {r['conv']} {r['reason']} | {r['t']:.2f} s |", flush=True)
+        print("\n" + HEADER)
+        for method, rows in pooled.items():
+            print(f"| {method} | 3-D 0.05 | {summary(rows)} |")
     if a.mismatch:
         mismatch(a.methods.split(","), seeds, 0.05e-3)
 

@@ -539,29 +539,60 @@ FOURIER_DISCREPANCY = True
 #: Fourier peak locations: add the point-load location bound and the location discrepancy (issue 15)
 FOURIER_LOCATION_CRB = True
 
+#: Fourier peaks: report the midpoint between the peak and its point-load refit (issue 15; False:
+#: the peak itself, with the discrepancy's RMS about an end of the interval, ``d^2 / 3``)
+FOURIER_MIDPOINT = True
+
+
+def _point_load_bounds(d, sigma, infl):
+    """Location and magnitude bounds [m], [N] of the point loads of the dirac fit ``d`` (sorted by s)
+    with noise level ``sigma`` [m] and correlation inflation ``infl``: its Gauss-Newton covariance."""
+    Pd = d.problem
+    J = d.extra["J_phys"][: Pd.m_data]
+    cov = _inverse(J.T @ J) * (sigma / Pd.sigma_ref) ** 2 * infl
+    idx = list(d.extra["idx"])
+    Kd = Pd.model.K
+    ph = Pd.phys_full(Pd.full(d.x))[0]
+    order = np.argsort([ph[2 * Kd + k] for k in range(Kd)])  # d.loads is sorted by s
+    s_b, f_b = np.zeros(Kd), np.zeros(Kd)
+    for j in range(Kd):
+        k = int(order[j])
+        if 2 * Kd + k in idx:
+            ii = idx.index(2 * Kd + k)
+            s_b[j] = float(np.sqrt(max(cov[ii, ii], 0.0)))
+        g = np.zeros(len(idx))
+        mag = float(np.hypot(ph[k], ph[Kd + k]))
+        for c, a in ((k, ph[k]), (Kd + k, ph[Kd + k])):
+            if c in idx:
+                g[idx.index(c)] = a / mag if mag > 0 else 1.0
+        f_b[j] = float(np.sqrt(max(g @ cov @ g, 0.0)))
+    return s_b, f_b
+
 
 def _fourier_discrepancy(rod, P, x, s, loads, max_iter=200, sigma=None, infl=1.0):
     """Load-model discrepancy of Fourier peaks: point loads refitted on the Fourier fit's own curve.
 
     The 21-term series cannot represent a point contact: its lobe integral is biased
-    (2-5 % high for large loads near the base), a systematic error the Gauss-Newton
-    covariance does not contain.  The Fourier fit's *noise-free* model curve at the
-    data's arc lengths ``s`` (N,) [m] is refitted with ``len(loads)`` sliding point
-    loads, the model that explains the same shape with a point contact; each peak is
-    paired with the point load nearest to it (one to one).  The shape does not tell
-    the two apart, so the force lies anywhere between the two answers: with
-    ``d = F_peak - F_point`` [N] and the truth uniform between them, the RMS error of
-    ``F_peak`` is ``|d| / sqrt(3)``.  Each load's ``magnitude_std`` becomes
-    ``sqrt(sigma_stat^2 + d^2 / 3)`` in place.  With ``sigma`` (the Fourier fit's residual
-    noise level [m]) and :data:`FOURIER_LOCATION_CRB`, each location's ``s_std`` becomes
-    ``sqrt(sigma_stat^2 + sigma_crb^2 + d_s^2 / 3)``: ``sigma_crb`` the point load's location
-    bound at the data's noise (the refit's Gauss-Newton covariance at ``sigma``, times the
-    correlation inflation ``infl``) -- the L1 fit's posterior is conditional on the support
-    its weights found and left the location sigma *shrinking* with the noise (0.5 mm at
-    0.2 mm noise for errors of 1-4 mm, issue 15) -- and ``d_s`` the peak's offset from the
-    point load (its load-model discrepancy, as for the magnitude).  Returns one dict per load
-    (``F_point`` [N], ``s_point`` [m], ``d_F`` [N], ``d_s`` [m], ``s_crb`` [m], ``rms_point``
-    [m]: how well the point loads reproduce the Fourier curve), or None if the refit fails.
+    (2-5 % high for large loads near the base) and its lobe's centroid sits towards the base
+    (0.8-1.2 mm on the issue-15 case), systematic errors the Gauss-Newton covariance does not
+    contain.  The Fourier fit's *noise-free* model curve at the data's arc lengths ``s`` (N,)
+    [m] is refitted with ``len(loads)`` sliding point loads, the model that explains the same
+    shape with a point contact; each peak is paired with the point load nearest to it (one to
+    one).  The shape does not tell the two apart, so the load is taken as uniform between the
+    two answers (measured: the point load errs the other way, towards the tip and low).  With
+    :data:`FOURIER_MIDPOINT` each load's location and magnitude become the midpoint of the two,
+    and their sigmas ``sqrt(max(sigma_stat, sigma_crb)^2 + d^2 / 12)`` (``d^2 / 12``: the RMS of a
+    uniform interval about its centre); without, the peak stays and its sigmas are
+    ``sqrt(sigma_stat^2 + sigma_crb^2 + d^2 / 3)`` (the location) and ``sqrt(sigma_stat^2 + d^2 / 3)``.
+    ``sigma_stat`` is the peak's posterior sigma; ``sigma_crb`` (with ``sigma``, the Fourier
+    fit's residual noise level [m], and :data:`FOURIER_LOCATION_CRB`) the point load's bound
+    at the data's noise (the refit's Gauss-Newton covariance at ``sigma`` times the correlation
+    inflation ``infl``): the L1 fit's posterior is conditional on the support its weights found
+    and shrank with the noise (0.5 mm at 0.2 mm noise for errors of 1-4 mm, issue 15).
+    Changes ``loads`` in place; returns one dict per load (``F_peak``, ``s_peak``, ``F_point``
+    [N], ``s_point`` [m], ``d_F`` = peak - point [N], ``d_s`` [m], ``s_stat``, ``F_stat``,
+    ``s_crb`` [m], ``F_crb`` [N], ``rms_point`` [m]: how well the point loads reproduce the
+    Fourier curve), or None if the refit fails.
     """
     Kf = len(loads)
     qf = P.model_curve(x, s)
@@ -575,30 +606,24 @@ def _fourier_discrepancy(rod, P, x, s, loads, max_iter=200, sigma=None, infl=1.0
         return None
     ps = [ld.s for ld in d.loads]
     best = min(permutations(range(Kf)), key=lambda p: sum(abs(loads[i].s - ps[j]) for i, j in enumerate(p)))
-    # the point loads' location bound with the data's noise: the refit's Gauss-Newton
-    # covariance at the Fourier fit's residual level and correlation inflation
-    crb = np.zeros(Kf)
-    if sigma is not None and FOURIER_LOCATION_CRB:
-        Pd = d.problem
-        J = d.extra["J_phys"][: Pd.m_data]
-        cov_pt = _inverse(J.T @ J) * (sigma / Pd.sigma_ref) ** 2 * infl
-        idx_d = list(d.extra["idx"])
-        Kd = Pd.model.K
-        order = np.argsort([Pd.phys_full(Pd.full(d.x))[0][2 * Kd + k] for k in range(Kd)])  # d.loads is sorted by s
-        for j in range(Kd):
-            k = int(order[j])
-            if 2 * Kd + k in idx_d:
-                ii = idx_d.index(2 * Kd + k)
-                crb[j] = float(np.sqrt(max(cov_pt[ii, ii], 0.0)))
+    use_crb = sigma is not None and FOURIER_LOCATION_CRB
+    s_crb, f_crb = _point_load_bounds(d, sigma, infl) if use_crb else (np.zeros(Kf), np.zeros(Kf))
     out = []
     for i, j in enumerate(best):
         ld, pt = loads[i], d.loads[j]
-        dF = ld.magnitude - pt.magnitude
-        ds_ = ld.s - pt.s
-        ld.magnitude_std = float(np.sqrt(ld.magnitude_std**2 + dF**2 / 3.0))
-        if sigma is not None and FOURIER_LOCATION_CRB:
-            ld.s_std = float(np.sqrt(ld.s_std**2 + crb[j] ** 2 + ds_**2 / 3.0))
-        out.append(dict(F_point=pt.magnitude, s_point=pt.s, d_F=dF, d_s=ds_, rms_point=d.rms, s_crb=crb[j]))
+        dF, ds_ = ld.magnitude - pt.magnitude, ld.s - pt.s
+        rec = dict(F_peak=ld.magnitude, s_peak=ld.s, F_point=pt.magnitude, s_point=pt.s, d_F=dF, d_s=ds_, s_stat=ld.s_std, F_stat=ld.magnitude_std, s_crb=s_crb[j], F_crb=f_crb[j], rms_point=d.rms)
+        if FOURIER_MIDPOINT:
+            # the noise part: at least the point-load bound, at most what the posterior says
+            # (the two in quadrature counted the noise twice: 1-sigma coverage 85 % at 0.05 mm)
+            ld.magnitude_std = float(np.sqrt(max(ld.magnitude_std, f_crb[j]) ** 2 + dF**2 / 12.0))
+            ld.s_std = float(np.sqrt(max(ld.s_std, s_crb[j]) ** 2 + ds_**2 / 12.0))
+            ld.s, ld.magnitude = ld.s - 0.5 * ds_, ld.magnitude - 0.5 * dF
+        else:
+            ld.magnitude_std = float(np.sqrt(ld.magnitude_std**2 + dF**2 / 3.0))
+            if use_crb:
+                ld.s_std = float(np.sqrt(ld.s_std**2 + s_crb[j] ** 2 + ds_**2 / 3.0))
+        out.append(rec)
     return out
 
 
@@ -709,12 +734,14 @@ def fit_rod(
     if method == "fourier":
         lobes, _, _ = _fourier_peaks(P, phys, cov, idx, K, L)
         for height, mu, mag, mu_sd, mag_sd, sgn in lobes:
-            ex, ey = _local_x_at(P, x, mu, both=True)
-            Fv = mag * (sgn[0] * ex + sgn[1] * ey)
-            loads.append(LoadRow(s=mu, magnitude=mag, F=Fv, s_std=mu_sd, magnitude_std=mag_sd))
+            loads.append(LoadRow(s=mu, magnitude=mag, F=np.zeros(3), s_std=mu_sd, magnitude_std=mag_sd))
         extra_stat = [ld.s_std for ld in loads]
         if loads and FOURIER_DISCREPANCY:
             discrepancy = _fourier_discrepancy(rod, P, x, s, loads, max_iter=max_iter, sigma=sigma, infl=infl)
+        for ld, lobe in zip(loads, lobes):
+            # the force along the lobe's direction in the local frame where it is reported
+            ex, ey = _local_x_at(P, x, ld.s, both=True)
+            ld.F = ld.magnitude * (lobe[5][0] * ex + lobe[5][1] * ey)
     elif Kp > 0:
         Kc = P.model.K
         full_phys = P.phys_full(P.full(x))[0]
@@ -805,6 +832,19 @@ DETERMINED_S = 0.1
 DETERMINED_TV = 2.0
 
 
+def undetermined_loads(loads, L, what="rod") -> str | None:
+    """The first load of ``loads`` ``[(s [m], s_std [m], magnitude [N], magnitude_std [N]), ...]``
+    (numbered from 1 in the given order) that the data do not determine, as a reason, or None:
+    a magnitude within :data:`DETERMINED_Z` sigma of zero, or a location sigma above
+    :data:`DETERMINED_S` of the length ``L`` [m] of the ``what`` (rods and tendon robots alike)."""
+    for k, (_s, s_std, mag, mag_std) in enumerate(loads, start=1):
+        if not (np.isfinite(mag_std) and mag >= DETERMINED_Z * mag_std):
+            return f"load {k}: {mag:.3g} +- {mag_std:.2g} N is within {DETERMINED_Z:g} sigma of zero"
+        if not (np.isfinite(s_std) and s_std <= DETERMINED_S * L):
+            return f"load {k}: location sigma {s_std * 1e3:.3g} mm is more than {DETERMINED_S:.0%} of the {what}"
+    return None
+
+
 def undetermined_reason(fit) -> str | None:
     """Why the data do not determine ``fit``'s loads, or None (issue 15: "converged" means determined).
 
@@ -815,11 +855,9 @@ def undetermined_reason(fit) -> str | None:
     (it oscillates: the peaks are lobes of noise, not loads).
     """
     L = fit.problem.rod.L
-    for k, ld in enumerate(fit.loads, start=1):
-        if not (np.isfinite(ld.magnitude_std) and ld.magnitude >= DETERMINED_Z * ld.magnitude_std):
-            return f"load {k}: {ld.magnitude:.3g} +- {ld.magnitude_std:.2g} N is within {DETERMINED_Z:g} sigma of zero"
-        if not (np.isfinite(ld.s_std) and ld.s_std <= DETERMINED_S * L):
-            return f"load {k}: location sigma {ld.s_std * 1e3:.3g} mm is more than {DETERMINED_S:.0%} of the rod"
+    why = undetermined_loads([(ld.s, ld.s_std, ld.magnitude, ld.magnitude_std) for ld in fit.loads], L)
+    if why:
+        return why
     if fit.method == "fourier" and fit.loads:
         s = np.linspace(0.0, L, 601)
         f = np.linalg.norm(fit.distribution(s), axis=1)

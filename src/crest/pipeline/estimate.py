@@ -37,8 +37,9 @@ LENGTH_TOLERANCE = 0.03
 #: (2: Fourier peak magnitudes carry the series' model-discrepancy term; 3: dirac/gaussian
 #: sigmas from the leverage-corrected sandwich; 4: the base moment mx/my/mz_Nmm on the load-0 row;
 #: 5: Fourier weight in the data's noise units, 3-D group L1, peak-location sigma, undetermined fits
-#: reported as converged = false with the reason)
-ESTIMATOR_VERSION = 5
+#: reported as converged = false with the reason; 6: Fourier peaks at the midpoint of the lobe and its
+#: point-load refit, sigma sqrt(max(posterior, point-load bound)^2 + d^2 / 12))
+ESTIMATOR_VERSION = 6
 
 
 def _case_n_loads(dataset: Path):
