@@ -31,8 +31,8 @@ less than :data:`GAIN_TOL` (chi^2 / 2 units: at most 0.2 sigma left to go).
 Starts (:func:`grid_starts`): every K-tuple of a grid of centres, its forces,
 registration and tension errors fitted with the centres held -- all tuples in
 one batch (:func:`fit_rows`) -- and the best few solved in full.
-Covariance: Gauss-Newton, ``sigma_hat^2 (J^T J)^-1``
-(:func:`gauss_newton_covariance`).
+Covariance: Gauss-Newton, ``(J_m^T J_m / sigma_hat^2 + J_p^T J_p)^-1`` (marker rows scaled by
+the residuals' level over all ``m - n`` degrees of freedom, prior rows as they are; :func:`_result`).
 
 :func:`calibrate_density` fits the linear density ``rho`` (eq. 4.9) over many
 gravity-only poses at once (sec. 4.2.1), with one shared registration.
@@ -49,6 +49,7 @@ from scipy.special import erf
 from ..mechanics import Gaussian
 from ..mechanics._loads import sigmoid_bound_inverse
 from ..mechanics._tendon import TENDON_STEPS, TendonRobot, applied_resultant, integrate_tendon, solve_tendon, wrench_scale
+from ._estimate import _inverse
 from ._solvers import LeastSquaresResult, gauss_newton_covariance, levenberg_marquardt
 from ._threads import one_blas_thread
 
@@ -675,8 +676,21 @@ def solve_ekf(problem: TendonProblem, x0, *, max_iter: int = 30, Q: float = 1e3,
 
 
 def _result(problem, x, r, J, cost, it, converged, message):
-    d = problem.dof
-    cov, sigma = gauss_newton_covariance(J, r, d) if d > 0 and np.all(np.isfinite(J)) else (np.full((x.size, x.size), np.nan), np.nan)
+    """The solver's answer with its covariance ``(J_m^T J_m / s^2 + J_p^T J_p)^-1``.
+
+    ``J_m`` the marker rows, ``J_p`` the prior rows (registration, widths, tension errors: their
+    sigmas are known, so they are not scaled by the residuals' level), ``s^2 = sum r^2 / (m - n)``
+    over all ``m`` rows and ``n`` unknowns -- the expected chi^2 of a problem with priors.  (Was
+    ``s^2 (J^T J)^-1`` with ``s^2`` over ``3 D - 4 K - 6`` degrees of freedom, which left out the
+    prior rows: ``s`` 1.2x too large on the 2-DoF bench, and the priors scaled with it; issue 15.)
+    """
+    m3 = 3 * len(problem.markers)
+    d = len(r) - J.shape[1]
+    if d <= 0 or not (np.all(np.isfinite(J)) and np.all(np.isfinite(r))):
+        cov, sigma = np.full((x.size, x.size), np.nan), np.nan
+    else:
+        s2 = max(float(r @ r) / d, 1e-300)
+        cov, sigma = _inverse(J[:m3].T @ J[:m3] / s2 + J[m3:].T @ J[m3:]), float(np.sqrt(s2))
     return LeastSquaresResult(x=x, r=r, J=J, cov=cov, sigma=sigma, cost=cost, iterations=it, n_rows=0, converged=converged, message=message)
 
 

@@ -35,8 +35,9 @@ TABLES = {"estimates": ESTIMATE_COLUMNS, "fits": FITS_COLUMNS}
 FIT_SPACING = 0.5e-3
 #: bump when the estimator's numbers change, so cached results are recomputed
 #: (2: resultant/centre unknowns, grid starts, bounded centres; 3: the loads' base moment
-#: mx/my/mz_Nmm on the load-0 row)
-TENDON_ESTIMATOR_VERSION = 3
+#: mx/my/mz_Nmm on the load-0 row; 4: covariance over all m - n degrees of freedom, priors not scaled
+#: by the residuals' level)
+TENDON_ESTIMATOR_VERSION = 4
 #: a fit whose marker RMS exceeds this many times the nominal noise (x sqrt 3) is not accepted
 RMS_FACTOR = 4.0
 
