@@ -129,12 +129,14 @@ def test_report_draws_the_model_backbone(ds):
     for case in CASES:
         assert (rep / f"case-{case}.png").stat().st_size > 5000
         assert f"{case}: markers, fitted model, estimated loads, true shape, true load locations" in html
-    # the figure's model line is fits.parquet's backbone (drawn as z, x, y)
+    # the figure's model lines are fits.parquet's backbone in two orthogonal projections:
+    # x against z (top) and y against z (bottom), on one shared z axis
     _, figs = dataset_page(read_inputs(ds))
     fits = _fits(ds)
     for case in CASES:
         fig = figs[f"case-{case}.png"]()
-        (line,) = [ln for ln in fig.axes[0].lines if ln.get_label() == "gaussian model"]
-        z, x, y = line.get_data_3d()
         g = fits[fits.case == case]
-        np.testing.assert_array_equal(np.stack([x, y, z], axis=1), g[["x_mm", "y_mm", "z_mm"]].to_numpy())
+        for ax, col in zip(fig.axes[:2], ("x_mm", "y_mm")):
+            (line,) = [ln for ln in ax.lines if ln.get_label() == "gaussian model"]
+            z, v = line.get_data()
+            np.testing.assert_array_equal(np.stack([z, v], axis=1), g[["z_mm", col]].to_numpy())
