@@ -112,3 +112,22 @@ def test_model_mismatch_E_and_camera_scale(what):
             # (measured on seed 105: +0.33 mm; bench_trust.py --mismatch has the table)
             assert abs(ld.s - nominal.s) < 1.0e-3
             assert ld.magnitude / nominal.magnitude == pytest.approx(1.0, abs=0.05)
+
+
+def test_unique_rows_keeps_first_appearance():
+    """The hashed row dedup of the batched evaluation (issue 15 speed) maps every row back."""
+    from crest.estimation._rod_problem import _unique_rows
+
+    A = np.array([[1.0, 2.0], [0.0, 0.0], [1.0, 2.0], [3.0, 4.0], [0.0, 0.0]])
+    u, inv = _unique_rows(A)
+    assert u.shape == (3, 2) and np.array_equal(u[inv], A) and list(inv) == [0, 1, 0, 2, 1]
+
+
+def test_fourier_midpoint_between_peak_and_point_load():
+    """Version 6: a Fourier peak is reported half-way to its point-load refit, sigma from the parts."""
+    rod, q, s, _ = issue_planar(0.1e-3, 110)
+    fit = fit_rod(rod, q, s, method="fourier", K=1)
+    ld, (d,) = fit.loads[0], fit.extra["fourier_discrepancy"]
+    assert ld.s == pytest.approx(0.5 * (d["s_peak"] + d["s_point"]))
+    assert ld.s_std == pytest.approx(np.sqrt(max(d["s_stat"], d["s_crb"]) ** 2 + d["d_s"] ** 2 / 12))
+    assert abs(ld.s - S) <= 2 * ld.s_std and abs(ld.magnitude - F) <= 2 * ld.magnitude_std
