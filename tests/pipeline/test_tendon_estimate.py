@@ -144,8 +144,16 @@ def test_registration_far_off_is_a_case_failure(tmp_path, bench1):
 
 
 def test_missing_density_is_one_line(tmp_path, bench1):
+    """No density in crest.toml and no calibration case to find it from: one line. (With
+    calibration cases, crest estimate calibrates first, as the contract has stages bring their
+    missing inputs up to date: tests/pipeline/test_content_staleness.py.)"""
     ds = tmp_path / "ds"
     shutil.copytree(bench1, ds, ignore=shutil.ignore_patterns("crest-out"))
+    cases = pd.read_csv(ds / "cases.csv")
+    keep = set(cases.case[cases.role != "calibration"])
+    for name in ("cases.csv", "tracker.csv", "tensions.csv"):
+        df = pd.read_csv(ds / name)
+        df[df.case.isin(keep)].to_csv(ds / name, index=False)
     r = runner.invoke(app, ["estimate", str(ds)])
     assert r.exit_code == 1
     lines = r.output.strip().splitlines()

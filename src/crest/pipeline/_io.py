@@ -300,6 +300,19 @@ def staged_directory(target, *, overwrite: bool = False):
             os.close(fd)
 
 
+def parquet_inputs_digest(path) -> str | None:
+    """The ``inputs_digest`` a Parquet file crest wrote carries (None: missing, unreadable or
+    not crest's) -- what tells whether an output is current by content, not by mtime."""
+    import pyarrow.parquet as pq
+
+    try:
+        md = pq.read_schema(path).metadata or {}
+    except Exception:  # missing, a folder, garbage: not current
+        return None
+    d = md.get(b"inputs_digest")
+    return d.decode() if d else None
+
+
 def output_dir(dataset, out=None) -> Path:
     """``DIR``: ``out`` if given, else ``DATASET/crest-out`` (registered with :func:`jail`)."""
     return jail(Path(out) if out is not None else Path(dataset) / "crest-out")

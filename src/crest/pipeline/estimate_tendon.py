@@ -70,11 +70,46 @@ def bad_n_loads(dataset) -> dict:
     return n_loads_column(_cases_table(dataset), Path(dataset) / "cases.csv", auto=False)[1]
 
 
-def linear_density(cfg, out_dir) -> float:
-    """The config's linear density, else DIR/calibration.parquet's; else a clear error."""
+def calibration_digest(dataset, out_dir) -> str:
+    """What a tendon calibration is made from -- calibration.parquet's ``inputs_digest``:
+    crest.toml, the list of calibration cases and their ingested markers and tensions (so a
+    removed or edited calibration case invalidates it, an edited test case does not)."""
+    from ._runner import digest_frame, digest_inputs
+
+    cases = _cases_table(dataset)
+    cal = sorted(str(c) for c, r in zip(cases["case"], cases["role"]) if r == "calibration")
+    rows = {}
+    for name in ("shapes", "tensions"):
+        try:
+            df = pd.read_parquet(Path(out_dir) / f"{name}.parquet")
+        except Exception:  # missing or unreadable: nothing ingested to calibrate from
+            rows[name] = "missing"
+            continue
+        rows[name] = digest_frame(df[df["case"].astype(str).isin(cal)].reset_index(drop=True))
+    return digest_inputs(dataset, ("crest.toml",), {"calibration_cases": cal, **rows})
+
+
+def linear_density(cfg, out_dir, dataset=None, *, log=print) -> float:
+    """The config's linear density, else DIR/calibration.parquet's; else a clear error.
+
+    With ``dataset``, a calibration.parquet that was not made from the dataset's current
+    calibration inputs (:func:`calibration_digest`; e.g. a calibration case was removed) is
+    remade first, as ``crest run`` would, when the dataset has calibration cases.
+    """
     if cfg.robot.linear_density is not None:
         return cfg.robot.linear_density
     path = Path(out_dir) / "calibration.parquet"
+    from .run import has_calibration_cases
+
+    has_cal = dataset is not None and has_calibration_cases(dataset, cfg)
+    if dataset is not None and (path.exists() or has_cal):
+        from ._io import parquet_inputs_digest
+
+        if parquet_inputs_digest(path) != calibration_digest(dataset, out_dir):
+            if not has_cal:
+                raise CrestInputError(path, "was made from other inputs and the dataset has no calibration case to remake it: run crest calibrate on the right dataset or give [robot] linear_density_kg_per_m")
+            log("calibrate: calibration.parquet is missing or not made from the current calibration cases; calibrating")
+            calibrate_tendon(dataset, out_dir, log=log)
     if path.exists():
         cal = pd.read_parquet(path)
         row = cal[cal["parameter"] == "linear_density"]
@@ -210,7 +245,7 @@ def estimate_tendon(cfg, dataset, out=None, *, n_loads=None, solver=None, log=pr
     if n_loads == "auto":
         raise CrestInputError(None, "--n-loads auto is not available for kind tendon-tracker; give a number")
     out_dir = ensure_ingested(dataset, out, log=log)
-    rho = linear_density(cfg, out_dir)
+    rho = linear_density(cfg, out_dir, dataset, log=log)
     zeta = registration_prior(out_dir)
     shapes, tensions = read_ingested(out_dir, n_disks=len(cfg.robot.disks))
     role, per_case_k = case_roles(dataset)
@@ -276,9 +311,7 @@ def calibrate_tendon(dataset, out=None, *, log=print):
     })
     for c, t in CALIBRATION_COLUMNS.items():
         table[c] = table[c].astype(t)
-    from ._runner import digest_inputs
-
-    made_by = digest_inputs(dataset, ("crest.toml", "cases.csv"), {"ingested": digest_inputs(out_dir, ("shapes.parquet", "tensions.parquet"))})
+    made_by = calibration_digest(dataset, out_dir)  # linear_density compares it
     atomic_write_parquet(table, out_dir / "calibration.parquet", inputs_digest=made_by)
     record_failures(out_dir, "calibrate", failures, inputs_digest=made_by)
     log(f"calibrate: linear density {res.rho:.5f} +- {res.rho_std:.5f} kg/m from {len(use)} case(s), marker RMS {res.rms * 1e3:.3f} mm")

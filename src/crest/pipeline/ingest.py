@@ -439,7 +439,7 @@ def ingest(dataset, out=None, *, log=print):
 
     ing = read_tracker(dataset)
     out_dir = output_dir(dataset, out)
-    made_by = digest_inputs(dataset, INGEST_INPUTS)
+    made_by = digest_inputs(dataset, INGEST_INPUTS)  # ensure_ingested compares it
     atomic_write_parquet(shapes_frame(ing.cfg, ing.shapes), out_dir / "shapes.parquet", inputs_digest=made_by)
     atomic_write_parquet(tensions_frame(ing.cfg, ing.tensions), out_dir / "tensions.parquet", inputs_digest=made_by)
     atomic_write_parquet(ing.markers, out_dir / "markers.parquet", inputs_digest=made_by)
@@ -456,17 +456,17 @@ def ingest(dataset, out=None, *, log=print):
     return ing.failures
 
 
-def _inputs(dataset):
-    d = Path(dataset)
-    return [p for pat in INGEST_INPUTS for p in (sorted(d.glob(pat)) if "*" in pat else [d / pat])]
-
-
 def ensure_ingested(dataset, out=None, *, log=print) -> Path:
-    """Run :func:`ingest` if its outputs are missing or older than the inputs."""
+    """Run :func:`ingest` unless its outputs are there and were made from the dataset's current
+    files: decided by content (the ``inputs_digest`` they carry against the digest of
+    :data:`INGEST_INPUTS` now), never by modification times."""
+    from ._io import parquet_inputs_digest
+    from ._runner import digest_inputs
+
     out_dir = output_dir(dataset, out)
     outs = [out_dir / "shapes.parquet", out_dir / "tensions.parquet", out_dir / "markers.parquet"]
-    newest = max(p.stat().st_mtime_ns for p in _inputs(dataset) if p.exists())
-    if not all(p.exists() for p in outs) or min(p.stat().st_mtime_ns for p in outs) < newest:
+    now = digest_inputs(dataset, INGEST_INPUTS)
+    if any(parquet_inputs_digest(p) != now for p in outs):
         ingest(dataset, out, log=log)
     return out_dir
 
