@@ -313,9 +313,57 @@ def parquet_inputs_digest(path) -> str | None:
     return d.decode() if d else None
 
 
+#: resolved DIR -> identity of the dataset whose outputs it holds (recorded in manifest.json)
+_IDENTITY: dict = {}
+
+
+def dataset_identity(dataset) -> dict | None:
+    """``{"kind", "name"}`` of a dataset (``name`` None when crest.toml gives none: a copied
+    folder keeps its identity); None when its crest.toml cannot be read (the stage says why)."""
+    from ..schemas import load_config
+
+    try:
+        cfg = load_config(Path(dataset) / "crest.toml")
+    except CrestInputError:
+        return None
+    ds = cfg.raw.get("dataset", {}) if isinstance(getattr(cfg, "raw", None), dict) else {}
+    return {"kind": cfg.kind, "name": ds.get("name") if isinstance(ds, dict) else None}
+
+
+def _same_dataset(a: dict, b: dict) -> bool:
+    return a.get("kind") == b.get("kind") and (a.get("name") is None or b.get("name") is None or a.get("name") == b.get("name"))
+
+
+def claim(out_dir, dataset) -> None:
+    """Refuse a DIR whose manifest says it holds another dataset's outputs (one ``--out`` shared
+    by two datasets would mix them); remember the identity for the manifest writers."""
+    import json
+
+    ident = dataset_identity(dataset)
+    if ident is None:
+        return
+    try:
+        have = json.loads((Path(out_dir) / "manifest.json").read_text(encoding="utf-8")).get("dataset")
+    except (OSError, ValueError, AttributeError):
+        have = None
+    if isinstance(have, dict) and not _same_dataset(have, ident):
+        who = f"{have.get('kind')} dataset" + (f" {have['name']!r}" if have.get("name") else "")
+        raise CrestInputError(out_dir, f"holds the outputs of another {who}; give this dataset its own --out (or remove the folder)")
+    _IDENTITY[Path(os.path.realpath(out_dir))] = ident
+
+
+def claimed_identity(out_dir) -> dict | None:
+    """The identity :func:`claim` registered for ``out_dir`` (None when none was)."""
+    return _IDENTITY.get(Path(os.path.realpath(out_dir)))
+
+
 def output_dir(dataset, out=None) -> Path:
-    """``DIR``: ``out`` if given, else ``DATASET/crest-out`` (registered with :func:`jail`)."""
-    return jail(Path(out) if out is not None else Path(dataset) / "crest-out")
+    """``DIR``: ``out`` if given, else ``DATASET/crest-out`` (registered with :func:`jail`; a DIR
+    holding another dataset's outputs is refused, :func:`claim`)."""
+    d = jail(Path(out) if out is not None else Path(dataset) / "crest-out")
+    if dataset is not None:
+        claim(d, dataset)
+    return d
 
 
 def _read_own_failures(path: Path):

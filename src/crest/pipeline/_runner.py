@@ -432,9 +432,19 @@ def _write_manifest_entry(out_dir: Path, stage: str, entry: dict) -> None:
         _write_manifest_entry_locked(out_dir, stage, entry)
 
 
+def _stamp_identity(m: dict, out_dir) -> None:
+    """Record which dataset DIR belongs to (pipeline._io.claim checks it on the next run)."""
+    from ._io import claimed_identity
+
+    ident = claimed_identity(out_dir)
+    if ident is not None and not isinstance(m.get("dataset"), dict):
+        m["dataset"] = ident
+
+
 def _write_manifest_entry_locked(out_dir: Path, stage: str, entry: dict) -> None:
     m = read_manifest(out_dir)
     m["format"] = ENGINE_FORMAT
+    _stamp_identity(m, out_dir)
     m.setdefault("stages", {})
     if not isinstance(m["stages"], dict):
         m["stages"] = {}
@@ -1204,6 +1214,7 @@ def memo_record(out_dir, stage: str, key: str, *, inputs: dict, outputs, setting
         m["file_digests"] = memo
         m["stages"][stage] = entry
         m["format"] = ENGINE_FORMAT
+        _stamp_identity(m, out_dir)
         _mkdir(out_dir)
         atomic_write_bytes(out_dir / MANIFEST, (json.dumps(m, indent=1, default=_jsonable) + "\n").encode("utf-8"))
 
