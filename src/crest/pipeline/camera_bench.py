@@ -55,6 +55,7 @@ def segment_time(ds: Path, out: Path, repeat: int = 3) -> float:
     """Median time [s] to read and segment one image of ``ds`` (camera model loaded once)."""
     from ..schemas import load_config
     from .calibrate_camera import camera_model
+    from ._runner import CaseFailed
     from .segment import find_images, segment_image
 
     cfg = load_config(ds / "crest.toml")
@@ -64,9 +65,12 @@ def segment_time(ds: Path, out: Path, repeat: int = 3) -> float:
     for case, path in find_images(ds / "images")[0]:
         for _ in range(repeat):
             t = time.perf_counter()
-            segment_image((case, path, cfg, None, False, *extra))
+            try:
+                segment_image((case, path, cfg, None, False, *extra))
+            except CaseFailed:  # recorded by the run (a failure row)
+                break
             times.append(time.perf_counter() - t)
-    return float(np.median(times))
+    return float(np.median(times)) if times else float("nan")
 
 
 def run_condition(root, L_mm: int, cases, condition: tuple | None, *, seed: int = 0, views: int = 10, calibration: bool = True, log=lambda m: None) -> dict:
