@@ -298,7 +298,15 @@ def calibrate_tendon(dataset, out=None, *, log=print):
     if not use:
         raise CrestInputError(dataset / "cases.csv", "none of the calibration cases could be ingested", field="role")
     tr = cfg.tracker
-    res = calibrate_density(cfg.robot.robot(), np.array([tensions[c] for c in use]), np.array([shapes[c] for c in use]), sigma=tr.sigma, registration=tr.registration, registration_angle=tr.registration_angle)
+    try:
+        res = calibrate_density(cfg.robot.robot(), np.array([tensions[c] for c in use]), np.array([shapes[c] for c in use]), sigma=tr.sigma, registration=tr.registration, registration_angle=tr.registration_angle)
+    except (np.linalg.LinAlgError, FloatingPointError, ValueError) as e:
+        # e.g. poses that gravity barely bends (a straight robot along gravity): the shapes
+        # carry no information on the density and the normal equations are singular
+        raise CrestInputError(dataset / "cases.csv", f"the {len(use)} calibration pose(s) do not determine the linear density ({e}); use poses that gravity bends visibly, or give [robot] linear_density_kg_per_m", field="role") from None
+    limit = RMS_FACTOR * tr.sigma * np.sqrt(3)  # as for one estimated case
+    if res.rms > limit:  # never a confident density from poses the model cannot explain
+        raise CrestInputError(dataset / "cases.csv", f"the model cannot explain the {len(use)} calibration pose(s): marker RMS {res.rms * 1e3:.2f} mm exceeds {limit * 1e3:.2f} mm (wrong tensions, tracker frame or robot geometry, or poses gravity does not bend?); nothing calibrated", field="role")
     if not res.converged:
         failures.append(("*", f"density fit did not converge (marker RMS {res.rms * 1e3:.2f} mm)"))
     names = [f"registration_{a}" for a in ("rx", "ry", "rz", "tx", "ty", "tz")]
