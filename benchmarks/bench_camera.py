@@ -4,12 +4,13 @@ simulated chessboards (10 views and the plane board), against the frontal distor
 Tilt 0/3/6/10 deg (split 0.6/0.8 between the camera's row and column axes) times k1 in
 {-0.15, 0, +0.1}, both rods of the dissertation's bench (Table 3.2/3.3 loads), dirac estimates.
 Prints one markdown row per camera: mean location and relative magnitude errors, how often the
-1-sigma interval covers the truth, refused fits, images with a segmentation warning, reprojection
+1-sigma interval covers the truth, true loads without an accepted estimate (refused), failure rows,
+images with a segmentation warning, reprojection
 RMS, calibration and segmentation time.  ``--uncalibrated``: the same cameras on contract-1
 datasets (``mm_per_px`` the local scale at the base), i.e. crest before issue 14.
 
     python benchmarks/bench_camera.py [--cases single-01,single-07,double-02:single-12,single-16,double-04]
-                                      [--tilts 0,3,6,10] [--k1 -0.15,0,0.1] [--out DIR]
+                                      [--tilts 0,3,6,10] [--k1=-0.15,0,0.1] [--out DIR] [--uncalibrated]
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ def main():
         root = a.out or Path(tmp)
         table = run_bench(root, cases, conds, views=a.views, calibration=not a.uncalibrated, frontal=not a.uncalibrated, log=lambda m: print(m, flush=True))
     print(f"\n{platform.processor() or platform.machine()}, {platform.python_version()}; cases {cases}\n")
-    cols = ["camera", "loads", "refused", "s_err_mm", "F_err_pct", "s_cover_pct", "F_cover_pct", "warned", "reproj_px", "plane_px", "t_calibrate_s", "t_segment_ms"]
+    cols = ["camera", "loads", "refused", "failure_rows", "s_err_mm", "F_err_pct", "s_cover_pct", "F_cover_pct", "warned", "reproj_px", "plane_px", "t_calibrate_s", "t_segment_ms"]
     print("| " + " | ".join(cols) + " |")
     print("|" + "---|" * len(cols))
     for _, r in table.iterrows():

@@ -38,8 +38,8 @@ def _errors(ds: Path, out: Path) -> pd.DataFrame:
     for case, t in truth[truth["load"] > 0].groupby("case"):
         e = est[(est["case"] == case) & (est["load"] > 0)].sort_values("s_mm")
         t = t.sort_values("s_mm")
-        if len(e) != len(t):
-            rows.append({"case": case, "load": 0, "ok": False})
+        if len(e) != len(t):  # no estimate (a failed case) or not as many loads: each true load refused
+            rows.extend({"case": case, "load": int(k), "ok": False} for k in t["load"])
             continue
         for (_, ei), (_, ti) in zip(e.iterrows(), t.iterrows()):
             ds_, dF = ei["s_mm"] - ti["s_mm"], ei["magnitude_N"] - ti["magnitude_N"]
@@ -129,7 +129,7 @@ def summary(results: list) -> pd.DataFrame:
         good = e[e.get("ok", pd.Series(dtype=bool)).astype(bool)] if "s_err_mm" in e else e.iloc[0:0]
         rows.append({
             "camera": cam,
-            "loads": len(good), "refused": int(len(e) - len(good)) + sum(r["failures"] for r in rs),
+            "loads": len(good), "refused": int(len(e) - len(good)), "failure_rows": sum(r["failures"] for r in rs),
             "s_err_mm": good["s_err_mm"].mean() if len(good) else np.nan,
             "F_err_pct": 100 * good["F_err_rel"].mean() if len(good) else np.nan,
             "s_cover_pct": 100 * good["s_cover"].mean() if len(good) else np.nan,
