@@ -112,7 +112,7 @@ def sanity(img: np.ndarray, shape: RodShape, cfg, length_mm: float, width_mm: fl
         if behind > BEHIND_WARN_PX:
             why = "the base pixel is not at the rod's end (see the base warning)"
         elif model is None and abs(trend) > WIDTH_TREND_WARN:
-            why = "the camera is probably not square to the rod's plane (see the width warning); calibrate it with [camera.plane] (docs/own-data.md)"
+            why = "the camera is probably not square to the rod's plane, or its lens distorts (see the width warning); calibrate it with [camera.plane] (docs/own-data.md)"
         elif model is None and abs(rw - rl) < 0.02:
             why = f"the width is off by as much ({100 * rw:+.1f} %): [camera] mm_per_px is probably off by {100 * rl:+.1f} %"
         elif model is None:
@@ -126,7 +126,7 @@ def sanity(img: np.ndarray, shape: RodShape, cfg, length_mm: float, width_mm: fl
     if abs(trend) > WIDTH_TREND_WARN:
         out.append(
             f"the rod's apparent width changes by {100 * trend:+.1f} % from base to tip: the image scale is not uniform, "
-            "the camera is probably tilted relative to the rod's plane (perspective); a single mm_per_px cannot describe it: "
+            "the camera is probably tilted relative to the rod's plane (perspective) or its lens distorts; a single mm_per_px cannot describe it: "
             "calibrate the camera with [camera.plane] (docs/own-data.md)"
         )
     if behind > BEHIND_WARN_PX:
