@@ -107,8 +107,9 @@ def test_fourier_peak_location_sigma_is_the_delta_method(shape_factory):
 
     With ``cov = u u^T`` (``u`` a 1-sigma draw of the fit's covariance) the reported
     sigma is ``|d centroid / d c . u|``; compared with a central difference along
-    ``u`` (0.1-sigma step, the centroid is smooth in c: measured agreement 0.1 %;
-    2 % allowed).
+    ``u`` (a 0.001-sigma step: the centroid is smooth in c, measured agreement 0.1 %;
+    2 % allowed.  0.1 sigma along the prior-only directions, variances ~1e4, moved the
+    lobe's cuts: 6 of 12 draws off by 30-300 % with the same covariance).
     """
     rod, q, s, _ = shape_factory(0.3, [182.0], [1.35], 134, seed=4)
     fit = fit_rod(rod, q, s, method="fourier", K=1)
@@ -117,7 +118,7 @@ def test_fourier_peak_location_sigma_is_the_delta_method(shape_factory):
     u = V @ (np.sqrt(np.clip(w, 0, None)) * np.random.default_rng(0).standard_normal(len(idx)))
     zero = np.zeros_like(fit.cov_phys)
     lin = _peaks_by_location(P, phys, np.outer(u, u), idx, 1, L)[0]
-    eps = 0.1
+    eps = 1e-3
     hi = _peaks_by_location(P, phys + eps * u, zero, idx, 1, L)[0]
     lo = _peaks_by_location(P, phys - eps * u, zero, idx, 1, L)[0]
     assert lin[3] == pytest.approx(abs(hi[1] - lo[1]) / (2 * eps), rel=0.02)

@@ -177,6 +177,10 @@ def _fourier_l1(P, x0, dof, max_iter, noise=None):
     estimate, :func:`noise_from_data`), so the balance of data and regularization does
     not change with the noise level (issue 15: with a fixed weight in ``sigma_ref``
     units, 0.1 mm of noise made it 25x weaker and the fit put newtons into noise lobes).
+    Below ``sigma_ref`` the scale stays 1 (the fixed weight of before): there the residual is
+    the series' own misfit of a point contact, not noise (200 mm bench, 4 um of noise: the fit's
+    RMS 6 um, a point load's 1.7 um), and a weight scaled down with the noise let that misfit
+    split the lobe (0.24 N at 154 mm for 0.32 N at 167 mm).
     """
     L = P.rod.L
     s = np.linspace(0.0, L, 201)
@@ -186,7 +190,7 @@ def _fourier_l1(P, x0, dof, max_iter, noise=None):
     gsel = np.flatnonzero(P.free[: P.n_gamma])
     x = x0.copy()
     tau = fourier_prior_tau(P.model, P.rod.EI, L)[gsel]
-    scale = 1.0 if noise is None or not np.isfinite(noise) or noise <= 0 else noise / P.sigma_ref
+    scale = 1.0 if noise is None or not np.isfinite(noise) or noise <= 0 else max(noise / P.sigma_ref, 1.0)
     mu = None
     for it in range(FOURIER_IRLS):
         g = P.full(x)[0, gsel]
@@ -271,6 +275,22 @@ def _inverse_split(M):
     return res, unres
 
 
+def _inverse_split_rows(R, rcond=1e-12):
+    """:func:`_inverse_split` of ``R^T R`` from the rows ``R`` (m, n) themselves, by an SVD.
+
+    The eigenvalues of the normal matrix are only accurate to ~1e-16 of the largest; the singular
+    values of ``R`` are, so a direction is unresolved here when its singular value is below
+    ``rcond`` of the largest (an eigenvalue below ``rcond^2``), not when rounding says so.
+    """
+    d = np.sqrt(np.clip(np.sum(R * R, axis=0), 1e-300, None))
+    _, sv, Vt = np.linalg.svd(R / d[None, :], full_matrices=False)
+    ok = sv > rcond * max(sv.max(), 1e-300)
+    Vr, Vu = Vt[ok].T, Vt[~ok].T
+    res = (Vr / sv[ok] ** 2) @ Vr.T / d[:, None] / d[None, :]
+    unres = (Vu / 1e-300) @ Vu.T / d[:, None] / d[None, :]
+    return res, unres
+
+
 # every data row with its own error level (leverage-corrected sandwich, :func:`sandwich_covariance`),
 # the residual noise level from the interior points; False: the model covariance of before (all
 # rows one noise level, times the correlation inflation), kept for the benchmark's before/after
@@ -328,8 +348,19 @@ def _uncertainty(P: RodShapeProblem, x):
     for it in range(3 if len(Jp) else 2 if unresolved else 1):
         s2 = rss / max(m_s - n_eff, 1.0)
         cov = np.zeros((len(idx), len(idx)))
-        cov[np.ix_(keep, keep)] = _inverse((A / s2 + Pp)[np.ix_(keep, keep)])
-        n_eff = float(np.trace(A_s @ cov) / s2)
+        if len(Jp):
+            # a prior: from the stacked square-root rows (the normal matrix squares their condition,
+            # and at a few um of noise A / s^2 outgrew the prior until its eigenvalues were rounding)
+            res_part, unres_part = _inverse_split_rows(np.concatenate([Jd / np.sqrt(s2), Jp])[:, keep])
+        else:
+            res_part, unres_part = _inverse_split((A / s2 + Pp)[np.ix_(keep, keep)])
+        cov[np.ix_(keep, keep)] = res_part + unres_part
+        # the effective number of parameters from the resolved part alone: a direction given
+        # ~1e300 variance is one the data do not see (A v ~ 0), but rounding in A v times 1e300
+        # made the trace any sign and size (a Fourier fit on 4 um data: n_eff ~ -1e283, s -> 5e-147 m)
+        c_res = np.zeros_like(cov)
+        c_res[np.ix_(keep, keep)] = res_part
+        n_eff = float(np.clip(np.trace(A_s @ c_res) / s2, 0.0, len(idx)))
         if unresolved is not None and it == 0:
             # a width not significantly above zero: the data see a point load; hold it
             sd = np.full(P.n_full, np.inf)

@@ -38,8 +38,10 @@ LENGTH_TOLERANCE = 0.03
 #: sigmas from the leverage-corrected sandwich; 4: the base moment mx/my/mz_Nmm on the load-0 row;
 #: 5: Fourier weight in the data's noise units, 3-D group L1, peak-location sigma, undetermined fits
 #: reported as converged = false with the reason; 6: Fourier peaks at the midpoint of the lobe and its
-#: point-load refit, sigma sqrt(max(posterior, point-load bound)^2 + d^2 / 12))
-ESTIMATOR_VERSION = 6
+#: point-load refit, sigma sqrt(max(posterior, point-load bound)^2 + d^2 / 12); 7: the Fourier weight's
+#: noise scale floored at 1 (data below 0.02 mm), the prior-fit covariance from an SVD of its rows and
+#: the effective parameter count from its resolved part (sigma was 5e-147 m on 4 um data))
+ESTIMATOR_VERSION = 7
 
 
 def _case_n_loads(dataset: Path):
