@@ -2,9 +2,12 @@
 
 Run:  python benchmarks/bench_mechanics.py   (prints markdown tables)
 
-Figures: median wall time over repeats after a warm-up call (numba compiled
-and cached).  "hand-written" is the BVP solved as the Rucker lab's tutorial does
-it: scipy.integrate.solve_ivp (RK45, rtol 1e-6) inside scipy.optimize.root(method="lm").
+Figures: median wall time and median CPU time (``time.process_time``, the
+fairer figure on a shared machine) over repeats after a warm-up call (numba
+compiled and cached); crest and the hand-written anchor are measured in the
+same run, the anchor's repeats interleaved with crest's.  "hand-written" is the
+BVP solved as the Rucker lab's tutorial does it: scipy.integrate.solve_ivp
+(RK45, rtol 1e-6) inside scipy.optimize.root(method="lm").
 """
 
 from __future__ import annotations
@@ -20,20 +23,37 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import root
 
 from crest.mechanics import DEFAULT_STEPS, Dirac, PointLoads, Rod, base_state, integrate, solve_cantilever
+from crest.mechanics._rod import discretize
 
 ROD = Rod.circular(L=0.2, diameter=1.4e-3, E=207e9, G=79e9)
 LOAD = Dirac(ROD.L, K=1)
 GAMMA = LOAD.pack([4.17], [0.0], [0.067])  # Table 3.2 test 1
 
 
-def median_time(fn, repeat=50):
+def median_time(fn, repeat=50, cpu=False):
+    """Median wall time of ``fn()`` over ``repeat`` calls after a warm-up (CPU time with ``cpu``)."""
+    clock = time.process_time if cpu else time.perf_counter
     fn()
     ts = []
     for _ in range(repeat):
-        t = time.perf_counter()
+        t = clock()
         fn()
-        ts.append(time.perf_counter() - t)
+        ts.append(clock() - t)
     return float(np.median(ts))
+
+
+def wall_cpu(fn, repeat=50):
+    """``(median wall, median CPU)`` of ``fn()``."""
+    return median_time(fn, repeat), median_time(fn, repeat, cpu=True)
+
+
+def machine():
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
+        name = next(ln.split(":", 1)[1].strip() for ln in out.splitlines() if ln.startswith("Model name"))
+    except (OSError, subprocess.CalledProcessError, StopIteration):
+        name = platform.processor() or platform.machine()
+    return name
 
 
 def hand_written(rod=ROD, F=4.17, mu=0.067):
@@ -60,9 +80,9 @@ def hand_written(rod=ROD, F=4.17, mu=0.067):
         b = solve_ivp(ode, (mu, rod.L), a, rtol=1e-6, atol=1e-9).y[:, -1]
         return b[12:18]
 
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     sol = root(residual, np.zeros(6), method="lm")
-    return time.perf_counter() - t, sol, calls[0]
+    return time.perf_counter() - t, sol, calls[0], time.process_time() - c
 
 
 def numpy_reference(y0, steps):
@@ -111,31 +131,41 @@ def first_call_seconds(clear_cache: bool) -> float:
 
 
 def main():
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}\n")
+    load0 = os.getloadavg()[0]
+    print(f"machine: {machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}\n")
     y0 = base_state([4.0, 0, 0], [0, 0.27, 0])
-    one = median_time(lambda: integrate(ROD, y0, [(LOAD, GAMMA)], DEFAULT_STEPS), 200)
+    one, one_cpu = wall_cpu(lambda: integrate(ROD, y0, [(LOAD, GAMMA)], DEFAULT_STEPS), 400)
+    disc_t = median_time(lambda: discretize(ROD, [(LOAD, GAMMA)], 1, DEFAULT_STEPS), 400, cpu=True)
+    disc = discretize(ROD, [(LOAD, GAMMA)], 1, DEFAULT_STEPS)
+    run_t = median_time(lambda: disc.run(ROD, y0), 400, cpu=True)
     y100 = np.repeat(y0, 100, axis=0)
     g100 = np.repeat(GAMMA[None], 100, axis=0)
-    batch = median_time(lambda: integrate(ROD, y100, [(LOAD, g100)], DEFAULT_STEPS), 50)
-    bvp = median_time(lambda: solve_cantilever(ROD, [(LOAD, GAMMA)]), 50)
+    batch, batch_cpu = wall_cpu(lambda: integrate(ROD, y100, [(LOAD, g100)], DEFAULT_STEPS), 50)
     nsteps = 2 * DEFAULT_STEPS
     np_one = median_time(lambda: numpy_reference(y0, nsteps), 10)
     np_batch = median_time(lambda: numpy_reference(y100, nsteps), 10)
-    hw_times = []
-    for _ in range(3):
-        t, sol, calls = hand_written()
-        hw_times.append(t)
-    hw = float(np.median(hw_times))
+    # BVP and anchor interleaved: 7 rounds of (200 crest solves, one hand-written solve)
+    bvp_w, bvp_c, hw_w, hw_c = [], [], [], []
+    for _ in range(7):
+        w, c = wall_cpu(lambda: solve_cantilever(ROD, [(LOAD, GAMMA)]), 100)
+        bvp_w.append(w)
+        bvp_c.append(c)
+        t, sol, calls, tc = hand_written()
+        hw_w.append(t)
+        hw_c.append(tc)
+    bvp, bvp_cpu, hw, hw_cpu = (float(np.median(v)) for v in (bvp_w, bvp_c, hw_w, hw_c))
     res = solve_cantilever(ROD, [(LOAD, GAMMA)])
     agree = np.max(np.abs(res.n0[0] - sol.x[:3]))
-    print("| what | crest (numba RK4) | plain numpy RK4 | target |")
+    print("| what | crest wall (CPU) | plain numpy RK4 | target |")
     print("|---|---|---|---|")
-    print(f"| one integration ({nsteps} steps, 1 point load) | {one * 1e3:.3f} ms | {np_one * 1e3:.2f} ms | <= 1 ms |")
-    print(f"| batch of 100 integrations | {batch * 1e3:.2f} ms | {np_batch * 1e3:.2f} ms | <= 10 ms |")
-    print(f"| shooting BVP, 4.17 N at 67 mm (Table 3.2 #1), from zero | {bvp * 1e3:.2f} ms ({res.iterations} iterations) | | <= 10 ms |")
-    print(f"| hand-written BVP (solve_ivp RK45 + root lm) | {hw * 1e3:.0f} ms ({calls} residual calls) | | |")
-    print(f"| ratio hand-written / crest | {hw / bvp:.0f}x | | >= 200x |")
-    print(f"\nbase force agreement crest vs hand-written: {agree:.1e} N")
+    print(f"| one integration ({nsteps} steps, 1 point load) | {one * 1e6:.0f} us ({one_cpu * 1e6:.0f} us) | {np_one * 1e3:.2f} ms | <= 30 us |")
+    print(f"| of which: discretization / kernel (CPU) | {disc_t * 1e6:.0f} us / {run_t * 1e6:.0f} us | | |")
+    print(f"| batch of 100 integrations | {batch * 1e3:.2f} ms ({batch_cpu * 1e3:.2f} ms) | {np_batch * 1e3:.2f} ms | <= 10 ms |")
+    print(f"| shooting BVP, 4.17 N at 67 mm (Table 3.2 #1), from zero | {bvp * 1e3:.3f} ms ({bvp_cpu * 1e3:.3f} ms; {res.iterations} iterations) | | <= 0.3 ms |")
+    print(f"| hand-written BVP (solve_ivp RK45 + root lm) | {hw * 1e3:.0f} ms ({hw_cpu * 1e3:.0f} ms; {calls} residual calls) | | |")
+    print(f"| ratio hand-written / crest | {hw / bvp:.0f}x (CPU {hw_cpu / bvp_cpu:.0f}x) | | >= 200x |")
+    print(f"\nload average (1 min) before / after: {load0:.1f} / {os.getloadavg()[0]:.1f}")
+    print(f"base force agreement crest vs hand-written: {agree:.1e} N")
     print(f"first call in a fresh process (import + compile + BVP): {first_call_seconds(True):.1f} s; with the on-disk cache: {first_call_seconds(False):.2f} s\n")
 
     # step-count / accuracy trade-off against a 4x finer grid

@@ -148,7 +148,10 @@ class Dirac(_NoDistributed):
         """``(B, K, 3)`` point forces in the local frame [N]."""
         g = _as_batch(gamma, self.n_params)
         K = self.K
-        return np.stack([g[:, :K], g[:, K : 2 * K], np.zeros_like(g[:, :K])], axis=-1)
+        out = np.zeros((g.shape[0], K, 3))
+        out[:, :, 0] = g[:, :K]
+        out[:, :, 1] = g[:, K : 2 * K]
+        return out
 
     def knots(self, gamma):
         return self.mu(gamma)

@@ -19,6 +19,7 @@ import numpy as np
 from numba import njit
 
 from ._kernel import STATE_SIZE, integrate_rk4
+from ._loads import _NoDistributed
 
 DEFAULT_STEPS = 48
 
@@ -225,46 +226,108 @@ class Discretization:
         return RodSolution(rod=rod, s=self.s, y=out)
 
 
+@njit(cache=True)
+def _grid_points(L, knots, forces, cols, steps, s, F_nodes, has_jump):
+    """Compiled :func:`build_grid` plus the point forces' jumps, in place.
+
+    ``knots`` (B, K) [m] and ``forces`` (B, K, 3) [N] of every load's knots,
+    ``cols`` (K,) their frame column (0 local, 3 global).  Sorted knot ``r`` of
+    a row sits at node ``(r + 1) steps`` (stable order: ties keep the loads'
+    order, as ``np.argsort(kind="stable")``); ``F_nodes`` gets the forces there
+    and ``has_jump`` flags the nodes with a nonzero force in any row.  The grid
+    arithmetic is :func:`build_grid`'s, so the two agree bitwise.  Returns 1 if
+    a knot lies outside [0, L] or is not finite, 2 if a force is not finite.
+    """
+    B, K = knots.shape
+    for b in range(B):
+        for k in range(K):
+            x = knots[b, k]
+            if not (x >= 0.0 and x <= L):
+                return 1
+            for i in range(3):
+                if not np.isfinite(forces[b, k, i]):
+                    return 2
+    order = np.empty(K, dtype=np.int64)
+    for b in range(B):
+        for i in range(K):
+            order[i] = i
+        for i in range(1, K):  # insertion sort: stable, K is small
+            o = order[i]
+            v = knots[b, o]
+            j = i - 1
+            while j >= 0 and knots[b, order[j]] > v:
+                order[j + 1] = order[j]
+                j -= 1
+            order[j + 1] = o
+        e0 = 0.0
+        for seg in range(K + 1):
+            e1 = knots[b, order[seg]] if seg < K else L
+            d = e1 - e0
+            for j in range(steps):
+                s[b, seg * steps + j] = e0 + d * (j / steps)
+            e0 = e1
+        s[b, (K + 1) * steps] = L
+        for r in range(K):
+            k = order[r]
+            node = (r + 1) * steps
+            c = cols[k]
+            for i in range(3):
+                F_nodes[b, node, c + i] += forces[b, k, i]
+                if forces[b, k, i] != 0.0:
+                    has_jump[node] = True
+    return 0
+
+
 def discretize(rod: Rod, loads: Sequence[Applied], B: int, steps: int = DEFAULT_STEPS) -> Discretization:
-    """Grid and load arrays for :func:`integrate_rk4` from ``(parameterization, gamma)`` pairs."""
+    """Grid and load arrays for :func:`integrate_rk4` from ``(parameterization, gamma)`` pairs.
+
+    The grid and the point forces' jumps are built by one compiled call
+    (:func:`_grid_points`); distributed loads are sampled by their
+    parameterization (skipped for purely point-force ones).
+    """
+    steps = int(steps)
     gammas = [_batched_gamma(ld, g, B) for ld, g in loads]
-    knot_list = [ld.knots(g) for (ld, _), g in zip(loads, gammas)]
-    knots = np.concatenate(knot_list, axis=1) if knot_list else np.zeros((B, 0))
-    if knots.shape[0] == 1 and B > 1:
-        knots = np.broadcast_to(knots, (B, knots.shape[1]))
-    if knots.size and (np.any(knots < 0) or np.any(knots > rod.L) or not np.all(np.isfinite(knots))):
-        raise ValueError("load locations must lie within [0, L]")
-    s, order = build_grid(rod.L, knots, steps)
-    N = s.shape[1] - 1
-    s_mid = 0.5 * (s[:, 1:] + s[:, :-1])
-    f_nodes = np.zeros((B, N + 1, 6))
-    f_mid = np.zeros((B, N, 6))
-    F_nodes = np.zeros((B, N + 1, 6))
-    has_jump = np.zeros(N + 1, dtype=np.bool_)
-    # rank of each (unsorted) knot in its row -> node index
-    K = knots.shape[1]
-    rank = np.empty_like(order)
-    np.put_along_axis(rank, order, np.arange(K)[None, :].repeat(B, axis=0), axis=1)
-    node = (rank + 1) * steps
-    col = 0
-    rows = np.arange(B)[:, None]
-    for (ld, _), g, kn in zip(loads, gammas, knot_list):
-        c = _frame_col(ld)
-        fd_n = ld.distributed(g, s)
-        if np.any(fd_n):
-            f_nodes[:, :, c : c + 3] += fd_n
-            f_mid[:, :, c : c + 3] += ld.distributed(g, s_mid)
+    knot_list, force_list, col_list = [], [], []
+    for (ld, _), g in zip(loads, gammas):
+        kn = ld.knots(g)
         k = kn.shape[1]
         if k:
             Fk = ld.knot_forces(g)
-            if np.any(Fk):
-                idx = node[:, col : col + k]
-                np.add.at(F_nodes, (np.broadcast_to(rows, idx.shape), idx, slice(c, c + 3)), Fk)
-                has_jump[np.unique(idx[np.any(Fk != 0, axis=2)])] = True
-        col += k
-    if not (np.all(np.isfinite(f_nodes)) and np.all(np.isfinite(f_mid)) and np.all(np.isfinite(F_nodes))):
+            knot_list.append(kn if kn.shape[0] == B else np.broadcast_to(kn, (B, k)))
+            force_list.append(Fk if Fk.shape[0] == B else np.broadcast_to(Fk, (B, k, 3)))
+            col_list.append(np.full(k, _frame_col(ld), dtype=np.int64))
+    if len(knot_list) == 1:
+        knots, forces, cols = np.ascontiguousarray(knot_list[0], dtype=float), np.ascontiguousarray(force_list[0], dtype=float), col_list[0]
+    elif knot_list:
+        knots, forces, cols = np.concatenate(knot_list, axis=1), np.concatenate(force_list, axis=1), np.concatenate(col_list)
+    else:
+        knots, forces, cols = np.zeros((B, 0)), np.zeros((B, 0, 3)), np.zeros(0, dtype=np.int64)
+    K = knots.shape[1]
+    N = (K + 1) * steps
+    s = np.empty((B, N + 1))
+    F_nodes = np.zeros((B, N + 1, 6))
+    has_jump = np.zeros(N + 1, dtype=np.bool_)
+    bad = _grid_points(float(rod.L), knots, forces, cols, steps, s, F_nodes, has_jump)
+    if bad == 1:
+        raise ValueError("load locations must lie within [0, L]")
+    if bad == 2:
         raise ValueError("non-finite load values")
-    return Discretization(np.ascontiguousarray(s), f_nodes, f_mid, F_nodes, has_jump)
+    f_nodes = np.zeros((B, N + 1, 6))
+    f_mid = np.zeros((B, N, 6))
+    s_mid = None
+    for (ld, _), g in zip(loads, gammas):
+        if isinstance(ld, _NoDistributed):
+            continue
+        c = _frame_col(ld)
+        fd_n = ld.distributed(g, s)
+        if np.any(fd_n):
+            if s_mid is None:
+                s_mid = 0.5 * (s[:, 1:] + s[:, :-1])
+            f_nodes[:, :, c : c + 3] += fd_n
+            f_mid[:, :, c : c + 3] += ld.distributed(g, s_mid)
+    if s_mid is not None and not (np.all(np.isfinite(f_nodes)) and np.all(np.isfinite(f_mid))):
+        raise ValueError("non-finite load values")
+    return Discretization(s, f_nodes, f_mid, F_nodes, has_jump)
 
 
 def base_state(n0, m0, p0=None, R0=None) -> np.ndarray:

@@ -2,11 +2,14 @@
 
 Unknowns are the base wrench ``[n0, m0]`` (global frame), scaled to order one
 (force by ``EI/L^2``, moment by ``EI/L``), and so are the tip residuals.  The
-loads are discretized once; every iteration is ONE compiled integration of
-``7 B`` rods: the trial point and its six forward-difference perturbations for
-each of the B problems, so an accepted trial already carries its Jacobian.
-Levenberg-Marquardt damping (lambda / 10 on success, x 10 on failure) converges
-quadratically near the solution.
+loads are discretized once; the whole Levenberg-Marquardt iteration (lambda / 10
+on success, x 10 on failure) runs compiled (:func:`_lm`): every trial is ONE
+integration of the state and six tangent columns (the variational equations,
+``crest.mechanics._kernel``), which gives the tip wrench and its Jacobian in the
+base wrench together, so an accepted trial already carries its Jacobian.  (Until
+issue 17 the Jacobian was six forward differences, one numpy-driven batch of
+``7 B`` rods per iteration; the converged wrenches agree to ~1e-12 relative and
+the iteration counts are the same, tests/mechanics/test_sensitivities.py.)
 
 Large loads.  From the zero wrench the first Newton step is linear theory
 (base moment ~ P L, i.e. a bend of P L^2 / EI radians) and, for a follower load,
@@ -35,9 +38,11 @@ from typing import Sequence
 
 import numpy as np
 
+from numba import njit
+
+from ._kernel import TANGENT_SIZE, _wrench_seed, tip_tangent_row
 from ._rod import DEFAULT_STEPS, Applied, Discretization, Rod, RodSolution, base_state, discretize
 
-_EPS = 1e-7  # forward-difference step in scaled units
 _STEP = 3.0  # largest continuation step in load measure (P L^2 / EI of a tip load)
 _STEP_ITER = 8  # iteration budget of one continuation step
 _TOL_STEP = 1e-4  # scaled residual accepted on intermediate steps
@@ -54,6 +59,141 @@ class CantileverSolution:
     residual: np.ndarray  # (B,) max |scaled tip wrench|
     iterations: int
     converged: np.ndarray  # (B,) bool
+
+
+@njit(cache=True)
+def _residual_jacobian(y0, s, fn, fm, Fn, has_jump, kse_inv, kbt_inv, scale, x, y, T, work, r, J):
+    """Scaled tip wrench ``r`` (6,) and its Jacobian ``J`` (6, 6) in the scaled base wrench ``x`` (6,).
+
+    One integration of the state and six tangent columns (the variational
+    equations, seeded with the unit base force / moment components).  ``y0``
+    (18,) carries the base pose; its wrench entries are overwritten with
+    ``x * scale``.
+    """
+    for i in range(6):
+        y0[12 + i] = x[i] * scale[i]
+    _wrench_seed(y0[3:12], T)
+    tip_tangent_row(y0, s, fn, fm, Fn, has_jump, kse_inv, kbt_inv, y, T, work)
+    for i in range(6):
+        r[i] = y[12 + i] / scale[i]
+    for c in range(6):
+        for k in range(3):
+            J[k, c] = (y[3 + 3 * k] * T[c, 3] + y[4 + 3 * k] * T[c, 4] + y[5 + 3 * k] * T[c, 5]) * scale[c] / scale[k]
+            J[3 + k, c] = (y[3 + 3 * k] * T[c, 6] + y[4 + 3 * k] * T[c, 7] + y[5 + 3 * k] * T[c, 8]) * scale[c] / scale[3 + k]
+
+
+@njit(cache=True)
+def _solve6(A, b, out):
+    """``out = A^-1 b`` for a 6x6 ``A`` (Gaussian elimination, partial pivoting; ``A``, ``b`` overwritten)."""
+    n = 6
+    for k in range(n):
+        piv = k
+        best = abs(A[k, k])
+        for i in range(k + 1, n):
+            if abs(A[i, k]) > best:
+                best = abs(A[i, k])
+                piv = i
+        if piv != k:
+            for j in range(n):
+                A[k, j], A[piv, j] = A[piv, j], A[k, j]
+            b[k], b[piv] = b[piv], b[k]
+        for i in range(k + 1, n):
+            f = A[i, k] / A[k, k]
+            for j in range(k, n):
+                A[i, j] -= f * A[k, j]
+            b[i] -= f * b[k]
+    for i in range(n - 1, -1, -1):
+        acc = b[i]
+        for j in range(i + 1, n):
+            acc -= A[i, j] * out[j]
+        out[i] = acc / A[i, i]
+
+
+@njit(cache=True)
+def _lm(y0, s, fn, fm, Fn, has_jump, kse_inv, kbt_inv, scale, x, tol, budget, its, conv):
+    """Levenberg-Marquardt on the scaled tip wrench of every row, in place on ``x`` (n, 6).
+
+    The batch logic of the former numpy loop: an iteration steps every active
+    row (residual above ``tol``); the loop ends when no row is active or every
+    active row has stalled (lambda > 1e10), or after ``budget`` iterations.
+    ``its`` (n,) counts each row's iterations, ``conv`` flags convergence;
+    returns the number of iterations of the whole batch.
+    """
+    n = x.shape[0]
+    work = np.empty((5, 1, 18))
+    y = np.empty(18)
+    T = np.empty((6, TANGENT_SIZE))
+    r = np.empty((n, 6))
+    J = np.empty((n, 6, 6))
+    cost = np.empty(n)
+    lam = np.full(n, 1e-3)
+    rt = np.empty(6)
+    Jt = np.empty((6, 6))
+    A = np.empty((6, 6))
+    g = np.empty(6)
+    dx = np.empty(6)
+    xt = np.empty(6)
+    active = np.zeros(n, dtype=np.bool_)
+    for b in range(n):
+        _residual_jacobian(y0[b], s[b], fn[b], fm[b], Fn[b], has_jump, kse_inv, kbt_inv, scale, x[b], y, T, work, r[b], J[b])
+        c = 0.0
+        for i in range(6):
+            c += r[b, i] ** 2
+        cost[b] = c
+    total = 0
+    for _ in range(budget):
+        any_active = False
+        all_stalled = True
+        for b in range(n):
+            rmax = 0.0
+            for i in range(6):
+                rmax = max(rmax, abs(r[b, i]))
+            active[b] = rmax > tol[b]
+            if active[b]:
+                any_active = True
+                if not lam[b] > 1e10:
+                    all_stalled = False
+        if not any_active or all_stalled:
+            break
+        total += 1
+        for b in range(n):
+            if not active[b]:
+                continue
+            its[b] += 1
+            for i in range(6):
+                acc = 0.0
+                for k in range(6):
+                    acc += J[b, k, i] * r[b, k]
+                g[i] = -acc
+                for j in range(6):
+                    acc = 0.0
+                    for k in range(6):
+                        acc += J[b, k, i] * J[b, k, j]
+                    A[i, j] = acc
+                A[i, i] += lam[b]
+            _solve6(A, g, dx)
+            for i in range(6):
+                xt[i] = x[b, i] + dx[i]
+            _residual_jacobian(y0[b], s[b], fn[b], fm[b], Fn[b], has_jump, kse_inv, kbt_inv, scale, xt, y, T, work, rt, Jt)
+            ct = 0.0
+            for i in range(6):
+                ct += rt[i] ** 2
+            if ct < cost[b]:
+                for i in range(6):
+                    x[b, i] = xt[i]
+                    r[b, i] = rt[i]
+                    for j in range(6):
+                        J[b, i, j] = Jt[i, j]
+                cost[b] = ct
+                lam[b] = max(lam[b] * 0.1, 1e-12)
+            else:
+                lam[b] *= 10.0
+    for b in range(n):
+        rmax = 0.0
+        for i in range(6):
+            rmax = max(rmax, abs(r[b, i]))
+        conv[b] = rmax <= tol[b]
+    return total
 
 
 def _batch_size(loads, batch):
@@ -132,7 +272,7 @@ def solve_cantilever(
     moderate loads and a load continuation from the unloaded rod beyond, see the
     module docstring).  ``p0`` / ``R0``: base pose (default origin, identity).
     ``tol`` applies to the scaled tip residual; ``max_iter`` bounds the batched
-    iterations (one integration of 7 B rods each) in all.  Loads with ``gamma``
+    iterations (one integration of B rods with six tangent columns each) in all.  Loads with ``gamma``
     of shape ``(B, n)`` give B different problems; ``(n,)`` shares them.
     """
     loads = list(loads)
@@ -142,9 +282,7 @@ def solve_cantilever(
     p0b = np.zeros((B, 3)) if p0 is None else np.broadcast_to(np.asarray(p0, float).reshape(-1, 3), (B, 3))
     R0b = np.tile(np.eye(3).ravel(), (B, 1)) if R0 is None else np.broadcast_to(np.asarray(R0, float).reshape(-1, 9), (B, 9))
     disc = discretize(rod, loads, B, steps)
-    disc7 = disc.repeat(7)
-    pert = np.vstack([np.zeros(6), _EPS * np.eye(6)])  # (7, 6)
-    p07, R07 = np.repeat(p0b, 7, axis=0), np.repeat(R0b, 7, axis=0)
+    kse_inv, kbt_inv = rod._inverses()
 
     def newton(rows, t, x, budget, tol_):
         """Damped Newton / LM for ``rows`` at load factors ``t`` (n,) from ``x`` (n, 6).
@@ -155,43 +293,23 @@ def solve_cantilever(
         their number for the whole call when ``t`` is None.
         """
         n = len(rows)
-        if t is None and n == B:  # the whole batch at full load: no copies
-            d7, p7, R7 = disc7, p07, R07
+        if n == B:
+            s, fn, fm, Fn, p, R = disc.s, disc.f_nodes, disc.f_mid, disc.F_nodes, p0b, R0b
         else:
-            idx7 = (rows[:, None] * 7 + np.arange(7)).ravel()
-            t7 = np.ones((7 * n, 1, 1)) if t is None else np.repeat(t, 7)[:, None, None]
-            d7 = Discretization(disc7.s[idx7], disc7.f_nodes[idx7] * t7, disc7.f_mid[idx7] * t7, disc7.F_nodes[idx7] * t7, disc7.has_jump)
-            p7, R7 = p07[idx7], R07[idx7]
-
-        def evaluate(xs):
-            """Residual (n, 6) and Jacobian (n, 6, 6) at scaled base wrenches ``xs``."""
-            X = (xs[:, None, :] + pert).reshape(-1, 6) * scale
-            sol = d7.run(rod, base_state(X[:, :3], X[:, 3:], p7, R7))
-            Rz = (sol.tip_wrench / scale).reshape(n, 7, 6)
-            return Rz[:, 0], (Rz[:, 1:] - Rz[:, :1]).transpose(0, 2, 1) / _EPS
-
-        r, J = evaluate(x)
-        cost = np.sum(r**2, axis=1)
-        lam = np.full(n, 1e-3)
-        its = np.zeros(n, dtype=int) if t is not None else 0  # per row only when continuing
-        for _ in range(budget):
-            active = np.max(np.abs(r), axis=1) > tol_
-            if not active.any() or np.all(lam[active] > 1e10):
-                break
-            its += active if t is not None else 1
-            JtJ = J.transpose(0, 2, 1) @ J
-            g = np.einsum("bji,bj->bi", J, r)
-            dx = -np.linalg.solve(JtJ + lam[:, None, None] * np.eye(6), g[..., None])[..., 0]
-            xt = np.where(active[:, None], x + dx, x)
-            rt, Jt = evaluate(xt)
-            ct = np.sum(rt**2, axis=1)
-            better = active & (ct < cost)
-            x = np.where(better[:, None], xt, x)
-            r = np.where(better[:, None], rt, r)
-            J = np.where(better[:, None, None], Jt, J)
-            cost = np.where(better, ct, cost)
-            lam = np.where(better, np.maximum(lam * 0.1, 1e-12), np.where(active, lam * 10, lam))
-        return x, its, np.max(np.abs(r), axis=1) <= tol_
+            s, fn, fm, Fn, p, R = disc.s[rows], disc.f_nodes[rows], disc.f_mid[rows], disc.F_nodes[rows], p0b[rows], R0b[rows]
+        if t is not None:
+            tt = np.asarray(t, dtype=float)[:, None, None]
+            fn, fm, Fn = fn * tt, fm * tt, Fn * tt
+        y0 = np.zeros((n, 18))
+        y0[:, 0:3] = p
+        y0[:, 3:12] = R
+        x = np.array(x, dtype=float, order="C")
+        its = np.zeros(n, dtype=np.int64)
+        conv = np.zeros(n, dtype=np.bool_)
+        total = _lm(y0, np.ascontiguousarray(s), np.ascontiguousarray(fn), np.ascontiguousarray(fm), np.ascontiguousarray(Fn),
+                    disc.has_jump, kse_inv, kbt_inv, scale, x, np.broadcast_to(np.asarray(tol_, dtype=float), (n,)).copy(),
+                    int(budget), its, conv)
+        return x, (its if t is not None else int(total)), conv
 
     # A direct solve at the full load first, from the guess or from zero where
     # the loads are moderate (load measure <= _STEP: the common case).  Rows
