@@ -9,6 +9,12 @@ tracking mode (a 60-frame sequence, each frame warm-started from the last).
 Prints markdown tables.
 
     python benchmarks/bench_tendon.py [--solver ekf|lm] [--frames 60] [--seeds 3]
+    python benchmarks/bench_tendon.py --density-seeds 0-11 [--layouts base0,tracker3,tracker4]
+
+``--density-seeds``: the 1-DoF density calibration alone (the 7 gravity-only poses) on
+real-tracker data (contract 2, a disk marker at 0.0) per noise seed, for base-frame data
+and tracker-frame data with base markers (:data:`LAYOUTS`), fitted with one shared
+registration and with each pose's own (its Kabsch prior), on the same ingested data.
 """
 
 from __future__ import annotations
@@ -70,6 +76,80 @@ def bench(robot, root, solver, seed=0, paired=False):
     return pd.DataFrame(rows), (rho, rho_std, rho_true, t_cal)
 
 
+#: base-marker layouts of ``--density-seeds`` ([tracker] lines; "" = base-frame data)
+LAYOUTS = {
+    "base1": None,  # contract 1, no marker at 0.0
+    "base0": "",
+    "tracker3": "base_markers_mm = { b1 = [30.0, 0.0, -5.0], b2 = [-15.0, 26.0, -5.0], b3 = [-15.0, -26.0, -5.0] }",
+    "tracker4": "base_markers_mm = { b1 = [100.0, 0.0, -5.0], b2 = [0.0, 100.0, -5.0], b3 = [-100.0, 0.0, -5.0], b4 = [0.0, -100.0, -5.0] }",
+}
+LAYOUT_NAMES = {
+    "base1": "base frame, contract 1 (no marker at 0)", "base0": "base frame, marker at 0.0",
+    "tracker3": "tracker frame, 3 base markers on a 30 mm circle", "tracker4": "tracker frame, 4 base markers on a 100 mm circle",
+}
+
+
+def density_seed(root, layout, seed):
+    """``{"shared", "per_case"}`` relative errors of the 1-DoF density on one seed (``sd_*`` the
+    reported relative 1 sigma, ``t_*`` wall [s]); no ``per_case`` for base-frame data."""
+    from crest.estimation._tendon import calibrate_density
+    from crest.pipeline.estimate_tendon import case_registration_priors
+    from crest.pipeline.simulate_tendon import simulate_tendon
+
+    d = root / f"{layout}-{seed}"
+    loads = write_bench_inputs(d / "in", "1dof", only=[])
+    toml = loads.with_name("crest.toml")
+    rho_true = load_config(toml).robot.linear_density
+    tracker = LAYOUTS[layout]
+    if tracker is not None:
+        t = toml.read_text().replace("contract = 1", "contract = 2").replace("disks_mm = [", "disks_mm = [0, ")
+        toml.write_text(t + (f"\n[tracker]\n{tracker}\n" if tracker else ""))
+    simulate_tendon(load_config(toml), loads, toml, d / "ds", seed=seed, log=lambda m: None)
+    ingest(d / "ds", log=lambda m: None)
+    cfg = load_config(d / "ds" / "crest.toml")
+    shapes, tensions = read_ingested(d / "ds" / "crest-out", n_disks=len(cfg.robot.disks))
+    use = sorted(shapes)
+    tr = cfg.tracker
+    args = (cfg.robot.robot(), np.array([tensions[c] for c in use]), np.array([shapes[c] for c in use]))
+    kw = dict(sigma=tr.sigma, registration=tr.registration, registration_angle=tr.registration_angle)
+    out = {}
+    t = time.perf_counter()
+    res = calibrate_density(*args, **kw)
+    out["t_shared"] = time.perf_counter() - t
+    out["shared"], out["sd_shared"] = res.rho / rho_true - 1, res.rho_std / rho_true
+    prior = case_registration_priors(cfg, d / "ds" / "crest-out", use)
+    if prior is not None:
+        t = time.perf_counter()
+        res = calibrate_density(*args, **kw, case_registration=prior)
+        out["t_per_case"] = time.perf_counter() - t
+        out["per_case"], out["sd_per_case"] = res.rho / rho_true - 1, res.rho_std / rho_true
+    return out
+
+
+def print_density(args):
+    a, _, b = args.density_seeds.partition("-")
+    seeds = range(int(a), int(b or a) + 1)
+    layouts = args.layouts.split(",")
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for layout in layouts:
+            for seed in seeds:
+                r = density_seed(Path(tmp), layout, seed)
+                rows.append(dict(layout=layout, seed=seed, **r))
+                print(f"  {layout} seed {seed}: shared {100 * r['shared']:+.2f} % (sd {100 * r['sd_shared']:.2f} %)" + (f", per-case {100 * r['per_case']:+.2f} % (sd {100 * r['sd_per_case']:.2f} %)" if "per_case" in r else ""), flush=True)
+    df = pd.DataFrame(rows)
+    print(f"\n## 1-DoF density, 7 gravity-only poses, seeds {seeds.start}-{seeds.stop - 1} (tracker noise 0.2 mm, tension noise 0.05 N)\n")
+    print("| data | registration in calibrate | within 1 % | mean error | max abs error | mean reported 1 sigma | RMS error / sigma | median wall [s] |")
+    print("|---|---|---|---|---|---|---|---|")
+    for layout, g in df.groupby("layout", sort=False):
+        for col, name in (("shared", "one shared"), ("per_case", "per case (Kabsch prior)")):
+            if col not in g or g[col].isna().all():
+                continue
+            e, sd = g[col].to_numpy() * 100, g["sd_" + col].to_numpy() * 100
+            z = np.sqrt(np.mean((e / sd) ** 2))
+            print(f"| {LAYOUT_NAMES[layout]} | {name} | {int(np.sum(np.abs(e) <= 1))} of {len(e)} | {e.mean():+.2f} % | {np.abs(e).max():.2f} % | {sd.mean():.2f} % | {z:.2f} | {g['t_' + col].median():.1f} |")
+
+
 def tracking(frames, solver):
     """A 1-DoF robot, one 1 N load at 25 cm, tension ramping 12 -> 16 N over ``frames`` frames."""
     cfg = parse_config(tomllib.loads(config_text("1dof")))
@@ -102,7 +182,11 @@ def main():
     ap.add_argument("--seeds", type=int, default=3, help="noise seeds of the paired in-plane / out-of-plane comparison")
     ap.add_argument("--tracking-only", action="store_true")
     ap.add_argument("--paired-only", action="store_true")
+    ap.add_argument("--density-seeds", default=None, help="e.g. 0-11: only the density calibration on real-tracker layouts, per seed")
+    ap.add_argument("--layouts", default="base0,tracker3,tracker4", help=f"with --density-seeds: comma-separated, of {', '.join(LAYOUTS)}")
     args = ap.parse_args()
+    if args.density_seeds:
+        return print_density(args)
     if args.tracking_only:
         return print_tracking(args)
     if args.paired_only:

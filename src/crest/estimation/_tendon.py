@@ -35,7 +35,8 @@ Covariance: Gauss-Newton, ``(J_m^T J_m / sigma_hat^2 + J_p^T J_p)^-1`` (marker r
 the residuals' level over all ``m - n`` degrees of freedom, prior rows as they are; :func:`_result`).
 
 :func:`calibrate_density` fits the linear density ``rho`` (eq. 4.9) over many
-gravity-only poses at once (sec. 4.2.1), with one shared registration.
+gravity-only poses at once (sec. 4.2.1), with one shared registration -- or, for poses
+registered one by one through base markers, one registration per pose with its own prior.
 """
 
 from __future__ import annotations
@@ -927,10 +928,12 @@ class DensityCalibration:
     iterations: int
     zeta: np.ndarray = field(default_factory=lambda: np.zeros(6))  # shared registration [omega rad, t m]
     zeta_std: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    case_zeta: np.ndarray | None = None  # (C, 6) each pose's own registration (``case_registration`` given)
+    case_zeta_std: np.ndarray | None = None
 
 
 @one_blas_thread
-def calibrate_density(robot: TendonRobot, tensions, markers, *, sigma=0.2e-3, sigma_tau=0.05, registration=5e-3, registration_angle=np.radians(2.0), rho0=0.1, steps=TENDON_STEPS, max_iter=40) -> DensityCalibration:
+def calibrate_density(robot: TendonRobot, tensions, markers, *, sigma=0.2e-3, sigma_tau=0.05, registration=5e-3, registration_angle=np.radians(2.0), rho0=0.1, steps=TENDON_STEPS, max_iter=40, case_registration=None) -> DensityCalibration:
     """Fit ``rho`` to C gravity-only poses at once (eq. 4.1 with ``gamma = rho``), by LM as in sec. 4.2.1.
 
     ``tensions`` (C, T) [N], ``markers`` (C, D, 3) [m].  Unknowns
@@ -942,11 +945,21 @@ def calibrate_density(robot: TendonRobot, tensions, markers, *, sigma=0.2e-3, si
     traded against per-pose rigid motions).  Residuals: every pose's markers and
     the registration prior.  ``rho_std`` is the Gauss-Newton
     one-sigma error (noise level estimated from the residuals).
+
+    ``case_registration`` (C, 6, 6): each pose registered on its own (``crest ingest``'s
+    rigid fit through base markers, DIR/registration.parquet), this is the covariance of
+    each pose's registration error [omega rad, t m] -- then every pose gets its own
+    registration unknowns with that prior (:func:`_calibrate_density_per_case`) instead
+    of the shared ``zeta``: independent per-pose registration errors are not noise a
+    shared registration can absorb (measured, 1-DoF bench, 3 base markers on a 30 mm
+    circle: density within 1 % on 6 of 12 seeds shared, see docs/tendon.md).
     """
     tau = np.asarray(tensions, dtype=float)
     Pm = np.asarray(markers, dtype=float)
     C, D = Pm.shape[0], Pm.shape[1]
     probs = [TendonProblem(robot, tau[c], rho0, Pm[c], n_loads=0, sigma=sigma, registration=registration, registration_angle=registration_angle, steps=steps) for c in range(C)]
+    if case_registration is not None:
+        return _calibrate_density_per_case(probs, tau, case_registration, sigma=sigma, sigma_tau=sigma_tau, rho0=rho0, max_iter=max_iter)
     T = tau.shape[1]
     x0 = np.concatenate([[rho0], np.zeros(6 + C * T)])
     xs = np.concatenate([[0.05], np.full(3, 1e-2), np.full(3, 1e-3), np.full(C * T, sigma_tau)])
@@ -977,4 +990,78 @@ def calibrate_density(robot: TendonRobot, tensions, markers, *, sigma=0.2e-3, si
         rho=float(res.x[0]), rho_std=float(np.sqrt(max(res.cov[0, 0], 0.0))), rms=float(np.sqrt(np.mean(per**2))),
         per_case_rms=per, converged=bool(np.all(np.isfinite(res.r))), iterations=res.iterations,
         zeta=res.x[1:7], zeta_std=np.sqrt(np.maximum(np.diag(res.cov)[1:7], 0.0)),
+    )
+
+
+def _unique_rows(A):
+    """``(first, back)``: row indices of the distinct rows of ``A`` (B, k) in order of first
+    occurrence, and for every row the position of its distinct row in ``first``."""
+    _, idx, inv = np.unique(A, axis=0, return_index=True, return_inverse=True)
+    perm = np.argsort(idx, kind="stable")
+    rank = np.empty_like(perm)
+    rank[perm] = np.arange(perm.size)
+    return idx[perm], rank[np.asarray(inv).reshape(-1)]
+
+
+def _calibrate_density_per_case(probs, tau, case_registration, *, sigma, sigma_tau, rho0, max_iter) -> DensityCalibration:
+    """:func:`calibrate_density` with one registration per pose: unknowns
+    ``[rho, zeta_1 .. zeta_C (6 C), dtau (C T)]``, pose c's registration with the Gaussian
+    prior ``N(0, case_registration[c])`` (whitened by its Cholesky factor).  A Jacobian
+    row that changes only registrations re-uses its pose's static solution (the
+    boundary-value solves are per distinct ``(rho, dtau_c)``).  Covariance as in
+    :func:`_result`: ``(J_m^T J_m / s^2 + J_p^T J_p)^-1``, ``s^2`` over all ``m - n``
+    degrees of freedom (the priors' sigmas are known).  ``zeta`` / ``zeta_std``: the mean
+    of the poses' registrations and its one sigma; each pose's in ``case_zeta``.
+    """
+    C, T, D = len(probs), tau.shape[1], len(probs[0].markers)
+    S = np.asarray(case_registration, dtype=float)
+    if S.shape == (C, 6):  # per-component sigmas
+        S = np.einsum("ci,ij->cij", S**2, np.eye(6))
+    if S.shape != (C, 6, 6) or not np.all(np.isfinite(S)):
+        raise ValueError(f"case_registration must be (C, 6, 6) covariances, got shape {S.shape}")
+    Winv = np.linalg.inv(np.linalg.cholesky(S))  # r_c = L_c^-1 zeta_c: |r_c|^2 = zeta_c^T S_c^-1 zeta_c
+    nz = 6 * C
+    x0 = np.concatenate([[rho0], np.zeros(nz + C * T)])
+    xs = np.concatenate([[0.05], np.tile(np.concatenate([np.full(3, 1e-2), np.full(3, 1e-3)]), C), np.full(C * T, sigma_tau)])
+    m3 = C * 3 * D
+
+    def fun(X):
+        X = np.atleast_2d(X)
+        B = X.shape[0]
+        rho = X[:, 0]
+        if not np.all(np.isfinite(X)) or np.any(rho < 0):
+            return np.full((B, m3 + nz + C * T), np.inf)
+        Z = X[:, 1 : 1 + nz].reshape(B, C, 6)
+        out = []
+        for c, pb in enumerate(probs):
+            dtau = X[:, 1 + nz + c * T : 1 + nz + (c + 1) * T]
+            first, back = _unique_rows(np.concatenate([rho[:, None], dtau], axis=1))
+            sol, _, ok = pb.solve_alpha(np.zeros((first.size, 0)), pb.tau[None] + dtau[first], rho[first])
+            rm = pb.marker_residuals(register(sol.disk_positions()[back], Z[:, c]))
+            rm[~ok[back]] = np.inf
+            out.append(rm)
+        out.append(np.einsum("cij,bcj->bci", Winv, Z).reshape(B, nz))
+        out.append(X[:, 1 + nz :] / sigma_tau)
+        return np.concatenate(out, axis=1)
+
+    res = levenberg_marquardt(fun, x0, x_scale=xs, max_iter=max_iter, ftol=FTOL, xtol=XTOL, step=FD_STEP, covariance=False)
+    n_seen = int(sum(np.sum(pb.seen) for pb in probs))
+    n = x0.size
+    J, r = res.J, res.r
+    d = 3 * n_seen + nz + C * T - n  # m - n over the rows that are there (a missing marker has a 0 row)
+    ok = bool(np.all(np.isfinite(r)) and np.all(np.isfinite(J)))
+    if ok and d > 0:
+        s2 = max(float(r[:m3] @ r[:m3] + r[m3:] @ r[m3:]) / d, 1e-300)
+        cov = _inverse(J[:m3].T @ J[:m3] / s2 + J[m3:].T @ J[m3:])
+    else:
+        cov = np.full((n, n), np.nan)
+    rr = r[:m3].reshape(C, D, 3) * sigma
+    per = np.sqrt(np.sum(rr**2, axis=(1, 2)) / np.maximum([np.sum(pb.seen) for pb in probs], 1))
+    Zc = res.x[1 : 1 + nz].reshape(C, 6)
+    Czz = cov[1 : 1 + nz, 1 : 1 + nz].reshape(C, 6, C, 6)
+    zeta_std = np.sqrt(np.maximum(np.einsum("aibi->i", Czz) / C**2, 0.0))
+    return DensityCalibration(
+        rho=float(res.x[0]), rho_std=float(np.sqrt(max(cov[0, 0], 0.0))), rms=float(np.sqrt(np.mean(per**2))),
+        per_case_rms=per, converged=ok, iterations=res.iterations, zeta=Zc.mean(axis=0), zeta_std=zeta_std,
+        case_zeta=Zc, case_zeta_std=np.sqrt(np.maximum(np.diagonal(cov)[1 : 1 + nz], 0.0)).reshape(C, 6),
     )

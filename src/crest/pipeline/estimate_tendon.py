@@ -38,6 +38,10 @@ FIT_SPACING = 0.5e-3
 #: mx/my/mz_Nmm on the load-0 row; 4: covariance over all m - n degrees of freedom, priors not scaled
 #: by the residuals' level)
 TENDON_ESTIMATOR_VERSION = 4
+#: bump when crest calibrate's numbers change, so calibration.parquet is remade (in its inputs
+#: digest; 2: with base markers (registration.parquet) each calibration pose has its own
+#: registration unknowns with its Kabsch prior, not one shared registration)
+TENDON_CALIBRATOR_VERSION = 2
 #: a fit whose marker RMS exceeds this many times the nominal noise (x sqrt 3) is not accepted
 RMS_FACTOR = 4.0
 
@@ -86,7 +90,7 @@ def calibration_digest(dataset, out_dir) -> str:
             rows[name] = "missing"
             continue
         rows[name] = digest_frame(df[df["case"].astype(str).isin(cal)].reset_index(drop=True))
-    return digest_inputs(dataset, ("crest.toml",), {"calibration_cases": cal, **rows})
+    return digest_inputs(dataset, ("crest.toml",), {"calibrator": TENDON_CALIBRATOR_VERSION, "calibration_cases": cal, **rows})
 
 
 def linear_density(cfg, out_dir, dataset=None, *, log=print) -> float:
@@ -146,6 +150,58 @@ def registration_prior(out_dir):
     sd = cal.loc[names, "std"].to_numpy(float) * scale
     drift = np.array([REGISTRATION_DRIFT[0]] * 3 + [REGISTRATION_DRIFT[1]] * 3)
     return z0, np.sqrt(sd**2 + drift**2)
+
+
+def kabsch_covariance(points, sigma, floor=None) -> np.ndarray:
+    """``(6, 6)`` covariance of a rigid registration's error ``[omega rad, t m]`` at the base
+    origin, fitted by least squares through ``points`` (N, 3) [m, base frame] each measured
+    with isotropic noise ``sigma`` [m]: ``sigma^2 (J^T J)^-1``, ``J_i = [-q_i^, I]`` (the
+    full matrix of :func:`crest.estimation._registration.registration_sigma`), each
+    component's sigma raised to at least ``floor = (translation, rotation)`` (the base
+    markers' survey; as :func:`crest.schemas._tendon_config.base_registration_sigma`)."""
+    Q = np.asarray(points, dtype=float)
+    J = np.zeros((3 * len(Q), 6))
+    for i, q in enumerate(Q):
+        J[3 * i : 3 * i + 3, :3] = -np.array([[0.0, -q[2], q[1]], [q[2], 0.0, -q[0]], [-q[1], q[0], 0.0]])
+        J[3 * i : 3 * i + 3, 3:] = np.eye(3)
+    cov = sigma**2 * np.linalg.inv(J.T @ J)
+    if floor is not None:
+        lo = np.array([floor[1] ** 2] * 3 + [floor[0] ** 2] * 3)
+        cov = cov + np.diag(np.maximum(lo - np.diag(cov), 0.0))
+    return cov
+
+
+def case_registration_priors(cfg, out_dir, cases):
+    """``(C, 6, 6)`` prior covariances of each case's own registration error, or ``None``.
+
+    Only for data that ``crest ingest`` registered case by case through base markers
+    (DIR/registration.parquet): each case's Kabsch fit through the base markers it saw
+    (markers.parquet), with the tracker noise and the survey floor -- the matrix whose
+    largest components are [tracker]'s default ``registration_mm`` / ``_deg``.  When
+    crest.toml overrides those, a diagonal prior of the given sigmas instead.
+    """
+    from ..schemas._tendon_config import BASE_REGISTRATION_FLOOR, base_registration_sigma
+
+    out_dir = Path(out_dir)
+    tr = cfg.tracker
+    if not tr.base_markers or not (out_dir / "registration.parquet").exists():
+        return None
+    default = base_registration_sigma(tr.base_markers, tr.sigma)
+    if not (np.isclose(tr.registration, default[0], rtol=1e-12) and np.isclose(tr.registration_angle, default[1], rtol=1e-12)):
+        return np.array([np.diag([tr.registration_angle**2] * 3 + [tr.registration**2] * 3) for _ in cases])
+    target = dict(tr.base_markers)
+    seen = {}
+    mpath = out_dir / "markers.parquet"
+    if mpath.exists():
+        mk = pd.read_parquet(mpath)
+        mk = mk[(mk["kind"] == "base") & mk["seen"].astype(bool)]
+        for case, g in mk.groupby(mk["case"].astype(str)):
+            seen[case] = [str(n) for n in g["marker"] if str(n) in target]
+    out = []
+    for c in cases:
+        names = seen.get(str(c)) or list(target)
+        out.append(kabsch_covariance([target[n] for n in names], tr.sigma, BASE_REGISTRATION_FLOOR))
+    return np.array(out)
 
 
 def _problem(cfg, tau, markers, rho, n_loads, zeta=(None, None)):
@@ -282,7 +338,13 @@ def estimate_tendon(cfg, dataset, out=None, *, n_loads=None, solver=None, log=pr
 
 
 def calibrate_tendon(dataset, out=None, *, log=print):
-    """Fit the linear density over all role = calibration cases; returns ``(table, failures)``."""
+    """Fit the linear density over all role = calibration cases; returns ``(table, failures)``.
+
+    Base-frame data: one registration shared by the poses (written as ``registration_*``,
+    the prior of every test case).  Data registered case by case through base markers
+    (DIR/registration.parquet): each pose has its own registration unknowns with its rigid
+    fit's prior (:func:`case_registration_priors`); ``registration_*`` is then their mean.
+    """
     from ..estimation._tendon import calibrate_density
 
     dataset = Path(dataset)
@@ -299,7 +361,10 @@ def calibrate_tendon(dataset, out=None, *, log=print):
         raise CrestInputError(dataset / "cases.csv", "none of the calibration cases could be ingested", field="role")
     tr = cfg.tracker
     try:
-        res = calibrate_density(cfg.robot.robot(), np.array([tensions[c] for c in use]), np.array([shapes[c] for c in use]), sigma=tr.sigma, registration=tr.registration, registration_angle=tr.registration_angle)
+        res = calibrate_density(
+            cfg.robot.robot(), np.array([tensions[c] for c in use]), np.array([shapes[c] for c in use]), sigma=tr.sigma,
+            registration=tr.registration, registration_angle=tr.registration_angle, case_registration=case_registration_priors(cfg, out_dir, use),
+        )
     except (np.linalg.LinAlgError, FloatingPointError, ValueError) as e:
         # e.g. poses that gravity barely bends (a straight robot along gravity): the shapes
         # carry no information on the density and the normal equations are singular

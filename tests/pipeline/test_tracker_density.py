@@ -1,0 +1,62 @@
+"""crest calibrate on tracker-frame data with base markers (contract 2): each calibration pose
+has its own registration unknowns with its Kabsch prior (issue 13's density acceptance)."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from crest.pipeline.calibrate import calibrate
+from crest.pipeline.ingest import ingest
+from crest.pipeline.tendon_bench import write_bench_inputs
+from crest.schemas import load_config
+
+quiet = dict(log=lambda m: None)
+#: the contract's example layout: 3 base markers on a 30 mm circle
+BASE_MARKERS = "base_markers_mm = { b1 = [30.0, 0.0, -5.0], b2 = [-15.0, 26.0, -5.0], b3 = [-15.0, -26.0, -5.0] }"
+#: a seed on which one shared registration missed the density by SHARED_ERROR (benchmarks/bench_tendon.py --density-seeds)
+SEED = 8
+SHARED_ERROR = 0.0591
+
+
+def _calibration_dataset(root, tracker=BASE_MARKERS, seed=SEED):
+    """The 1-DoF bench's 7 gravity-only poses, contract 2, a disk marker at 0.0, tracker noise 0.2 mm."""
+    from crest.pipeline.simulate_tendon import simulate_tendon
+
+    loads = write_bench_inputs(root / "in", "1dof", only=[])
+    toml = loads.with_name("crest.toml")
+    t = toml.read_text().replace("contract = 1", "contract = 2").replace("disks_mm = [", "disks_mm = [0, ")
+    toml.write_text(t + (f"\n[tracker]\n{tracker}\n" if tracker else ""))
+    assert simulate_tendon(load_config(toml), loads, toml, root / "ds", seed=seed, **quiet) == []
+    assert ingest(root / "ds", **quiet) == []
+    return root / "ds", load_config(toml).robot.linear_density
+
+
+def test_tracker_frame_density_within_one_percent(tmp_path):
+    """Seed 8: one shared registration put the density +5.9 % off (each pose's 0.3 deg Kabsch
+    error is its own); per-pose registrations with their priors: -0.4 %, asserted within 1 %."""
+    ds, rho_true = _calibration_dataset(tmp_path)
+    assert (ds / "crest-out" / "registration.parquet").exists()
+    table, failures = calibrate(ds, **quiet)
+    assert failures == []
+    cal = table.set_index("parameter")
+    err = cal.loc["linear_density", "value"] / rho_true - 1
+    assert abs(err) < 0.01, f"density {100 * err:+.2f} % (one shared registration: {100 * SHARED_ERROR:+.2f} %)"
+    assert 0 < cal.loc["linear_density", "std"] < 0.01 * rho_true
+    assert np.all(np.isfinite(cal.filter(like="registration_", axis=0)[["value", "std"]].to_numpy()))
+
+
+def test_case_registration_priors_follow_the_markers_seen(tmp_path):
+    """The per-case prior is the Kabsch covariance of the base markers each case saw; its
+    largest sigmas are [tracker]'s default registration_mm / _deg; none for base-frame data."""
+    from crest.pipeline.estimate_tendon import case_registration_priors
+
+    ds, _ = _calibration_dataset(tmp_path / "t")
+    cfg = load_config(ds / "crest.toml")
+    cases = sorted(pd.read_csv(ds / "cases.csv").case)
+    S = case_registration_priors(cfg, ds / "crest-out", cases)
+    assert S.shape == (len(cases), 6, 6) and np.allclose(S, S[0])
+    sd = np.sqrt(np.diagonal(S[0]))
+    assert sd[:3].max() == pytest.approx(cfg.tracker.registration_angle, rel=1e-9)
+    assert sd[3:].max() == pytest.approx(cfg.tracker.registration, rel=1e-9)
+    base, _ = _calibration_dataset(tmp_path / "b", tracker="")
+    assert case_registration_priors(load_config(base / "crest.toml"), base / "crest-out", cases) is None
