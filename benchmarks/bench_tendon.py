@@ -10,6 +10,7 @@ Prints markdown tables.
 
     python benchmarks/bench_tendon.py [--solver ekf|lm] [--frames 60] [--seeds 3]
     python benchmarks/bench_tendon.py --density-seeds 0-11 [--layouts base0,tracker3,tracker4]
+    python benchmarks/bench_tendon.py --load-layouts base1,tracker4,tracker3 [--load-seeds 0-2] [--robots 1dof,2dof]
 
 ``--density-seeds``: the 1-DoF density calibration alone (the 7 gravity-only poses) on
 real-tracker data (contract 2, a disk marker at 0.0) per noise seed, for base-frame data
@@ -38,9 +39,13 @@ from crest.pipeline.tendon_bench import config_text, write_bench_inputs
 from crest.schemas import load_config, parse_config
 
 
-def bench(robot, root, solver, seed=0, paired=False):
-    tag = f"{robot}-{'paired' if paired else 'tables'}-{seed}"
+def bench(robot, root, solver, seed=0, paired=False, layout="base1"):
+    """Simulate, ingest, calibrate and estimate one bench; ``layout`` of :data:`LAYOUTS`
+    (``base1``: the base-frame data of contract 1; ``tracker3`` / ``tracker4``: tracker-frame
+    data registered through base markers)."""
+    tag = f"{robot}-{'paired' if paired else 'tables'}-{layout}-{seed}"
     loads = write_bench_inputs(root / f"in-{tag}", robot, paired=paired)
+    apply_layout(loads.with_name("crest.toml"), layout)
     ds = root / f"ds-{tag}"
     simulate(loads, loads.with_name("crest.toml"), ds, overwrite=True, log=lambda m: None, seed=seed)
     ingest(ds, log=lambda m: None)
@@ -51,7 +56,7 @@ def bench(robot, root, solver, seed=0, paired=False):
     rho_std = float(table["std"].iloc[0])
     rho_true = load_config(loads.with_name("crest.toml")).robot.linear_density
     cfg = load_config(ds / "crest.toml")
-    shapes, tensions = read_ingested(ds / "crest-out")
+    shapes, tensions = read_ingested(ds / "crest-out", n_disks=len(cfg.robot.disks))
     cases = pd.read_csv(ds / "cases.csv")
     truth = pd.read_csv(ds / "truth.csv")
     zeta = registration_prior(ds / "crest-out")  # what crest estimate uses
@@ -76,7 +81,7 @@ def bench(robot, root, solver, seed=0, paired=False):
     return pd.DataFrame(rows), (rho, rho_std, rho_true, t_cal)
 
 
-#: base-marker layouts of ``--density-seeds`` ([tracker] lines; "" = base-frame data)
+#: base-marker layouts of ``--density-seeds`` and ``--load-layouts`` ([tracker] lines; "" = base-frame data)
 LAYOUTS = {
     "base1": None,  # contract 1, no marker at 0.0
     "base0": "",
@@ -87,6 +92,15 @@ LAYOUT_NAMES = {
     "base1": "base frame, contract 1 (no marker at 0)", "base0": "base frame, marker at 0.0",
     "tracker3": "tracker frame, 3 base markers on a 30 mm circle", "tracker4": "tracker frame, 4 base markers on a 100 mm circle",
 }
+
+
+def apply_layout(toml, layout):
+    """Rewrite a bench ``crest.toml`` for ``layout`` (:data:`LAYOUTS`): other than ``base1``,
+    contract 2 with a disk marker at 0.0 and the layout's ``[tracker]`` base markers."""
+    tracker = LAYOUTS[layout]
+    if tracker is not None:
+        t = toml.read_text().replace("contract = 1", "contract = 2").replace("disks_mm = [", "disks_mm = [0, ")
+        toml.write_text(t + (f"\n[tracker]\n{tracker}\n" if tracker else ""))
 
 
 def density_seed(root, layout, seed):
@@ -100,10 +114,7 @@ def density_seed(root, layout, seed):
     loads = write_bench_inputs(d / "in", "1dof", only=[])
     toml = loads.with_name("crest.toml")
     rho_true = load_config(toml).robot.linear_density
-    tracker = LAYOUTS[layout]
-    if tracker is not None:
-        t = toml.read_text().replace("contract = 1", "contract = 2").replace("disks_mm = [", "disks_mm = [0, ")
-        toml.write_text(t + (f"\n[tracker]\n{tracker}\n" if tracker else ""))
+    apply_layout(toml, layout)
     simulate_tendon(load_config(toml), loads, toml, d / "ds", seed=seed, log=lambda m: None)
     ingest(d / "ds", log=lambda m: None)
     cfg = load_config(d / "ds" / "crest.toml")
@@ -184,7 +195,12 @@ def main():
     ap.add_argument("--paired-only", action="store_true")
     ap.add_argument("--density-seeds", default=None, help="e.g. 0-11: only the density calibration on real-tracker layouts, per seed")
     ap.add_argument("--layouts", default="base0,tracker3,tracker4", help=f"with --density-seeds: comma-separated, of {', '.join(LAYOUTS)}")
+    ap.add_argument("--load-layouts", default=None, help=f"only the load errors of Tables 4.2-4.4 per layout (comma-separated, of {', '.join(LAYOUTS)}; the first is the reference of the ratios)")
+    ap.add_argument("--load-seeds", default="0-2", help="with --load-layouts: noise seeds, e.g. 0-2")
+    ap.add_argument("--robots", default="1dof,2dof", help="with --load-layouts: 1dof (Tables 4.2-4.3), 2dof (Table 4.4)")
     args = ap.parse_args()
+    if args.load_layouts:
+        return print_load_layouts(args)
     if args.density_seeds:
         return print_density(args)
     if args.tracking_only:
@@ -212,6 +228,34 @@ def main():
     print(f"\nper-case median wall time, all cases: {allt.t.median():.2f} s (one load {allt[allt.K == 1].t.median():.2f} s, two loads {allt[allt.K == 2].t.median():.2f} s)")
     print_paired(args)
     print_tracking(args)
+
+
+def print_load_layouts(args):
+    """Mean load errors per robot, layout and number of loads over ``--load-seeds``, and their
+    ratio to the first layout's (the same seeds, the same loads, the same noise seeds)."""
+    a, _, b = args.load_seeds.partition("-")
+    seeds = range(int(a), int(b or a) + 1)
+    layouts = args.load_layouts.split(",")
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for robot in args.robots.split(","):
+            for seed in seeds:
+                for layout in layouts:
+                    t = time.perf_counter()
+                    df, (rho, _, true, _) = bench(robot, Path(tmp), args.solver, seed=seed, layout=layout)
+                    rows.append(df.assign(robot=robot, layout=layout, seed=seed, rho_err=100 * (rho / true - 1)))
+                    print(f"  {robot} {layout} seed {seed}: rho {100 * (rho / true - 1):+.2f} %, {len(df)} cases, {time.perf_counter() - t:.0f} s", flush=True)
+    df = pd.concat(rows)
+    print(f"\n## Load errors per layout (solver {args.solver}; seeds {args.load_seeds}; ratio to {layouts[0]})\n")
+    print("| robot | layout | loads | fits | mean location error [cm] | ratio | mean magnitude error [N] | ratio | mean reported 1 sigma [N / cm] | mean |rho error| |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for robot, gr in df.groupby("robot", sort=False):
+        ref = gr[gr.layout == layouts[0]]
+        for layout in layouts:
+            g = gr[gr.layout == layout]
+            for K, gk in g.groupby("K"):
+                rk = ref[ref.K == K]
+                print(f"| {robot} | {LAYOUT_NAMES[layout]} | {K} | {len(gk)} | {gk.loc_err_cm.mean():.3f} | {gk.loc_err_cm.mean() / rk.loc_err_cm.mean():.2f} | {gk.mag_err.mean():.4f} | {gk.mag_err.mean() / rk.mag_err.mean():.2f} | {gk.mag_std.mean():.3f} / {gk.loc_std_cm.mean():.2f} | {gk.groupby('seed').rho_err.first().abs().mean():.2f} % |")
 
 
 def print_paired(args):
