@@ -111,10 +111,18 @@ def _edit(ds: Path, old: str, new: str):
     (ds / "crest.toml").write_text(text.replace(old, new))
 
 
-def _bad_board(ds):
-    grey = np.full((1080, 1920), 128, np.uint8)
-    cv2.imwrite(str(ds / "calibration" / "views" / "view-03.png"), grey)
-    return ("view-03.png", "[camera] calibration_images", "no chessboard with 9x6 inner corners")
+def _blur_view(ds, name, sigma=24.0):
+    """A view blurred (Gaussian, ``sigma`` px): at 24 px no chessboard is found in it, at 12 px one is,
+    its corners off by up to 14 px."""
+    p = ds / "calibration" / "views" / name
+    img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+    cv2.imwrite(str(p), cv2.GaussianBlur(img, (0, 0), sigma))
+
+
+def _bad_boards(ds):
+    _blur_view(ds, "view-03.png")
+    cv2.imwrite(str(ds / "calibration" / "views" / "view-05.png"), np.full((1080, 1920), 128, np.uint8))
+    return ("view-03.png, calibration/views/view-05.png", "[camera] calibration_images", "only 4 of 6 chessboard views have a board with 9x6 inner corners")
 
 
 def _too_few(ds):
@@ -143,7 +151,7 @@ def _base_outside(ds):
     return ("crest.toml", "[camera] base_px", "outside the 1920x1080 image")
 
 
-@pytest.mark.parametrize("make", [_bad_board, _too_few, _yaml_nodes, _corner_count, _base_outside], ids=lambda f: f.__name__[1:])
+@pytest.mark.parametrize("make", [_bad_boards, _too_few, _yaml_nodes, _corner_count, _base_outside], ids=lambda f: f.__name__[1:])
 def test_bad_calibration_input_is_one_line_and_writes_nothing(camera_ds, tmp_path, make):
     ds = _copy(camera_ds, tmp_path)
     file, field, words = make(ds)
@@ -157,6 +165,20 @@ def test_bad_calibration_input_is_one_line_and_writes_nothing(camera_ds, tmp_pat
     assert r.exit_code == 1 and words in r.output
     assert not (ds / "crest-out" / "shapes.parquet").exists()
     _nothing_written(ds)
+
+
+@pytest.mark.parametrize("sigma, words", [(24.0, "no chessboard with 9x6 inner corners found"), (12.0, "px RMS off the lens fit")], ids=["not-found", "found-off"])
+def test_a_blurred_view_is_left_out_with_a_warning(camera_ds, tmp_path, sigma, words):
+    ds = _copy(camera_ds, tmp_path)
+    _blur_view(ds, "view-02.png", sigma)
+    r = _cli("calibrate", ds)
+    assert r.exit_code == 0, r.output
+    warned = [ln for ln in r.output.splitlines() if "warning:" in ln]
+    assert len(warned) == 1 and f"calibration/views/view-02.png: {'its corners are' if sigma < 20 else ''}" in warned[0], r.output
+    assert words in warned[0] and "5 of 6 views used" in warned[0], warned[0]
+    t = pd.read_parquet(ds / "crest-out" / "calibration.parquet").set_index("parameter")["value"]
+    assert t["views"] == 5 and t["views_skipped"] == 1 and t["view_corners"] == 5 * 54
+    assert t["reprojection_rms_px"] < 0.1 and t["k1"] == pytest.approx(-0.1, abs=0.01)
 
 
 def test_a_tilted_camera_on_a_contract_1_dataset_is_named_as_the_likely_cause(tmp_path):

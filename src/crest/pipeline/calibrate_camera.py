@@ -29,10 +29,21 @@ from ._io import atomic_write_bytes, atomic_write_parquet, atomic_write_text, ou
 
 #: bump when the camera written for the same inputs changes
 CALIBRATOR_VERSION = 2
-#: fewest chessboard views ``calibration_images`` must give (OpenCV's docs suggest 10 or more)
+#: fewest chessboard views with a found board the lens is calibrated from.  Each view's homography
+#: gives two equations on the camera matrix (Zhang 2000), so three views are the bare minimum for
+#: ``fx fy cx cy``; the distortion (``k1 k2 p1 p2``) needs views that put corners across the field,
+#: and below five the fit's parameters trade off (OpenCV's docs suggest 10 or more)
 MIN_VIEWS = 5
+#: why MIN_VIEWS, in the messages
+_WHY_VIEWS = (
+    f"at least {MIN_VIEWS} are needed: each view gives only two equations on the focal lengths and the principal point, "
+    "and the lens distortion needs corners across the field (about 10 in varied poses is good)"
+)
 #: a reprojection RMS above this [px] is reported as a warning
 REPROJECTION_WARN_PX = 0.5
+#: a view whose reprojection RMS is above this many times the views' median (and above
+#: REPROJECTION_WARN_PX) is left out of the lens fit
+OUTLIER_VIEW = 3.0
 CAMERA_YML = "camera.yml"
 OVERLAY = "calibrate/camera.png"
 CALIBRATION_COLUMNS = {"parameter": "string", "value": "float64", "std": "float64", "unit": "string"}
@@ -137,16 +148,21 @@ def read_intrinsics(path) -> tuple[Lens, tuple | None]:
     return Lens(K, d), size
 
 
+def _count_hint(grey, inner) -> str:
+    """``"; a board with AxB inner corners is there: ..."`` when a board with a nearby corner count is found, else ``""``."""
+    cols, rows = inner
+    for alt in dict.fromkeys([(rows, cols), (cols - 1, rows), (cols, rows - 1), (cols + 1, rows), (cols, rows + 1)]):
+        if min(alt) >= 2 and alt != tuple(inner) and find_chessboard(grey, alt) is not None:
+            return f"; a board with {alt[0]}x{alt[1]} inner corners is there: the corner count does not match [camera.plane] inner_corners"
+    return ""
+
+
 def _board(grey, cfg, path: Path, field: str, inner) -> np.ndarray:
     c = find_chessboard(grey, inner)
     if c is not None:
         return c
-    hint = ""
+    hint = _count_hint(grey, inner)
     cols, rows = inner
-    for alt in dict.fromkeys([(rows, cols), (cols - 1, rows), (cols, rows - 1), (cols + 1, rows), (cols, rows + 1)]):
-        if min(alt) >= 2 and alt != tuple(inner) and find_chessboard(grey, alt) is not None:
-            hint = f"; a board with {alt[0]}x{alt[1]} inner corners is there: the corner count does not match [camera.plane] inner_corners"
-            break
     raise CrestInputError(
         path,
         f"no chessboard with {cols}x{rows} inner corners found (inner corners per row and per column: squares minus one; "
@@ -172,17 +188,62 @@ def _lens(dataset: Path, cfg, size, log):
     if cam.calibration_images:
         if inner is None:
             raise CrestInputError(cfg.path, "needs [camera.plane] (its inner_corners are the views' board)", field="[camera] calibration_images")
+        field = "[camera] calibration_images"
         paths = sorted(Path(p) for p in _glob.glob(str(dataset / cam.calibration_images)) if Path(p).is_file())
         if len(paths) < MIN_VIEWS:
-            raise CrestInputError(cfg.path, f"{len(paths)} chessboard view(s) match {cam.calibration_images!r}; at least {MIN_VIEWS} are needed (about 10 in varied poses across the image is good)", field="[camera] calibration_images")
-        corners = []
+            raise CrestInputError(cfg.path, f"{len(paths)} chessboard view(s) match {cam.calibration_images!r}; {_WHY_VIEWS}", field=field)
+        corners, skipped, first_bad = [], [], None
         for p in paths:
-            g = _read_grey(p, cfg, "[camera] calibration_images")
-            _check_size(p, (g.shape[1], g.shape[0]), size, "[camera] calibration_images")
+            g = _read_grey(p, cfg, field)
+            _check_size(p, (g.shape[1], g.shape[0]), size, field)
             size = size or (g.shape[1], g.shape[0])
-            corners.append(_board(g, cfg, p, "[camera] calibration_images", inner))
+            c = find_chessboard(g, inner)
+            if c is None:  # a blurred or cut-off view: the others calibrate the lens
+                skipped.append(p.relative_to(dataset).as_posix())
+                first_bad = first_bad if skipped[1:] else g
+            else:
+                corners.append(c)
+        if len(corners) < MIN_VIEWS:
+            names = ", ".join(skipped)
+            hint = _count_hint(first_bad, inner) if not corners else ""  # no board anywhere: perhaps the count is wrong
+            raise CrestInputError(
+                cfg.path,
+                f"only {len(corners)} of {len(paths)} chessboard views have a board with {inner[0]}x{inner[1]} inner corners "
+                f"(not found in {names}); {_WHY_VIEWS}{hint}",
+                field=field,
+            )
+        used = [p.relative_to(dataset).as_posix() for p in paths]
+        used = [u for u in used if u not in skipped]
         fit = calibrate_lens(corners, inner, size)
-        log(f"calibrate: lens from {fit.n_views} views ({fit.n_corners} corners): reprojection RMS {fit.rms_px:.3f} px")
+        outliers = []
+        # a blurred view whose board is still found has corners off by pixels: it is the worst view
+        # by far (its own RMS > OUTLIER_VIEW x the median, and above REPROJECTION_WARN_PX); left out
+        # one at a time, the lens refitted without it, while MIN_VIEWS remain
+        while len(corners) > MIN_VIEWS:
+            k = int(np.argmax(fit.view_rms_px))
+            worst, med = float(fit.view_rms_px[k]), float(np.median(fit.view_rms_px))
+            if worst <= max(OUTLIER_VIEW * med, REPROJECTION_WARN_PX):
+                break
+            outliers.append((used.pop(k), worst, med))
+            corners.pop(k)
+            fit = calibrate_lens(corners, inner, size)
+        n = len(corners)
+        for name in skipped:
+            log(
+                f"calibrate: warning: {name}: no chessboard with {inner[0]}x{inner[1]} inner corners found "
+                f"(blurred, cut off by the frame, or unevenly lit): view skipped, {n} of {len(paths)} views used"
+            )
+        for name, worst, med in outliers:
+            log(
+                f"calibrate: warning: {name}: its corners are {worst:.2f} px RMS off the lens fit, the other views' median {med:.3f} px "
+                f"(blurred or moved): view left out, {n} of {len(paths)} views used"
+            )
+        fit.n_skipped = len(skipped) + len(outliers)
+        log(
+            f"calibrate: lens from {fit.n_views} views ({fit.n_corners} corners)"
+            + (f", {fit.n_skipped} of {len(paths)} left out" if fit.n_skipped else "")
+            + f": reprojection RMS {fit.rms_px:.3f} px"
+        )
         return fit.lens, fit, "views"
     return Lens.ideal(), None, "none"
 
@@ -243,6 +304,7 @@ def calibrate_camera(dataset, out=None, *, log=print, force: bool = False):
         row("reprojection_rms_px", fit.rms_px, "px")
         row("views", fit.n_views, "count")
         row("view_corners", fit.n_corners, "count")
+        row("views_skipped", fit.n_skipped, "count")
     if pf is not None:
         row("plane_reprojection_rms_px", pf.rms_px, "px")
         row("plane_rms_mm", pf.rms_mm, "mm")

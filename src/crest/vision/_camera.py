@@ -264,6 +264,7 @@ class LensFit:
     n_views: int
     n_corners: int
     std: np.ndarray | None = None  # 1-sigma of fx fy cx cy k1 k2 p1 p2 k3 ... (cv2.calibrateCameraExtended)
+    n_skipped: int = 0  # views without a found board (left out)
 
 
 def calibrate_lens(corners: list, inner, image_size, fix_k3: bool = True) -> LensFit:
