@@ -20,7 +20,7 @@ import platform
 import tempfile
 from pathlib import Path
 
-from crest.pipeline.camera_bench import run_bench
+from crest.benches.camera import run_bench
 
 
 def main():

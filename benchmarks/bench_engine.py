@@ -9,7 +9,7 @@ Run:  python benchmarks/bench_engine.py [--cases 300] [--work DIR] [--repeat 3] 
 * No-work rerun: the same call again (manifest fast path) and after one case changed.
 * Speed-up: ``crest estimate`` (the pool starts cold in every repeat and is reused for the
   second dataset, as ``crest run`` reuses it from segment to estimate) (``--method``, default dirac; K from cases.csv) on the rod
-  bench -- the 24 cases of Tables 3.2/3.3 (crest.pipeline.bench), rendered by crest
+  bench -- the 24 cases of Tables 3.2/3.3 (crest.benches.rod), rendered by crest
   simulate and segmented once into ``--work`` -- serial vs ``jobs=2``.  Median of
   ``--repeat`` runs, each into a fresh DIR (so every case is computed).
 """
@@ -61,8 +61,8 @@ def overhead(n_cases: int, workdir: Path):
 
 
 def rod_bench(work: Path) -> list:
-    """The 24 cases of Tables 3.2/3.3 (crest.pipeline.bench): rendered and segmented once into ``work``."""
-    from crest.pipeline.bench import write_bench
+    """The 24 cases of Tables 3.2/3.3 (crest.benches.rod): rendered and segmented once into ``work``."""
+    from crest.benches.rod import write_bench
     from crest.pipeline.segment import segment
     from crest.pipeline.simulate import simulate
 

@@ -1,6 +1,6 @@
 """Benchmark and virtual bench of ``crest estimate`` (issue 4).
 
-Builds the dissertation's 24 cases (Tables 3.2 and 3.3, crest.pipeline.bench),
+Builds the dissertation's 24 cases (Tables 3.2 and 3.3, crest.benches.rod),
 renders them with ``crest simulate``, runs images -> ``crest segment`` ->
 ``crest estimate`` for every method, and prints markdown tables: accuracy
 against the truth, calibration of the 1-sigma, lm/ekf agreement, auto-K hits,
@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 
 from crest.estimation import fit_rod
-from crest.pipeline.bench import rod_for, write_bench
+from crest.benches.rod import rod_for, write_bench
 from crest.pipeline.estimate import estimate, read_shapes
 from crest.pipeline.segment import segment
 from crest.pipeline.simulate import simulate

@@ -34,7 +34,7 @@ def main():
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
     from crest.pipeline.report import report
-    from crest.pipeline.reproduce import reproduce
+    from crest.benches.reproduce import reproduce
     from crest.pipeline.run import run
 
     rows = []

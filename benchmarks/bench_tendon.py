@@ -35,7 +35,7 @@ from crest.pipeline.calibrate import calibrate
 from crest.pipeline.estimate_tendon import _problem, registration_prior
 from crest.pipeline.ingest import ingest, read_ingested
 from crest.pipeline.simulate import simulate
-from crest.pipeline.tendon_bench import config_text, write_bench_inputs
+from crest.benches.tendon import config_text, write_bench_inputs
 from crest.schemas import load_config, parse_config
 
 

@@ -12,7 +12,7 @@ import pytest
 
 from crest.estimation._tendon import TendonProblem, estimate_case, grid_starts
 from crest.mechanics import PointLoads, solve_tendon
-from crest.pipeline.tendon_bench import config_text
+from crest.benches.tendon import config_text
 from crest.schemas import parse_config
 
 

@@ -1,8 +1,8 @@
-"""The real-camera bench (crest.pipeline.camera_bench, benchmarks/bench_camera.py) at a reduced size:
+"""The real-camera bench (crest.benches.camera, benchmarks/bench_camera.py) at a reduced size:
 one Table 3.2 case through a camera tilted 6 deg with barrel distortion (k1 = -0.15), calibrated from
 five simulated views, against the frontal camera on the same case."""
 
-from crest.pipeline.camera_bench import run_bench
+from crest.benches.camera import run_bench
 
 
 def test_tilted_distorted_camera_bench_matches_the_frontal_one(tmp_path):

@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 
 from crest.cli import app
 from crest.mechanics import PointLoads, solve_cantilever
-from crest.pipeline.bench import rod_for
+from crest.benches.rod import rod_for
 from _support.sample import copy_sample
 
 SAMPLE = Path(__file__).resolve().parents[2] / "sample_data" / "rod-200"

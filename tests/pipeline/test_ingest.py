@@ -11,7 +11,7 @@ from crest.cli._app import app
 from crest.mechanics import PointLoads, solve_tendon
 from crest.pipeline.ingest import ingest
 from crest.pipeline.simulate import simulate
-from crest.pipeline.tendon_bench import write_bench_inputs
+from crest.benches.tendon import write_bench_inputs
 from crest.schemas import load_config
 from _support.sample import copy_sample
 

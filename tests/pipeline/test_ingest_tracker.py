@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 from crest.cli._app import app
 from crest.pipeline.ingest import ingest, read_ingested
 from crest.pipeline.simulate import simulate
-from crest.pipeline.tendon_bench import write_bench_inputs
+from crest.benches.tendon import write_bench_inputs
 from _support.sample import copy_sample
 
 SAMPLE = Path(__file__).resolve().parents[2] / "sample_data" / "tendon-1dof"
@@ -291,7 +291,7 @@ def test_contract_2_keys_need_contract_2(tmp_path):
 )
 def test_tracker_config_errors_name_the_field(tmp_path, tracker, words):
     from crest.schemas import CrestInputError, parse_config
-    from crest.pipeline.tendon_bench import config_text
+    from crest.benches.tendon import config_text
     from crest.schemas._config import tomllib
 
     text = config_text("1dof").replace("contract = 1", "contract = 2") + f"\n[tracker]\n{tracker}\n"
@@ -302,7 +302,7 @@ def test_tracker_config_errors_name_the_field(tmp_path, tracker, words):
 
 def test_base_markers_set_the_registration_prior():
     from crest.schemas import parse_config
-    from crest.pipeline.tendon_bench import config_text
+    from crest.benches.tendon import config_text
     from crest.schemas._config import tomllib
 
     text = config_text("1dof").replace("contract = 1", "contract = 2") + f"\n[tracker]\n{BASE_MARKERS}\n"

@@ -4,7 +4,7 @@ Every case of the three tables through the command line -- ``crest simulate`` (t
 noise 0.2 mm, tension noise 0.05 N, seed 0), ``crest calibrate`` (the density), ``crest
 estimate`` -- and the issue's bounds on the mean errors.  The bench's choices (stroke to
 tension maps, load directions, the 2-DoF backbone) are documented in
-crest.pipeline.tendon_bench; benchmarks/bench_tendon.py prints the same tables.
+crest.benches.tendon; benchmarks/bench_tendon.py prints the same tables.
 """
 
 import numpy as np
@@ -13,7 +13,7 @@ import pytest
 from typer.testing import CliRunner
 
 from crest.cli._app import app
-from crest.pipeline.tendon_bench import simulate_bench
+from crest.benches.tendon import simulate_bench
 
 runner = CliRunner()
 

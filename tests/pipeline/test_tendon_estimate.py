@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 from crest.cli._app import app
 from crest.estimation._tendon import TendonProblem, estimate_case, track
 from crest.pipeline.simulate import simulate
-from crest.pipeline.tendon_bench import write_bench_inputs
+from crest.benches.tendon import write_bench_inputs
 from crest.schemas import load_config
 
 runner = CliRunner()

@@ -14,12 +14,12 @@ from typer.testing import CliRunner
 from crest.cli._app import app
 from crest.pipeline.estimate import FITS_COLUMNS
 from crest.pipeline.simulate import simulate
-from crest.pipeline.tendon_bench import write_bench_inputs
+from crest.benches.tendon import write_bench_inputs
 
 runner = CliRunner()
 
 CASES = ["single-in-04", "single-out-10"]
-L_MM = 400.0  # the 1-DoF bench robot's length (tendon_bench.config_text)
+L_MM = 400.0  # the 1-DoF bench robot's length (crest.benches.tendon.config_text)
 # tracker frame = T base frame: rotation 1 deg about (1, 1, 0)/sqrt 2, then this shift;
 # well inside the registration prior (2 deg, 5 mm one sigma), far outside the noise:
 # without the registration the tip would be off by ~400 mm x 1 deg ~ 7 mm

@@ -7,7 +7,7 @@ import pytest
 
 from crest.pipeline.calibrate import calibrate
 from crest.pipeline.ingest import ingest
-from crest.pipeline.tendon_bench import write_bench_inputs
+from crest.benches.tendon import write_bench_inputs
 from crest.schemas import load_config
 
 quiet = dict(log=lambda m: None)

@@ -85,7 +85,7 @@ def test_reproduce_mechanics_matches_committed_csvs(tmp_path):
     committed = Path(__file__).resolve().parents[2] / "reports"
     if not (committed / "index.html").exists():
         pytest.skip("reports/ has not been generated in this checkout")
-    from crest.pipeline.reproduce import reproduce
+    from crest.benches.reproduce import reproduce
 
     reproduce(tmp_path / "rep", only=("mechanics",), jobs=1, command="test")
     for name in ("fig_3_2.csv", "fig_3_3.csv", "fig_3_5_3_6.csv"):
@@ -131,7 +131,7 @@ def test_reproduce_rod_subset_matches_committed_csvs(tmp_path):
     committed = Path(__file__).resolve().parents[2] / "reports"
     if not (committed / "table_3_2.csv").exists():
         pytest.skip("reports/ has no rod bench tables in this checkout")
-    from crest.pipeline.reproduce import _rod_task, rod_frames
+    from crest.benches.reproduce import _rod_task, rod_frames
     from crest.report._compare import rod_comparison
 
     r = _rod_task(tmp_path, 200, cases=("single-01", "double-02"))
@@ -147,7 +147,7 @@ def test_reproduce_tendon_subset_matches_committed_csvs(tmp_path):
     committed = Path(__file__).resolve().parents[2] / "reports"
     if not (committed / "table_4_4.csv").exists():
         pytest.skip("reports/ has no tendon bench tables in this checkout")
-    from crest.pipeline.reproduce import _tendon_task, read_inputs
+    from crest.benches.reproduce import _tendon_task, read_inputs
     from crest.report._compare import tendon_comparison
 
     r = _tendon_task(tmp_path, "2dof", cases=["dof2-03"])
@@ -180,7 +180,7 @@ def test_every_case_failed_reports_the_failures(tmp_path):
 
 
 def test_reproduce_budget_leaves_out_a_slow_part(tmp_path):
-    from crest.pipeline.reproduce import reproduce
+    from crest.benches.reproduce import reproduce
 
     t = reproduce(tmp_path / "rep", only=("stiffness",), jobs=1, budget=2.0, command="test", log=lambda m: None)
     assert t["total (wall)"] < 60  # the stiffness run alone takes over a minute

@@ -17,7 +17,7 @@ import pytest
 from scipy.interpolate import CubicSpline
 
 from crest.estimation import estimate_rod
-from crest.pipeline.bench import rod_for, write_bench
+from crest.benches.rod import rod_for, write_bench
 from crest.pipeline.segment import segment_case
 from crest.pipeline.simulate import simulate
 from crest.schemas import base_from_pixel, load_config

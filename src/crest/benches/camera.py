@@ -1,7 +1,7 @@
 """The real-camera bench (issue 14): load errors through tilted, distorted cameras calibrated from
 simulated chessboards, against the frontal distortion-free camera on the same cases.
 
-For each rod of the dissertation's bench (:mod:`crest.pipeline.bench`: 200 mm at 0.2 mm/px, 300 mm
+For each rod of the dissertation's bench (:mod:`crest.benches.rod`: 200 mm at 0.2 mm/px, 300 mm
 at 0.21 mm/px) and each camera (tilt about both plane axes, radial distortion ``k1``), the cases are
 rendered by ``crest simulate`` with ``[simulate.camera]`` (10 chessboard views and the plane board,
 the same camera), then ``crest run`` calibrates, segments and estimates.  ``benchmarks/bench_camera.py``
@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ._io import atomic_write_csv, atomic_write_text
-from .bench import bench_loads, write_bench
+from ..pipeline._io import atomic_write_csv, atomic_write_text
+from .rod import bench_loads, write_bench
 
 #: (tilt [deg], k1) of the issue's acceptance bench
 CONDITIONS = [(t, k) for t in (0.0, 3.0, 6.0, 10.0) for k in (-0.15, 0.0, 0.1)]
@@ -54,9 +54,9 @@ def _errors(ds: Path, out: Path) -> pd.DataFrame:
 def segment_time(ds: Path, out: Path, repeat: int = 3) -> float:
     """Median time [s] to read and segment one image of ``ds`` (camera model loaded once)."""
     from ..schemas import load_config
-    from .calibrate_camera import camera_model
-    from ._runner import CaseFailed
-    from .segment import find_images, segment_image
+    from ..pipeline.calibrate_camera import camera_model
+    from ..pipeline._runner import CaseFailed
+    from ..pipeline.segment import find_images, segment_image
 
     cfg = load_config(ds / "crest.toml")
     model = camera_model(ds, cfg, out, log=lambda m: None)
@@ -78,8 +78,8 @@ def run_condition(root, L_mm: int, cases, condition: tuple | None, *, seed: int 
 
     ``calibration = False``: the same camera on a contract-1 dataset (``mm_per_px`` the true local
     scale at the base, as a ruler there gives it): what crest did before issue 14, and its warnings."""
-    from .run import run
-    from .simulate import simulate
+    from ..pipeline.run import run
+    from ..pipeline.simulate import simulate
 
     root = Path(root)
     src = write_bench(root / "_bench")[L_mm]

@@ -4,9 +4,9 @@ Parts (each can be left out with ``only=``):
 
 * ``mechanics`` -- Figs. 3.2, 3.3, 3.5/3.6: the Cosserat model against the linear
   theory of section 3.1 (computed here, no dataset);
-* ``rod`` -- Tables 3.2/3.3: the virtual bench (:mod:`crest.pipeline.bench`) through
+* ``rod`` -- Tables 3.2/3.3: the virtual bench (:mod:`crest.benches.rod`) through
   ``crest simulate`` -> ``segment`` -> ``estimate`` with both Fourier and Dirac;
-* ``tendon`` -- Tables 4.2-4.4: :mod:`crest.pipeline.tendon_bench` through
+* ``tendon`` -- Tables 4.2-4.4: :mod:`crest.benches.tendon` through
   ``simulate`` -> ``ingest`` -> ``calibrate`` -> ``estimate``;
 * ``stiffness`` -- Fig. 2.6: the stiffness-control experiment in closed-loop simulation.
 
@@ -32,7 +32,7 @@ import pandas as pd
 from ..report import Figure, Page, ReportInputs, Section, Table, Text, published, source
 from ..report._compare import mean_error_comparison, rod_comparison, tendon_comparison
 from ..report._dataset import case_figure_maker, figure_contents, method_name, with_method
-from .report import provenance, read_inputs, write_page
+from ..pipeline.report import provenance, read_inputs, write_page
 
 PARTS = ("mechanics", "rod", "tendon", "stiffness")
 ROD_METHODS = ("fourier", "dirac")
@@ -66,8 +66,8 @@ def _timed(fn, *args):
 
 def _stages(dataset: Path, out: Path, **options):
     """Every stage before the report (``crest run``'s order and signature handling)."""
-    from ._runner import QUIET
-    from .run import run
+    from ..pipeline._runner import QUIET
+    from ..pipeline.run import run
 
     run(dataset, out, upto="report", verbosity=QUIET, echo=_QUIET, **options)
 
@@ -75,8 +75,8 @@ def _stages(dataset: Path, out: Path, **options):
 def _rod_task(work: Path, L_mm: int, cases=None):
     """The rod bench of one length (``cases``: a subset of its case ids; the images of a
     case do not depend on which others are simulated: the noise is seeded per case)."""
-    from .bench import write_bench
-    from .simulate import simulate
+    from .rod import write_bench
+    from ..pipeline.simulate import simulate
 
     inputs = write_bench(work / "inputs")[L_mm]
     loads = inputs / "LOADS.csv"
@@ -93,7 +93,7 @@ def _rod_task(work: Path, L_mm: int, cases=None):
 def _tendon_task(work: Path, robot: str, cases=None):
     """The tendon bench of one robot (``cases``: a subset of its test cases; the
     calibration poses are always kept, so the calibration is the full run's)."""
-    from .tendon_bench import simulate_bench
+    from .tendon import simulate_bench
 
     ds = simulate_bench(work / f"inputs-{robot}", robot, work / f"tendon-{robot}", log=_QUIET, only=cases)
     _stages(ds, ds / "crest-out")  # the density from crest calibrate: the dataset does not carry it
@@ -101,7 +101,7 @@ def _tendon_task(work: Path, robot: str, cases=None):
 
 
 def _stiffness_task(work: Path):
-    from .stiffness import StiffnessOptions, stiffness_experiment
+    from ..pipeline.stiffness import StiffnessOptions, stiffness_experiment
 
     out = work / "stiffness"
     stiffness_experiment(None, out, StiffnessOptions(), log=_QUIET)
@@ -327,7 +327,7 @@ def rod_section(results: dict, figs: dict) -> tuple[Section, dict]:
         "Each rod: 1920 x 1080 camera images rendered by crest simulate (default noise), segmented by crest segment and "
         "estimated twice by crest estimate (--method fourier, 21 terms; --method dirac), K from cases.csv. Table 3.3's "
         "individual peg forces were not published (only the base force), so the bench chooses them (see "
-        "crest.pipeline.bench); its magnitudes are of the base force, as in the dissertation. Locations are the arc "
+        "crest.benches.rod); its magnitudes are of the base force, as in the dissertation. Locations are the arc "
         "length of each load (Fourier: of a peak; the contract's load rows), magnitudes the resultant at the base "
         "(Fourier: the integral of the distribution over the rod, as in section 3.2.2)."))
     comps = {}
@@ -364,7 +364,7 @@ def tendon_section(results: dict, figs: dict) -> tuple[Section, dict]:
     sec = Section("Tables 4.2-4.4: tendon-robot bench", id="tendon")
     sec.blocks.append(Text(SYNTHETIC_NOTE, "note"))
     sec.blocks.append(Text(
-        "Tracker and tension files made by crest simulate from crest.pipeline.tendon_bench (the tables' load-cell "
+        "Tracker and tension files made by crest simulate from crest.benches.tendon (the tables' load-cell "
         "readings and true locations; the stroke-to-tension law is the bench's own, documented there, since the "
         "dissertation gives actuation as a stroke only), then crest calibrate (linear density from the gravity-only "
         "poses) and crest estimate (Gaussian loads, K from cases.csv). Published locations are converted from cm to mm."))

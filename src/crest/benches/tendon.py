@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ._io import atomic_write_csv, atomic_write_text
+from ..pipeline._io import atomic_write_csv, atomic_write_text
 
 # (stroke cm, [(magnitude N, location cm), ...], plane)
 TABLE_4_2 = [
@@ -223,7 +223,7 @@ def simulate_bench(folder, robot: str, dataset, *, seed: int = 0, log=None, **in
     """The bench dataset as a lab would have it: inputs written to ``folder``, simulated into
     ``dataset`` (overwritten), the true density hidden (:func:`hide_density`). ``inputs`` go to
     :func:`write_bench_inputs`. Returns ``dataset``."""
-    from .simulate import simulate
+    from ..pipeline.simulate import simulate
 
     loads = write_bench_inputs(folder, robot, **inputs)
     failures = simulate(loads, loads.with_name("crest.toml"), dataset, log=log or (lambda m: None), overwrite=True, seed=seed)

@@ -13,7 +13,7 @@ from ._options import number
 
 def _parts(text: str) -> tuple:
     """``--only``: comma-separated part names, at least one."""
-    from ..pipeline.reproduce import PARTS
+    from ..benches.reproduce import PARTS
 
     parts = tuple(p.strip() for p in text.split(",") if p.strip())
     bad = [p for p in parts if p not in PARTS]
@@ -36,7 +36,7 @@ def reproduce(
 
     Example: crest reproduce --out reports/
     """
-    from ..pipeline.reproduce import reproduce as run
+    from ..benches.reproduce import reproduce as run
 
     with user_errors():
         times = run(out, only=only, jobs=jobs, work=work, budget=budget or None, log=lambda m: typer.echo(m, err=True))
