@@ -11,7 +11,8 @@ import pytest
 from _support.reference import issue_planar
 
 from crest.estimation import fit_rod
-from crest.estimation._estimate import _inverse_split, _inverse_split_rows
+from crest.estimation._covariance import inverse_split as _inverse_split
+from crest.estimation._covariance import inverse_split_rows as _inverse_split_rows
 
 S, F = 0.173, 1.0
 

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from crest.estimation import _estimate, fit_rod
+from crest.estimation._covariance import inverse_psd
 from crest.estimation._estimate import sandwich_covariance
 from crest.mechanics import PointLoads, Rod, solve_cantilever
 
@@ -122,7 +123,7 @@ def test_sandwich_keeps_unresolved_directions_unbounded():
     assert np.all(np.isfinite(C))
     assert C[0, 0] > 1e250 and C[1, 1] > 1e250
     # the unresolved part dominates every entry here (as in the model covariance): equal to 1e-9
-    assert C == pytest.approx(_estimate._inverse(B) * infl, rel=1e-9)
-    G = Jd @ _estimate._inverse(B)
+    assert C == pytest.approx(inverse_psd(B) * infl, rel=1e-9)
+    G = Jd @ inverse_psd(B)
     with np.errstate(over="ignore", invalid="ignore"):
         assert not np.all(np.isfinite(G.T @ G))

@@ -14,20 +14,18 @@ import numpy as np
 
 from ..mechanics import DEFAULT_STEPS, Rod
 from ._init import AngleData, fourier_start, point_load_starts
-from ._rod_problem import DiracModel, FourierModel, GaussianModel, RodShapeProblem
-from ._solvers import iterated_ekf, levenberg_marquardt
+from ._rod_problem import DECREMENT_TOL, DiracModel, FourierModel, GaussianModel, RodShapeProblem
+from ._covariance import inverse_psd, inverse_split, inverse_split_rows
+from ._selection import bic, select_by_bic
+from ._solvers import SOLVERS, solve, solve_from_starts
 from ._threads import one_blas_thread
 
 METHODS = ("fourier", "dirac", "gaussian")
-SOLVERS = ("lm", "ekf")
 #: RK4 steps between load knots for point/Gaussian loads and over the whole rod for
 #: Fourier (no knots); see benchmarks/bench_estimate.py for the convergence study.
 STEPS = {"dirac": DEFAULT_STEPS, "gaussian": DEFAULT_STEPS, "fourier": 80}
 #: Gaussian widths [m]: narrow enough for a peg contact, wide enough to be resolved by the grid
 GAUSSIAN_WIDTHS = (0.25e-3, 0.05)
-#: stop after two steps that each gain less than this (chi^2 / 2 units): Delta chi^2 = 2e-4 moves
-#: every unknown by ~0.014 of its standard deviation, statistically nothing
-COST_ATOL = 1e-4
 #: Fourier prior: coefficients ~ N(0, tau^2), tau = FOURIER_PRIOR * EI / L^3 [N/m]
 FOURIER_PRIOR = 1.0
 
@@ -203,9 +201,7 @@ def _fourier_l1(P, x0, dof, max_iter, noise=None):
         M = np.concatenate(rows + [np.diag(1.0 / (100 * tau))])  # a weak ridge keeps the normal equations regular
         P.set_prior_matrix(scale * M)
         last = it == FOURIER_IRLS - 1
-        res = levenberg_marquardt(
-            P.residuals, x, x_scale=P.x_scale, max_iter=max_iter, dof=dof, decrement_tol=1e-6 if last else FOURIER_IRLS_DECREMENT, cost_atol=COST_ATOL, covariance=False, mu0=mu
-        )
+        res = solve(P, x, "lm", max_iter=max_iter, dof=dof, decrement_tol=DECREMENT_TOL if last else FOURIER_IRLS_DECREMENT, mu0=mu)
         x, mu = res.x, res.extra.get("mu")
     return x
 
@@ -250,45 +246,6 @@ def _starts(problem: RodShapeProblem, method, K, data: AngleData, n_starts):
         full[P.n_gamma + 4] = th0
         out.append(P.free_part(full)[0])
     return out
-
-
-def _inverse(M):
-    """Inverse of a symmetric positive (semi)definite matrix; unresolvable directions get infinite variance.
-
-    A pseudo-inverse would report *zero* variance along directions the data
-    cannot see (e.g. a load pressed against the clamp), the opposite of the truth.
-    """
-    resolved, unresolved = _inverse_split(M)
-    return resolved + unresolved
-
-
-def _inverse_split(M):
-    """:func:`_inverse` as ``(resolved part, unresolved part)``: the directions the data see, and
-    those given ~1e300 variance (kept apart so that products with them do not overflow)."""
-    d = np.sqrt(np.clip(np.diag(M), 1e-300, None))
-    Ms = M / d[:, None] / d[None, :]
-    w, V = np.linalg.eigh(Ms)
-    ok = w > 1e-15 * max(w.max(), 1e-300)
-    Vr, Vu = V[:, ok], V[:, ~ok]
-    res = (Vr / w[ok]) @ Vr.T / d[:, None] / d[None, :]
-    unres = (Vu / 1e-300) @ Vu.T / d[:, None] / d[None, :]
-    return res, unres
-
-
-def _inverse_split_rows(R, rcond=1e-12):
-    """:func:`_inverse_split` of ``R^T R`` from the rows ``R`` (m, n) themselves, by an SVD.
-
-    The eigenvalues of the normal matrix are only accurate to ~1e-16 of the largest; the singular
-    values of ``R`` are, so a direction is unresolved here when its singular value is below
-    ``rcond`` of the largest (an eigenvalue below ``rcond^2``), not when rounding says so.
-    """
-    d = np.sqrt(np.clip(np.sum(R * R, axis=0), 1e-300, None))
-    _, sv, Vt = np.linalg.svd(R / d[None, :], full_matrices=False)
-    ok = sv > rcond * max(sv.max(), 1e-300)
-    Vr, Vu = Vt[ok].T, Vt[~ok].T
-    res = (Vr / sv[ok] ** 2) @ Vr.T / d[:, None] / d[None, :]
-    unres = (Vu / 1e-300) @ Vu.T / d[:, None] / d[None, :]
-    return res, unres
 
 
 # every data row with its own error level (leverage-corrected sandwich, :func:`sandwich_covariance`),
@@ -351,9 +308,9 @@ def _uncertainty(P: RodShapeProblem, x):
         if len(Jp):
             # a prior: from the stacked square-root rows (the normal matrix squares their condition,
             # and at a few um of noise A / s^2 outgrew the prior until its eigenvalues were rounding)
-            res_part, unres_part = _inverse_split_rows(np.concatenate([Jd / np.sqrt(s2), Jp])[:, keep])
+            res_part, unres_part = inverse_split_rows(np.concatenate([Jd / np.sqrt(s2), Jp])[:, keep])
         else:
-            res_part, unres_part = _inverse_split((A / s2 + Pp)[np.ix_(keep, keep)])
+            res_part, unres_part = inverse_split((A / s2 + Pp)[np.ix_(keep, keep)])
         cov[np.ix_(keep, keep)] = res_part + unres_part
         # the effective number of parameters from the resolved part alone: a direction given
         # ~1e300 variance is one the data do not see (A v ~ 0), but rounding in A v times 1e300
@@ -399,12 +356,12 @@ def sandwich_covariance(Jd, r, n_int, B, Pp, s2, infl):
     by ``sigma_ref``), ``n_int`` the number of interior rows (then the anchors),
     ``B`` (n, n), ``Pp`` (n, n) the prior's ``J_p^T J_p`` (zeros without one),
     ``s2`` the interior residual variance (whitened).  Returns (n, n).  Directions the
-    data cannot see (:func:`_inverse` gives them ~1e300 variance, e.g. a third load the
+    data cannot see (:func:`~crest.estimation._covariance.inverse_psd` gives them ~1e300 variance, e.g. a third load the
     data do not need) keep that variance, times ``infl``: the sandwich is formed on the
     resolved part of ``B^-1`` only (a sandwich would give such a direction zero variance
     where its Jacobian column is zero, and overflow otherwise).
     """
-    cov, unres = _inverse_split(B)
+    cov, unres = inverse_split(B)
     h = np.einsum("ij,jk,ik->i", Jd, cov, Jd) / s2  # leverages
     e2 = (r / np.maximum(1.0 - h, 0.05)) ** 2  # 1 - h >= 0.05: a fully determined row counts at most 20x its residual
     v = e2 * infl
@@ -580,7 +537,7 @@ def _point_load_bounds(d, sigma, infl):
     with noise level ``sigma`` [m] and correlation inflation ``infl``: its Gauss-Newton covariance."""
     Pd = d.problem
     J = d.extra["J_phys"][: Pd.m_data]
-    cov = _inverse(J.T @ J) * (sigma / Pd.sigma_ref) ** 2 * infl
+    cov = inverse_psd(J.T @ J) * (sigma / Pd.sigma_ref) ** 2 * infl
     idx = list(d.extra["idx"])
     Kd = Pd.model.K
     ph = Pd.phys_full(Pd.full(d.x))[0]
@@ -713,8 +670,6 @@ def fit_rod(
         P.set_prior(fourier_prior_tau(P.model, rod.EI, L)[P.free[: P.n_gamma]])
     if method != "fourier" and Kp == 0:
         P.free[: P.n_gamma] = False
-        P.x_scale = P.scale_full[P.free]
-        P.n = int(P.free.sum())
     data = AngleData(q, s, rod.EI)
     starts = _starts(P, method, Kp, data, n_starts)
     if method == "gaussian" and Kp > 0:
@@ -733,22 +688,17 @@ def fit_rod(
     noise = noise_from_data(q, s)
     if not np.isfinite(noise):
         noise = np.inf
-    best = None
     if method == "fourier" and FOURIER_L1 > 0:
         starts = [_fourier_l1(P, starts[0], dof, max_iter, noise=noise)]
-    for x0 in starts:
+
+    def run(x0):
         P._last_s = None
-        if solver == "lm":
-            res = levenberg_marquardt(P.residuals, x0, x_scale=P.x_scale, max_iter=max_iter, dof=dof, decrement_tol=1e-6, cost_atol=COST_ATOL, covariance=False)
-        else:
-            n = len(x0)
-            res = iterated_ekf(P.residuals, x0, x_scale=P.x_scale, Q=1e-2 * np.eye(n), max_iter=max_iter, dof=dof, decrement_tol=1e-6, cost_atol=COST_ATOL)
-        if best is None or res.cost < best.cost:
-            best = res
-        # the other starts only matter when this one does not explain the data
-        if best.converged and np.sqrt(2 * best.cost / max(dof, 1)) * P.sigma_ref <= 1.3 * noise:
-            break
-    res = best
+        return solve(P, x0, solver, max_iter=max_iter, dof=dof)
+
+    # the other starts only matter when one does not explain the data
+    res = solve_from_starts(starts, run, explains=lambda b: b.converged and np.sqrt(2 * b.cost / max(dof, 1)) * P.sigma_ref <= 1.3 * noise)
+    if res is None:
+        raise FloatingPointError("no starting point could be fitted")
     x = res.x
     ev = P.evaluate(x[None, :])
     r_m = ev.r[0] * P.sigma_ref
@@ -814,7 +764,7 @@ def fit_rod(
         loads.sort(key=lambda r: r.s)
     m_eff = P.m_eff
     rss = float(np.sum(r_m[: P.m_data] ** 2))
-    bic = m_eff * np.log(max(rss, 1e-300) / m_eff) + P.n * np.log(m_eff)
+    bic_ = bic(rss, m_eff, P.n)
     fit = RodFit(
         method=method,
         solver=solver,
@@ -831,7 +781,7 @@ def fit_rod(
         iterations=res.iterations,
         solver_converged=res.converged,
         message=res.message,
-        bic=float(bic),
+        bic=bic_,
         extra={"J_phys": Jp, "idx": idx, "phys": phys, "inflation": infl},
     )
     fit.extra["noise_data"] = noise
@@ -931,8 +881,7 @@ def estimate_rod(rod, points, s, *, method="dirac", n_loads=1, solver="lm", four
     """
     if n_loads == "auto":
         fits = [fit_rod(rod, points, s, method="dirac", K=k, solver=solver, **kw) for k in range(0, max_k + 1)]
-        bics = [f.bic if _significant(f) else np.inf for f in fits]
-        k_best = int(np.argmin(bics))
+        k_best, bics = select_by_bic(fits, lambda f: f.bic, _significant)
         if method == "dirac":
             out = fits[k_best]
         else:

@@ -45,6 +45,7 @@ import numpy as np
 from ..mechanics import DEFAULT_STEPS, Dirac, Fourier, Gaussian, Rod, integrate
 from ..mechanics._loads import sigmoid_bound_inverse, sine_bound, sine_bound_inverse
 from ._closest import closest_points
+from ._problem import Problem
 
 _D = np.array([1.0, -1.0, -1.0])  # diag of the frame flip between s and L - s
 
@@ -278,7 +279,16 @@ class Evaluation:
     t_T: np.ndarray  # (B, 3) model -> world translation
 
 
-class RodShapeProblem:
+#: the rod's convergence policy (whitened residuals, chi^2 / 2 units): stop when a full
+#: Gauss-Newton step would gain less than DECREMENT_TOL (every unknown within ~1e-3 of its
+#: standard deviation of the minimum) ...
+DECREMENT_TOL = 1e-6
+#: ... or after two steps that each gain less than COST_ATOL: Delta chi^2 = 2e-4 moves every
+#: unknown by ~0.014 of its standard deviation, statistically nothing
+COST_ATOL = 1e-4
+
+
+class RodShapeProblem(Problem):
     """Fit ``load`` (a :class:`LoadModel`) to centreline ``points`` of a cantilever.
 
     ``points`` (N, 3) [m] in the base frame, ordered base to tip, with arc
@@ -311,8 +321,6 @@ class RodShapeProblem:
             free[ng + 3] = False  # alpha (about x)
         self.free = free
         self.scale_full = np.concatenate([load.scales(self.Fc, L), [1e-4, 1e-4, 1e-4, 1e-3, 1e-3]])
-        self.x_scale = self.scale_full[free]
-        self.n = int(free.sum())
         self.interior = q[1:-1]
         self.s_interior = self.s_data[1:-1]
         nq = len(self.interior)
@@ -321,6 +329,27 @@ class RodShapeProblem:
         self._last_s = None
         self.prior_tau = None
         self.m_data = self.m
+
+    @property
+    def n(self) -> int:
+        """Number of free unknowns."""
+        return int(self.free.sum())
+
+    @property
+    def n_data(self) -> int:
+        """Measurement rows (the regularization rows after them have known sigmas)."""
+        return self.m_data
+
+    def x_scale(self) -> np.ndarray:
+        """``(n,)`` typical size of each free unknown."""
+        return self.scale_full[self.free]
+
+    def solver_options(self, solver: str) -> dict:
+        """The rod's policy: statistical stopping tests; the EKF's damping ``Q = 1e-2 I``; LM leaves
+        the covariance to :func:`crest.estimation._estimate._uncertainty` (physical coordinates)."""
+        if solver == "ekf":
+            return {"Q": 1e-2, "decrement_tol": DECREMENT_TOL, "cost_atol": COST_ATOL}
+        return {"decrement_tol": DECREMENT_TOL, "cost_atol": COST_ATOL, "covariance": False}
 
     def set_prior(self, tau):
         """Gaussian prior ``gamma ~ N(0, tau^2)`` on the free load parameters (Tikhonov rows ``gamma / tau``)."""

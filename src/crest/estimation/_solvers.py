@@ -1,23 +1,24 @@
-"""Generic nonlinear least-squares solvers on a *batched* residual function.
+"""crest's one fitting core: Levenberg-Marquardt and the iterated EKF on a :class:`~crest.estimation.Problem`.
 
-Every solver here takes ``fun(X) -> R`` with ``X`` of shape ``(B, n)`` (B
-parameter vectors) and ``R`` of shape ``(B, m)`` (their residuals).  One call
-evaluates many parameter vectors, so a forward-difference Jacobian costs ONE
-call with ``B = n + 1`` rows (for a rod: one batched ``crest.mechanics.integrate``),
-never a Python loop over parameters.
+Every robot's model -- the rod (:class:`~crest.estimation.RodShapeProblem`), the tendon robot
+(:class:`~crest.estimation.TendonProblem`), a toy in a test -- is fitted by these functions; a
+model declares its residuals, scales, bounds, Jacobian and its own convergence policy
+(:meth:`Problem.solver_options`), never a solver of its own.  A plain batched function
+``fun((B, n)) -> (B, m)`` is accepted too (wrapped in a :class:`FunctionProblem`).
 
-Residuals are expected *whitened* (divided by a nominal noise level, or by the
-square root of their weight), so the least-squares objective is
-``0.5 * sum(r**2)``.  Unknowns are scaled internally by ``x_scale`` to order
-one (the damping and the convergence tests act on ``x / x_scale``); results are
-returned in the caller's coordinates.
+Residuals are *whitened*, so the objective is ``0.5 * sum(r**2)``.  Unknowns are scaled
+internally by ``x_scale`` to order one (the damping and the convergence tests act on
+``x / x_scale``); results are returned in the caller's coordinates.
 
-* :func:`levenberg_marquardt` -- damped Gauss-Newton with Nielsen's damping
-  update and a batched line of trial dampings.
-* :func:`iterated_ekf` -- the iterated extended Kalman filter of eq. 4.2 with
-  ``Q`` as damping (dissertation sec. 4.1).
-* :func:`gauss_newton_covariance` -- ``sigma^2 (J^T J)^-1`` with ``sigma``
-  estimated from the residuals: the Cramer-Rao bound evaluated at the estimate.
+* :func:`levenberg_marquardt` -- damped Gauss-Newton with Nielsen's damping update, a batched
+  line of trial dampings, optional geodesic acceleration and bounds by projection.
+* :func:`iterated_ekf` -- the iterated extended Kalman filter of eq. 4.2 with ``Q`` as damping
+  (dissertation sec. 4.1).
+* :func:`solve` -- either, with the problem's policy; :func:`solve_from_starts` -- the
+  multi-start driver (the lowest cost wins; stop at the first start that explains the data).
+* convergence: the Gauss-Newton decrement (:func:`gn_decrement`: the cost a full undamped
+  step would still remove -- in chi^2 / 2 units, half the squared Mahalanobis length of the
+  remaining step), besides the usual gradient / step / cost tests.
 """
 
 from __future__ import annotations
@@ -26,18 +27,22 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._covariance import posterior_covariance
+from ._problem import _call, as_problem
+
 
 @dataclass
 class LeastSquaresResult:
     """Outcome of a solver, in the caller's coordinates.
 
     ``x`` (n,) solution; ``r`` (m,) residuals at ``x``; ``J`` (m, n) their
-    Jacobian; ``cov`` (n, n) covariance of ``x`` (Gauss-Newton, or the EKF
-    posterior); ``sigma`` the noise level estimated from the residuals (in
-    residual units: 1 means "as nominal"); ``iterations``; ``n_rows`` number of
-    parameter vectors evaluated in all; ``converged`` by the step/gradient
-    tests (the caller should also judge the residual against the noise);
-    ``message`` says which test stopped the iteration.
+    Jacobian; ``cov`` (n, n) covariance of ``x`` (:func:`posterior_covariance`:
+    Gauss-Newton with the problem's prior rows, or the EKF posterior); ``sigma`` the
+    noise level estimated from the residuals (in residual units: 1 means "as nominal");
+    ``iterations``; ``n_rows`` number of parameter vectors evaluated in all (by the
+    solver's own calls; a problem's :meth:`~Problem.linearize` override is counted as
+    ``n + 1``); ``converged`` by the step/gradient/decrement tests (the caller should also
+    judge the residual against the noise); ``message`` says which test stopped the iteration.
     """
 
     x: np.ndarray
@@ -53,66 +58,68 @@ class LeastSquaresResult:
     extra: dict = field(default_factory=dict)
 
 
-def _call(fun, X):
-    R = np.asarray(fun(np.atleast_2d(X)), dtype=float)
-    if R.ndim != 2 or R.shape[0] != np.atleast_2d(X).shape[0]:
-        raise ValueError(f"fun must map (B, n) to (B, m); got {R.shape} for B = {np.atleast_2d(X).shape[0]}")
-    return R
+def _cost(r) -> float:
+    return 0.5 * float(r @ r) if np.all(np.isfinite(r)) else np.inf
 
 
-def fd_jacobian(fun, x, *, x_scale=1.0, step=1e-6, r0=None):
-    """Forward-difference Jacobian in one batched call.
+def gn_decrement(A, g, free=None) -> float:
+    """``0.5 g^T A^-1 g``: the cost decrease of the undamped Gauss-Newton step (``A = J^T J``, ``g = J^T r``).
 
-    ``x`` (n,); the perturbation of unknown ``j`` is ``step * x_scale[j]``.
-    Returns ``(r0, J)`` with ``r0`` (m,) and ``J`` (m, n) in the caller's units.
-    If ``r0`` is given the base point is not re-evaluated.
+    ``free``: mask of the unknowns not held on a bound (the others take no step).
     """
-    x = np.asarray(x, dtype=float)
-    n = x.size
-    h = step * np.broadcast_to(np.asarray(x_scale, dtype=float), (n,))
-    X = np.repeat(x[None, :], n + (r0 is None), axis=0)
-    off = 1 if r0 is None else 0
-    X[off + np.arange(n), np.arange(n)] += h
-    R = _call(fun, X)
-    if r0 is None:
-        r0 = R[0]
-    J = (R[off:] - r0[None, :]).T / h
-    return r0, J
+    if free is not None and not np.all(free):
+        A, g = A[np.ix_(free, free)], g[free]
+    if g.size == 0:
+        return 0.0
+    return 0.5 * float(g @ np.linalg.lstsq(A, g, rcond=1e-12)[0])
 
 
-def gauss_newton_covariance(J, r, dof=None, *, rcond=1e-12):
-    """``(cov, sigma)``: ``sigma^2 (J^T J)^-1`` with ``sigma^2 = sum r^2 / dof``.
+class _Scaled:
+    """A problem seen in the scaled unknowns ``u = x / x_scale``."""
 
-    ``dof`` defaults to ``m - n``.  ``J`` is (m, n) and ``r`` (m,), both whitened.
-    A rank-deficient ``J^T J`` gives a pseudo-inverse (directions it cannot
-    resolve come out with zero variance, so check :func:`rank` or pass a
-    well-posed problem); ``rcond`` is relative to the largest singular value.
-    """
-    J = np.asarray(J, dtype=float)
-    r = np.asarray(r, dtype=float)
-    m, n = J.shape
-    dof = m - n if dof is None else dof
-    if dof <= 0:
-        raise ValueError(f"need more residuals than unknowns (dof = {dof})")
-    sigma = float(np.sqrt(np.sum(r**2) / dof))
-    # SVD of J: (J^T J)^-1 = V diag(1/s^2) V^T, better conditioned than forming J^T J
-    _, s, Vt = np.linalg.svd(J, full_matrices=False)
-    keep = s > rcond * (s[0] if s.size else 0.0)
-    inv = np.where(keep, 1.0 / np.where(keep, s, 1.0) ** 2, 0.0)
-    cov = (Vt.T * inv) @ Vt
-    return sigma**2 * cov, sigma
+    def __init__(self, problem):
+        self.p = problem
+        self.xs = np.broadcast_to(np.asarray(problem.x_scale(), dtype=float), (problem.n,)).copy()
+        self.rows = 0
+
+    def residuals(self, U):
+        U = np.atleast_2d(U)
+        self.rows += U.shape[0]
+        return _call(self.p.residuals, U * self.xs)
+
+    def linearize(self, u, r=None):
+        self.rows += self.p.n + (r is None)
+        r, J = self.p.linearize(u * self.xs, r)
+        return np.asarray(r, dtype=float), np.asarray(J, dtype=float) * self.xs[None, :]
+
+    def project(self, U):
+        return self.p.project(np.asarray(U) * self.xs) / self.xs
+
+    def free(self, u, g):
+        return ~np.asarray(self.p.active(u * self.xs, g), dtype=bool)
 
 
-def _scaled(fun, x_scale):
-    return lambda U: fun(U * x_scale)
+def _result(S, u, r, J, cost, it, converged, message, *, dof, covariance, prior_information=None, extra=None):
+    n = u.size
+    Jx = J / S.xs[None, :]
+    d = (r.size - n) if dof is None else dof
+    if covariance and d > 0:
+        pi = None if prior_information is None else prior_information / S.xs[:, None] / S.xs[None, :]
+        cov, sigma = posterior_covariance(Jx, r, S.p.n_data, d, pi)
+    else:
+        cov = np.full((n, n), np.nan)
+        sigma = float(np.sqrt(np.sum(r**2) / d)) if d > 0 and np.all(np.isfinite(r)) else np.nan
+    return LeastSquaresResult(
+        x=u * S.xs, r=r, J=Jx, cov=cov, sigma=sigma, cost=cost, iterations=it, n_rows=S.rows, converged=converged, message=message, extra=extra or {}
+    )
 
 
 def levenberg_marquardt(
-    fun,
+    problem,
     x0,
     *,
-    x_scale=1.0,
-    step: float = 1e-6,
+    x_scale=None,
+    step: float | None = None,
     max_iter: int = 200,
     gtol: float = 1e-8,
     xtol: float = 1e-9,
@@ -123,84 +130,95 @@ def levenberg_marquardt(
     upper=None,
     decrement_tol: float | None = None,
     cost_atol: float | None = None,
+    stall: tuple[int, float] | None = None,
+    accel: bool = False,
     covariance: bool = True,
     mu0: float | None = None,
 ) -> LeastSquaresResult:
-    """Levenberg-Marquardt on a batched residual ``fun((B, n)) -> (B, m)``.
+    """Levenberg-Marquardt on a :class:`Problem` (or a batched residual ``fun((B, n)) -> (B, m)``).
 
-    Each iteration costs two calls: the Jacobian (``n + 1`` rows, or ``n``
-    when the point is already evaluated) and one call with a few trial steps
-    at dampings ``mu * trial_dampings`` (the best is kept; Nielsen's update of
-    ``mu`` from the gain ratio).  Damping is ``mu I`` in the scaled unknowns
-    ``x / x_scale``.  Optional ``lower``/``upper`` clip the unknowns (a simple
-    projection; prefer smooth reparameterizations).
+    Each iteration costs one linearization (:meth:`Problem.linearize`: ``n`` rows of
+    forward differences by default, the base point already evaluated) and one batched call
+    with a few trial steps at dampings ``mu * trial_dampings`` (the best is kept; Nielsen's
+    update of ``mu`` from the gain ratio).  Damping is ``mu I`` in the scaled unknowns
+    ``x / x_scale``.  Bounds: every trial point is projected (:meth:`Problem.project`), and
+    unknowns the problem reports :meth:`~Problem.active` (on a bound, pushed outward) take
+    no step.  ``x_scale``, ``lower``, ``upper``, ``step`` only with a plain function.
 
-    Stops when ``max |J^T r| <= gtol * (1 + cost)`` (scaled gradient), the scaled
-    step is below ``xtol * (xtol + |u|)``, or an accepted step reduces the cost by
-    less than ``ftol`` relative; ``converged`` is False after ``max_iter``.
+    Stops when ``max |J^T r| <= gtol * (1 + cost)`` (scaled gradient over the free
+    unknowns), the scaled step is below ``xtol * (xtol + |u|)``, or an accepted step reduces
+    the cost by less than ``ftol`` relative; ``converged`` is False after ``max_iter``.
 
-    Two statistical tests for whitened residuals: ``decrement_tol`` stops when
-    the undamped Gauss-Newton step would lower the cost by less than this (1e-6:
-    every unknown is within ~1e-3 of its standard deviation of the minimum);
-    ``cost_atol`` stops after two consecutive accepted steps that each lowered the
-    cost by less than this -- an optimum *beyond* a bounded reparameterization (a
-    load pressed to the tip, ``mu = L`` with the flat sine bound) keeps a finite
-    decrement while the steps shrink geometrically.  ``covariance=False`` skips
-    the final covariance (``cov`` is NaN) for callers that compute their own.
-    ``mu0``: the initial damping (scaled unknowns; default ``1e-3 max diag J^T J``), e.g. the
-    ``extra["mu"]`` a previous solve of a nearly equal problem ended with (a warm start that
-    does not spend its first steps shrinking a cold damping).
+    Statistical tests for whitened residuals: ``decrement_tol`` stops when the undamped
+    Gauss-Newton step would lower the cost by less than this (:func:`gn_decrement`; 1e-6:
+    every unknown is within ~1e-3 of its standard deviation of the minimum), checked at
+    every new point including the start; ``cost_atol`` stops after two consecutive accepted
+    steps that each lowered the cost by less than this -- an optimum *beyond* a bounded
+    reparameterization (a load pressed to the tip, ``mu = L`` with the flat sine bound)
+    keeps a finite decrement while the steps shrink geometrically; ``stall = (k, tol)``
+    stops when the last ``k`` accepted steps together lowered it by less than ``tol`` (a flat
+    valley the local model cannot cross).  ``accel``: geodesic acceleration (Transtrum &
+    Sethna 2012: the second directional derivative of ``r`` along the step bends it along a
+    curved valley; one extra row per trial).  ``covariance=False`` skips the final
+    covariance (``cov`` is NaN) for callers that compute their own.  ``mu0``: the initial
+    damping (scaled unknowns; default ``1e-3 max diag J^T J``), e.g. the ``extra["mu"]`` a
+    previous solve of a nearly equal problem ended with.
     """
-    xs = np.broadcast_to(np.asarray(x_scale, dtype=float), np.shape(x0)).copy()
-    f = _scaled(fun, xs)
-    u = np.asarray(x0, dtype=float) / xs
+    P = as_problem(problem, x0, x_scale=x_scale, lower=lower, upper=upper, step=step)
+    S = _Scaled(P)
+    u = S.project(np.asarray(x0, dtype=float) / S.xs)
     n = u.size
-    lo = None if lower is None else np.broadcast_to(np.asarray(lower, float), (n,)) / xs
-    hi = None if upper is None else np.broadcast_to(np.asarray(upper, float), (n,)) / xs
-
-    def clip(U):
-        if lo is not None:
-            U = np.maximum(U, lo)
-        if hi is not None:
-            U = np.minimum(U, hi)
-        return U
-
-    r, J = fd_jacobian(f, u, step=step)
-    rows = n + 1
-    cost = 0.5 * float(r @ r)
-    A = J.T @ J
-    g = J.T @ r
+    r, J = S.linearize(u)
+    cost = _cost(r)
+    A, g = J.T @ J, J.T @ r
     mu = 1e-3 * max(float(np.max(np.diag(A))), 1e-12) if mu0 is None else float(mu0)
     nu = 2.0
     trial = np.asarray(trial_dampings, dtype=float)
     it = 0
     converged, message = False, f"no convergence after {max_iter} iterations"
-    eye = np.eye(n)
-    small_gain = 0
+    small_gain, history, fresh = 0, [cost], True
     while it < max_iter:
-        if np.max(np.abs(g)) <= gtol * (1.0 + cost):
+        free = S.free(u, g)
+        if np.max(np.abs(g[free]), initial=0.0) <= gtol * (1.0 + cost):
             converged, message = True, "gradient below tolerance"
             break
-        if decrement_tol is not None and it > 0:
-            dec = 0.5 * float(g @ np.linalg.lstsq(A, g, rcond=1e-12)[0])
-            if dec <= decrement_tol:
+        if decrement_tol is not None and fresh:
+            fresh = False
+            if gn_decrement(A, g, free) <= decrement_tol:
                 converged, message = True, "Gauss-Newton decrement below tolerance"
                 break
         it += 1
-        # a small line of dampings, evaluated in one batched call
-        H = []
-        for t in trial:
+        Af, gf, nf = A[np.ix_(free, free)], g[free], int(free.sum())
+        H = np.zeros((trial.size, n))
+        Ms = []
+        for i, t in enumerate(trial):
+            M = Af + mu * t * np.eye(nf)
+            Ms.append(M)
             try:
-                H.append(-np.linalg.solve(A + mu * t * eye, g))
+                H[i, free] = -np.linalg.solve(M, gf)
             except np.linalg.LinAlgError:
-                H.append(-np.linalg.lstsq(A + mu * t * eye, g, rcond=None)[0])
-        H = np.array(H)
-        U = clip(u[None, :] + H)
+                H[i, free] = -np.linalg.lstsq(M, gf, rcond=None)[0]
+        if accel:
+            # geodesic acceleration: rvv ~ second directional derivative of r along h
+            tt = 0.1
+            Rv = S.residuals(u[None, :] + tt * H)
+            for i in range(trial.size):
+                if not np.all(np.isfinite(Rv[i])):
+                    continue
+                rvv = (2.0 / tt) * ((Rv[i] - r) / tt - J @ H[i])
+                a = np.zeros(n)
+                try:
+                    a[free] = -np.linalg.solve(Ms[i], J[:, free].T @ rvv)
+                except np.linalg.LinAlgError:
+                    continue
+                if 2.0 * np.linalg.norm(a) <= 0.75 * np.linalg.norm(H[i]):
+                    H[i] = H[i] + 0.5 * a
+        U = S.project(u[None, :] + H)
         H = U - u[None, :]
-        Rt = _call(f, U)
-        rows += len(U)
-        costs = 0.5 * np.sum(Rt**2, axis=1)
-        costs[~np.isfinite(costs)] = np.inf
+        Rt = S.residuals(U)
+        with np.errstate(over="ignore", invalid="ignore"):
+            costs = 0.5 * np.sum(Rt**2, axis=1)
+        costs[~np.isfinite(costs) | ~np.all(np.isfinite(Rt), axis=1)] = np.inf
         k = int(np.argmin(costs))
         h = H[k]
         pred = -(g @ h) - 0.5 * h @ A @ h  # predicted reduction of the model
@@ -208,16 +226,14 @@ def levenberg_marquardt(
         small_step = np.linalg.norm(h) <= xtol * (xtol + np.linalg.norm(u))
         if actual > 0 and np.isfinite(costs[k]):
             rho = actual / pred if pred > 0 else 1.0
-            mu_used = mu * trial[k]
-            mu = mu_used * max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+            mu = mu * trial[k] * max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
             nu = 2.0
             u = U[k]
-            old = cost
-            cost = costs[k]
-            r, J = fd_jacobian(f, u, step=step, r0=Rt[k])
-            rows += n
-            A = J.T @ J
-            g = J.T @ r
+            old, cost = cost, costs[k]
+            history.append(cost)
+            r, J = S.linearize(u, Rt[k])
+            A, g = J.T @ J, J.T @ r
+            fresh = True
             if small_step:
                 converged, message = True, "step below tolerance"
                 break
@@ -228,6 +244,14 @@ def levenberg_marquardt(
             if small_gain >= 2:
                 converged, message = True, "cost reduction below absolute tolerance"
                 break
+            if decrement_tol is not None:
+                fresh = False
+                if gn_decrement(A, g, S.free(u, g)) <= decrement_tol:
+                    converged, message = True, "Gauss-Newton decrement below tolerance"
+                    break
+            if stall is not None and len(history) > stall[0] and history[-stall[0] - 1] - cost < stall[1]:
+                converged, message = True, f"cost flat (< {stall[1]} over {stall[0]} steps)"
+                break
         else:
             if small_step:
                 converged, message = True, "step below tolerance"
@@ -237,106 +261,107 @@ def levenberg_marquardt(
             if not np.isfinite(mu) or mu > 1e30:
                 message = "damping diverged (no descent direction)"
                 break
-    Jx = J / xs[None, :]
-    m = r.size
-    d = (m - n) if dof is None else dof
-    if d > 0 and covariance:
-        cov, sigma = gauss_newton_covariance(Jx, r, d)
-    else:
-        cov, sigma = np.full((n, n), np.nan), (float(np.sqrt(np.sum(r**2) / d)) if d > 0 else np.nan)
-    return LeastSquaresResult(
-        x=u * xs, r=r, J=Jx, cov=cov, sigma=sigma, cost=cost, iterations=it, n_rows=rows, converged=converged, message=message, extra={"mu": mu}
-    )
+    return _result(S, u, r, J, cost, it, converged, message, dof=dof, covariance=covariance, extra={"mu": mu})
 
 
 def iterated_ekf(
-    fun,
+    problem,
     x0,
     *,
-    x_scale=1.0,
+    x_scale=None,
     Sigma0=None,
     Q=None,
     W=None,
-    step: float = 1e-6,
+    step: float | None = None,
     max_iter: int = 200,
     xtol: float = 1e-9,
     dof=None,
     decrement_tol: float | None = None,
     cost_atol: float | None = None,
+    descent: bool = False,
+    q_growth: float | None = None,
 ) -> LeastSquaresResult:
     """The iterated extended Kalman filter of eq. 4.2 on time-invariant data.
 
     ``Sigma_bar = Sigma + Q;  K = Sigma_bar H^T (H Sigma_bar H^T + W^-1)^-1;
-    x <- x + K z;  Sigma <- (I - K H) Sigma_bar`` with ``z = -fun(x)`` (the
-    residual is model minus measurement) and ``H`` its batched FD Jacobian.
-    ``Q`` acts as a Levenberg-Marquardt-like damping (``Sigma_bar^-1`` is the
-    damping of the equivalent normal equations); the fixed point is a
-    stationary point of ``0.5 |W^1/2 r|^2``, the same as least squares.
+    x <- x + K z;  Sigma <- (I - K H) Sigma_bar`` with ``z = -r(x)`` (the residual is model
+    minus measurement) and ``H`` from :meth:`Problem.linearize`.  ``Q`` acts as a
+    Levenberg-Marquardt-like damping (``Sigma_bar^-1`` is the damping of the equivalent
+    normal equations); the fixed point is a stationary point of ``0.5 |W^1/2 r|^2``, the
+    same as least squares.  Bounds as in :func:`levenberg_marquardt`.
 
-    All matrices are in the *scaled* unknowns ``x / x_scale``; defaults:
-    ``Sigma0 = 1e4 I`` (a diffuse prior), ``Q = 1e-2 I``, ``W = I`` (whitened
-    residuals).  The update is computed in information form,
-    ``(Sigma_bar^-1 + H^T W H)^-1``, which is exact and costs n x n solves.
+    All matrices are in the *scaled* unknowns ``x / x_scale``; defaults: ``Sigma0 = 1e4 I``
+    (a diffuse prior), ``Q = 1e-2 I``, ``W = I`` (whitened residuals); scalars mean that
+    times ``I``.  The update is computed in information form, ``(Sigma_bar^-1 + H^T W
+    H)^-1``, which is exact and costs n x n solves.
 
-    Returned covariance: re-using the same data at every iteration would count
-    it once per iteration, so the recursion's ``Sigma`` (kept in
-    ``extra["filter_cov"]``) is over-confident.  ``cov`` is the posterior of a
-    single measurement update from the prior ``Sigma0`` at the converged
-    linearization, with ``W`` rescaled by the residual-estimated noise:
-    ``(Sigma0^-1 + H^T H / sigma^2)^-1`` -- with a diffuse prior this is the
-    Gauss-Newton covariance.
+    A filter step into a region where the model has no solution (non-finite residuals) --
+    or, with ``descent``, one that raises the cost -- is retried with ``Sigma_bar`` reduced
+    tenfold (``Q`` as the damping of eq. 4.2; up to ten times).  With ``q_growth`` the
+    reduction is kept: ``Sigma`` stays reduced and ``Q`` regrows by ``q_growth`` per
+    accepted step up to its initial value; without it the next step starts again from ``Q``.
 
-    Stops when the scaled step is below ``xtol``, after two iterations that each
-    lowered the cost by less than ``cost_atol``, or (``decrement_tol``, whitened
-    residuals) when the undamped Gauss-Newton step would lower the cost by
-    less than ``decrement_tol``: the filter's damping makes its last steps
-    geometric, so a step test alone needs many iterations for digits that are
-    statistically meaningless.
+    Stops when the scaled step is below ``xtol``, after two iterations that each lowered the
+    cost by less than ``cost_atol``, or (``decrement_tol``) when the undamped Gauss-Newton
+    step would lower the cost by less than it (:func:`gn_decrement`): the filter's damping
+    makes its last steps geometric, so a step test alone needs many iterations for digits
+    that are statistically meaningless.
+
+    Returned covariance: re-using the same data at every iteration would count it once per
+    iteration, so the recursion's ``Sigma`` (kept in ``extra["filter_cov"]``) is
+    over-confident.  ``cov`` is the posterior of a single measurement update from the prior
+    ``Sigma0`` at the converged linearization, the measurement rows rescaled by the
+    residual-estimated noise (:func:`posterior_covariance`): with a diffuse prior this is
+    the Gauss-Newton covariance.
     """
-    xs = np.broadcast_to(np.asarray(x_scale, dtype=float), np.shape(x0)).copy()
-    f = _scaled(fun, xs)
-    u = np.asarray(x0, dtype=float) / xs
+    P = as_problem(problem, x0, x_scale=x_scale, step=step)
+    S = _Scaled(P)
+    u = S.project(np.asarray(x0, dtype=float) / S.xs)
     n = u.size
-    S0 = 1e4 * np.eye(n) if Sigma0 is None else np.asarray(Sigma0, dtype=float)
-    Qm = 1e-2 * np.eye(n) if Q is None else np.asarray(Q, dtype=float)
-    Sigma = S0.copy()
-    rows = 0
+    eye = np.eye(n)
+    S0 = 1e4 * eye if Sigma0 is None else (np.asarray(Sigma0, dtype=float) * (eye if np.ndim(Sigma0) == 0 else 1.0))
+    Qm = 1e-2 * eye if Q is None else (np.asarray(Q, dtype=float) * (eye if np.ndim(Q) == 0 else 1.0))
+    Sigma, q = S0.copy(), 1.0  # q: the current fraction of Q
+    Wd = None if W is None else np.asarray(W, dtype=float)
+    r, H = S.linearize(u)
+    cost = _cost(r)
+    it, small_gain = 0, 0
     converged, message = False, f"no convergence after {max_iter} iterations"
-    r = None
-    it = 0
-    small_gain = 0
     while it < max_iter:
-        r, H = fd_jacobian(f, u, step=step, r0=r)
-        rows += n + (1 if it == 0 else 0)
-        Wm = np.eye(r.size) if W is None else W
-        HtW = H.T * np.diag(Wm)[None, :] if np.ndim(Wm) == 2 and np.allclose(Wm, np.diag(np.diag(Wm))) else H.T @ Wm
-        if decrement_tol is not None:
-            g = HtW @ r
-            if 0.5 * float(g @ np.linalg.lstsq(HtW @ H, g, rcond=1e-12)[0]) <= decrement_tol:
-                converged, message = True, "Gauss-Newton decrement below tolerance"
-                break
-        old_cost = 0.5 * float(r @ r)
+        free = S.free(u, H.T @ r)
+        ix = np.ix_(free, free)
+        Hf = H[:, free]
+        HtW = Hf.T if Wd is None else Hf.T @ Wd
+        if decrement_tol is not None and gn_decrement(HtW @ Hf, HtW @ r) <= decrement_tol:
+            converged, message = True, "Gauss-Newton decrement below tolerance"
+            break
         it += 1
+        old_cost = cost
         for shrink in range(10):
-            # a step into a region where the model has no solution (non-finite
-            # residuals) is retried with the predicted covariance reduced tenfold:
-            # Q as the damping of eq. 4.2 (without this the next Jacobian was NaN and
-            # LAPACK failed: rod bench, seed 1, double-03)
             scale = 0.1**shrink
-            Sbar = scale * (Sigma + Qm)
-            info = np.linalg.inv(Sbar) + HtW @ H
-            S_new = np.linalg.inv(info)
+            if q_growth is None:
+                Sbar = scale * (Sigma[ix] + Qm[ix])
+            else:
+                Sbar = Sigma[ix] * scale + q * scale * Qm[ix]
+            S_new = np.linalg.inv(np.linalg.inv(Sbar) + HtW @ Hf)
             S_new = 0.5 * (S_new + S_new.T)
-            du = -S_new @ (HtW @ r)
-            r_new = _call(f, (u + du)[None, :])[0]
-            rows += 1
-            if np.all(np.isfinite(r_new)):
+            du = np.zeros(n)
+            du[free] = -S_new @ (HtW @ r)
+            du = S.project(u + du) - u
+            r_new = S.residuals((u + du)[None, :])[0]
+            c_new = _cost(r_new)
+            if np.isfinite(c_new) and (not descent or c_new <= cost * (1 + 1e-12)):
                 break
         else:
-            message = "the filter step leaves the region where the model has a solution"
+            message = "no descent along the filter step" if descent else "the filter step leaves the region where the model has a solution"
             break
-        Sigma, u, r = S_new, u + du, r_new
-        gain = old_cost - 0.5 * float(r @ r)
+        if q_growth is not None:
+            Sigma = Sigma * scale
+            q = min(q * scale * q_growth, 1.0)
+        Sigma[ix] = S_new
+        u, cost = u + du, c_new
+        r, H = S.linearize(u, r_new)
+        gain = old_cost - cost
         small_gain = small_gain + 1 if (cost_atol is not None and 0 <= gain < cost_atol) else 0
         if small_gain >= 2:
             converged, message = True, "cost reduction below absolute tolerance"
@@ -344,24 +369,44 @@ def iterated_ekf(
         if np.linalg.norm(du) <= xtol * (xtol + np.linalg.norm(u)):
             converged, message = True, "step below tolerance"
             break
-    r, H = fd_jacobian(f, u, step=step, r0=r)
-    rows += n
-    m = r.size
-    d = (m - n) if dof is None else dof
-    sigma = float(np.sqrt(np.sum(r**2) / d)) if d > 0 else np.nan
-    Jx = H / xs[None, :]
-    post = np.linalg.inv(np.linalg.inv(S0) + H.T @ H / max(sigma, 1e-300) ** 2)
-    cov = post * xs[:, None] * xs[None, :]
-    return LeastSquaresResult(
-        x=u * xs,
-        r=r,
-        J=Jx,
-        cov=cov,
-        sigma=sigma,
-        cost=0.5 * float(r @ r),
-        iterations=it,
-        n_rows=rows,
-        converged=converged,
-        message=message,
-        extra={"filter_cov": Sigma * xs[:, None] * xs[None, :]},
+    else:
+        if decrement_tol is not None and gn_decrement(H.T @ H, H.T @ r, S.free(u, H.T @ r)) <= decrement_tol:
+            converged, message = True, "Gauss-Newton decrement below tolerance"
+    return _result(
+        S, u, r, H, cost, it, converged, message, dof=dof, covariance=True,
+        prior_information=np.linalg.inv(S0),
+        extra={"filter_cov": Sigma * S.xs[:, None] * S.xs[None, :]},
     )
+
+
+SOLVERS = ("lm", "ekf")
+
+
+def solve(problem, x0, solver: str = "lm", **options) -> LeastSquaresResult:
+    """:func:`levenberg_marquardt` (``"lm"``) or :func:`iterated_ekf` (``"ekf"``) with the problem's
+    policy (:meth:`Problem.solver_options`), ``options`` overriding it."""
+    if solver not in SOLVERS:
+        raise ValueError(f"solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
+    kw = {**problem.solver_options(solver), **options}
+    return (levenberg_marquardt if solver == "lm" else iterated_ekf)(problem, x0, **kw)
+
+
+def solve_from_starts(starts, run, explains=None):
+    """The multi-start driver: ``run(start)`` for each start in turn, the lowest cost wins.
+
+    ``run(start) -> LeastSquaresResult`` (a start whose model has no solution may raise
+    ``FloatingPointError``: it is skipped); ``explains(best) -> bool``: stop at the first
+    start after which the best result explains the data (the other starts only matter when
+    it does not).  Returns the best result, or None when no start could be solved.
+    """
+    best = None
+    for start in starts:
+        try:
+            res = run(start)
+        except FloatingPointError:
+            continue
+        if best is None or res.cost < best.cost:
+            best = res
+        if explains is not None and explains(best):
+            break
+    return best

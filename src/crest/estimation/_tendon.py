@@ -32,7 +32,11 @@ Starts (:func:`grid_starts`): every K-tuple of a grid of centres, its forces,
 registration and tension errors fitted with the centres held -- all tuples in
 one batch (:func:`fit_rows`) -- and the best few solved in full.
 Covariance: Gauss-Newton, ``(J_m^T J_m / sigma_hat^2 + J_p^T J_p)^-1`` (marker rows scaled by
-the residuals' level over all ``m - n`` degrees of freedom, prior rows as they are; :func:`_result`).
+the residuals' level over all ``m - n`` degrees of freedom, prior rows as they are;
+:func:`~crest.estimation._covariance.posterior_covariance`).  The solvers are crest's one fitting
+core (:mod:`crest.estimation._solvers`); this module is the tendon robot's adapter on it: the
+problem, its policy (:meth:`TendonProblem.solver_options`), the start search and the mapping
+from the unknowns to loads.
 
 :func:`calibrate_density` fits the linear density ``rho`` (eq. 4.9) over many
 gravity-only poses at once (sec. 4.2.1), with one shared registration -- or, for poses
@@ -50,8 +54,9 @@ from scipy.special import erf
 from ..mechanics import Gaussian
 from ..mechanics._loads import sigmoid_bound_inverse
 from ..mechanics._tendon import TENDON_STEPS, TendonRobot, applied_resultant, integrate_tendon, solve_tendon, wrench_scale
-from ._estimate import _inverse
-from ._solvers import LeastSquaresResult, gauss_newton_covariance, levenberg_marquardt
+from ._covariance import posterior_covariance
+from ._problem import Problem
+from ._solvers import levenberg_marquardt, solve, solve_from_starts
 from ._threads import one_blas_thread
 
 #: forward-difference step in the scaled unknowns; the nested boundary-condition
@@ -112,7 +117,7 @@ def gaussian_magnitude(g: Gaussian, gamma, L) -> np.ndarray:
 
 
 @dataclass
-class TendonProblem:
+class TendonProblem(Problem):
     """One case of eq. 4.1: a robot, its measured tensions and marker positions.
 
     Unknowns of the outer solver: ``u = [gamma (4 K), zeta (6), dtau (T)]``
@@ -224,6 +229,20 @@ class TendonProblem:
         L = self.robot.L
         act[2 * K : 3 * K] = ((mu >= L * (1 - 1e-9)) & (g[2 * K : 3 * K] < 0)) | ((mu <= L * 1e-9) & (g[2 * K : 3 * K] > 0))
         return act
+
+    @property
+    def n_data(self) -> int:
+        """Marker rows (3 per disk; the registration, width and tension priors follow)."""
+        return 3 * len(self.markers)
+
+    def solver_options(self, solver: str) -> dict:
+        """The tendon robot's policy: converged when a full Gauss-Newton step would gain less than
+        :data:`GAIN_TOL` or the cost is flat (:data:`STALL_TOL` over :data:`STALL_STEPS`); LM with one
+        damping per iteration and geodesic acceleration; the EKF with ``Q`` as damping, reduced
+        on a step that would raise the cost (eq. 4.2)."""
+        if solver == "ekf":
+            return {"Sigma0": 1e3, "Q": 1e3, "descent": True, "q_growth": 3.0, "xtol": 0.0, "decrement_tol": GAIN_TOL}
+        return {"trial_dampings": (1.0,), "accel": True, "xtol": 0.0, "ftol": 0.0, "decrement_tol": GAIN_TOL, "stall": (STALL_STEPS, STALL_TOL)}
 
     def x_scale(self) -> np.ndarray:
         K = self.n_loads
@@ -365,8 +384,9 @@ class TendonProblem:
         rm[~ok] = np.inf
         return self.residuals_from(rm, X)
 
-    def linearize(self, x):
-        """``(r, J)`` at ``x``: whitened residuals (m,) and their Jacobian (m, n) per *scaled* unknown.
+    def linearize(self, x, r=None):
+        """``(r, J)`` at ``x``: whitened residuals (m,) and their Jacobian (m, n) per unit of ``x``
+        (``r`` is recomputed: the linearization also solves the boundary conditions).
 
         One integration of ``7 + 4 K + T`` robots (:meth:`linearize_rows`).
         Also refreshes the chord Jacobian and the first-order base-wrench
@@ -383,7 +403,7 @@ class TendonProblem:
         r, J, Jinv, da_du = self.linearize_rows(x[None], alpha)
         self._Jinv = Jinv[0]
         self._lin = (x.copy(), alpha[0].copy(), da_du[0])
-        return r[0], J[0]
+        return r[0], J[0] / self.x_scale()[None, :]
 
     def linearize_rows(self, X, alpha, free=None):
         """Batched linearization of rows ``X`` (B, n) with solved scaled base wrenches ``alpha`` (B, 6).
@@ -532,175 +552,8 @@ def _loads_in_base(problem: TendonProblem, x):
     return mu, mag, F
 
 
-def _gn_gain(r, J, free=None):
-    """Cost decrease an undamped Gauss-Newton step would give: ``0.5 g^T (J^T J)^-1 g``.
-
-    Residuals are whitened, so this is in units of chi^2 / 2 -- half the squared
-    Mahalanobis length of the remaining step in the estimate's covariance:
-    below :data:`GAIN_TOL` the remaining change is statistically nothing,
-    whatever the step size (a tiny step in a long valley is *not*
-    convergence).  ``free``: mask of the unknowns not held on a bound.
-    """
-    if free is not None:
-        J = J[:, free]
-    g = J.T @ r
-    A = J.T @ J
-    try:
-        return float(0.5 * g @ np.linalg.solve(A + 1e-12 * np.trace(A) / len(A) * np.eye(len(A)), g))
-    except np.linalg.LinAlgError:
-        return np.inf
-
-
-def _finite_cost(r):
-    return 0.5 * float(r @ r) if np.all(np.isfinite(r)) else np.inf
-
-
-def _free(problem, u, xs, r, J):
-    """Mask of unknowns free to move: not a centre held on its bound by the gradient."""
-    return ~problem.active(u * xs, J.T @ r)
-
-
-def solve_lm(problem: TendonProblem, x0, *, max_iter: int = 30, accel: bool = True) -> LeastSquaresResult:
-    """Levenberg-Marquardt (Nielsen damping) with :meth:`TendonProblem.linearize` Jacobians.
-
-    Load centres are bounded to [0, L] by projection: a centre on a bound that
-    the gradient pushes outward is held there (the step is solved for the
-    other unknowns).
-    """
-    xs = problem.x_scale()
-    u = problem.project(np.asarray(x0, dtype=float)) / xs
-    r, J = problem.linearize(u * xs)
-    cost = _finite_cost(r)
-    mu = 1e-3 * max(float(np.max(np.sum(J**2, axis=0))), 1e-12)
-    nu = 2.0
-    history = [cost]
-    it, converged, message = 0, False, f"no convergence after {max_iter} iterations"
-    while it < max_iter:
-        free = _free(problem, u, xs, r, J)
-        g = J.T @ r
-        A = J.T @ J
-        if np.max(np.abs(g[free])) <= 1e-8 * (1.0 + cost):
-            converged, message = True, "gradient below tolerance"
-            break
-        it += 1
-        h = np.zeros_like(u)
-        M = A[np.ix_(free, free)] + mu * np.eye(int(free.sum()))
-        h[free] = -np.linalg.solve(M, g[free])
-        if accel:
-            # geodesic acceleration (Transtrum & Sethna 2012): the second directional
-            # derivative of r along h bends the step along a curved valley (a load's
-            # centre against its force near the tip: plain LM crept 0.1 cm an iteration)
-            t = 0.1
-            rv = problem.residuals((u + t * h)[None] * xs)[0]
-            if np.all(np.isfinite(rv)):
-                rvv = (2.0 / t) * ((rv - r) / t - J @ h)
-                a = np.zeros_like(u)
-                a[free] = -np.linalg.solve(M, J[:, free].T @ rvv)
-                if 2.0 * np.linalg.norm(a) <= 0.75 * np.linalg.norm(h):
-                    h = h + 0.5 * a
-        h = problem.project((u + h) * xs) / xs - u
-        rt = problem.residuals((u + h)[None] * xs)[0]
-        ct = _finite_cost(rt)
-        if ct < cost:
-            pred = -(g @ h) - 0.5 * h @ A @ h
-            rho = (cost - ct) / pred if pred > 0 else 1.0
-            mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
-            nu = 2.0
-            u, cost = u + h, ct
-            history.append(cost)
-            r, J = problem.linearize(u * xs)
-            if _gn_gain(r, J, _free(problem, u, xs, r, J)) <= GAIN_TOL:
-                converged, message = True, "Gauss-Newton predicts no further decrease"
-                break
-            if len(history) > STALL_STEPS and history[-STALL_STEPS - 1] - cost < STALL_TOL:
-                converged, message = True, f"cost flat (< {STALL_TOL} over {STALL_STEPS} steps)"
-                break
-        else:
-            mu *= nu
-            nu *= 2.0
-            if mu > 1e30:
-                message = "damping diverged"
-                break
-    return _result(problem, u * xs, r, J / xs[None], cost, it, converged, message)
-
-
-def solve_ekf(problem: TendonProblem, x0, *, max_iter: int = 30, Q: float = 1e3, Sigma0: float = 1e3) -> LeastSquaresResult:
-    """The iterated EKF of eq. 4.2 on time-invariant data (``W`` = whitening, ``Q`` = damping).
-
-    ``Sigma_bar = Sigma + Q;  K = Sigma_bar H^T (H Sigma_bar H^T + I)^-1;
-    x <- x + K z;  Sigma <- (I - K H) Sigma_bar``, in information form, in the
-    scaled unknowns, with ``H`` from :meth:`TendonProblem.linearize`.  ``Q``
-    is the damping of eq. 4.2 (``1/Q`` acts like a Levenberg-Marquardt
-    damping on the scaled unknowns: with ``Q = 1`` directions held mainly by a
-    prior only halved their distance to the optimum per iteration); a step that
-    raises the cost, or leaves the region with a static solution, is retried
-    with ``Q`` and ``Sigma`` reduced tenfold.  Load centres are bounded as in
-    :func:`solve_lm`.
-    """
-    xs = problem.x_scale()
-    u = problem.project(np.asarray(x0, dtype=float)) / xs
-    n = u.size
-    Sigma = Sigma0 * np.eye(n)
-    r, H = problem.linearize(u * xs)
-    cost = _finite_cost(r)
-    q = Q
-    it, converged, message = 0, False, f"no convergence after {max_iter} iterations"
-    while it < max_iter:
-        it += 1
-        free = _free(problem, u, xs, r, H)
-        ix = np.ix_(free, free)
-        Hf = H[:, free]
-        for _ in range(10):
-            Sbar = Sigma[ix] + q * np.eye(int(free.sum()))
-            S_new = np.linalg.inv(np.linalg.inv(Sbar) + Hf.T @ Hf)
-            S_new = 0.5 * (S_new + S_new.T)
-            du = np.zeros(n)
-            du[free] = -S_new @ (Hf.T @ r)
-            du = problem.project((u + du) * xs) / xs - u
-            rt = problem.residuals((u + du)[None] * xs)[0]
-            ct = _finite_cost(rt)
-            if ct <= cost * (1 + 1e-12):
-                break
-            q *= 0.1
-            Sigma = 0.1 * Sigma
-        else:
-            message = "no descent along the filter step"
-            break
-        q = min(q * 3.0, Q)
-        Sigma[ix] = S_new
-        u, cost = u + du, ct
-        r, H = problem.linearize(u * xs)
-        if _gn_gain(r, H, _free(problem, u, xs, r, H)) <= GAIN_TOL:
-            converged, message = True, "Gauss-Newton predicts no further decrease"
-            break
-    return _result(problem, u * xs, r, H / xs[None], _finite_cost(r), it, converged, message)
-
-
-def _result(problem, x, r, J, cost, it, converged, message):
-    """The solver's answer with its covariance ``(J_m^T J_m / s^2 + J_p^T J_p)^-1``.
-
-    ``J_m`` the marker rows, ``J_p`` the prior rows (registration, widths, tension errors: their
-    sigmas are known, so they are not scaled by the residuals' level), ``s^2 = sum r^2 / (m - n)``
-    over all ``m`` rows and ``n`` unknowns -- the expected chi^2 of a problem with priors.  (Was
-    ``s^2 (J^T J)^-1`` with ``s^2`` over ``3 D - 4 K - 6`` degrees of freedom, which left out the
-    prior rows: ``s`` 1.2x too large on the 2-DoF bench, and the priors scaled with it; issue 15.)
-    """
-    m3 = 3 * len(problem.markers)
-    d = len(r) - J.shape[1]
-    if d <= 0 or not (np.all(np.isfinite(J)) and np.all(np.isfinite(r))):
-        cov, sigma = np.full((x.size, x.size), np.nan), np.nan
-    else:
-        s2 = max(float(r @ r) / d, 1e-300)
-        cov, sigma = _inverse(J[:m3].T @ J[:m3] / s2 + J[m3:].T @ J[m3:]), float(np.sqrt(s2))
-    return LeastSquaresResult(x=x, r=r, J=J, cov=cov, sigma=sigma, cost=cost, iterations=it, n_rows=0, converged=converged, message=message)
-
-
 def _solve(problem, x0, solver, max_iter):
-    if solver == "ekf":
-        return solve_ekf(problem, x0, max_iter=max_iter)
-    if solver == "lm":
-        return solve_lm(problem, x0, max_iter=max_iter)
-    raise ValueError(f"solver must be ekf or lm, got {solver!r}")
+    return solve(problem, x0, solver, max_iter=max_iter)
 
 
 #: boundary-condition tolerance (scaled tip wrench) of the start search: a 1e-7 error
@@ -854,20 +707,16 @@ def estimate_case(problem: TendonProblem, *, solver: str = "ekf", x0=None, max_i
         return float(np.sqrt(np.sum(rm**2) / n_seen)) if np.all(np.isfinite(rm)) else np.inf
 
     good = 1.2 * problem.sigma * np.sqrt(3)  # a good fit has RMS ~ sigma sqrt(3 dof / 3D) < sigma sqrt 3
-    res = None
     if x0 is not None:
         res = run(x0)
     else:
-        for _, xs0, alpha in grid_starts(problem):
+
+        def run_start(start):
+            _, xs0, alpha = start
             problem._alpha, problem._last, problem._lin = alpha, None, None
-            try:
-                r = run(xs0)
-            except FloatingPointError:
-                continue
-            if res is None or r.cost < res.cost:
-                res = r
-            if rms_of(res) <= good:
-                break
+            return run(xs0)
+
+        res = solve_from_starts(grid_starts(problem), run_start, explains=lambda best: rms_of(best) <= good)
         problem._last = problem._lin = None
         if res is None:
             raise FloatingPointError("no starting point has a static solution")
@@ -1009,7 +858,7 @@ def _calibrate_density_per_case(probs, tau, case_registration, *, sigma, sigma_t
     prior ``N(0, case_registration[c])`` (whitened by its Cholesky factor).  A Jacobian
     row that changes only registrations re-uses its pose's static solution (the
     boundary-value solves are per distinct ``(rho, dtau_c)``).  Covariance as in
-    :func:`_result`: ``(J_m^T J_m / s^2 + J_p^T J_p)^-1``, ``s^2`` over all ``m - n``
+    :func:`~crest.estimation._covariance.posterior_covariance`: ``(J_m^T J_m / s^2 + J_p^T J_p)^-1``, ``s^2`` over all ``m - n``
     degrees of freedom (the priors' sigmas are known).  ``zeta`` / ``zeta_std``: the mean
     of the poses' registrations and its one sigma; each pose's in ``case_zeta``.
     """
@@ -1050,11 +899,7 @@ def _calibrate_density_per_case(probs, tau, case_registration, *, sigma, sigma_t
     J, r = res.J, res.r
     d = 3 * n_seen + nz + C * T - n  # m - n over the rows that are there (a missing marker has a 0 row)
     ok = bool(np.all(np.isfinite(r)) and np.all(np.isfinite(J)))
-    if ok and d > 0:
-        s2 = max(float(r[:m3] @ r[:m3] + r[m3:] @ r[m3:]) / d, 1e-300)
-        cov = _inverse(J[:m3].T @ J[:m3] / s2 + J[m3:].T @ J[m3:])
-    else:
-        cov = np.full((n, n), np.nan)
+    cov, _ = posterior_covariance(J, r, n_data=m3, dof=d)
     rr = r[:m3].reshape(C, D, 3) * sigma
     per = np.sqrt(np.sum(rr**2, axis=(1, 2)) / np.maximum([np.sum(pb.seen) for pb in probs], 1))
     Zc = res.x[1 : 1 + nz].reshape(C, 6)
