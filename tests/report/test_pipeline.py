@@ -76,6 +76,8 @@ def test_report_cli_exit_code_and_help(reported_dataset):
     r = _crest("report", ds, "--out", out)
     assert r.returncode == 1  # the dataset has failures: reported, and the exit code says so
     assert "failure" in r.stderr and (out / "report" / "index.html").exists()
+    footer = (out / "report" / "index.html").read_text(encoding="utf-8").split("<footer>")[1]
+    assert f"<dt>command</dt><dd>crest report {ds} --out {out}</dd>" in footer  # the command that made it
     h = _crest("reproduce", "--help")
     assert h.returncode == 0 and "Example" in h.stdout
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..pipeline._io import atomic_write_csv, atomic_write_text
+from .._files import atomic_write_csv, atomic_write_text
 from .rod import bench_loads, write_bench
 
 #: (tilt [deg], k1) of the issue's acceptance bench
@@ -53,10 +53,10 @@ def _errors(ds: Path, out: Path) -> pd.DataFrame:
 
 def segment_time(ds: Path, out: Path, repeat: int = 3) -> float:
     """Median time [s] to read and segment one image of ``ds`` (camera model loaded once)."""
-    from ..schemas import load_config
-    from ..pipeline.calibrate_camera import camera_model
     from ..pipeline._runner import CaseFailed
+    from ..pipeline.calibrate_camera import camera_model
     from ..pipeline.segment import find_images, segment_image
+    from ..schemas import load_config
 
     cfg = load_config(ds / "crest.toml")
     model = camera_model(ds, cfg, out, log=lambda m: None)

@@ -29,10 +29,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..pipeline.report import provenance, read_inputs, write_page
 from ..report import Figure, Page, ReportInputs, Section, Table, Text, published, source
 from ..report._compare import mean_error_comparison, rod_comparison, tendon_comparison
 from ..report._dataset import case_figure_maker, figure_contents, method_name, with_method
-from ..pipeline.report import provenance, read_inputs, write_page
 
 PARTS = ("mechanics", "rod", "tendon", "stiffness")
 ROD_METHODS = ("fourier", "dirac")
@@ -75,8 +75,8 @@ def _stages(dataset: Path, out: Path, **options):
 def _rod_task(work: Path, L_mm: int, cases=None):
     """The rod bench of one length (``cases``: a subset of its case ids; the images of a
     case do not depend on which others are simulated: the noise is seeded per case)."""
-    from .rod import write_bench
     from ..pipeline.simulate import simulate
+    from .rod import write_bench
 
     inputs = write_bench(work / "inputs")[L_mm]
     loads = inputs / "LOADS.csv"
@@ -178,9 +178,9 @@ def _pub_note(*names) -> Text:
 
 
 def mechanics_section(figs: dict) -> Section:
+    from ..mechanics import Rod
     from ..report import axial_ambiguity_table, sensitivity_table, sine_rms_table
     from ..report._figures import fig_3_2, fig_3_3, fig_3_5_3_6
-    from ..mechanics import Rod
 
     sec = Section("Mechanics (section 3.1)", id="mechanics")
     sec.blocks.append(Text(

@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 
 from ..mechanics import PointLoads, Rod, solve_cantilever
-from ..pipeline._io import atomic_write_csv, atomic_write_text
+from .._files import atomic_write_csv, atomic_write_text
 
 #: Table 3.2: (rod length mm, test, location mm, magnitude N)
 TABLE_3_2 = [

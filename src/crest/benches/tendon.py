@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..pipeline._io import atomic_write_csv, atomic_write_text
+from .._files import atomic_write_csv, atomic_write_text
 
 # (stroke cm, [(magnitude N, location cm), ...], plane)
 TABLE_4_2 = [

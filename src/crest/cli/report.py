@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import shlex
+import sys
 from pathlib import Path
 
 import typer
@@ -25,7 +27,7 @@ def report(
     from ..pipeline.report import report as run
 
     with user_errors():
-        res = run(dataset, out, jobs=jobs)
+        res = run(dataset, out, jobs=jobs, command=shlex.join(["crest", *sys.argv[1:]]))  # the footer names the command
     typer.echo(f"wrote {res.index} ({res.n_cases} case(s))")
     if res.n_failures:
         err(f"{res.n_failures} failure(s) listed in the report")

@@ -19,7 +19,7 @@ import pandas as pd
 from .. import __version__
 from ..report import Figure, Page, ReportInputs, dataset_page, iter_blocks, render_html, save_png, table_csvs
 from ..schemas import TRUTH_COLUMNS, CrestInputError, check_case_ids, load_config, pixel_from_base, read_csv
-from ._io import atomic_write_bytes, atomic_write_text, output_dir, staged_directory
+from ._io import atomic_write_text, output_dir, staged_directory
 
 IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
 _SETUP_STAGE = {"rod-image": "segment", "tendon-tracker": "ingest"}
@@ -120,7 +120,7 @@ def _render(i: int):
         shutil.copyfile(fig, stage / name)
         with Image.open(stage / name) as im:
             return im.size
-    return save_png(fig, stage / name, write=atomic_write_bytes)
+    return save_png(fig, stage / name)
 
 
 def write_page(page: Page, figures: dict, report_dir, *, jobs: int = 1, before_html=None) -> Path:

@@ -6,14 +6,13 @@ mechanics figures of section 3.1.  Every function draws into a new figure and re
 from __future__ import annotations
 
 import io
-import os
-from pathlib import Path
 
 import matplotlib
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure as MplFigure
 
+from .._files import atomic_write_bytes
 from ._tables import methods_of
 
 COLORS = {"fourier": "#1f77b4", "dirac": "#d62728", "gaussian": "#9467bd"}
@@ -45,25 +44,11 @@ def png_bytes(fig, dpi: int = DPI) -> tuple[bytes, tuple[int, int]]:
     return out.getvalue(), img.size
 
 
-def _write_bytes(path, data: bytes) -> None:
-    """Write beside ``path`` and rename into place (never a half-written PNG under its name)."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
-def save_png(fig, path, dpi: int = DPI, *, write=None) -> tuple[int, int]:
-    """Write ``fig`` as a compact PNG (:func:`png_bytes`) and close it; returns (width, height) px.
-
-    ``write(path, bytes)`` does the writing (the pipeline passes its atomic writer); by default
-    the file is written beside its name and renamed into place.
-    """
+def save_png(fig, path, dpi: int = DPI) -> tuple[int, int]:
+    """Write ``fig`` as a compact PNG (:func:`png_bytes`) atomically (:func:`crest._files.atomic_write_bytes`:
+    never a half-written PNG under its name) and close it; returns (width, height) px."""
     data, size = png_bytes(fig, dpi)
-    (write or _write_bytes)(path, data)
+    atomic_write_bytes(path, data)
     return size
 
 
