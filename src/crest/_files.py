@@ -209,6 +209,40 @@ def _dir_locked(folder: Path):
         os.close(fd)
 
 
+@contextmanager
+def locked_file(path, *, wait: bool = True):
+    """Hold an exclusive ``flock`` on the file ``path`` (created when missing) while the block runs.
+
+    Yields True; False when ``wait`` is False and another process holds it (nothing is held
+    then).  Off POSIX there are no locks (yields True).  The descriptor is in :data:`HELD_FDS`
+    while held, so forked workers close their copy.
+    """
+    if not _HAS_FLOCK:
+        yield True
+        return
+    import fcntl
+
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
+            held = True
+        except OSError:
+            if wait:
+                raise
+            held = False
+        if not held:
+            yield False
+            return
+        HELD_FDS.add(fd)
+        try:
+            yield True
+        finally:
+            HELD_FDS.discard(fd)
+    finally:
+        os.close(fd)  # closing releases the flock
+
+
 def _remove_dead_stages(target: Path) -> None:
     """Remove what a killed :func:`staged_directory` left beside ``target``: ``.NAME.*.partial``
     folders no live run holds (each live one is locked by its run) and ``.NAME.*.old`` folders

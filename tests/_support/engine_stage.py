@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pandas as pd
 
-from crest.pipeline._runner import Case, CaseFailed, digest_bytes, run_stage
+from crest.engine import Case, CaseFailed, digest_bytes, run_stage
 
 TABLES = {
     "traj": {"case": "string", "k": "int64", "t": "float64", "x": "float64"},

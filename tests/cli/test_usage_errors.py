@@ -194,7 +194,7 @@ def test_run_on_sample_data_ends_with_the_report_path(tmp_path, caplog):
 def test_logging_is_silent_by_default_and_never_doubles_a_line():
     """No handler configured (as on the CLI): a failure line is printed once, not again by logging's last resort."""
     code = (
-        "from crest.pipeline._runner import QUIET, _Reporter\n"
+        "from crest.engine._progress import QUIET, Reporter as _Reporter\n"
         "r = _Reporter('segment', 0, QUIET)\n"
         "r.line('segment: c1: bad image', QUIET)\n"
         "r.line('segment: a detail', 2)\n"

@@ -1,4 +1,4 @@
-"""The batch engine (crest.pipeline._runner) on a tiny deterministic stage: caching, resume,
+"""The batch engine (crest.engine) on a tiny deterministic stage: caching, resume,
 determinism across backends, crash safety, failures, hostile ids, progress."""
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from _support import engine_stage as es
-from crest.pipeline._runner import (
+from crest.engine import (
     CACHE_DIR,
     MANIFEST,
     QUIET,
@@ -326,7 +326,7 @@ def test_ctrl_c_then_resume(serial, tmp_path, jobs):
 
 
 def test_serial_run_restores_blas_threads(tmp_path):
-    from crest.pipeline._runner import _blas_controls, _one_blas_thread
+    from crest._blas import blas_controls as _blas_controls, one_blas_thread as _one_blas_thread
 
     controls = _blas_controls()
     before = [get() for _, get in controls]

@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 
 from crest.cli import app
 from crest.schemas import load_config
-from crest.pipeline._runner import read_manifest
+from crest.engine import read_manifest
 from crest.pipeline.run import STAGES, run, stages_for
 from _support.sample import copy_sample
 

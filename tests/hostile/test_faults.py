@@ -25,9 +25,10 @@ from typer.testing import CliRunner
 
 from _support.sample import copy_sample
 from crest.cli import app
-from crest.pipeline import _io
-from crest.pipeline._io import atomic_write_bytes, jail, staged_directory
-from crest.pipeline._runner import WORKER_DIED, run_stage
+from crest import _files as _io
+from crest._files import atomic_write_bytes, jail, staged_directory
+from crest.engine import run_stage
+from crest.engine.executors.pool import WORKER_DIED
 from crest.schemas import CrestInputError
 
 TESTS = Path(__file__).resolve().parents[1]
@@ -85,7 +86,7 @@ def test_pool_workers_die_with_their_parent(tmp_path):
     code = (
         f"import sys; sys.path.insert(0, {str(TESTS)!r})\n"
         "from hostile import workers\n"
-        "from crest.pipeline._runner import Case, run_stage\n"
+        "from crest.engine import Case, run_stage\n"
         f"run_stage('p', {str(tmp_path / 'out')!r}, {{'a': Case('1', ({str(pid_file)!r}, 600))}}, workers.report_pid, tables=workers.TABLES, jobs=2)\n"
     )
     parent = subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.DEVNULL)

@@ -8,7 +8,7 @@ import time
 
 import pandas as pd
 
-from crest.pipeline._runner import Case, digest_bytes
+from crest.engine import Case, digest_bytes
 
 TABLES = {"t": {"case": "string", "v": "float64"}}
 

@@ -9,7 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from crest.cli import app
-from crest.pipeline._io import parquet_inputs_digest
+from crest.engine import parquet_inputs_digest
 from _support.sample import copy_sample
 
 runner = CliRunner()

@@ -178,7 +178,7 @@ def test_wrong_kind_and_missing_images(tmp_path):
 
 
 def test_rerun_reuses_the_cache_and_jobs_give_identical_files(dataset, tmp_path):
-    from crest.pipeline._runner import QUIET
+    from crest.engine import QUIET
     from crest.pipeline.segment import segment
 
     a, b = tmp_path / "a", tmp_path / "b"

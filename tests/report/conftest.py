@@ -15,7 +15,7 @@ def reported_dataset(tmp_path_factory):
     Returns ``(dataset, DIR)``; a segment failure of a ghost case is recorded so the
     failures table has a row.
     """
-    from crest.pipeline._io import record_failures
+    from crest.engine import record_failures
     from crest.pipeline.run import run
     from crest.pipeline.report import report
 

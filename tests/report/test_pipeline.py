@@ -155,7 +155,7 @@ def test_reproduce_tendon_subset_matches_committed_csvs(tmp_path):
     r = _tendon_task(tmp_path, "2dof", cases=["dof2-03"])
     # honest: the bench dataset does not carry the simulator's density, so the estimates use
     # what crest calibrate found (the manifest records the density the estimate used)
-    from crest.pipeline._runner import read_manifest
+    from crest.engine import read_manifest
     from crest.schemas import load_config
 
     assert load_config(Path(r["dataset"]) / "crest.toml").robot.linear_density is None
@@ -170,7 +170,7 @@ def test_reproduce_tendon_subset_matches_committed_csvs(tmp_path):
 
 def test_every_case_failed_reports_the_failures(tmp_path):
 
-    from crest.pipeline._io import record_failures
+    from crest.engine import record_failures
 
     ds = tmp_path / "ds"
     copy_sample(Path(__file__).resolve().parents[2] / "sample_data" / "rod-200", ds)

@@ -6,42 +6,20 @@ there and, on a loaded machine, its spinning threads cost more than the arithmet
 run, 2 cores shared by four jobs; issue 15).  :func:`one_blas_thread` sets every loaded BLAS
 library to one thread for the outermost fit of this process and puts the previous counts back
 when it returns; nested and concurrent fits share that one setting (a counter under a lock).
-The pipeline's workers already run with one thread (``crest.pipeline._runner``); this covers the
-Python API and the benchmarks.
+The engine's workers already run with one thread (``crest.engine.executors``); this covers the
+Python API and the benchmarks.  Finding and setting the libraries is :mod:`crest._blas`.
 """
 
 from __future__ import annotations
 
-import ctypes
 import functools
 import threading
 
-#: thread-count (set, get) entry points of the BLAS builds numpy and scipy ship or link
-_NAMES = [(f"{p}set_num_threads{x}", f"{p}get_num_threads{x}") for p in ("scipy_openblas_", "openblas_") for x in ("64_", "")]
-_NAMES.append(("MKL_Set_Num_Threads", "MKL_Get_Max_Threads"))
+from .._blas import one_blas_thread as _one_thread
 
 _lock = threading.Lock()
 _depth = 0
-_saved: list = []
-
-
-def _libraries():
-    """``[(set, get)]`` of each BLAS library mapped into this process (Linux; none elsewhere)."""
-    try:
-        with open("/proc/self/maps") as f:
-            paths = sorted({ln.split()[-1] for ln in f if ("blas" in ln.lower() or "mkl" in ln.lower()) and "/" in ln})
-    except OSError:
-        return []
-    found = []
-    for path in paths:
-        try:
-            lib = ctypes.CDLL(path)
-        except OSError:
-            continue
-        pair = next(((getattr(lib, a), getattr(lib, b)) for a, b in _NAMES if hasattr(lib, a) and hasattr(lib, b)), None)
-        if pair is not None:
-            found.append(pair)
-    return found
+_held = None
 
 
 def one_blas_thread(fn):
@@ -49,13 +27,10 @@ def one_blas_thread(fn):
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
-        global _depth, _saved
+        global _depth, _held
         with _lock:
             if _depth == 0:
-                _saved = []
-                for setter, getter in _libraries():
-                    _saved.append((setter, int(getter())))
-                    setter(1)
+                _held = _one_thread().__enter__()
             _depth += 1
         try:
             return fn(*args, **kwargs)
@@ -63,8 +38,7 @@ def one_blas_thread(fn):
             with _lock:
                 _depth -= 1
                 if _depth == 0:
-                    for setter, n in _saved:
-                        setter(n)
-                    _saved = []
+                    _held.__exit__(None, None, None)
+                    _held = None
 
     return wrapper
