@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from crest.pipeline._runner import QUIET, Case, digest_bytes, read_manifest, run_stage
+from crest.engine import QUIET, Case, digest_bytes, read_manifest, run_stage
 from crest.schemas import SHAPES_COLUMNS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -78,7 +78,7 @@ def rod_bench(work: Path) -> list:
 
 def speedup(work: Path, repeat: int, workdir: Path, method: str):
     """``crest estimate`` (the real stage, on the engine) over the rod bench: serial vs --jobs 2."""
-    from crest.pipeline._runner import _close_pools
+    from crest.engine.executors.pool import _close_pools
     from crest.pipeline.estimate import estimate
 
     datasets = rod_bench(work)

@@ -96,7 +96,7 @@ def main():
 
     import cv2
 
-    from crest.pipeline._runner import QUIET
+    from crest.engine import QUIET
     from crest.pipeline.segment import read_image, segment, segment_case
     from crest.schemas import load_config
     from crest.synth import RenderOptions

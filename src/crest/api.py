@@ -41,7 +41,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from .pipeline._io import output_dir
+from .engine import output_dir
 
 __all__ = ["calibrate", "estimate", "failures", "ingest", "read", "report", "run", "segment", "simulate", "stiffness", "tendon_frames", "tendon_problems"]
 
@@ -61,7 +61,7 @@ def _log(verbose: bool, name: str = "crest"):
 def _stage(module: str, function: str, dataset, out, options: dict, verbose: bool):
     import importlib
 
-    from .pipeline._runner import NORMAL, QUIET
+    from .engine import NORMAL, QUIET
     from .pipeline.run import call_stage
 
     fn = getattr(importlib.import_module(f"crest.pipeline.{module}"), function)
@@ -207,7 +207,7 @@ def report(dataset, out=None, *, verbose: bool = False) -> Path:
 
 def run(dataset, out=None, *, verbose: bool = False, **options) -> dict:
     """``crest run``: every stage that applies, in order; returns ``{table: DataFrame}`` of DIR's Parquet files."""
-    from .pipeline._runner import NORMAL, QUIET
+    from .engine import NORMAL, QUIET
     from .pipeline.run import run as run_all
 
     run_all(dataset, out, verbosity=NORMAL if verbose else QUIET, echo=print if verbose else (lambda m: None), **options)  # run() logs its messages itself

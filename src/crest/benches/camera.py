@@ -53,7 +53,7 @@ def _errors(ds: Path, out: Path) -> pd.DataFrame:
 
 def segment_time(ds: Path, out: Path, repeat: int = 3) -> float:
     """Median time [s] to read and segment one image of ``ds`` (camera model loaded once)."""
-    from ..pipeline._runner import CaseFailed
+    from ..engine import CaseFailed
     from ..pipeline.calibrate_camera import camera_model
     from ..pipeline.segment import find_images, segment_image
     from ..schemas import load_config

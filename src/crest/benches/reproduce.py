@@ -66,7 +66,7 @@ def _timed(fn, *args):
 
 def _stages(dataset: Path, out: Path, **options):
     """Every stage before the report (``crest run``'s order and signature handling)."""
-    from ..pipeline._runner import QUIET
+    from ..engine import QUIET
     from ..pipeline.run import run
 
     run(dataset, out, upto="report", verbosity=QUIET, echo=_QUIET, **options)

@@ -108,7 +108,7 @@ def scheduler_address(text: Optional[str]):
     """``--scheduler``: a dask scheduler address (a malformed one is a usage error, not a 20 s hang)."""
     if text is None:
         return text
-    from ..pipeline._runner import check_scheduler
+    from ..engine import check_scheduler
 
     try:
         return check_scheduler(text)
@@ -164,7 +164,7 @@ def engine_options(force: bool = False, jobs: int = 1, scheduler: Optional[str] 
 
     Raises a usage error (exit 2) for contradictory flags.
     """
-    from ..pipeline._runner import NORMAL, QUIET, VERBOSE
+    from ..engine import NORMAL, QUIET, VERBOSE
 
     if quiet and verbose:
         raise typer.BadParameter("--quiet and --verbose exclude each other", param_hint="'--quiet' / '--verbose'")

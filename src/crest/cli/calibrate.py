@@ -36,7 +36,7 @@ def calibrate(
     Example: crest calibrate sample_data/tendon-1dof
              crest calibrate my-pcr-data --out results/
     """
-    from ..pipeline._io import output_dir
+    from ..engine import output_dir
     from ..pipeline.calibrate import calibrate as run
 
     with user_errors():

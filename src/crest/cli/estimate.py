@@ -37,7 +37,7 @@ def estimate(
 
     Example: crest estimate sample_data/rod-200 --method dirac --n-loads auto --jobs 2
     """
-    from ..pipeline._io import output_dir
+    from ..engine import output_dir
     from ..pipeline.estimate import estimate as run
 
     opts = engine_options(force, jobs, scheduler, quiet, verbose)

@@ -27,7 +27,7 @@ def ingest(
 
     Example: crest ingest sample_data/tendon-1dof
     """
-    from ..pipeline._io import output_dir
+    from ..engine import output_dir
     from ..pipeline.ingest import ingest as run
 
     with user_errors():

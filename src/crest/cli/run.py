@@ -39,7 +39,7 @@ def run(
 
     Example: crest run sample_data/rod-200 --method fourier --jobs 2
     """
-    from ..pipeline._io import output_dir
+    from ..engine import output_dir
     from ..pipeline.run import run as run_all
 
     eng = engine_options(force, jobs, scheduler, quiet, verbose)

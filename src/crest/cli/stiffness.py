@@ -41,7 +41,7 @@ def stiffness(
     Example: crest stiffness --out results/          (the dissertation's robot)
              crest stiffness my-pcr --true-e-gpa 186 --no-noise
     """
-    from ..pipeline._io import output_dir
+    from ..engine import output_dir
     from ..pipeline.stiffness import StiffnessOptions, parse_kd, stiffness_experiment
 
     if dataset is None and out is None:

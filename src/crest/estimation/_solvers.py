@@ -410,3 +410,49 @@ def solve_from_starts(starts, run, explains=None):
         if explains is not None and explains(best):
             break
     return best
+
+
+def levenberg_marquardt_rows(linearize, evaluate, live, *, iterations: int, retries: int = 4, lam0: float = 1e-3):
+    """Levenberg-Marquardt on many independent problems at once, each row with its own damping.
+
+    For start searches: a batch of ``B`` candidate starts (e.g. a grid of load centres) each
+    fitted a few iterations, every linearization and every trial one batched call.
+    ``linearize(idx) -> (r (b, m), J (b, m, c), aux)``: at the current rows ``idx`` (b,), their
+    residuals, their Jacobians in the ``c`` fitted unknowns (per scaled unknown) and a tuple
+    of per-row arrays ``aux`` (b, ...) the trial evaluation needs;
+    ``evaluate(idx, h, aux) -> (cost (b,), commit)``: the costs of the rows moved by scaled
+    steps ``h`` (b, c) (``inf`` where the model has no solution) and ``commit(mask)``, which
+    makes the trial the current point of the rows where ``mask``.  The damping of each row is
+    ``lam * max diag J^T J`` (``lam`` starts at ``lam0``, /3 on success, x10 on failure; a
+    failed row retries at once, ``retries`` trials per iteration).  ``live`` (B,) rows to
+    fit.  Returns the cost (B,) at each row's last linearization (``inf`` if never).
+    """
+    live = np.asarray(live, dtype=bool)
+    B = live.size
+    cost = np.full(B, np.inf)
+    lam = np.full(B, lam0)
+    for it in range(iterations + 1):
+        idx = np.nonzero(live)[0]
+        if idx.size == 0:
+            break
+        r, J, aux = linearize(idx)
+        cost[idx] = 0.5 * np.sum(r**2, axis=1)
+        if it == iterations:
+            break
+        JtJ = np.einsum("bmi,bmj->bij", J, J)
+        g = np.einsum("bmi,bm->bi", J, r)
+        dmax = np.max(np.diagonal(JtJ, axis1=1, axis2=2), axis=1)
+        eye = np.eye(J.shape[2])[None]
+        for _ in range(retries):
+            h = -np.linalg.solve(JtJ + (lam[idx] * dmax)[:, None, None] * eye, g[..., None])[..., 0]
+            ct, commit = evaluate(idx, h, aux)
+            better = ct < cost[idx]
+            commit(better)
+            lam[idx[better]] = np.maximum(lam[idx[better]] / 3, 1e-7)
+            lam[idx[~better]] *= 10
+            if np.all(better):
+                break
+            keep = ~better
+            idx, JtJ, g, dmax = idx[keep], JtJ[keep], g[keep], dmax[keep]
+            aux = tuple(a[keep] for a in aux)
+    return cost

@@ -56,7 +56,7 @@ from ..mechanics._loads import sigmoid_bound_inverse
 from ..mechanics._tendon import TENDON_STEPS, TendonRobot, applied_resultant, integrate_tendon, solve_tendon, wrench_scale
 from ._covariance import posterior_covariance
 from ._problem import Problem
-from ._solvers import levenberg_marquardt, solve, solve_from_starts
+from ._solvers import levenberg_marquardt, levenberg_marquardt_rows, solve, solve_from_starts
 from ._threads import one_blas_thread
 
 #: forward-difference step in the scaled unknowns; the nested boundary-condition
@@ -142,6 +142,9 @@ class TendonProblem(Problem):
     registration_angle: float = np.radians(2.0)  # rad, prior sigma of omega
     zeta_prior: np.ndarray | None = None  # (6,) prior mean [omega rad, t m] (e.g. from crest calibrate); default 0
     zeta_sigma: np.ndarray | None = None  # (6,) per-component prior sigma; default from the two scalars above
+    #: (6, 6) full prior covariance of zeta (e.g. a rigid fit through base markers: its rotation and
+    #: translation errors are correlated); overrides ``zeta_sigma`` and the two scalars
+    zeta_cov: np.ndarray | None = None
     width_prior: float = 1.0  # prior sigma of each Gaussian's width parameter (tanh argument)
     width0: float = 5e-3  # m, prior centre of each Gaussian's width (standard deviation)
     steps: int = TENDON_STEPS
@@ -163,6 +166,13 @@ class TendonProblem(Problem):
             self.zsig = np.concatenate([np.full(3, self.registration_angle), np.full(3, self.registration)])
         else:
             self.zsig = np.asarray(self.zeta_sigma, dtype=float)
+        # whitening of the registration prior: r_z = Wz (zeta - zeta0), Wz = chol(S)^-1
+        if self.zeta_cov is None:
+            self.Wz = np.diag(1.0 / self.zsig)
+        else:
+            S = np.asarray(self.zeta_cov, dtype=float)
+            self.Wz = np.linalg.inv(np.linalg.cholesky(S))
+            self.zsig = np.sqrt(np.diag(S))
         self._alpha = None  # warm start of the boundary-condition solve (scaled)
         self._Jinv = None
         self._last = None  # (x, alpha) of the last single-row evaluation
@@ -458,7 +468,7 @@ class TendonProblem(Problem):
         # priors are linear in the unknowns
         r_full = self.residuals_from(rm[:, 0], X)
         Jp = np.zeros((6 + K + T, n))
-        Jp[np.arange(6), ng + np.arange(6)] = xs[ng : ng + 6] / self.zsig
+        Jp[:6, ng : ng + 6] = self.Wz * xs[None, ng : ng + 6]
         Jp[6 + np.arange(K), 3 * K + np.arange(K)] = xs[3 * K : 4 * K] / self.width_prior
         Jp[6 + K + np.arange(T), ng + 6 + np.arange(T)] = xs[ng + 6 :] / self.sigma_tau
         da_du = np.zeros((B, 6, ng + T))
@@ -472,7 +482,7 @@ class TendonProblem(Problem):
     def residuals_from(self, rm, X):
         """Append the prior residuals to marker residuals ``rm`` (B, 3D)."""
         gamma, zeta, tau = self.split(X)
-        rz = (zeta - self.zeta0[None]) / self.zsig[None]
+        rz = (zeta - self.zeta0[None]) @ self.Wz.T
         rw = (gamma[:, 3 * self.n_loads :] - self._zw0) / self.width_prior
         rt = (tau - self.tau[None]) / self.sigma_tau
         return np.concatenate([rm, rz, rw, rt], axis=1)
@@ -562,7 +572,7 @@ START_TOL = 1e-7
 
 
 def fit_rows(problem: TendonProblem, X, alpha=None, *, iterations: int = 5, centres: bool = False):
-    """Levenberg-Marquardt on many rows at once, every load's width (and centre) held fixed.
+    """Levenberg-Marquardt on many rows at once (the core's :func:`levenberg_marquardt_rows`), every load's width (and centre) held fixed.
 
     ``X`` (B, n) starting unknowns (e.g. a grid of candidate centres): per row
     the forces, registration and tension errors -- and the centres if
@@ -589,48 +599,37 @@ def fit_rows(problem: TendonProblem, X, alpha=None, *, iterations: int = 5, cent
     else:
         alpha = np.array(alpha, dtype=float)
         ok = np.ones(B, dtype=bool)
-    cost = np.full(B, np.inf)
-    live = ok.copy()
-    lam = np.full(B, 1e-3)
-    for it in range(iterations + 1):
-        idx = np.nonzero(live)[0]
-        if idx.size == 0:
-            break
+
+    def linearize(idx):
         r, J, Jinv, da_du = problem.linearize_rows(X[idx], alpha[idx], free=free_lt)
-        cost[idx] = 0.5 * np.sum(r**2, axis=1)
-        if it == iterations:
-            break
-        Jc = J[:, :, cols]
-        JtJ = np.einsum("bmi,bmj->bij", Jc, Jc)
-        g = np.einsum("bmi,bm->bi", Jc, r)
-        dmax = np.max(np.diagonal(JtJ, axis1=1, axis2=2), axis=1)
-        for _ in range(4):  # damping trials: rows whose step raises the cost retry with 10x damping
-            h = -np.linalg.solve(JtJ + (lam[idx] * dmax)[:, None, None] * np.eye(cols.size)[None], g[..., None])[..., 0]
-            Xt = X[idx].copy()
-            Xt[:, cols] += h * xs[cols]
-            Xt = problem.project(Xt)
-            Xt[:, ng + 6 :] = np.maximum(Xt[:, ng + 6 :], -problem.tau[None])
-            du = np.zeros((idx.size, ng + T))
-            du[:, lt] = np.concatenate([h[:, :nl], h[:, nl + 6 :]], axis=1)
-            a_pred = alpha[idx] + np.einsum("bij,bj->bi", da_du, du)
-            g_t, _, tau_t = problem.split(Xt)
-            try:
-                sol, a_t, ok_t = problem.solve_alpha(g_t, tau_t, alpha_init=a_pred, Jinv=Jinv, tol=START_TOL)
-                rt = problem.residuals_from(problem.marker_residuals(register(sol.disk_positions(), Xt[:, ng : ng + 6])), Xt)
-                with np.errstate(over="ignore", invalid="ignore"):  # a wild trial row is simply rejected
-                    ct = np.where(ok_t & np.all(np.isfinite(rt), axis=1), 0.5 * np.sum(rt**2, axis=1), np.inf)
-                ct = np.where(np.isfinite(ct), ct, np.inf)
-            except (FloatingPointError, ValueError, np.linalg.LinAlgError):
-                ct, a_t = np.full(idx.size, np.inf), alpha[idx]
-            better = ct < cost[idx]
+        return r, J[:, :, cols], (da_du, Jinv)
+
+    def evaluate(idx, h, aux):
+        da_du, Jinv = aux
+        Xt = X[idx].copy()
+        Xt[:, cols] += h * xs[cols]
+        Xt = problem.project(Xt)
+        Xt[:, ng + 6 :] = np.maximum(Xt[:, ng + 6 :], -problem.tau[None])
+        du = np.zeros((idx.size, ng + T))
+        du[:, lt] = np.concatenate([h[:, :nl], h[:, nl + 6 :]], axis=1)
+        a_pred = alpha[idx] + np.einsum("bij,bj->bi", da_du, du)
+        g_t, _, tau_t = problem.split(Xt)
+        try:
+            sol, a_t, ok_t = problem.solve_alpha(g_t, tau_t, alpha_init=a_pred, Jinv=Jinv, tol=START_TOL)
+            rt = problem.residuals_from(problem.marker_residuals(register(sol.disk_positions(), Xt[:, ng : ng + 6])), Xt)
+            with np.errstate(over="ignore", invalid="ignore"):  # a wild trial row is simply rejected
+                ct = np.where(ok_t & np.all(np.isfinite(rt), axis=1), 0.5 * np.sum(rt**2, axis=1), np.inf)
+            ct = np.where(np.isfinite(ct), ct, np.inf)
+        except (FloatingPointError, ValueError, np.linalg.LinAlgError):
+            ct, a_t = np.full(idx.size, np.inf), alpha[idx]
+
+        def commit(better):
             X[idx[better]] = Xt[better]
             alpha[idx[better]] = a_t[better]
-            lam[idx[better]] = np.maximum(lam[idx[better]] / 3, 1e-7)
-            lam[idx[~better]] *= 10
-            if np.all(better):
-                break
-            keep = ~better
-            idx, JtJ, g, dmax, da_du, Jinv = idx[keep], JtJ[keep], g[keep], dmax[keep], da_du[keep], Jinv[keep]
+
+        return ct, commit
+
+    cost = levenberg_marquardt_rows(linearize, evaluate, ok, iterations=iterations)
     problem._last = problem._lin = None
     return X, cost, alpha
 

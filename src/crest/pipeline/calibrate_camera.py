@@ -25,7 +25,8 @@ import pandas as pd
 
 from ..schemas import CrestInputError, load_config, typed_frame
 from ..vision._camera import DIST_LENGTHS, Lens, PlaneCamera, calibrate_lens, find_chessboard, frontal_homography, plane_homography, plane_tilt_deg
-from ._io import atomic_write_bytes, atomic_write_parquet, atomic_write_text, output_dir, record_failures
+from .._files import atomic_write_bytes, atomic_write_parquet, atomic_write_text
+from ..engine import output_dir, record_failures
 
 #: bump when the camera written for the same inputs changes
 CALIBRATOR_VERSION = 2
@@ -80,7 +81,7 @@ def _settings(cfg) -> dict:
 
 
 def _digest(dataset, cfg) -> str:
-    from ._runner import digest_inputs
+    from ..engine import digest_inputs
 
     return digest_inputs(dataset, _inputs(cfg), _settings(cfg))
 

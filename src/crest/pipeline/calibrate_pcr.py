@@ -96,7 +96,7 @@ def calibrate_pcr(dataset, out=None, *, log=print):
         },
         CALIBRATION_COLUMNS,
     )
-    from ._runner import digest_inputs
+    from ..engine import digest_inputs
 
     made_by = digest_inputs(dataset, ("crest.toml", "calibration.csv"))
     atomic_write_parquet(table, out_dir / "calibration.parquet", inputs_digest=made_by)

@@ -41,7 +41,8 @@ import numpy as np
 import pandas as pd
 
 from ..schemas import SHAPES_COLUMNS, CrestInputError, check_case_id, load_config, read_csv, typed_frame
-from ._io import atomic_write_parquet, output_dir, record_failures
+from .._files import atomic_write_parquet
+from ..engine import output_dir, record_failures
 
 TENSIONS_PARQUET_COLUMNS = {"case": "string", "tendon": "string", "tension_N": "float64"}
 MARKERS_COLUMNS = {"case": "string", "marker": "string", "kind": "string", "seen": "bool", "n_frames": "int64", "spread_mm": "float64", "residual_mm": "float64"}
@@ -435,7 +436,7 @@ def tensions_frame(cfg, tensions) -> pd.DataFrame:
 
 def ingest(dataset, out=None, *, log=print):
     """Run the stage; returns the list of ``(case, reason)`` failures (warnings are logged, not failures)."""
-    from ._runner import digest_inputs
+    from ..engine import digest_inputs
 
     ing = read_tracker(dataset)
     out_dir = output_dir(dataset, out)
@@ -460,8 +461,8 @@ def ensure_ingested(dataset, out=None, *, log=print) -> Path:
     """Run :func:`ingest` unless its outputs are there and were made from the dataset's current
     files: decided by content (the ``inputs_digest`` they carry against the digest of
     :data:`INGEST_INPUTS` now), never by modification times."""
-    from ._io import parquet_inputs_digest
-    from ._runner import digest_inputs
+    from ..engine import parquet_inputs_digest
+    from ..engine import digest_inputs
 
     out_dir = output_dir(dataset, out)
     outs = [out_dir / "shapes.parquet", out_dir / "tensions.parquet", out_dir / "markers.parquet"]

@@ -393,7 +393,7 @@ def segment(dataset, out=None, *, spacing_mm: float | None = None, overlays: boo
         "segment": dataclasses.asdict(cfg.segment),
         "camera": dataclasses.asdict(cfg.camera),
         "rod": dataclasses.asdict(cfg.rod),
-        "config_file": cfg.path.as_posix(),  # failure reasons name it
+        "config_file": cfg.path.relative_to(dataset).as_posix(),  # relative: a moved dataset keeps its cache
     }
     if model is not None:
         settings["camera_model"] = camera_digest

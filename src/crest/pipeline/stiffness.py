@@ -38,7 +38,8 @@ from ..control import (
 )
 from ..mechanics import KinetostaticsError
 from ..schemas import CrestInputError, load_config, parse_config, typed_frame
-from ._io import atomic_write_bytes, atomic_write_parquet, output_dir, record_failures
+from .._files import atomic_write_bytes, atomic_write_parquet
+from ..engine import output_dir, record_failures
 from .calibrate_pcr import calibrated_modulus
 
 POINTS_COLUMNS = {
@@ -175,7 +176,7 @@ def stiffness_experiment(dataset=None, out=None, options: StiffnessOptions = Sti
             log(f"{case}: k = {k:.1f} N/m (desired {k_exp:.1f}, error {100 * (k - k_exp) / k_exp:+.2f} %)")
     pts = typed_frame(points, POINTS_COLUMNS) if points else typed_frame({}, POINTS_COLUMNS)
     fit = typed_frame(fits, FIT_COLUMNS) if fits else typed_frame({}, FIT_COLUMNS)
-    from ._runner import digest_inputs
+    from ..engine import digest_inputs
 
     inputs = ("crest.toml", "calibration.csv") if dataset is not None else ()  # no dataset: the dissertation's robot
     made_by = digest_inputs(dataset or out_dir, inputs, {"options": options, "model_E": model_E})
