@@ -1,4 +1,4 @@
-"""Benchmark of the batch engine (crest.pipeline._runner): per-case overhead, no-work rerun, --jobs speed-up.
+"""Benchmark of the batch engine (crest.engine): per-case overhead, no-work rerun, --jobs speed-up.
 
 Run:  python benchmarks/bench_engine.py [--cases 300] [--work DIR] [--repeat 3] [--method dirac|fourier]   (prints markdown tables)
 

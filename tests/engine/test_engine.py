@@ -334,3 +334,29 @@ def test_serial_run_restores_blas_threads(tmp_path):
         assert all(get() == 1 for _, get in controls)
     es.run(tmp_path, 2, verbosity=QUIET)
     assert [get() for _, get in controls] == before
+
+
+def test_estimation_one_blas_thread_uses_the_same_control():
+    """crest.estimation's decorator (nested fits share one setting) sets and restores through crest._blas."""
+    import sys
+
+    import numpy  # noqa: F401  (loads the BLAS library)
+
+    from crest._blas import blas_controls
+    from crest.estimation._threads import one_blas_thread
+
+    controls = blas_controls()
+    if sys.platform.startswith("linux"):
+        assert controls, "numpy's BLAS not found in /proc/self/maps"
+    before = [get() for _, get in controls]
+
+    @one_blas_thread
+    def inner():
+        return [get() for _, get in controls]
+
+    @one_blas_thread
+    def outer():
+        return inner() + [get() for _, get in controls]
+
+    assert all(n == 1 for n in outer())
+    assert [get() for _, get in controls] == before
