@@ -25,7 +25,8 @@ import pandas as pd
 
 from crest.estimation import fit_rod
 from crest.benches.rod import rod_for, write_bench
-from crest.pipeline.estimate import estimate, read_shapes
+from crest.pipeline.estimate import estimate
+from crest.pipeline.estimate_rod import read_shapes
 from crest.pipeline.segment import segment
 from crest.pipeline.simulate import simulate
 

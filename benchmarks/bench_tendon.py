@@ -107,7 +107,7 @@ def density_seed(root, layout, seed):
     """``{"shared", "per_case"}`` relative errors of the 1-DoF density on one seed (``sd_*`` the
     reported relative 1 sigma, ``t_*`` wall [s]); no ``per_case`` for base-frame data."""
     from crest.estimation._tendon import calibrate_density
-    from crest.pipeline.estimate_tendon import case_registration_priors
+    from crest.pipeline.calibrate_tendon import case_registration_priors
     from crest.pipeline.simulate_tendon import simulate_tendon
 
     d = root / f"{layout}-{seed}"

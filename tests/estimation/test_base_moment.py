@@ -12,7 +12,7 @@ import pytest
 
 from crest.estimation import fit_rod
 from crest.mechanics import PointLoads, solve_cantilever
-from crest.pipeline.estimate import fit_rows
+from crest.pipeline.estimate_rod import fit_rows
 
 from .conftest import measured_shape, rod_of
 

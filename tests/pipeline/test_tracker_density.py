@@ -48,7 +48,7 @@ def test_tracker_frame_density_within_one_percent(tmp_path):
 def test_case_registration_priors_follow_the_markers_seen(tmp_path):
     """The per-case prior is the Kabsch covariance of the base markers each case saw; its
     largest sigmas are [tracker]'s default registration_mm / _deg; none for base-frame data."""
-    from crest.pipeline.estimate_tendon import case_registration_priors
+    from crest.pipeline.calibrate_tendon import case_registration_priors
 
     ds, _ = _calibration_dataset(tmp_path / "t")
     cfg = load_config(ds / "crest.toml")

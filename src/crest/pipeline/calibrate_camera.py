@@ -87,7 +87,7 @@ def _digest(dataset, cfg) -> str:
 
 
 def _read_grey(path: Path, cfg, field: str) -> np.ndarray:
-    from .segment import read_image
+    from ._images import read_image
     from ..vision import SegmentError
 
     try:

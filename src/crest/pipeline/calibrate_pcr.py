@@ -18,8 +18,9 @@ import pandas as pd
 from ..control import fit_youngs_modulus, model_deflections
 from ..mechanics import KinetostaticsError
 from ..schemas import CrestInputError, check_case_id, load_config, read_csv, typed_frame
-from ._io import atomic_write_parquet, output_dir, record_failures
-from .estimate_tendon import CALIBRATION_COLUMNS
+from .._files import atomic_write_parquet
+from ..engine import output_dir, record_failures
+from ._tables import CALIBRATION_COLUMNS
 
 Q_COLUMNS = tuple(f"q{i}_mm" for i in range(1, 7))
 F_COLUMNS = ("fx_N", "fy_N", "fz_N")

@@ -327,7 +327,7 @@ def _tensions(cfg, rows, path):
 
 
 def _n_loads(dataset, cfg):
-    from .estimate_tendon import case_roles
+    from ._cases import case_roles
 
     role, per_case = case_roles(dataset)
     return lambda case: 0 if role.get(case, "test") == "calibration" else per_case.get(case, cfg.estimate.n_loads)

@@ -1,118 +1,42 @@
 """``crest run``: every stage that applies to a dataset's kind, in order.
 
-The stage registry :data:`STAGES` names each stage's function by module path, so a
-stage that is not (yet) part of this installation is simply skipped, and a stage
-module is imported only when it runs.  Each stage reads what the previous ones
-wrote to DIR; stages built on the engine (:mod:`crest.pipeline._runner`) recompute
-only cases whose inputs or settings changed, so a second ``crest run`` does no work.
+Each kind's plan is its ``RobotKind.stages`` (:mod:`crest.kinds`; :data:`STAGES` lists
+them all).  An entry names its stage function by module path, so a stage that is not
+(yet) part of this installation is simply skipped, and a stage module is imported only
+when it runs.  Each stage reads what the previous ones wrote to DIR; stages built on
+the engine (:mod:`crest.pipeline._runner`) recompute only cases whose inputs or
+settings changed, so a second ``crest run`` does no work.
 """
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
+import dataclasses
 import inspect
 import json
 import logging
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 from .. import __version__
-from ..schemas import CrestInputError, load_config, read_csv
-from ._io import output_dir
-from ._runner import LOG_LEVELS, NORMAL, QUIET, VERBOSE, digest_bytes, digest_paths, file_digest_memo, memo_current, memo_record, memo_touch
+from ..kinds import KINDS, Stage, get_kind
+from ..schemas import CrestInputError, load_config
+from ._cases import has_calibration_cases
+from ..engine import output_dir
+from ..engine import LOG_LEVELS, NORMAL, QUIET, VERBOSE, digest_bytes, digest_paths, file_digest_memo, memo_current, memo_record, memo_touch
 
 
-def _always(dataset: Path, cfg) -> bool:
-    return True
+def _catalogue() -> tuple:
+    """Every kind's ``crest run`` entries, each once, with the kinds whose plan lists it."""
+    entries: dict = {}
+    for kind in KINDS.values():
+        for st in kind.stages:
+            entries.setdefault(id(st), (st, []))[1].append(kind.name)
+    return tuple(dataclasses.replace(st, kinds=tuple(names)) for st, names in entries.values())
 
 
-def has_calibration_cases(dataset: Path, cfg) -> bool:
-    """True when ``cases.csv`` has a case with ``role = calibration``."""
-    path = Path(dataset) / "cases.csv"
-    if not path.exists():
-        return False
-    df = read_csv(path, {"case": "str"}, what="cases file")
-    return "role" in df.columns and bool((df["role"].str.strip() == "calibration").any())
-
-
-def camera_needs_calibrating(dataset: Path, cfg) -> bool:
-    """True for a rod-image dataset whose ``[camera]`` has a lens or a plane board to measure (contract 2)."""
-    cam = getattr(cfg, "camera", None)
-    return bool(getattr(cam, "real", False))
-
-
-@dataclass(frozen=True)
-class Stage:
-    """A registry entry: ``module.function(dataset, out, **options)`` runs the stage.
-
-    ``inputs`` (``DATASET/...`` or ``DIR/...`` glob patterns) and ``outputs`` (DIR-relative
-    patterns) let ``crest run`` skip a stage that is not on the per-case engine when none
-    of its inputs, options or outputs changed since its last run (a whole-stage memo).
-    """
-
-    name: str
-    module: str
-    function: str
-    kinds: tuple
-    applies: Callable = _always
-    inputs: tuple = ()
-    outputs: tuple = ()
-    options: tuple = ()  # the `crest run` options this stage takes (part of its memo key)
-
-    def available(self) -> bool:
-        """Whether the stage's module is installed (found without importing it)."""
-        try:
-            return importlib.util.find_spec(self.module) is not None
-        except ModuleNotFoundError:
-            return False
-
-    def load(self):
-        """The stage function, or None when its module or function is not installed."""
-        try:
-            mod = importlib.import_module(self.module)
-        except ModuleNotFoundError as e:
-            if e.name and (self.module == e.name or self.module.startswith(e.name + ".")):
-                return None
-            raise
-        return getattr(mod, self.function, None)
-
-
-ROD, TENDON = "rod-image", "tendon-tracker"
-
-#: in run order; a kind runs the entries listing it whose function exists
-_TOML, _CASES = "DATASET/crest.toml", "DATASET/cases.csv"
-STAGES: tuple = (
-    # kind rod-image, contract-2 camera: lens and plane board -> DIR/camera.yml (cached by its own inputs digest)
-    Stage("calibrate", "crest.pipeline.calibrate_camera", "calibrate_camera", (ROD,), camera_needs_calibrating),
-    Stage("segment", "crest.pipeline.segment", "segment", (ROD,), inputs=(_TOML, "DATASET/images/*", "DIR/camera.yml"), outputs=("shapes.parquet", "segment/*"), options=("spacing_mm", "overlays")),
-    Stage(
-        "ingest", "crest.pipeline.ingest", "ingest", (TENDON,),
-        inputs=(_TOML, _CASES, "DATASET/tracker.csv", "DATASET/tracker/*.csv", "DATASET/tensions.csv"),
-        outputs=("shapes.parquet", "tensions.parquet", "registration.parquet", "markers.parquet"),
-    ),
-    Stage(
-        "calibrate", "crest.pipeline.calibrate", "calibrate", (TENDON,), has_calibration_cases,
-        inputs=(_TOML, _CASES, "DIR/shapes.parquet", "DIR/tensions.parquet"), outputs=("calibration.parquet",),
-    ),
-    Stage(  # kind pcr: Young's modulus from calibration.csv (docs/pcr.md)
-        "calibrate", "crest.pipeline.calibrate", "calibrate", ("pcr",), lambda dataset, cfg: (Path(dataset) / "calibration.csv").exists(),
-        inputs=(_TOML, "DATASET/calibration.csv"), outputs=("calibration.parquet",),
-    ),
-    Stage(
-        "estimate", "crest.pipeline.estimate", "estimate", (ROD, TENDON),
-        inputs=(_TOML, _CASES, "DIR/shapes.parquet", "DIR/tensions.parquet", "DIR/calibration.parquet", "DIR/registration.parquet"),
-        outputs=("estimates.parquet", "fits.parquet", "distribution.parquet"),
-        options=("method", "n_loads", "solver", "fourier_terms"),
-    ),
-    Stage(
-        "report", "crest.pipeline.report", "report", (ROD, TENDON),
-        inputs=(_TOML, _CASES, "DATASET/truth.csv", "DATASET/true_shapes.parquet", "DATASET/images/*", "DIR/*.parquet"),
-        outputs=("report/**/*",),
-    ),
-)
+#: every stage entry of every kind (each kind's plan, in its run order, is ``RobotKind.stages``)
+STAGES: tuple = _catalogue()
 
 
 def _expand(base: Path, pattern: str) -> list:
@@ -153,10 +77,10 @@ def stages_for(kind: str, dataset=None, cfg=None, *, upto: str | None = None) ->
     Modules are not imported here: a stage found up to date never pays for its imports.
     """
     out = []
-    for st in STAGES:
+    for st in get_kind(kind).stages:
         if st.name == upto:
             break
-        if kind not in st.kinds or not st.available():
+        if not st.available():
             continue
         if dataset is not None and not st.applies(Path(dataset), cfg):
             continue

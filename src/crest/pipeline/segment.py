@@ -11,9 +11,7 @@ the points to millimetres in the base frame and writes, atomically,
 from __future__ import annotations
 
 import dataclasses
-import os
 import sys
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,14 +19,13 @@ import cv2
 import numpy as np
 import pandas as pd
 
-from ..schemas import SHAPES_COLUMNS, CrestInputError, base_from_pixel, check_case_id, load_config
+from ..schemas import SHAPES_COLUMNS, CrestInputError, base_from_pixel, load_config
 from ..vision import DEFAULT_STEP_PX, RodShape, SegmentError, segment_rod
-from ..vision._image_header import check_image_size
-from ._io import output_dir
-from ._runner import NORMAL, Case, CaseFailed, CaseOutput, digest_file, run_stage
+from ._images import IMAGE_EXTENSIONS, find_images, read_image  # noqa: F401  (re-exported)
+from ..engine import output_dir
+from ..engine import NORMAL, Case, CaseFailed, CaseOutput, digest_file, run_stage
 
 STAGE = "segment"
-IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
 #: recovered length differing from ``[rod] length_mm`` by more than this is reported (a warning;
 #: a failure above ``[segment] max_length_error_pct``)
 LENGTH_WARN = 0.005
@@ -140,82 +137,9 @@ def sanity(img: np.ndarray, shape: RodShape, cfg, length_mm: float, width_mm: fl
     return out
 
 
-@contextmanager
-def _quiet_stderr():
-    """Silence C libraries (libpng, libjpeg) that print to fd 2 while decoding a bad file."""
-    try:
-        saved = os.dup(2)
-    except OSError:
-        yield
-        return
-    try:
-        with open(os.devnull, "wb") as null:
-            os.dup2(null.fileno(), 2)
-            yield
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
-
-
-def read_image(path: Path) -> np.ndarray:
-    """8-bit BGR image (H, W, 3); grey images are expanded.  Raises ``SegmentError`` with the reason."""
-    try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise SegmentError(f"cannot read the file: {e.strerror or e}") from None
-    if not data:
-        raise SegmentError("the image file is empty")
-    too_big = check_image_size(data)
-    if too_big:
-        raise SegmentError(too_big)
-    ext = path.suffix.lower()
-    if ext == ".png" and data.startswith(b"\x89PNG") and b"IEND" not in data[-32:]:
-        raise SegmentError("truncated PNG (no IEND chunk at the end)")
-    if ext in (".jpg", ".jpeg") and data.startswith(b"\xff\xd8") and b"\xff\xd9" not in data[-16:]:
-        raise SegmentError("truncated JPEG (no end-of-image marker)")
-    with _quiet_stderr():
-        img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
-    if img is None:
-        raise SegmentError(f"cannot decode the file as an image (corrupt, truncated, or not a {ext[1:].upper()} image)")
-    return img
-
-
 #: bump when the extracted points change, so cached results are recomputed
 #: (2: rod ends over dark holes, outlying-width sections dropped)
 SEGMENTER_VERSION = 2
-
-
-def find_images(images_dir: Path):
-    """``[(case, path)]`` sorted by case, and ``[(case, reason)]`` for unusable file names."""
-    if not images_dir.is_dir():
-        raise CrestInputError(images_dir, "folder not found (kind rod-image needs DATASET/images/ with one image per case)")
-    found, bad = {}, []
-    for p in sorted(images_dir.iterdir()):
-        if p.suffix.lower() not in IMAGE_EXTENSIONS or p.name.startswith("."):
-            continue
-        if p.is_symlink() and not p.exists():
-            bad.append((p.stem, f"{p.as_posix()}: case {p.stem!r}: broken symbolic link (to {os.readlink(p)})"))
-            continue
-        if not p.is_file():
-            if p.exists() and not p.is_dir():  # a device, a FIFO: never read (a link to /dev/zero), never dropped
-                bad.append((p.stem, f"{p.as_posix()}: case {p.stem!r}: not a regular file (a device or a pipe); crest reads image files only"))
-            continue
-        case = p.stem
-        try:
-            check_case_id(case, p)
-        except CrestInputError as e:
-            bad.append((case, str(e)))
-            continue
-        found.setdefault(case, []).append(p)
-    cases = []
-    for case, paths in sorted(found.items()):
-        if len(paths) > 1:
-            bad.append((case, f"{images_dir.as_posix()}: case {case!r}: more than one image: {', '.join(q.name for q in paths)}"))
-        else:
-            cases.append((case, paths[0]))
-    if not cases and not bad:
-        raise CrestInputError(images_dir, f"no images ({' '.join(IMAGE_EXTENSIONS)})")
-    return cases, bad
 
 
 def overlay(img: np.ndarray, shape: RodShape, margin: int = 40) -> np.ndarray:

@@ -43,7 +43,8 @@ from scipy.spatial.transform import Rotation
 from ..mechanics import PointLoads, solve_tendon
 from ..mechanics._tendon import TENDON_STEPS
 from ..schemas import TRUE_SHAPES_COLUMNS, TRUTH_COLUMNS, CrestInputError, check_case_id, read_csv, typed_frame
-from ._io import atomic_write_csv, atomic_write_parquet, atomic_write_text, staged_directory
+from .._files import atomic_write_csv, atomic_write_parquet, atomic_write_text, staged_directory
+from ._simulation import inputs_digest, read_loads
 
 TRUTH_STEPS = 4 * TENDON_STEPS
 TRUE_SHAPE_SPACING = 0.25e-3
@@ -119,8 +120,6 @@ def simulate_tendon(
     the tracker's frame (used only with ``[tracker] base_markers_mm``; default
     :data:`TRACKER_POSE`); ``motive_*``: the Motive exports (``[tracker] format = "motive"``).
     """
-    from .simulate import inputs_digest, read_loads
-
     rc = cfg.robot
     if rc.linear_density is None:
         raise CrestInputError(config_path, "crest simulate needs the linear density to apply gravity", field="[robot] linear_density_kg_per_m")

@@ -1,6 +1,10 @@
 """``crest.toml``: typed, validated configuration (contracts 1 and 2), converted to SI here.
 
-Every error raised names the file and the field (``[section] key``).
+Every error raised names the file and the field (``[section] key``).  This module holds
+kind rod-image's parser and :func:`load_config` / :func:`parse_config`, which dispatch on
+``[dataset] kind`` to the parser of each kind (:data:`KIND_PARSERS`); the field readers
+every parser shares are in :mod:`._config_base` (imported by the per-kind parser modules,
+which never import this one).
 """
 
 from __future__ import annotations
@@ -14,108 +18,18 @@ except ModuleNotFoundError:  # Python 3.10 (Ubuntu 22.04, ROS 2 Humble): the sam
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ._config_base import N_LOADS_MAX, RodConfig, _check_keys, _check_sections, _num, _req, _table, _vec
 from ._errors import CrestInputError
+from ._pcr_config import parse_pcr
+from ._tendon_config import parse_tendon_tracker
 
 #: the dataset contracts this crest reads (docs/datasets.md); contract 2 only adds keys to 1
 CONTRACTS = (1, 2)
 #: the contract crest's outputs follow (contract 2: base moment columns, Parquet metadata)
 CONTRACT = 2
 
-#: resource limits (docs/engine.md, "Limits"): a value beyond one is refused naming the field and the bound
-N_LOADS_MAX = 10  # point loads fitted per case (each adds unknowns and a fit's run time grows fast)
 FOURIER_TERMS_MAX = 101  # Fourier series terms
 CONFIG_MAX_BYTES = 1 << 20  # a crest.toml larger than 1 MiB is not a config (e.g. a link to /dev/zero)
-#: physically plausible ranges of crest.toml numbers, by key (the file's units): (low, high), inclusive
-BOUNDS = {
-    "length_mm": (1e-3, 1e5),  # 1 um .. 100 m
-    "diameter_mm": (1e-4, 1e4),
-    "backbone_diameter_mm": (1e-4, 1e4),
-    "second_moment_mm4": (1e-16, 1e16),
-    "youngs_modulus_gpa": (1e-6, 1e4),  # 1 kPa .. 10 000 GPa (diamond: 1 220)
-    "shear_modulus_gpa": (1e-6, 1e4),
-    "mm_per_px": (1e-4, 1e3),  # 0.1 um .. 1 m per pixel
-    "linear_density_kg_per_m": (0.0, 1e4),
-    "offset_mm": (0.0, 1e4),
-    "end_mm": (0.0, 1e5),
-    "base_direction_deg": (-3600.0, 3600.0),
-    "angle_deg": (-3600.0, 3600.0),
-}
-
-
-def _num(file, sec, key, value, *, positive=False, nonneg=False):
-    where = f"[{sec}] {key}"
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise CrestInputError(file, f"must be a number, got {value!r}", field=where)
-    v = float(value)
-    if not math.isfinite(v):
-        raise CrestInputError(file, f"must be finite, got {value!r}", field=where)
-    if positive and v <= 0:
-        raise CrestInputError(file, f"must be positive, got {value!r}", field=where)
-    if nonneg and v < 0:
-        raise CrestInputError(file, f"must not be negative, got {value!r}", field=where)
-    lo, hi = BOUNDS.get(key.split("[")[0], (-math.inf, math.inf))
-    if not lo <= v <= hi:
-        raise CrestInputError(file, f"must be between {lo:g} and {hi:g} (crest's plausible range), got {value!r}", field=where)
-    return v
-
-
-def _vec(file, sec, key, value, n, **kw):
-    if not isinstance(value, list) or len(value) != n:
-        raise CrestInputError(file, f"must be a list of {n} numbers, got {value!r}", field=f"[{sec}] {key}")
-    return tuple(_num(file, sec, f"{key}[{i}]", v, **kw) for i, v in enumerate(value))
-
-
-def _table(file, data, sec, required=True):
-    t = data.get(sec)
-    if t is None:
-        if required:
-            raise CrestInputError(file, "section is missing", field=f"[{sec}]")
-        return {}
-    if not isinstance(t, dict):
-        raise CrestInputError(file, "must be a table", field=f"[{sec}]")
-    return t
-
-
-#: contract-2 keys this crest does not implement yet (docs/datasets.md, "What this version implements")
-_NOT_YET: set = set()
-
-
-def _check_keys(file, sec, table, allowed):
-    for k in table:
-        if (sec, k) in _NOT_YET:
-            raise CrestInputError(file, "a contract-2 key this version of crest does not implement yet; see docs/datasets.md", field=f"[{sec}] {k}")
-        if k not in allowed:
-            raise CrestInputError(file, f"unknown key (allowed: {', '.join(sorted(allowed))})", field=f"[{sec}] {k}")
-
-
-def _check_sections(file, data, kind, allowed):
-    """Top-level tables of a kind's crest.toml: anything else is a typo to report."""
-    for k in data:
-        if k not in allowed:
-            raise CrestInputError(file, f"unknown section for kind {kind}", field=f"[{k}]")
-
-
-def _req(file, sec, table, key):
-    if key not in table:
-        raise CrestInputError(file, "is required", field=f"[{sec}] {key}")
-    return table[key]
-
-
-@dataclass(frozen=True)
-class RodConfig:
-    """An elastic rod, SI units (file values in mm and GPa)."""
-
-    length: float  # m
-    diameter: float  # m (circular section; derived from I when only I is given)
-    E: float  # Pa
-    G: float  # Pa
-    I: float  # m^4
-
-    def rod(self):
-        from ..mechanics import Rod
-
-        r = self.diameter / 2
-        return Rod(L=self.length, E=self.E, G=self.G, A=math.pi * r**2, I=self.I, J=2 * self.I)
 
 
 @dataclass(frozen=True)
@@ -282,7 +196,7 @@ def _estimate(file, t):
     return EstimateConfig(method=method, n_loads=n_loads, fourier_terms=terms)
 
 
-def _parse_rod_image(file, data, name) -> Config:
+def parse_rod_image(file, data, name) -> Config:
     kind = "rod-image"
     # [simulate]: read by crest simulate only (crest.synth._camera_sim)
     _check_sections(file, data, kind, {"contract", "dataset", "rod", "camera", "segment", "estimate", "simulate"})
@@ -298,13 +212,10 @@ def _parse_rod_image(file, data, name) -> Config:
     )
 
 
-#: kind -> parser ``(file, data, name) -> config``.  Each kind's config object
-#: has at least ``path``, ``kind``, ``name`` and ``raw``; other kinds register here.
-KIND_PARSERS = {"rod-image": _parse_rod_image}
-from ._tendon_config import parse_tendon_tracker  # noqa: E402  (imports this module's helpers)
-KIND_PARSERS["tendon-tracker"] = parse_tendon_tracker
-from ._pcr_config import parse_pcr  # noqa: E402
-KIND_PARSERS["pcr"] = parse_pcr
+#: kind -> parser ``(file, data, name) -> config``.  Each kind's config object has at least
+#: ``path``, ``kind``, ``name`` and ``raw``; the kind itself (its stages) is declared in
+#: :mod:`crest.kinds`, whose registry takes its parser from here (a test keeps the two in step).
+KIND_PARSERS = {"rod-image": parse_rod_image, "tendon-tracker": parse_tendon_tracker, "pcr": parse_pcr}
 
 
 def parse_config(data: dict, file="crest.toml"):

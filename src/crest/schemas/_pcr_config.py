@@ -29,7 +29,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ._config import _check_sections, _check_keys, _num, _table, _vec
+from ._config_base import _check_sections, _check_keys, _num, _table, _vec
 from ._errors import CrestInputError
 
 KIND = "pcr"

@@ -27,7 +27,7 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ._config import N_LOADS_MAX, _check_sections, RodConfig, _check_keys, _num, _req, _table, _vec
+from ._config_base import N_LOADS_MAX, _check_sections, RodConfig, _check_keys, _num, _req, _table, _vec
 from ._errors import CrestInputError
 
 KIND = "tendon-tracker"
