@@ -13,16 +13,14 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from .. import __version__
+from ..kinds import get_kind
 from ..report import Figure, Page, ReportInputs, dataset_page, iter_blocks, render_html, save_png, table_csvs
-from ..schemas import TRUTH_COLUMNS, CrestInputError, check_case_ids, load_config, pixel_from_base, read_csv
-from ._io import atomic_write_text, output_dir, staged_directory
-
-IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
-_SETUP_STAGE = {"rod-image": "segment", "tendon-tracker": "ingest"}
+from ..schemas import TRUTH_COLUMNS, CrestInputError, check_case_ids, load_config, read_csv
+from .._files import atomic_write_text, staged_directory
+from ..engine import output_dir
 
 
 @dataclass
@@ -64,14 +62,6 @@ def _parquet(path: Path):
     return check_case_ids(df, path)  # its ids name the report's files: checked like input ids
 
 
-def _image_path(folder: Path, case: str):
-    for ext in IMAGE_EXTS:
-        for p in (folder / f"{case}{ext}", folder / f"{case}{ext.upper()}"):
-            if p.exists():
-                return p
-    return None
-
-
 def read_inputs(dataset, out=None) -> ReportInputs:
     """Load everything a report can show from DATASET and DIR (missing pieces stay None)."""
     dataset = Path(dataset)
@@ -80,7 +70,7 @@ def read_inputs(dataset, out=None) -> ReportInputs:
     est = _parquet(d / "estimates.parquet")
     failures = _parquet(d / "failures.parquet")
     if est is None and (failures is None or not (failures["stage"] == "estimate").any()):
-        setup = _SETUP_STAGE.get(cfg.kind, "segment")
+        setup = get_kind(cfg.kind).shapes or "segment"
         first = "" if (d / "shapes.parquet").exists() else f"`crest {setup} {dataset}` then "
         raise CrestInputError(d / "estimates.parquet", f"no estimates yet: run {first}`crest estimate {dataset}` (or `crest run {dataset}`)")
     cases = read_csv(dataset / "cases.csv", {"case": "str"}, what="cases file") if (dataset / "cases.csv").exists() else None
@@ -93,17 +83,9 @@ def read_inputs(dataset, out=None) -> ReportInputs:
         distribution=_parquet(d / "distribution.parquet"), calibration=_parquet(d / "calibration.parquet"),
         failures=failures, truth=truth, cases=cases, true_shapes=_parquet(dataset / "true_shapes.parquet"),
     )
-    if est is not None and cfg.kind == "rod-image" and getattr(cfg, "camera", None) is not None:
-        cam = cfg.camera
-        if cam.real:  # contract 2: through the calibrated camera (DIR/camera.yml)
-            from .calibrate_camera import camera_model
-
-            cam = camera_model(dataset, cfg, d)[0]
-        inp.to_px = lambda p_mm: pixel_from_base(cam, np.asarray(p_mm, float) * 1e-3)
-        for case in dict.fromkeys(est["case"].astype(str)):
-            path = _image_path(dataset / "images", case)
-            if path is not None:
-                inp.images[case] = path  # read when its figure is drawn
+    kind = get_kind(cfg.kind)
+    if kind.report_inputs is not None:  # what the kind's figures draw besides DIR's tables
+        kind.report_inputs(inp, dataset, cfg, d)
     inp.provenance = provenance(dataset / "crest.toml")
     return inp
 
