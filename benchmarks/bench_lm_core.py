@@ -17,11 +17,12 @@ Problems (every residual whitened, cost = chi^2 / 2):
 * ``tendon K=1`` / ``K=2``: :class:`crest.estimation._tendon.TendonProblem` on the 1-DoF bench
   robot (Tables 4.2 / 4.3 rows), markers from ``crest.mechanics.solve_tendon`` + 0.2 mm noise,
   tension + 0.05 N noise; starts from ``grid_starts`` (those ``estimate_case`` would run).
-  crest: ``solve_lm`` (projection of the centres onto [0, L], geodesic acceleration); scipy:
+  crest: ``solve(problem, x0, "lm")`` with the tendon's policy (``TendonProblem.solver_options``:
+  projection of the centres onto [0, L], geodesic acceleration, gain and stall tests); scipy:
   ``method="trf"`` with bounds [0, L] on the centres, ``jac`` = the problem's own
   ``linearize`` (implicit-function Jacobian, one batched integration).
 
-Solvers: ``crest`` (rods: ``levenberg_marquardt`` with fit_rod's settings; ``crest-1`` the same
+Solvers: ``crest`` (rods: ``solve(P, x0, "lm")`` with the rod's policy, as fit_rod calls it; ``crest-1`` the same
 with one trial damping per iteration instead of its batch of three); ``trf`` / ``lm``
 (scipy, ``x_scale`` = the problem's scales, ``jac`` = crest's batched forward-difference
 Jacobian, ``fd_jacobian`` with crest's step, re-using scipy's last residual so a Jacobian is n
@@ -72,15 +73,11 @@ if str(ROOT) not in sys.path:
 
 from scipy.optimize import least_squares  # noqa: E402
 
-from crest.estimation import RodShapeProblem, gauss_newton_covariance, levenberg_marquardt  # noqa: E402
-
-try:
-    from crest.estimation import fd_jacobian
-except ImportError:  # moving with the fitting-core refactor (issue 16)
-    from crest.estimation._problem import fd_jacobian
-from crest.estimation._estimate import COST_ATOL, STEPS, _fourier_l1, _model_for, _starts, _uncertainty, fourier_prior_tau, noise_from_data  # noqa: E402
+from crest.estimation import RodShapeProblem, fd_jacobian, gauss_newton_covariance, solve  # noqa: E402
+from crest.estimation._estimate import STEPS, _fourier_l1, _model_for, _starts, _uncertainty, fourier_prior_tau, noise_from_data  # noqa: E402
 from crest.estimation._init import AngleData  # noqa: E402
-from crest.estimation._tendon import GAIN_TOL, TendonProblem, grid_starts, solve_lm  # noqa: E402
+from crest.estimation._rod_problem import COST_ATOL  # noqa: E402
+from crest.estimation._tendon import GAIN_TOL, TendonProblem, grid_starts  # noqa: E402
 from crest.estimation._threads import one_blas_thread  # noqa: E402
 from tests._support.reference import RefRod, measure, solve_reference  # noqa: E402
 
@@ -181,12 +178,17 @@ def rod_problem(method, K, q, s):
 def rod_solve(P, x0, dof, solver):
     """One solve; returns dict(x, rows, calls, wall, cpu, msg)."""
     P._last_s = None
-    f = Counted(P.residuals)
-    xs = P.x_scale
+    f = Counted(type(P).residuals.__get__(P))
+    xs = P.x_scale()
     if solver.startswith("crest"):
-        # crest-1: the same LM with one trial damping per iteration instead of three
-        trials = (1.0,) if solver == "crest-1" else (1.0, 8.0, 1.0 / 8.0)
-        res, w, c = timed(lambda: levenberg_marquardt(f, x0, x_scale=xs, max_iter=200, dof=dof, decrement_tol=1e-6, cost_atol=COST_ATOL, covariance=False, trial_dampings=trials))
+        # fit_rod's call: the core's LM with the rod's policy (RodShapeProblem.solver_options);
+        # crest-1: the same with one trial damping per iteration instead of three
+        kw = dict(trial_dampings=(1.0,)) if solver == "crest-1" else {}
+        P.residuals = f  # the problem's default linearize evaluates through it: every row counted
+        try:
+            res, w, c = timed(lambda: solve(P, x0, "lm", max_iter=200, dof=dof, **kw))
+        finally:
+            del P.residuals
         return dict(x=res.x, rows=f.rows, calls=f.calls, wall=w, cpu=c, ok=res.converged, msg=res.message)
     last = {}
 
@@ -301,14 +303,14 @@ def tendon_solve(pb, x0, alpha, state, solver):
     pb._integrate = counted
     try:
         if solver == "crest":
-            res, w, c = timed(lambda: solve_lm(pb, x0, max_iter=80))
+            res, w, c = timed(lambda: solve(pb, x0, "lm", max_iter=80))  # estimate_case's LM
             return dict(x=res.x, cov=res.cov, rows=n_int[0], calls=calls[0], wall=w, cpu=c, ok=res.converged, msg=res.message)
         xs = pb.x_scale()
         K, L = pb.n_loads, pb.robot.L
         lb, ub = np.full(pb.n, -np.inf), np.full(pb.n, np.inf)
         lb[2 * K : 3 * K], ub[2 * K : 3 * K] = 0.0, L
         fun = lambda x: pb.residuals(x[None])[0]  # noqa: E731
-        jac = lambda x: pb.linearize(x)[1] / xs[None]  # noqa: E731
+        jac = lambda x: pb.linearize(x)[1]  # noqa: E731  (per unit of x, the Problem contract)
         kw = scipy_tolerances(solver, "tendon")
         x0 = np.clip(x0, lb, ub)
         res, w, c = timed(lambda: least_squares(fun, x0, jac=jac, bounds=(lb, ub), method="trf", x_scale=xs, max_nfev=200, **kw))
