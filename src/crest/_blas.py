@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import ctypes
 import os
+import sys
 
 #: (set, get) thread-count entry points of the BLAS builds numpy/scipy ship or link
 BLAS_API = (
@@ -21,8 +22,24 @@ BLAS_API = (
 )
 
 
+#: (number of modules imported, controls) of the last scan: a BLAS library is only mapped by an
+#: import, so while ``sys.modules`` has not grown the scan is not repeated (it reads
+#: /proc/self/maps, ~1.5-3 ms with numba's LLVM mapped: 10 % of a tracking frame; issue 13)
+_last_scan: tuple = (-1, [])
+
+
 def blas_controls() -> list:
     """``[(set, get)]`` for every BLAS library mapped into this process (Linux; [] elsewhere)."""
+    global _last_scan
+    n_modules = len(sys.modules)
+    if _last_scan[0] == n_modules:
+        return list(_last_scan[1])
+    out = _scan()
+    _last_scan = (n_modules, out)
+    return list(out)
+
+
+def _scan() -> list:
     try:
         with open("/proc/self/maps") as f:
             libs = {line.split()[-1] for line in f if ("blas" in line.lower() or "mkl" in line.lower()) and "/" in line}
