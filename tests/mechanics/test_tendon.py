@@ -93,3 +93,28 @@ def test_bad_tensions_rejected(rod400):
         integrate_tendon(robot, np.zeros((1, 6)), [-1.0])
     with pytest.raises(ValueError):
         TendonRobot(rod400, _disks(0.4), (Tendon(7e-3, 0.0, 0.25),))
+
+
+@pytest.mark.parametrize("K", [0, 1, 2])
+def test_compiled_gaussian_discretization_equals_the_general_one(K, rod400):
+    # the estimator's hot path (gravity + one local Gaussian load, compiled) against the general
+    # numpy discretization of the same loads with the disks as zero point forces: same grid, the
+    # same forces to round-off (tanh / exp of the compiled code: 1e-15 relative)
+    from crest.mechanics import Gravity
+    from crest.mechanics._rod import discretize
+    from crest.mechanics._tendon import _discretize_gaussian
+
+    robot = TendonRobot(rod400, _disks(0.4), (Tendon(7e-3, 0.0, 0.4),))
+    B, rng = 9, np.random.default_rng(K)
+    gam = rng.standard_normal((B, 4 * K)) * np.r_[np.full(2 * K, 50.0), np.full(2 * K, 1.5)]
+    gam[3] = gam[2]  # an equal row is copied, not recomputed
+    loads = [(Gaussian(robot.L, K, w_min=2e-3, w_max=0.03), gam)] if K else []
+    rho = rng.uniform(0.05, 0.2, (B, 1))
+    s1, fn1, fm1, _, _ = _discretize_gaussian(robot, rho, loads, B, 8)
+    disks = np.asarray(robot.disks)
+    general = [(PointLoads(s=disks, F=np.zeros((len(disks), 3)), frame="global"), np.zeros((B, 0))), (Gravity(a_g=tuple(robot.a_g)), rho)]
+    s2, fn2, fm2, _, _ = discretize(robot.rod, general + loads, B, 8)
+    assert s1.shape == s2.shape
+    assert np.max(np.abs(s1 - s2)) <= 1e-15 * robot.L
+    scale = np.max(np.abs(fn2))
+    assert np.max(np.abs(fn1 - fn2)) <= 1e-13 * scale and np.max(np.abs(fm1 - fm2)) <= 1e-13 * scale

@@ -21,9 +21,9 @@ from typing import Sequence
 
 import numpy as np
 
-from ._loads import Gravity, PointLoads
+from ._loads import Gaussian, Gravity, PointLoads
 from ._rod import Applied, Rod, _hermite, _Pose, build_grid, discretize
-from ._tendon_kernel import STATE_SIZE, integrate_tendon_rk4
+from ._tendon_kernel import STATE_SIZE, gaussian_grid, integrate_tendon_rk4
 
 #: RK4 steps between consecutive knots (disks, load knots) for estimation.
 #: The grid of a 9-disk robot then has ~10 * 8 steps; disk positions are
@@ -189,8 +189,13 @@ def tendon_base_state(robot: TendonRobot, alpha, p0=None, R0=None) -> np.ndarray
 def _discretize_distributed(robot, rho, loads, B, steps):
     """Lean :func:`discretize` for gravity plus purely distributed loads (the estimator's hot path).
 
-    Returns None when a load has point forces (then the general path is used).
+    Returns None when a load has point forces (then the general path is used).  Gravity with at
+    most one local Gaussian load (the tendon estimator's model) is discretized in one compiled
+    pass (:func:`crest.mechanics._tendon_kernel.gaussian_grid`: ~20x faster than the numpy
+    path below, which was ~40 % of a tracking frame; issue 13).
     """
+    if len(loads) <= 1 and all(isinstance(ld, Gaussian) and ld.frame == "local" for ld, _ in loads):
+        return _discretize_gaussian(robot, rho, loads, B, steps)
     gammas = []
     for ld, g in loads:
         g = np.broadcast_to(np.atleast_2d(np.asarray(g, dtype=float)), (B, ld.n_params))
@@ -214,6 +219,25 @@ def _discretize_distributed(robot, rho, loads, B, steps):
         f_nodes[:, :, c : c + 3] += ld.distributed(g, s)
         f_mid[:, :, c : c + 3] += ld.distributed(g, s_mid)
     if not (np.all(np.isfinite(f_nodes)) and np.all(np.isfinite(f_mid))):
+        raise ValueError("non-finite load values")
+    return s, f_nodes, f_mid, np.zeros((B, N + 1, 6)), np.zeros(N + 1, dtype=np.bool_)
+
+
+def _discretize_gaussian(robot, rho, loads, B, steps):
+    """:func:`_discretize_distributed` for gravity plus at most one local :class:`Gaussian` load (compiled)."""
+    if loads:
+        ld, g = loads[0]
+        K, eps, w_min, w_max = ld.K, ld.eps, ld.w_min, ld.w_max
+        g = np.ascontiguousarray(np.broadcast_to(np.atleast_2d(np.asarray(g, dtype=float)), (B, ld.n_params)))
+    else:
+        K, eps, w_min, w_max, g = 0, 1.0, 0.0, 0.0, np.zeros((B, 0))
+    disks = np.ascontiguousarray(robot.disks, dtype=float)
+    N = (disks.size + 3 * K + 1) * steps
+    s = np.empty((B, N + 1))
+    f_nodes = np.zeros((B, N + 1, 6))
+    f_mid = np.zeros((B, N, 6))
+    fg = np.ascontiguousarray(rho[:, 0, None] * np.asarray(robot.a_g, dtype=float))
+    if not gaussian_grid(disks, g, K, float(robot.L), float(eps), float(w_min), float(w_max), fg, int(steps), s, f_nodes, f_mid):
         raise ValueError("non-finite load values")
     return s, f_nodes, f_mid, np.zeros((B, N + 1, 6)), np.zeros(N + 1, dtype=np.bool_)
 

@@ -357,3 +357,85 @@ def integrate_tendon_rk4(y0, s, f_nodes, f_mid, F_nodes, has_jump, tau, r, end_n
             for i in range(STATE_SIZE):
                 out[b, j + 1, i] = y[i]
     return out
+
+
+@njit(cache=True)
+def gaussian_grid(disks, gamma, K, L, eps, w_min, w_max, fg, steps, s, f_nodes, f_mid):
+    """The estimator's load discretization in one compiled pass: grid and Gaussian + gravity forces.
+
+    ``gamma`` (B, 4 K): :class:`crest.mechanics.Gaussian` parameters ``[a^x, a^y, eta, zeta]``
+    (centre ``mu = L/2 (1 + eta / sqrt(eps + eta^2))``, width ``w = w_min + (w_max - w_min)
+    (1 + tanh zeta) / 2``, ``sigma = 1 / (2 w^2)``; eq. 4.3-4.4).  Per row: the knots (``disks``
+    (D,) and each load's ``mu - 6 w, mu, mu + 6 w`` clipped to [0, L], sorted) with ``steps``
+    equal RK4 steps between consecutive knots (as :func:`crest.mechanics._rod.build_grid`);
+    at every node and step midpoint the local force ``sum_k a_k exp(-sigma_k (s - mu_k)^2)`` in
+    columns 0-1 and the global weight ``fg[b]`` (3,) [N/m] in columns 3-5.  Fills ``s``
+    (B, N+1), ``f_nodes`` (B, N+1, 6), ``f_mid`` (B, N, 6) (zeroed by the caller); a row equal to
+    the one before it (same ``gamma`` and ``fg``) is copied.  Returns False if a parameter or
+    force is not finite.
+    """
+    B = s.shape[0]
+    D = disks.shape[0]
+    N = s.shape[1] - 1
+    ks = np.empty(D + 3 * K + 2)
+    mu = np.empty(K)
+    sig = np.empty(K)
+    for b in range(B):
+        if b > 0:
+            # rows that differ only in what is not discretized (e.g. the base-wrench columns of a
+            # batched Jacobian) share the previous row's grid and forces
+            same = fg[b, 0] == fg[b - 1, 0] and fg[b, 1] == fg[b - 1, 1] and fg[b, 2] == fg[b - 1, 2]
+            for i in range(4 * K):
+                same = same and gamma[b, i] == gamma[b - 1, i]
+            if same:
+                s[b] = s[b - 1]
+                f_nodes[b] = f_nodes[b - 1]
+                f_mid[b] = f_mid[b - 1]
+                continue
+        ks[0] = 0.0
+        for i in range(D):
+            ks[1 + i] = disks[i]
+        for k in range(K):
+            eta = gamma[b, 2 * K + k]
+            m = 0.5 * L * (1.0 + eta / np.sqrt(eps + eta**2))
+            w = w_min + (w_max - w_min) * 0.5 * (1.0 + np.tanh(gamma[b, 3 * K + k]))
+            if not (np.isfinite(m) and np.isfinite(w) and np.isfinite(gamma[b, k]) and np.isfinite(gamma[b, K + k])):
+                return False
+            mu[k] = m
+            sig[k] = 0.5 / w**2
+            ks[1 + D + k] = min(max(m - 6 * w, 0.0), L)
+            ks[1 + D + K + k] = min(max(m, 0.0), L)
+            ks[1 + D + 2 * K + k] = min(max(m + 6 * w, 0.0), L)
+        ks[1 : D + 3 * K + 1] = np.sort(ks[1 : D + 3 * K + 1])
+        ks[D + 3 * K + 1] = L
+        for i in range(D + 3 * K + 1):
+            e0 = ks[i]
+            de = ks[i + 1] - e0
+            for t in range(steps):
+                s[b, i * steps + t] = e0 + de * (t / steps)
+        s[b, N] = L
+        for j in range(2 * N + 1):
+            h = j // 2
+            x = s[b, h] if j % 2 == 0 else 0.5 * (s[b, h + 1] + s[b, h])
+            fx = 0.0
+            fy = 0.0
+            for k in range(K):
+                d = x - mu[k]
+                e = np.exp(-sig[k] * d**2)
+                fx += e * gamma[b, k]
+                fy += e * gamma[b, K + k]
+            if not (np.isfinite(fx) and np.isfinite(fy)):
+                return False
+            if j % 2 == 0:
+                f_nodes[b, h, 0] = fx
+                f_nodes[b, h, 1] = fy
+                f_nodes[b, h, 3] = fg[b, 0]
+                f_nodes[b, h, 4] = fg[b, 1]
+                f_nodes[b, h, 5] = fg[b, 2]
+            else:
+                f_mid[b, h, 0] = fx
+                f_mid[b, h, 1] = fy
+                f_mid[b, h, 3] = fg[b, 0]
+                f_mid[b, h, 4] = fg[b, 1]
+                f_mid[b, h, 5] = fg[b, 2]
+    return True
