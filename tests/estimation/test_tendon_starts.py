@@ -59,3 +59,29 @@ def test_two_loads_that_nearly_cancel():
     o = np.argsort(est.s)
     assert est.s[o] == pytest.approx([0.2, 0.3], abs=3e-3)
     assert est.magnitude[o] == pytest.approx([2.9, 5.0], rel=0.03)
+
+
+def test_the_number_of_loads_is_chosen_from_the_data():
+    # issue 16: K selection is the shared core's (select_by_bic, as for rods): two loads of
+    # Table 4.3 with 0.2 mm tracker noise -> K = 2; a third load is not determined (inf)
+    from crest.estimation import fit_tendon_auto
+
+    cfg = parse_config(tomllib.loads(config_text("1dof")))
+    robot, rho = cfg.robot.robot(), cfg.robot.linear_density
+    bvp = solve_tendon(robot, [16.0], rho, [(PointLoads(s=[0.2, 0.3], F=[[2.9, 0, 0], [-5.0, 0, 0]], frame="local"), np.zeros(0))])
+    mk = bvp.solution.disk_positions()[0] + 2e-4 * np.random.default_rng(5).standard_normal((9, 3))
+    est, K, scores = fit_tendon_auto(lambda k: TendonProblem(robot, [16.0], rho, mk, n_loads=k))
+    assert K == 2 and est.converged
+    assert scores[2] < scores[1] and scores[3] == np.inf
+    assert est.s[np.argsort(est.s)] == pytest.approx([0.2, 0.3], abs=0.015)
+
+
+def test_a_load_the_markers_cannot_see_is_flagged_not_reported():
+    # "converged" means determined (issue 15): 0.02 N at 10 cm moves the markers by less than
+    # their 0.2 mm noise; the fit says so instead of returning a confident number
+    pb = _problem(0.1, [-0.02, 0.0, 0.0])
+    pb.markers = pb.markers + 2e-4 * np.random.default_rng(0).standard_normal(pb.markers.shape)
+    pb.__post_init__()
+    est = estimate_case(pb)
+    assert not est.converged and not est.determined
+    assert "sigma" in est.reason and est.message.startswith("not determined by the data")

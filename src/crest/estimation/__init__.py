@@ -19,6 +19,7 @@ from ._rod_problem import DiracModel, FourierModel, GaussianModel, LoadModel, Ro
 from ._selection import select_by_bic
 from ._solvers import SOLVERS, LeastSquaresResult, iterated_ekf, levenberg_marquardt, solve, solve_from_starts
 from ._tendon import DensityCalibration, TendonEstimate, TendonProblem, calibrate_density
+from ._tendon import estimate_auto as fit_tendon_auto
 from ._tendon import estimate_case as fit_tendon
 from ._tendon import track as track_tendon
 
@@ -51,5 +52,6 @@ __all__ = [
     "TendonProblem",
     "calibrate_density",
     "fit_tendon",
+    "fit_tendon_auto",
     "track_tendon",
 ]

@@ -16,7 +16,7 @@ from ..mechanics import DEFAULT_STEPS, Rod
 from ._init import AngleData, fourier_start, point_load_starts
 from ._rod_problem import DECREMENT_TOL, DiracModel, FourierModel, GaussianModel, RodShapeProblem
 from ._covariance import inverse_psd, inverse_split, inverse_split_rows
-from ._selection import bic, select_by_bic
+from ._selection import bic, select_by_bic, undetermined_loads
 from ._solvers import SOLVERS, solve, solve_from_starts
 from ._threads import one_blas_thread
 
@@ -805,33 +805,16 @@ def fit_rod(
     return fit
 
 
-#: a load is determined when its magnitude is at least this many sigmas from zero ...
-DETERMINED_Z = 3.0
-#: ... and its location's sigma at most this fraction of the rod
-DETERMINED_S = 0.1
 #: Fourier: the distribution's total |f| at most this multiple of what the reported peaks carry
 DETERMINED_TV = 2.0
-
-
-def undetermined_loads(loads, L, what="rod") -> str | None:
-    """The first load of ``loads`` ``[(s [m], s_std [m], magnitude [N], magnitude_std [N]), ...]``
-    (numbered from 1 in the given order) that the data do not determine, as a reason, or None:
-    a magnitude within :data:`DETERMINED_Z` sigma of zero, or a location sigma above
-    :data:`DETERMINED_S` of the length ``L`` [m] of the ``what`` (rods and tendon robots alike)."""
-    for k, (_s, s_std, mag, mag_std) in enumerate(loads, start=1):
-        if not (np.isfinite(mag_std) and mag >= DETERMINED_Z * mag_std):
-            return f"load {k}: {mag:.3g} +- {mag_std:.2g} N is within {DETERMINED_Z:g} sigma of zero"
-        if not (np.isfinite(s_std) and s_std <= DETERMINED_S * L):
-            return f"load {k}: location sigma {s_std * 1e3:.3g} mm is more than {DETERMINED_S:.0%} of the {what}"
-    return None
 
 
 def undetermined_reason(fit) -> str | None:
     """Why the data do not determine ``fit``'s loads, or None (issue 15: "converged" means determined).
 
-    A load whose magnitude is within :data:`DETERMINED_Z` sigma of zero (a force the shape
+    A load whose magnitude is within :data:`~crest.estimation._selection.DETERMINED_Z` sigma of zero (a force the shape
     cannot tell from none, e.g. pressed against the clamp, or a K the data do not support);
-    a location sigma above :data:`DETERMINED_S` of the rod; a Fourier distribution whose
+    a location sigma above :data:`~crest.estimation._selection.DETERMINED_S` of the rod; a Fourier distribution whose
     total ``int |f| ds`` exceeds :data:`DETERMINED_TV` times the reported peaks' magnitudes
     (it oscillates: the peaks are lobes of noise, not loads).
     """

@@ -56,6 +56,7 @@ from ..mechanics._loads import sigmoid_bound_inverse
 from ..mechanics._tendon import TENDON_STEPS, TendonRobot, applied_resultant, integrate_tendon, solve_tendon, wrench_scale
 from ._covariance import posterior_covariance
 from ._problem import Problem
+from ._selection import bic, select_by_bic, undetermined_loads
 from ._solvers import levenberg_marquardt, levenberg_marquardt_rows, solve, solve_from_starts
 from ._threads import one_blas_thread
 
@@ -520,6 +521,14 @@ class TendonEstimate:
     #: part of the backbone's base moment m(0) (as ``resultant`` is their part of n(0); gravity's
     #: and the tendons' parts are left out of both) -- :func:`loads_wrench`
     moment: np.ndarray | None = None
+    #: the data determine the loads (:func:`crest.estimation._selection.undetermined_loads`: every
+    #: magnitude 3 sigma from zero, every location sigma within 10 % of the robot); False makes
+    #: ``converged`` False and ``reason`` says why (issue 15: "converged" means determined)
+    determined: bool = True
+    reason: str = ""
+    #: marker residual sum of squares [m^2] and the number of seen markers (for K selection)
+    rss: float = float("nan")
+    n_seen: int = 0
 
 
 def loads_wrench(problem: TendonProblem, x) -> np.ndarray:
@@ -738,11 +747,42 @@ def estimate_case(problem: TendonProblem, *, solver: str = "ekf", x0=None, max_i
     rm = res.r[: 3 * D] * problem.sigma
     rms = float(np.sqrt(np.sum(rm**2) / n_seen))
     ok = bool(np.all(np.isfinite(res.r)))
+    why = undetermined_loads(list(zip(mu, s_std, mag, m_std)), problem.robot.L, "robot") if ok else None
     return TendonEstimate(
         x=x, cov=cov, s=mu, s_std=s_std, magnitude=mag, magnitude_std=m_std, force=F, resultant=resultant,
-        resultant_std=r_std, rms=rms, converged=ok, iterations=res.iterations, message=res.message,
+        resultant_std=r_std, rms=rms, converged=ok and why is None, iterations=res.iterations,
+        message=f"not determined by the data: {why}" if why else res.message,
         moment=loads_wrench(problem, x)[3:] if ok else np.full(3, np.nan),
+        determined=why is None, reason=why or "", rss=float(np.sum(rm**2)), n_seen=int(np.sum(problem.seen)),
     )
+
+
+def estimate_auto(make_problem, *, max_k: int = 3, solver: str = "ekf", max_iter: int = 80):
+    """``(estimate, K, scores)``: the number of loads chosen from the data, as for rods.
+
+    ``make_problem(K) -> TendonProblem`` for ``K = 1 .. max_k``; each is solved
+    (:func:`estimate_case`) and the lowest BIC (``m ln(RSS/m) + n ln m``, ``m = 3`` x seen
+    markers, ``n`` the load and registration unknowns; :func:`crest.estimation.select_by_bic`)
+    among the fits the data determine wins -- a load the data cannot tell from zero is not
+    counted as a load.  When no K is determined, K = 1's fit is returned (flagged).
+    ``scores``: ``{K: BIC}`` (inf for the fits not determined).
+    """
+    fits = []
+    for K in range(1, max_k + 1):
+        pb = make_problem(K)
+        try:
+            fits.append((K, estimate_case(pb, solver=solver, max_iter=max_iter)))
+        except FloatingPointError:
+            continue
+    if not fits:
+        raise FloatingPointError("no number of loads has a static solution")
+    best, scores = select_by_bic(
+        fits,
+        lambda f: bic(f[1].rss, 3 * f[1].n_seen, 4 * f[0] + 6),
+        lambda f: f[1].converged,
+    )
+    K, est = fits[best] if np.isfinite(scores[best]) else fits[0]
+    return est, K, {k: s for (k, _), s in zip(fits, scores)}
 
 
 @one_blas_thread
