@@ -156,3 +156,16 @@ def test_unknown_kind_is_a_clear_input_error():
 
     with pytest.raises(CrestInputError, match="unknown robot kind 'ctr'.*rod-image, tendon-tracker, pcr"):
         get_kind("ctr")
+
+
+def test_a_kind_without_an_estimator_or_simulator_is_refused_by_the_registry(tmp_path):
+    """The kind-agnostic stages ask the registry; pcr has neither step (it calibrates E)."""
+    from crest.pipeline.estimate import estimate
+    from crest.pipeline.simulate import simulate
+    from crest.schemas import CrestInputError
+
+    (tmp_path / "crest.toml").write_text('contract = 1\n[dataset]\nkind = "pcr"\n')
+    with pytest.raises(CrestInputError, match="crest estimate needs kind rod-image or tendon-tracker, got 'pcr'"):
+        estimate(tmp_path)
+    with pytest.raises(CrestInputError, match="simulate supports kind rod-image or tendon-tracker, got 'pcr'"):
+        simulate(tmp_path / "loads.csv", tmp_path / "crest.toml", tmp_path / "out")
