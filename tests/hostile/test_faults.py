@@ -25,7 +25,7 @@ from typer.testing import CliRunner
 
 from _support.sample import copy_sample
 from crest.cli import app
-from crest import _files as _io
+from crest import _files
 from crest._files import atomic_write_bytes, jail, staged_directory
 from crest.engine import run_stage
 from crest.engine.executors.pool import WORKER_DIED
@@ -127,7 +127,7 @@ def _failing(real, errnum, when):
 
 def test_disk_full_while_writing_an_output_is_one_line_and_resumes(rod, tmp_path, monkeypatch):
     out = tmp_path / "DIR"
-    monkeypatch.setattr(_io.os, "replace", _failing(os.replace, errno.ENOSPC, lambda src, dst: str(dst).endswith("shapes.parquet")))
+    monkeypatch.setattr(_files.os, "replace", _failing(os.replace, errno.ENOSPC, lambda src, dst: str(dst).endswith("shapes.parquet")))
     line = _one_error_line(_segment(rod, out), "shapes.parquet", "no space left on device")
     assert ".tmp" not in line  # names the file being written, not its temporary sibling
     assert _leftovers(out) == []
@@ -138,7 +138,7 @@ def test_disk_full_while_writing_an_output_is_one_line_and_resumes(rod, tmp_path
 
 
 def test_disk_full_while_flushing_the_manifest(rod, tmp_path, monkeypatch):
-    monkeypatch.setattr(_io.os, "fsync", _failing(os.fsync, errno.ENOSPC, lambda fd: True))
+    monkeypatch.setattr(_files.os, "fsync", _failing(os.fsync, errno.ENOSPC, lambda fd: True))
     _one_error_line(_segment(rod, tmp_path / "DIR"), "manifest.json", "no space left on device")
     assert _leftovers(tmp_path / "DIR") == []
 
@@ -155,7 +155,7 @@ def test_read_only_while_swapping_the_report_keeps_the_old_one(bases, rod, tmp_p
     shutil.copytree(bases["rod-est"], out)
     assert CliRunner().invoke(app, ["report", str(rod), "--out", str(out)]).exit_code == 0
     old = (out / "report" / "index.html").read_bytes()
-    monkeypatch.setattr(_io.os, "replace", _failing(os.replace, errno.EROFS, lambda src, dst: Path(dst).name == "report" and str(src).endswith(".partial")))
+    monkeypatch.setattr(_files.os, "replace", _failing(os.replace, errno.EROFS, lambda src, dst: Path(dst).name == "report" and str(src).endswith(".partial")))
     _one_error_line(CliRunner().invoke(app, ["report", str(rod), "--out", str(out)]), "report", "read-only file system")
     assert (out / "report" / "index.html").read_bytes() == old
     assert _leftovers(out) == []
