@@ -12,7 +12,6 @@ from __future__ import annotations
 from ..kinds import get_kind, kinds_with
 from ..schemas import CrestInputError, load_config
 from ..synth import RenderOptions
-from ._simulation import inputs_digest, read_loads  # noqa: F401  (shared by the kinds' simulators)
 
 
 def simulate(loads_csv, config_path, out, *, options: RenderOptions = RenderOptions(), seed: int = 0, overwrite: bool = False, log=print, tracker_noise_mm: float = 0.2, tension_noise_N: float = 0.05):
