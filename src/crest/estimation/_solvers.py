@@ -74,6 +74,52 @@ def gn_decrement(A, g, free=None) -> float:
     return 0.5 * float(g @ np.linalg.lstsq(A, g, rcond=1e-12)[0])
 
 
+def _bounded_step(S, u, A, g, free, damping):
+    """Damped Gauss-Newton step on the ``free`` unknowns that respects the bounds.
+
+    ``h = -(A_ff + damping I)^-1 g_f``; the unknowns this step would carry across a bound
+    (:meth:`Problem.project` moves them) are then fixed where the projection puts them and
+    the others re-solved given that move, ``(A_ff + damping I) h_f = -(g_f + A_fc h_c)``
+    (the minimum of the damped model on that face).  Clipping the first step instead
+    changes it into one the model does not predict -- with the unknowns coupled it need
+    not even descend: a load centre on the tip bound whose gradient points inward while
+    the coupled step points outward had its steps rejected until the damping was 1e6 times
+    too large (tendon two-load cases, measured).  ``damping = 0``: the undamped step
+    (least squares on a singular ``A``).  Returns ``(h, fixed, M)``: the step (n,), the
+    unknowns fixed on a bound by it, and the damped matrix of the re-solved system.
+    """
+    n = u.size
+
+    def solve_on(f, rhs):
+        M = A[np.ix_(f, f)] + damping * np.eye(int(f.sum()))
+        if damping == 0:
+            return np.linalg.lstsq(M, rhs, rcond=1e-12)[0], M
+        try:
+            return np.linalg.solve(M, rhs), M
+        except np.linalg.LinAlgError:
+            return np.linalg.lstsq(M, rhs, rcond=None)[0], M
+
+    h = np.zeros(n)
+    h[free], M = solve_on(free, -g[free])
+    target = S.project(u + h)
+    fixed = free & (np.abs(target - (u + h)) > 1e-12 * (1.0 + np.abs(u)))
+    if np.any(fixed):
+        f = free & ~fixed
+        h = np.zeros(n)
+        h[fixed] = target[fixed] - u[fixed]
+        h[f], M = solve_on(f, -(g[f] + A[np.ix_(f, fixed)] @ h[fixed])) if np.any(f) else (h[f], np.zeros((0, 0)))
+    return h, fixed, M
+
+
+def _decrement(S, u, A, g, free) -> float:
+    """:func:`gn_decrement` of the bounded undamped step (:func:`_bounded_step`): the cost it
+    would remove by the local model; equal to ``gn_decrement`` when no bound stops it."""
+    h, fixed, _ = _bounded_step(S, u, A, g, free, 0.0)
+    if not np.any(fixed):
+        return gn_decrement(A, g, free)
+    return max(-(g @ h) - 0.5 * h @ A @ h, 0.0)
+
+
 class _Scaled:
     """A problem seen in the scaled unknowns ``u = x / x_scale``."""
 
@@ -141,9 +187,10 @@ def levenberg_marquardt(
     forward differences by default, the base point already evaluated) and one batched call
     with a few trial steps at dampings ``mu * trial_dampings`` (the best is kept; Nielsen's
     update of ``mu`` from the gain ratio).  Damping is ``mu I`` in the scaled unknowns
-    ``x / x_scale``.  Bounds: every trial point is projected (:meth:`Problem.project`), and
-    unknowns the problem reports :meth:`~Problem.active` (on a bound, pushed outward) take
-    no step.  ``x_scale``, ``lower``, ``upper``, ``step`` only with a plain function.
+    ``x / x_scale``.  Bounds: unknowns the problem reports :meth:`~Problem.active` (on a
+    bound, pushed outward) take no step; those a step would carry across a bound
+    (:meth:`Problem.project`) are fixed on it and the others re-solved
+    (:func:`_bounded_step`; the decrement test uses the same bounded step).  ``x_scale``, ``lower``, ``upper``, ``step`` only with a plain function.
 
     Stops when ``max |J^T r| <= gtol * (1 + cost)`` (scaled gradient over the free
     unknowns), the scaled step is below ``xtol * (xtol + |u|)``, or an accepted step reduces
@@ -184,20 +231,16 @@ def levenberg_marquardt(
             break
         if decrement_tol is not None and fresh:
             fresh = False
-            if gn_decrement(A, g, free) <= decrement_tol:
+            if _decrement(S, u, A, g, free) <= decrement_tol:
                 converged, message = True, "Gauss-Newton decrement below tolerance"
                 break
         it += 1
-        Af, gf, nf = A[np.ix_(free, free)], g[free], int(free.sum())
         H = np.zeros((trial.size, n))
-        Ms = []
+        Ms, frees = [], []
         for i, t in enumerate(trial):
-            M = Af + mu * t * np.eye(nf)
+            H[i], fixed, M = _bounded_step(S, u, A, g, free, mu * t)
             Ms.append(M)
-            try:
-                H[i, free] = -np.linalg.solve(M, gf)
-            except np.linalg.LinAlgError:
-                H[i, free] = -np.linalg.lstsq(M, gf, rcond=None)[0]
+            frees.append(free & ~fixed)
         if accel:
             # geodesic acceleration: rvv ~ second directional derivative of r along h
             tt = 0.1
@@ -207,8 +250,11 @@ def levenberg_marquardt(
                     continue
                 rvv = (2.0 / tt) * ((Rv[i] - r) / tt - J @ H[i])
                 a = np.zeros(n)
+                fi = frees[i]
+                if not np.any(fi):
+                    continue
                 try:
-                    a[free] = -np.linalg.solve(Ms[i], J[:, free].T @ rvv)
+                    a[fi] = -np.linalg.solve(Ms[i], J[:, fi].T @ rvv)
                 except np.linalg.LinAlgError:
                     continue
                 if 2.0 * np.linalg.norm(a) <= 0.75 * np.linalg.norm(H[i]):
@@ -246,7 +292,7 @@ def levenberg_marquardt(
                 break
             if decrement_tol is not None:
                 fresh = False
-                if gn_decrement(A, g, S.free(u, g)) <= decrement_tol:
+                if _decrement(S, u, A, g, S.free(u, g)) <= decrement_tol:
                     converged, message = True, "Gauss-Newton decrement below tolerance"
                     break
             if stall is not None and len(history) > stall[0] and history[-stall[0] - 1] - cost < stall[1]:

@@ -37,7 +37,7 @@ FIT_SPACING = 0.5e-3
 #: mx/my/mz_Nmm on the load-0 row; 4: covariance over all m - n degrees of freedom, priors not scaled
 #: by the residuals' level; 5: base-marker registered cases take their rigid fit's full 6 x 6 error
 #: covariance as the registration prior, was the largest component's sigma on every component)
-TENDON_ESTIMATOR_VERSION = 5
+TENDON_ESTIMATOR_VERSION = 6  # 6: LM fixes a centre its step would carry across a bound and re-solves the others (tip loads no longer stop "cost flat" short)
 
 
 def _problem(cfg, tau, markers, rho, n_loads, zeta=(None, None), zeta_cov=None):
