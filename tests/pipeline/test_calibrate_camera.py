@@ -181,6 +181,33 @@ def test_a_blurred_view_is_left_out_with_a_warning(camera_ds, tmp_path, sigma, w
     assert t["reprojection_rms_px"] < 0.1 and t["k1"] == pytest.approx(-0.1, abs=0.01)
 
 
+@pytest.mark.parametrize("du, words", [(20.0, "px inside the rod"), (-12.0, "px before the rod's end (in the clamp)")], ids=["inside-the-rod", "in-the-clamp"])
+def test_calibrate_proposes_the_base_pixel_at_the_clamp(camera_ds, tmp_path, du, words):
+    """base_px moved along the rod (into it, or back into the clamp): calibrate names where the rod
+    leaves the clamp in the first image, within 2 px of the true base (the simulated base pixel)."""
+    import re
+
+    from crest.schemas import load_config
+
+    ds = _copy(camera_ds, tmp_path)
+    cam = load_config(ds / "crest.toml").camera
+    b = np.asarray(cam.base_px)
+    th = np.radians(cam.base_direction_deg)
+    moved = b + du * np.array([np.cos(th), -np.sin(th)])
+    text = (ds / "crest.toml").read_text()
+    start = text.index("base_px = [")
+    (ds / "crest.toml").write_text(text[:start] + f"base_px = [{float(moved[0])!r}, {float(moved[1])!r}" + text[text.index("]", start) :])
+    r = _cli("calibrate", ds)
+    assert r.exit_code == 0, r.output
+    warned = [ln for ln in r.output.splitlines() if "leaves the clamp" in ln]
+    assert len(warned) == 1 and "in images/single-01.png" in warned[0] and words in warned[0], r.output
+    x, y = map(float, re.search(r"clamp at \(([-\d.]+), ([-\d.]+)\) px", warned[0]).groups())
+    assert np.hypot(x - b[0], y - b[1]) < 2.0, (x, y, b)
+    # at the true base pixel: no such warning (test_calibrate_writes_the_camera's output)
+    r = _cli("calibrate", _copy(camera_ds, tmp_path, "exact"))
+    assert r.exit_code == 0 and "leaves the clamp" not in r.output, r.output
+
+
 def test_a_tilted_camera_on_a_contract_1_dataset_is_named_as_the_likely_cause(tmp_path):
     ds = _simulate(tmp_path, "distance_mm = 400.0\ntilt_deg = [0.0, 3.0]\ncalibration = false\n")
     assert "mm_per_px" in (ds / "crest.toml").read_text() and not (ds / "calibration").exists()

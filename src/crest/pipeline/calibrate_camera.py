@@ -42,6 +42,9 @@ _WHY_VIEWS = (
 )
 #: a reprojection RMS above this [px] is reported as a warning
 REPROJECTION_WARN_PX = 0.5
+#: [px] a base pixel farther than this from the rod's end at the clamp (as found in the first
+#: image, to ~1.5 px on simulated images) is reported with the proposed pixel
+BASE_WARN_PX = 5.0
 #: a view whose reprojection RMS is above this many times the views' median (and above
 #: REPROJECTION_WARN_PX) is left out of the lens fit
 OUTLIER_VIEW = 3.0
@@ -262,6 +265,8 @@ def calibrate_camera(dataset, out=None, *, log=print, force: bool = False):
     table_path = out_dir / "calibration.parquet"
     if not force and _current(out_dir, digest):
         log("calibrate: camera up to date")
+        lens, H = read_camera_yaml(out_dir / CAMERA_YML)
+        check_base_pixel(dataset, cfg, PlaneCamera(lens, H, cfg.camera.base_px, cfg.camera.base_direction_deg), log)
         return pd.read_parquet(table_path), []
     cam = cfg.camera
     plane_img = None
@@ -336,6 +341,7 @@ def calibrate_camera(dataset, out=None, *, log=print, force: bool = False):
     record_failures(out_dir, "calibrate", [], inputs_digest=digest)
     for wline in warnings:
         log(wline)
+    check_base_pixel(dataset, cfg, model, log)
     log(
         f"calibrate: camera ({source} lens{', plane board' if pf is not None else ''}): "
         + (f"plane RMS {pf.rms_px:.3f} px ({pf.rms_mm:.4f} mm), " if pf is not None else "")
@@ -343,6 +349,43 @@ def calibrate_camera(dataset, out=None, *, log=print, force: bool = False):
         + (f", the plane tilted {tilt:.2f} deg from the image plane" if pf is not None else " (no [camera.plane]: a tilt is not measured)")
     )
     return table, []
+
+
+def check_base_pixel(dataset: Path, cfg, model: PlaneCamera, log) -> None:
+    """Warn when ``[camera] base_px`` is more than ``BASE_WARN_PX`` from where the rod leaves the
+    clamp in the first rod image (:func:`crest.vision._base.propose_base`), naming that pixel.
+
+    Silent when there is no image, it cannot be read, the rod is not found near ``base_px``, or
+    ``[segment] mode = "grey"`` (the proposal uses the HSV box)."""
+    from ..vision import SegmentError
+    from ..vision._base import propose_base
+    from ._images import find_images, read_image  # not .segment: segment imports this module (tests/test_layers.py)
+
+    if cfg.segment.mode != "hsv":
+        return
+    try:
+        found, _ = find_images(dataset / "images")
+        if not found:
+            return
+        case, path = found[0]
+        img = read_image(path)
+    except (CrestInputError, SegmentError):
+        return
+    cam = cfg.camera
+    width = cfg.rod.diameter * 1e3 / model.mm_per_px_at(cam.base_px)
+    p = propose_base(img, cam.base_px, cam.base_direction_deg, width, cfg.segment.hsv_low, cfg.segment.hsv_high)
+    if p is None or p.offset_px <= BASE_WARN_PX:
+        return
+    where = []
+    if abs(p.along_px) > 1.0:
+        where.append(f"{abs(p.along_px):.0f} px " + ("before the rod's end (in the clamp)" if p.along_px > 0 else "inside the rod"))
+    if abs(p.across_px) > 1.0:
+        where.append(f"{abs(p.across_px):.0f} px beside its axis")
+    log(
+        f"calibrate: warning: in {path.relative_to(dataset).as_posix()} the rod leaves the clamp at ({p.px[0]:.1f}, {p.px[1]:.1f}) px, "
+        f"{p.offset_px:.0f} px from [camera] base_px ({cam.base_px[0]:g}, {cam.base_px[1]:g}), which lies {' and '.join(where)}: "
+        "arc lengths and load locations are measured from base_px; set it there if that is the clamp exit (docs/own-data.md)"
+    )
 
 
 def _check_base(cfg, size):
