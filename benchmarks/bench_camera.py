@@ -10,7 +10,11 @@ RMS, calibration and segmentation time.  ``--uncalibrated``: the same cameras on
 datasets (``mm_per_px`` the local scale at the base), i.e. crest before issue 14.
 
     python benchmarks/bench_camera.py [--cases single-01,single-07,double-02:single-12,single-16,double-04]
-                                      [--tilts 0,3,6,10] [--k1=-0.15,0,0.1] [--out DIR] [--uncalibrated]
+                                      [--tilts 0,3,6,10] [--k1=-0.15,0,0.1] [--seeds 0-2] [--supersample 9]
+                                      [--out DIR] [--uncalibrated]
+
+Every camera renders the rod from ``--supersample`` x ``--supersample`` sub-samples per pixel
+(default 9; 3 quantises its edges to 1/3 px: see crest.benches.camera).
 """
 
 from __future__ import annotations
@@ -20,7 +24,7 @@ import platform
 import tempfile
 from pathlib import Path
 
-from crest.benches.camera import run_bench
+from crest.benches.camera import SUPERSAMPLE, run_bench
 
 
 def main():
@@ -29,16 +33,19 @@ def main():
     ap.add_argument("--tilts", default="0,3,6,10")
     ap.add_argument("--k1", default="-0.15,0,0.1")
     ap.add_argument("--views", type=int, default=10)
+    ap.add_argument("--seeds", default="0", help="noise seeds, e.g. 0,1,2 or 0-5")
+    ap.add_argument("--supersample", type=int, default=SUPERSAMPLE, help="rod sub-samples per pixel each way (crest simulate's default: 3)")
     ap.add_argument("--out", type=Path, default=None, help="keep the datasets here (default: a temporary folder)")
     ap.add_argument("--uncalibrated", action="store_true", help="the same cameras on contract-1 datasets (mm_per_px at the base): crest before issue 14, and its warnings")
     a = ap.parse_args()
     c200, c300 = (p.split(",") if p else [] for p in a.cases.split(":"))
     cases = {L: c for L, c in ((200, c200), (300, c300)) if c}
     conds = [(float(t), float(k)) for t in a.tilts.split(",") for k in a.k1.split(",")]
+    seeds = [s for part in a.seeds.split(",") for s in (range(int(part.split("-")[0]), int(part.split("-")[1]) + 1) if "-" in part else [int(part)])]
     with tempfile.TemporaryDirectory() as tmp:
         root = a.out or Path(tmp)
-        table = run_bench(root, cases, conds, views=a.views, calibration=not a.uncalibrated, frontal=not a.uncalibrated, log=lambda m: print(m, flush=True))
-    print(f"\n{platform.processor() or platform.machine()}, {platform.python_version()}; cases {cases}\n")
+        table = run_bench(root, cases, conds, seeds=seeds, views=a.views, supersample=a.supersample, calibration=not a.uncalibrated, frontal=not a.uncalibrated, log=lambda m: print(m, flush=True))
+    print(f"\n{platform.processor() or platform.machine()}, {platform.python_version()}; cases {cases}; seeds {seeds}; supersample {a.supersample}\n")
     cols = ["camera", "loads", "refused", "failure_rows", "s_err_mm", "F_err_pct", "s_cover_pct", "F_cover_pct", "warned", "reproj_px", "plane_px", "t_calibrate_s", "t_segment_ms"]
     print("| " + " | ".join(cols) + " |")
     print("|" + "---|" * len(cols))

@@ -6,6 +6,14 @@ at 0.21 mm/px) and each camera (tilt about both plane axes, radial distortion ``
 rendered by ``crest simulate`` with ``[simulate.camera]`` (10 chessboard views and the plane board,
 the same camera), then ``crest run`` calibrates, segments and estimates.  ``benchmarks/bench_camera.py``
 prints the tables; ``tests/pipeline/test_camera_bench.py`` runs it at a reduced size.
+
+Every camera, the frontal one included, renders the rod's coverage from ``SUPERSAMPLE`` x
+``SUPERSAMPLE`` sub-samples per pixel (``crest simulate``'s default is 3).  At 3 the rod's edges
+are quantised to 1/3 px: a rod within ~1 deg of a pixel axis shows a staircase ~35 px long and up
+to 1/6 px high per edge that the centreline follows (a real sensor integrates over the pixel).  The
+bench's frontal camera has the rod along a pixel row with its edges on pixel boundaries, where 3
+sub-samples are exact, while a tilted camera sees it at ~0.5 deg off the row: the comparison
+measured the renderer, not the camera (benchmarks/README.md, "Real cameras").
 """
 
 from __future__ import annotations
@@ -23,6 +31,8 @@ from .rod import bench_loads, write_bench
 CONDITIONS = [(t, k) for t in (0.0, 3.0, 6.0, 10.0) for k in (-0.15, 0.0, 0.1)]
 #: the tilt's split between the camera's row and column axes (unit length)
 TILT_AXES = (0.6, 0.8)
+#: sub-samples per pixel (each way) of the rendered rod: edges quantised to 1/SUPERSAMPLE px
+SUPERSAMPLE = 9
 
 
 def camera_section(tilt: float, k1: float, views: int = 10, distance_mm: float = 400.0, calibration: bool = True) -> str:
@@ -73,13 +83,15 @@ def segment_time(ds: Path, out: Path, repeat: int = 3) -> float:
     return float(np.median(times)) if times else float("nan")
 
 
-def run_condition(root, L_mm: int, cases, condition: tuple | None, *, seed: int = 0, views: int = 10, calibration: bool = True, log=lambda m: None) -> dict:
+def run_condition(root, L_mm: int, cases, condition: tuple | None, *, seed: int = 0, views: int = 10, calibration: bool = True, supersample: int = SUPERSAMPLE, log=lambda m: None) -> dict:
     """Simulate, calibrate, segment and estimate one rod with one camera ``(tilt, k1)`` (None: frontal).
 
     ``calibration = False``: the same camera on a contract-1 dataset (``mm_per_px`` the true local
-    scale at the base, as a ruler there gives it): what crest did before issue 14, and its warnings."""
+    scale at the base, as a ruler there gives it): what crest did before issue 14, and its warnings.
+    ``supersample``: the renderer's sub-samples per pixel (see the module's docstring)."""
     from ..pipeline.run import run
     from ..pipeline.simulate import simulate
+    from ..synth import RenderOptions
 
     root = Path(root)
     src = write_bench(root / "_bench")[L_mm]
@@ -87,12 +99,12 @@ def run_condition(root, L_mm: int, cases, condition: tuple | None, *, seed: int 
     loads = loads[loads["case"].isin(cases)]
     camera = None if condition is None else camera_section(*condition, views=views, calibration=calibration)
     name = "frontal" if condition is None else f"tilt {condition[0]:g} deg, k1 {condition[1]:+g}" + ("" if calibration else " (contract 1, mm_per_px)")
-    d = root / (f"rod-{L_mm}-" + ("frontal" if condition is None else f"t{condition[0]:g}-k{condition[1]:+g}") + ("" if calibration else "-c1"))
+    d = root / (f"rod-{L_mm}-" + ("frontal" if condition is None else f"t{condition[0]:g}-k{condition[1]:+g}") + ("" if calibration else "-c1") + f"-s{seed}")
     d.mkdir(parents=True, exist_ok=True)
     atomic_write_csv(loads, d / "LOADS.csv")
     atomic_write_text(d / "sim.toml", (src / "crest.toml").read_text() + (camera or ""))
     t = time.perf_counter()
-    failures = simulate(d / "LOADS.csv", d / "sim.toml", d / "ds", seed=seed, overwrite=True, log=log)
+    failures = simulate(d / "LOADS.csv", d / "sim.toml", d / "ds", options=RenderOptions(supersample=supersample), seed=seed, overwrite=True, log=log)
     t_sim = time.perf_counter() - t
     out = d / "ds" / "crest-out"
     import logging
@@ -143,12 +155,14 @@ def summary(results: list) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def run_bench(root, cases: dict, conditions=CONDITIONS, *, seed: int = 0, views: int = 10, calibration: bool = True, frontal: bool = True, log=lambda m: None) -> pd.DataFrame:
-    """``cases``: ``{L_mm: [case ids]}``; the frontal camera first (unless ``frontal = False``), then ``conditions``."""
+def run_bench(root, cases: dict, conditions=CONDITIONS, *, seeds=(0,), views: int = 10, calibration: bool = True, frontal: bool = True, supersample: int = SUPERSAMPLE, log=lambda m: None) -> pd.DataFrame:
+    """``cases``: ``{L_mm: [case ids]}``; the frontal camera first (unless ``frontal = False``), then
+    ``conditions``; each with every noise seed of ``seeds`` (one row per camera over all of them)."""
     results = []
     for cond in ([None] if frontal else []) + list(conditions):
-        for L_mm, ids in cases.items():
-            r = run_condition(root, L_mm, ids, cond, seed=seed, views=views, calibration=calibration, log=log)
-            results.append(r)
-            log(f"{r['camera']} rod-{L_mm}: {len(r['errors'])} loads, {r['failures']} failures")
+        for seed in seeds:
+            for L_mm, ids in cases.items():
+                r = run_condition(root, L_mm, ids, cond, seed=seed, views=views, calibration=calibration, supersample=supersample, log=log)
+                results.append(r)
+                log(f"{r['camera']} rod-{L_mm} seed {seed}: {len(r['errors'])} loads, {r['failures']} failures")
     return summary(results)
