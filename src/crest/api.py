@@ -175,14 +175,18 @@ def tendon_problems(dataset, out=None, *, n_loads=None) -> dict:
 
     Runs ``crest ingest`` first when needed; ``n_loads`` overrides cases.csv / crest.toml.
     """
+    from .pipeline.calibrate_tendon import case_registration_priors
     from .pipeline.estimate_tendon import _problem, case_roles
     from .pipeline.ingest import ensure_ingested, read_ingested
 
     cfg, rho, zeta = _tendon_setup(dataset, out)
-    shapes, tensions = read_ingested(ensure_ingested(dataset, out, log=lambda m: None))
+    out_dir = ensure_ingested(dataset, out, log=lambda m: None)
+    shapes, tensions = read_ingested(out_dir)
+    zcov = case_registration_priors(cfg, out_dir, list(shapes))
+    zcov = {} if zcov is None else dict(zip(shapes, zcov))
     role, per_case = case_roles(dataset)
     return {
-        c: _problem(cfg, tensions[c], shapes[c], rho, int(n_loads) if n_loads is not None else per_case.get(c, cfg.estimate.n_loads), zeta)
+        c: _problem(cfg, tensions[c], shapes[c], rho, int(n_loads) if n_loads is not None else per_case.get(c, cfg.estimate.n_loads), zeta, zcov.get(c))
         for c in shapes
         if role.get(c, "test") != "calibration"
     }
