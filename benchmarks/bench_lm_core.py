@@ -51,6 +51,17 @@ robots integrated, which also counts the boundary-condition Newton iterations an
 (``time.process_time``) per solve, one BLAS thread for both (as fit_rod).
 
     python benchmarks/bench_lm_core.py [--cases N] [--seeds 0 1] [--problems ...] [--sweep] [--verbose]
+    python benchmarks/bench_lm_core.py --rod-bench DIR [--methods dirac gaussian fourier]
+
+``--rod-bench DIR``: the rod policy's two LM backends, ``solve(P, x0, "lm")`` with
+``backend="crest"`` (crest's LM) and ``backend="trf"`` (``least_squares_trf``, scipy's trust
+region on crest's batched Jacobian, ftol = xtol = gtol = 1e-8), through the whole ``fit_rod``
+(starts, Fourier L1 reweighting, uncertainty) on the 24 segmented cases of Tables 3.2 / 3.3
+(``benchmarks/bench_estimate.py``'s virtual bench: DIR is its work folder, built with its
+``build`` if missing), K = the true number of loads.  Per case class (single loads; two loads
+inside the rod; two loads with one AT the tip, where the sine-bounded centre creeps):
+location / magnitude errors against the truth, converged fits, CPU per fit (medians), residual
+rows; and the largest difference between the backends' loads in units of crest's sigma.
 
 The crest measured is whichever ``import crest`` finds; to pin a commit while the estimation
 package is being refactored: ``git archive <commit> src | tar -x -C /tmp/snap`` and run with
@@ -364,6 +375,112 @@ def tendon_instances(name, cases, seeds, solvers, verbose):
     return out
 
 
+# --------------------------------------------------------------------------- rod bench (fit_rod)
+
+
+def rod_bench_cases(work):
+    """``[(L, case, q, s, truth loads [(s m, F N)], tip)]`` of the virtual bench in ``work``."""
+    import pandas as pd
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from bench_estimate import build
+    from crest.pipeline.estimate_rod import read_shapes
+
+    data = build(Path(work), seed=1)
+    out = []
+    for L, ds in data.items():
+        shapes = read_shapes(ds / "crest-out" / "shapes.parquet")
+        truth = pd.read_csv(ds / "truth.csv")
+        for case, (q, s) in shapes.items():
+            t = truth[(truth["case"] == case) & (truth["load"] > 0)].sort_values("s_mm")
+            loads = [(r.s_mm * 1e-3, r.magnitude_N) for r in t.itertuples()]
+            out.append((L, case, q, s, loads, any(abs(sl - L * 1e-3) < 1e-6 for sl, _ in loads)))
+    return out
+
+
+class backend_policy:
+    """The rod's LM policy (``RodShapeProblem.solver_options("lm")``) with ``backend`` set, and a
+    row counter on ``RodShapeProblem.residuals`` (the solver's rows and fit_rod's own calls)."""
+
+    rows = 0
+
+    def __init__(self, backend):
+        self.backend = backend
+
+    def __enter__(self):
+        self._opt, self._res = RodShapeProblem.solver_options, RodShapeProblem.residuals
+        opt, res, backend = self._opt, self._res, self.backend
+
+        def solver_options(P, solver):
+            kw = opt(P, solver)
+            return {**kw, "backend": backend} if solver == "lm" else kw
+
+        def residuals(P, X):
+            backend_policy.rows += np.atleast_2d(X).shape[0]
+            return res(P, X)
+
+        RodShapeProblem.solver_options, RodShapeProblem.residuals = solver_options, residuals
+        backend_policy.rows = 0
+        return self
+
+    def __exit__(self, *exc):
+        RodShapeProblem.solver_options, RodShapeProblem.residuals = self._opt, self._res
+
+
+def rod_bench(work, methods, verbose):
+    from crest.benches.rod import rod_for
+    from crest.estimation import fit_rod
+
+    cases = rod_bench_cases(work)
+    runs = []
+    for i, (L, case, q, s, truth, tip) in enumerate(cases):
+        for method in methods:
+            K = len(truth)
+            rec = {}
+            for backend in ("crest", "trf") if i % 2 == 0 else ("trf", "crest"):
+                with backend_policy(backend):
+                    fit, w, c = timed(lambda: fit_rod(rod_for(L), q, s, method=method, K=K))
+                    rows = backend_policy.rows
+                est = sorted(fit.loads, key=lambda ld: ld.s)
+                ok_k = len(est) == K
+                rec[backend] = dict(
+                    cpu=c, wall=w, rows=rows, converged=bool(fit.converged) and ok_k,
+                    loc=float(np.mean([abs(e.s - t[0]) for e, t in zip(est, truth)])) * 1e3 if ok_k else np.nan,
+                    mag=float(np.mean([abs(e.magnitude - t[1]) for e, t in zip(est, truth)])) if ok_k else np.nan,
+                    loads=[(e.s, e.magnitude, e.s_std, e.magnitude_std) for e in est],
+                )
+            a, b = rec["crest"]["loads"], rec["trf"]["loads"]
+            dz = max((max(abs(x[0] - y[0]) / x[2], abs(x[1] - y[1]) / x[3]) for x, y in zip(a, b)), default=np.nan) if len(a) == len(b) else np.inf
+            cls = "single" if len(truth) == 1 else ("double, a load at the tip" if tip else "double, inside")
+            runs.append(dict(L=L, case=case, method=method, cls=cls, dz=dz, **{k: v for k, v in rec.items()}))
+            if verbose:
+                cr, tr = rec["crest"], rec["trf"]
+                print(f"  {L} {case} {method}: crest loc {cr['loc']:.2f} mm mag {cr['mag']:.4f} N conv {cr['converged']} {cr['cpu'] * 1e3:.0f} ms {cr['rows']} rows | trf loc {tr['loc']:.2f} mag {tr['mag']:.4f} conv {tr['converged']} {tr['cpu'] * 1e3:.0f} ms {tr['rows']} rows | max |d|/sigma {dz:.2g}", flush=True)
+    return runs
+
+
+def rod_bench_table(runs):
+    lines = [
+        "| method | case class | n | backend | location error mm: mean (max) | magnitude error N: mean (max) | converged | CPU ms per fit: median (total s) | rows: median | max abs(trf - crest) / sigma |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for method in dict.fromkeys(r["method"] for r in runs):
+        for cls in ("single", "double, inside", "double, a load at the tip"):
+            rr = [r for r in runs if r["method"] == method and r["cls"] == cls]
+            if not rr:
+                continue
+            for b in ("crest", "trf"):
+                loc = np.array([r[b]["loc"] for r in rr])
+                mag = np.array([r[b]["mag"] for r in rr])
+                cpu = np.array([r[b]["cpu"] for r in rr])
+                dz = "" if b == "crest" else f"{np.nanmax([r['dz'] for r in rr]):.2g}"
+                lines.append(
+                    f"| {method} | {cls} | {len(rr)} | {b} | {np.nanmean(loc):.2f} ({np.nanmax(loc):.2f}) | {np.nanmean(mag):.4f} ({np.nanmax(mag):.4f}) | "
+                    f"{sum(r[b]['converged'] for r in rr)}/{len(rr)} | {np.median(cpu) * 1e3:.0f} ({cpu.sum():.1f}) | {np.median([r[b]['rows'] for r in rr]):.0f} | {dz} |"
+                )
+    return "\n".join(lines)
+
+
 # --------------------------------------------------------------------------- report
 
 
@@ -417,10 +534,18 @@ def main(argv=None):
     ap.add_argument("--problems", nargs="+", default=list(PROBLEMS), choices=PROBLEMS, help="problems to run (default all)")
     ap.add_argument("--sweep", action="store_true", help="instead of the comparison: scipy trf at ftol 1e-2 ... 1e-6 (how FTOL was chosen)")
     ap.add_argument("--verbose", action="store_true", help="print every instance")
+    ap.add_argument("--rod-bench", metavar="DIR", help="instead: fit_rod with the rod policy's LM backends crest / trf on bench_estimate's 24 cases (its work folder DIR, built if missing)")
+    ap.add_argument("--methods", nargs="+", default=["dirac", "gaussian", "fourier"], help="methods of --rod-bench")
     a = ap.parse_args(argv)
     import crest
 
     print(f"crest from {Path(crest.__file__).parent}; numpy {np.__version__}, scipy {__import__('scipy').__version__}", flush=True)
+    if a.rod_bench:
+        t0 = time.perf_counter()
+        runs = rod_bench(a.rod_bench, a.methods, a.verbose)
+        print(f"\n{len(runs)} fits per backend; {time.perf_counter() - t0:.0f} s; load {os.getloadavg()[0]:.1f}\n")
+        print(rod_bench_table(runs))
+        return
     # warm-up: numba caches and the first-call costs outside the timings
     q, s = rod_shape(1, True, 0, 0)
     P, st, dof, _ = rod_problem("dirac", 1, q, s)

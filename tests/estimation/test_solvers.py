@@ -3,7 +3,14 @@
 import numpy as np
 import pytest
 
-from crest.estimation import fd_jacobian, gauss_newton_covariance, iterated_ekf, levenberg_marquardt
+from crest.estimation import (
+    FunctionProblem,
+    fd_jacobian,
+    gauss_newton_covariance,
+    iterated_ekf,
+    levenberg_marquardt,
+    solve,
+)
 
 
 def _linear_problem(seed, m=60, sigma=0.3):
@@ -112,3 +119,30 @@ def test_ekf_step_into_a_region_without_a_solution_is_damped():
     res = iterated_ekf(fun, np.array([-3.0]), Q=1e-2 * np.eye(1), max_iter=200)
     assert np.all(np.isfinite(res.x))
     assert abs(res.x[0] - 1.0) < 1e-4  # the root, to the filter's step tolerance
+
+
+def test_trf_backend_reaches_the_lm_minimum():
+    # scipy's trust region as the core's LM backend: same minimum and covariance, rows counted
+    fun, _ = _exp_problem()
+    P = FunctionProblem(fun, 3, x_scale=[1.0, 0.5, 0.2])
+    x0 = np.array([1.0, -0.5, 0.0])
+    lm = solve(P, x0, "lm")
+    trf = solve(P, x0, "lm", backend="trf", decrement_tol=1e-6)  # crest's LM-only tests are dropped
+    assert trf.converged and trf.message.startswith("trf:")
+    sd = np.sqrt(np.diag(lm.cov))
+    np.testing.assert_allclose(trf.x, lm.x, atol=1e-4 * sd.max())
+    np.testing.assert_allclose(np.sqrt(np.diag(trf.cov)), sd, rtol=1e-3)
+    assert trf.cost == pytest.approx(lm.cost, rel=1e-8)
+    # every Jacobian is n rows (scipy's last residual re-used) plus one row per residual call
+    assert P.n * trf.iterations <= trf.n_rows <= (P.n + 1) * trf.iterations + 40
+    res = solve(P, x0, "lm", backend="trf", max_iter=2)
+    assert not res.converged and "no convergence" in res.message
+
+
+def test_trf_backend_refuses_bounded_problems_and_the_ekf():
+    fun, _ = _exp_problem()
+    P = FunctionProblem(fun, 3, lower=[-5.0, -5.0, -5.0])
+    with pytest.raises(TypeError, match="bounds"):
+        solve(P, np.zeros(3), "lm", backend="trf")
+    with pytest.raises(ValueError, match="backend"):
+        solve(FunctionProblem(fun, 3), np.zeros(3), "ekf", backend="trf")

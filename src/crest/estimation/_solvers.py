@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ._covariance import posterior_covariance
-from ._problem import _call, as_problem
+from ._problem import FunctionProblem, Problem, _call, as_problem
 
 
 @dataclass
@@ -425,15 +425,84 @@ def iterated_ekf(
     )
 
 
+def least_squares_trf(
+    problem,
+    x0,
+    *,
+    ftol: float = 1e-8,
+    xtol: float = 1e-8,
+    gtol: float = 1e-8,
+    max_iter: int = 200,
+    dof=None,
+    covariance: bool = True,
+    x_scale=None,
+    step: float | None = None,
+) -> LeastSquaresResult:
+    """``scipy.optimize.least_squares(method="trf")`` on a :class:`Problem`, as a backend of the core.
+
+    The Jacobian is the problem's own (:meth:`Problem.linearize`: for a rod one batched call
+    of ``n`` forward-difference rows, the base point re-used from scipy's last residual),
+    the scaling its :meth:`~Problem.x_scale` (scipy sees ``x / x_scale`` with unit scale);
+    rows are counted as by the other solvers.  scipy's tests (``ftol`` on an accepted step's
+    relative cost reduction, ``xtol``, ``gtol``; defaults 1e-8) replace crest's statistical
+    ones.  ``max_iter`` bounds the residual evaluations (``max_nfev``); ``iterations`` is the
+    number of Jacobians.  ``converged`` is scipy's ``status > 0``.  Bounds: only problems
+    without a projection (scipy's reflective trust region keeps iterates strictly inside
+    bounds, crest's LM holds an unknown on one).
+    """
+    from scipy.optimize import least_squares
+
+    P = as_problem(problem, x0, x_scale=x_scale, step=step)
+    bounded = (P._lo is not None or P._hi is not None) if isinstance(P, FunctionProblem) else type(P).project is not Problem.project
+    if bounded:
+        raise TypeError(f"least_squares_trf: {type(P).__name__} has bounds (project); use levenberg_marquardt")
+    S = _Scaled(P)
+    u0 = np.asarray(x0, dtype=float) / S.xs
+    last = {}
+
+    def fun(u):
+        r = S.residuals(u[None, :])[0]
+        last["u"], last["r"] = u.copy(), r
+        return r
+
+    def jac(u):
+        r0 = last["r"] if "u" in last and np.array_equal(last["u"], u) else None
+        r, J = S.linearize(u, r0)
+        last["u"], last["r"] = u.copy(), r
+        return J
+
+    res = least_squares(fun, u0, jac=jac, method="trf", x_scale=1.0, ftol=ftol, xtol=xtol, gtol=gtol, max_nfev=max_iter)
+    r = np.asarray(res.fun, dtype=float)
+    converged = bool(res.status > 0)
+    message = f"trf: {res.message}" if converged else f"trf: no convergence ({res.message})"
+    return _result(S, res.x, r, np.asarray(res.jac, dtype=float), _cost(r), int(res.njev or 0), converged, message, dof=dof, covariance=covariance)
+
+
 SOLVERS = ("lm", "ekf")
+#: LM backends: crest's :func:`levenberg_marquardt` or scipy's trust region (:func:`least_squares_trf`)
+BACKENDS = ("crest", "trf")
+#: options of crest's LM that have no counterpart in scipy's (dropped for ``backend="trf"``)
+_LM_ONLY = ("decrement_tol", "cost_atol", "stall", "accel", "trial_dampings", "mu0", "lower", "upper")
 
 
 def solve(problem, x0, solver: str = "lm", **options) -> LeastSquaresResult:
     """:func:`levenberg_marquardt` (``"lm"``) or :func:`iterated_ekf` (``"ekf"``) with the problem's
-    policy (:meth:`Problem.solver_options`), ``options`` overriding it."""
+    policy (:meth:`Problem.solver_options`), ``options`` overriding it.
+
+    ``backend`` (an option or a policy key, "lm" only): ``"crest"`` (default) or ``"trf"``
+    (:func:`least_squares_trf`; crest's LM-only options -- its statistical stopping tests,
+    damping and acceleration settings -- are dropped, scipy's ``ftol``/``xtol``/``gtol`` decide).
+    """
     if solver not in SOLVERS:
         raise ValueError(f"solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
     kw = {**problem.solver_options(solver), **options}
+    backend = kw.pop("backend", "crest")
+    if backend not in BACKENDS or (backend != "crest" and solver != "lm"):
+        raise ValueError(f"backend must be one of {', '.join(BACKENDS)} (trf for solver 'lm' only), got {backend!r}")
+    if backend == "trf":
+        for k in _LM_ONLY:
+            kw.pop(k, None)
+        return least_squares_trf(problem, x0, **kw)
     return (levenberg_marquardt if solver == "lm" else iterated_ekf)(problem, x0, **kw)
 
 
