@@ -158,3 +158,16 @@ def test_missing_density_is_one_line(tmp_path, bench1):
     assert r.exit_code == 1
     lines = r.output.strip().splitlines()
     assert len(lines) == 1 and "linear_density_kg_per_m" in lines[0] and "crest calibrate" in lines[0]
+
+
+def test_n_loads_auto_chooses_k_per_case(tmp_path, bench1):
+    # crest estimate --n-loads auto for the tendon robot (the rod's rule: BIC among the fits the
+    # data determine): the four single-load cases of Table 4.2 come out with one load each
+    ds = tmp_path / "ds"
+    shutil.copytree(bench1, ds, ignore=shutil.ignore_patterns("crest-out"))
+    shutil.copytree(bench1 / "crest-out", ds / "crest-out", ignore=shutil.ignore_patterns("estimates.parquet", "fits.parquet", ".crest-cache"))
+    r = runner.invoke(app, ["estimate", str(ds), "--n-loads", "auto"])
+    assert r.exit_code == 0, r.output
+    est = pd.read_parquet(ds / "crest-out" / "estimates.parquet")
+    assert est[est.load > 0].groupby("case").size().to_dict() == {c: 1 for c in ["single-in-04", "single-in-06", "single-out-09", "single-out-10"]}
+    assert est.converged.all()

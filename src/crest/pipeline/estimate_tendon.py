@@ -38,6 +38,9 @@ FIT_SPACING = 0.5e-3
 #: by the residuals' level; 5: base-marker registered cases take their rigid fit's full 6 x 6 error
 #: covariance as the registration prior, was the largest component's sigma on every component)
 TENDON_ESTIMATOR_VERSION = 6  # 6: LM fixes a centre its step would carry across a bound and re-solves the others (tip loads no longer stop "cost flat" short)
+#: ``--n-loads auto``: the largest K tried (a third load was never determined by the nine disks
+#: of the bench robots: measured, tests/estimation/test_tendon_starts.py)
+AUTO_MAX_K = 3
 
 
 def _problem(cfg, tau, markers, rho, n_loads, zeta=(None, None), zeta_cov=None):
@@ -82,19 +85,25 @@ def estimate_tendon_case(payload) -> CaseOutput:
     (:func:`fitted_backbone` in mm); a fit that is not accepted keeps both with
     ``converged = false`` and reports why as the case's failure.
     """
-    from ..estimation import fit_tendon
+    from ..estimation import fit_tendon, fit_tendon_auto
 
     case, cfg, tau, markers, rho, K, zeta, zeta_cov, solver = payload
     rows = []
     try:
-        pb = _problem(cfg, tau, markers, rho, K, zeta, zeta_cov)
-        est = fit_tendon(pb, solver=solver, max_iter=80)
+        if K == "auto":  # K = 1 .. AUTO_MAX_K by BIC among the fits the data determine
+            est, K, _ = fit_tendon_auto(lambda k: _problem(cfg, tau, markers, rho, k, zeta, zeta_cov), max_k=AUTO_MAX_K, solver=solver, max_iter=80)
+            pb = _problem(cfg, tau, markers, rho, K, zeta, zeta_cov)
+        else:
+            pb = _problem(cfg, tau, markers, rho, K, zeta, zeta_cov)
+            est = fit_tendon(pb, solver=solver, max_iter=80)
     except (ValueError, np.linalg.LinAlgError, FloatingPointError) as e:
         raise CaseFailed(f"estimation failed: {e}") from None
     dz = pb.Wz @ (pb.split(est.x[None])[1][0] - pb.zeta0)  # whitened by the prior
     limit = RMS_FACTOR * pb.sigma * np.sqrt(3)
     reason = None
-    if not est.converged:
+    if not est.determined:
+        reason = est.message  # "not determined by the data: ..." (issue 15)
+    elif not est.converged:
         reason = f"did not converge ({est.message})"
     elif est.rms > limit:
         reason = f"marker RMS {est.rms * 1e3:.2f} mm exceeds {limit * 1e3:.2f} mm: the model cannot explain the shape (tracker frame far from the base frame, wrong tensions or density?)"
@@ -134,8 +143,6 @@ def estimate_tendon(cfg, dataset, out=None, *, n_loads=None, solver=None, log=pr
     solver = solver or cfg.estimate.solver
     if solver not in ("ekf", "lm"):
         raise CrestInputError(None, f"--solver must be ekf or lm, got {solver!r}")
-    if n_loads == "auto":
-        raise CrestInputError(None, "--n-loads auto is not available for kind tendon-tracker; give a number")
     out_dir = ensure_ingested(dataset, out, log=log)
     rho = linear_density(cfg, out_dir, dataset, log=log)
     zeta = registration_prior(out_dir)
@@ -152,8 +159,8 @@ def estimate_tendon(cfg, dataset, out=None, *, n_loads=None, solver=None, log=pr
         if case in bad_k:
             failures.append((case, bad_k[case]))
             continue
-        K = int(n_loads) if n_loads is not None else per_case_k.get(case, cfg.estimate.n_loads)
-        if K < 1:  # a test case needs a load to estimate: a failure row, never a dropped case
+        K = n_loads if n_loads == "auto" else int(n_loads) if n_loads is not None else per_case_k.get(case, cfg.estimate.n_loads)
+        if K != "auto" and K < 1:  # a test case needs a load to estimate: a failure row, never a dropped case
             where = f"--n-loads {n_loads}" if n_loads is not None else "cases.csv: field 'n_loads'"
             failures.append((case, f"{where}: a test case needs at least 1 load, got {K} (role = calibration cases have none)"))
             continue
