@@ -32,7 +32,8 @@ import pandas as pd
 from crest.estimation._tendon import TendonProblem, estimate_case, track
 from crest.mechanics import Gaussian, solve_tendon
 from crest.pipeline.calibrate import calibrate
-from crest.pipeline.estimate_tendon import _problem, registration_prior
+from crest.pipeline.calibrate_tendon import case_registration_priors, registration_prior
+from crest.pipeline.estimate_tendon import _problem
 from crest.pipeline.ingest import ingest, read_ingested
 from crest.pipeline.simulate import simulate
 from crest.benches.tendon import config_text, write_bench_inputs
@@ -59,12 +60,14 @@ def bench(robot, root, solver, seed=0, paired=False, layout="base1"):
     shapes, tensions = read_ingested(ds / "crest-out", n_disks=len(cfg.robot.disks))
     cases = pd.read_csv(ds / "cases.csv")
     truth = pd.read_csv(ds / "truth.csv")
-    zeta = registration_prior(ds / "crest-out")  # what crest estimate uses
+    zeta = registration_prior(ds / "crest-out")  # what crest estimate uses ...
+    zcov = case_registration_priors(cfg, ds / "crest-out", list(cases.case))  # ... and per case with base markers
+    zcov = {} if zcov is None else dict(zip(cases.case, zcov))
     rows = []
     for c in cases.itertuples():
         if c.role != "test":
             continue
-        pb = _problem(cfg, tensions[c.case], shapes[c.case], rho, int(c.n_loads), zeta)
+        pb = _problem(cfg, tensions[c.case], shapes[c.case], rho, int(c.n_loads), zeta, zcov.get(c.case))
         t = time.perf_counter()
         est = estimate_case(pb, solver=solver)
         dt = time.perf_counter() - t
@@ -76,6 +79,8 @@ def bench(robot, root, solver, seed=0, paired=False, layout="base1"):
                 mag_err=float(np.mean(np.abs(est.magnitude[o] - tr.magnitude_N.to_numpy()))),
                 loc_err_cm=float(np.mean(np.abs(est.s[o] * 1e3 - tr.s_mm.to_numpy()))) / 10,
                 mag_std=float(np.mean(est.magnitude_std)), loc_std_cm=float(np.mean(est.s_std)) * 100, rms_mm=est.rms * 1e3,
+                # per-load |error| / sigma of magnitude and location (coverage over all of them)
+                z=np.abs(np.concatenate([(est.magnitude[o] - tr.magnitude_N.to_numpy()) / est.magnitude_std[o], (est.s[o] * 1e3 - tr.s_mm.to_numpy()) / (est.s_std[o] * 1e3)])),
             )
         )
     return pd.DataFrame(rows), (rho, rho_std, rho_true, t_cal)
@@ -230,6 +235,17 @@ def main():
     print_tracking(args)
 
 
+def coverage(z_lists) -> str:
+    """``"a ± u % / b ± v %"``: the share of |error| / sigma values within 1 and 2, binomial sigma."""
+    z = np.concatenate(list(z_lists))
+    z = z[np.isfinite(z)]
+    out = []
+    for k in (1.0, 2.0):
+        p = float(np.mean(z <= k)) if z.size else np.nan
+        out.append(f"{100 * p:.0f} ± {100 * np.sqrt(p * (1 - p) / max(z.size, 1)):.0f} %")
+    return " / ".join(out)
+
+
 def print_load_layouts(args):
     """Mean load errors per robot, layout and number of loads over ``--load-seeds``, and their
     ratio to the first layout's (the same seeds, the same loads, the same noise seeds)."""
@@ -247,15 +263,15 @@ def print_load_layouts(args):
                     print(f"  {robot} {layout} seed {seed}: rho {100 * (rho / true - 1):+.2f} %, {len(df)} cases, {time.perf_counter() - t:.0f} s", flush=True)
     df = pd.concat(rows)
     print(f"\n## Load errors per layout (solver {args.solver}; seeds {args.load_seeds}; ratio to {layouts[0]})\n")
-    print("| robot | layout | loads | fits | mean location error [cm] | ratio | mean magnitude error [N] | ratio | mean reported 1 sigma [N / cm] | mean |rho error| |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("| robot | layout | loads | fits | mean location error [cm] | ratio | mean magnitude error [N] | ratio | mean reported 1 sigma [N / cm] | 1 / 2 sigma coverage | mean |rho error| |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for robot, gr in df.groupby("robot", sort=False):
         ref = gr[gr.layout == layouts[0]]
         for layout in layouts:
             g = gr[gr.layout == layout]
             for K, gk in g.groupby("K"):
                 rk = ref[ref.K == K]
-                print(f"| {robot} | {LAYOUT_NAMES[layout]} | {K} | {len(gk)} | {gk.loc_err_cm.mean():.3f} | {gk.loc_err_cm.mean() / rk.loc_err_cm.mean():.2f} | {gk.mag_err.mean():.4f} | {gk.mag_err.mean() / rk.mag_err.mean():.2f} | {gk.mag_std.mean():.3f} / {gk.loc_std_cm.mean():.2f} | {gk.groupby('seed').rho_err.first().abs().mean():.2f} % |")
+                print(f"| {robot} | {LAYOUT_NAMES[layout]} | {K} | {len(gk)} | {gk.loc_err_cm.mean():.3f} | {gk.loc_err_cm.mean() / rk.loc_err_cm.mean():.2f} | {gk.mag_err.mean():.4f} | {gk.mag_err.mean() / rk.mag_err.mean():.2f} | {gk.mag_std.mean():.3f} / {gk.loc_std_cm.mean():.2f} | {coverage(gk.z)} | {gk.groupby('seed').rho_err.first().abs().mean():.2f} % |")
 
 
 def print_paired(args):
