@@ -27,8 +27,8 @@ def calibrate(
     fminbnd, with its 1-sigma error (see docs/pcr.md); crest stiffness
     --use-calibration uses it.
 
-    Kind rod-image with a real camera (contract 2: [camera] intrinsics or
-    calibration_images, [camera.plane]): the lens (cv2.calibrateCamera on the
+    Kind rod-image with a real camera (contract 2: \\[camera] intrinsics or
+    calibration_images, \\[camera.plane]): the lens (cv2.calibrateCamera on the
     chessboard views) and the homography to mm in the rod's plane; writes
     DIR/calibration.parquet, DIR/camera.yml and DIR/calibrate/camera.png (see
     docs/own-data.md); crest segment and crest run use it.

@@ -18,7 +18,7 @@ def ingest(
     """Read tracked disk markers and tendon tensions into shapes.parquet and tensions.parquet.
 
     Marker k (1-based) is the disk at disks_mm[k-1] (a disk may sit at 0.0, on the base).
-    Markers may be in the tracker's own frame when [tracker] base_markers_mm names markers
+    Markers may be in the tracker's own frame when \\[tracker] base_markers_mm names markers
     fixed to the base (each case is registered onto the base frame, DIR/registration.parquet);
     [tracker] format = "motive" reads one OptiTrack Motive export per case, tracker/<case>.csv.
     A case missing some disk markers is fitted with the ones it has (DIR/markers.parquet says

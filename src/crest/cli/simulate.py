@@ -32,7 +32,7 @@ def simulate(
 
     Writes OUT/crest.toml, cases.csv, truth.csv, true_shapes.parquet and
     images/<case>.png (1920x1080, placed by the camera convention of the contract).
-    With a [simulate.camera] section (docs/own-data.md): through a tilted,
+    With a \\[simulate.camera] section (docs/own-data.md): through a tilted,
     distorting camera, with the chessboard views and plane board to calibrate it.
 
     Example: crest simulate loads.csv --config crest.toml --out bench/
