@@ -160,7 +160,7 @@ Overlays = Annotated[Optional[bool], typer.Option("--overlays/--no-overlays", he
 
 
 def engine_options(force: bool = False, jobs: int = 1, scheduler: Optional[str] = None, quiet: bool = False, verbose: bool = False) -> dict:
-    """The shared flags as keyword arguments of a stage function / :func:`crest.pipeline._runner.run_stage`.
+    """The shared flags as keyword arguments of a stage function / :func:`crest.engine.run_stage`.
 
     Raises a usage error (exit 2) for contradictory flags.
     """
@@ -179,7 +179,7 @@ def engine_options(force: bool = False, jobs: int = 1, scheduler: Optional[str] 
 def exit_code(results) -> int:
     """0 when every case of every result succeeded, else 1.
 
-    ``results``: a :class:`~crest.pipeline._runner.StageResult`, a list of ``(case, reason)``
+    ``results``: a :class:`~crest.engine.StageResult`, a list of ``(case, reason)``
     failures, or a list/tuple of StageResults.
     """
     if results is None:

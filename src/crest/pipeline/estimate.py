@@ -22,7 +22,7 @@ STAGE = "estimate"
 
 def estimate(dataset, out=None, *, method=None, n_loads=None, solver=None, fourier_terms=None, force=False, jobs=1, scheduler=None, verbosity=None, log=print):
     """Run the stage of the dataset's kind on the batch engine; returns its
-    :class:`~crest.pipeline._runner.StageResult`.
+    :class:`~crest.engine.StageResult`.
 
     ``method`` and ``fourier_terms`` go to the kinds whose estimator takes them (rod-image).
     Cached per case and per setting: a rerun recomputes only what changed; ``jobs``

@@ -9,7 +9,7 @@ missing or older than the images or ``crest.toml``), fits every case with
 * ``DIR/distribution.parquet`` -- distributed methods (fourier, gaussian): force per length
   on a 1 mm grid, base frame.
 
-Cases run on the batch engine (:func:`crest.pipeline._runner.run_stage`: per-case cache,
+Cases run on the batch engine (:func:`crest.engine.run_stage`: per-case cache,
 ``--jobs``, dask).  A case that cannot be fitted never stops the others: it is recorded
 in ``DIR/failures.parquet`` (stage ``estimate``); a fit that does not converge keeps its
 rows with ``converged = false`` and gets a failure row with the reason.  Run through the
@@ -157,7 +157,7 @@ def estimate_shape(payload):
 
 def estimate_rod_stage(cfg, dataset, out=None, *, method=None, n_loads=None, solver=None, fourier_terms=None, force=False, jobs=1, scheduler=None, verbosity=None, log=print):
     """The estimate stage of a rod-image dataset (``cfg``: its parsed crest.toml) on the batch
-    engine; returns its :class:`~crest.pipeline._runner.StageResult`.
+    engine; returns its :class:`~crest.engine.StageResult`.
 
     Cached per case (the case's shape rows and its K) and per setting (method,
     solver, Fourier terms, rod): a rerun recomputes only what changed.  ``jobs``

@@ -133,7 +133,7 @@ def estimate_tendon_case(payload) -> CaseOutput:
 
 
 def estimate_tendon(cfg, dataset, out=None, *, n_loads=None, solver=None, log=print, force=False, jobs=1, scheduler=None, verbosity=NORMAL):
-    """Run the stage on the batch engine; returns its :class:`~crest.pipeline._runner.StageResult`.
+    """Run the stage on the batch engine; returns its :class:`~crest.engine.StageResult`.
 
     Cached per case (its markers, tensions and K) and per setting (solver, density,
     registration prior, robot, tracker): a rerun recomputes only what changed; ``jobs``

@@ -4,7 +4,7 @@ Each kind's plan is its ``RobotKind.stages`` (:mod:`crest.kinds`; :data:`STAGES`
 them all).  An entry names its stage function by module path, so a stage that is not
 (yet) part of this installation is simply skipped, and a stage module is imported only
 when it runs.  Each stage reads what the previous ones wrote to DIR; stages built on
-the engine (:mod:`crest.pipeline._runner`) recompute only cases whose inputs or
+the engine (:mod:`crest.engine`) recompute only cases whose inputs or
 settings changed, so a second ``crest run`` does no work.
 """
 
