@@ -346,7 +346,13 @@ class RodShapeProblem(Problem):
 
     def solver_options(self, solver: str) -> dict:
         """The rod's policy: statistical stopping tests; the EKF's damping ``Q = 1e-2 I``; LM leaves
-        the covariance to :func:`crest.estimation._estimate._uncertainty` (physical coordinates)."""
+        the covariance to :func:`crest.estimation._estimate._uncertainty` (physical coordinates).
+
+        LM is crest's own (backend "crest"), not scipy's trust region (``backend="trf"``): through
+        fit_rod on the Tables 3.2/3.3 bench trf saved 20-25 % CPU on point loads inside the rod
+        but not on one at the tip, never met its ``ftol`` on Gaussian loads (the width creeps to
+        its bound: 1/24 converged, 13x CPU) and moved Fourier peaks by up to 1.2 sigma (no
+        decrement test for the L1 reweightings) -- benchmarks/README.md, "LM core"."""
         if solver == "ekf":
             return {"Q": 1e-2, "decrement_tol": DECREMENT_TOL, "cost_atol": COST_ATOL}
         return {"decrement_tol": DECREMENT_TOL, "cost_atol": COST_ATOL, "covariance": False}
