@@ -367,7 +367,7 @@ def check_base_pixel(dataset: Path, cfg, model: PlaneCamera, log) -> None:
         found, _ = find_images(dataset / "images")
         if not found:
             return
-        case, path = found[0]
+        _, path = found[0]
         img = read_image(path)
     except (CrestInputError, SegmentError):
         return
