@@ -135,6 +135,12 @@ def test_report_does_not_import_the_pipeline():
     assert not bad, "\n".join(bad)
 
 
+def test_the_pipeline_and_the_core_do_not_import_the_benches():
+    """The virtual benches and crest reproduce use the stages, never the reverse (issue 16)."""
+    bad = _imports_of(import_graph(), ("crest.pipeline", "crest.engine", "crest.kinds", "crest.mechanics", "crest.vision", "crest.estimation", "crest.schemas"), ("crest.benches",))
+    assert not bad, "\n".join(bad)
+
+
 def test_kinds_use_the_estimators_public_names_only():
     """A kind names its fitter by crest.estimation's public API, never its private modules."""
     bad = [f"{m} -> {t}" for m, ts in import_graph().items() if _in("crest.kinds")(m) for t in ts if t.startswith("crest.estimation._")]
