@@ -15,6 +15,7 @@ and the tendon robot of eq. 4.1 (:class:`TendonProblem`: :func:`fit_tendon` for 
 from ._covariance import gauss_newton_covariance, posterior_covariance
 from ._estimate import METHODS, LoadRow, RodFit, estimate_rod, fit_rod, noise_from_data
 from ._problem import FunctionProblem, Problem, fd_jacobian
+from ._registration import kabsch, register, registration_sigma, rotation, rotation_angle
 from ._rod_problem import DiracModel, FourierModel, GaussianModel, LoadModel, RodShapeProblem
 from ._selection import select_by_bic
 from ._solvers import SOLVERS, LeastSquaresResult, iterated_ekf, levenberg_marquardt, solve, solve_from_starts
@@ -37,6 +38,11 @@ __all__ = [
     "solve",
     "solve_from_starts",
     "select_by_bic",
+    "kabsch",
+    "register",
+    "registration_sigma",
+    "rotation",
+    "rotation_angle",
     "DiracModel",
     "FourierModel",
     "GaussianModel",

@@ -10,6 +10,8 @@ through the markers fixed to the base (contract 2, ``[tracker] base_markers_mm``
 
 :func:`registration_sigma` gives the one-sigma error of that fit at the base
 frame's origin (rotation [rad], translation [m]) for isotropic marker noise.
+:func:`rotation` (Rodrigues) and :func:`register` apply a registration twist
+``zeta = [omega, t]`` -- the estimators' registration unknowns (eq. 4.1).
 """
 
 from __future__ import annotations
@@ -73,3 +75,22 @@ def registration_sigma(Q, sigma: float) -> tuple[np.ndarray, np.ndarray]:
 def rotation_angle(R) -> float:
     """Angle [rad] of rotation matrix ``R``."""
     return float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
+
+
+def rotation(omega) -> np.ndarray:
+    """Rodrigues ``exp(omega^)`` for ``omega`` (B, 3) -> (B, 3, 3)."""
+    w = np.atleast_2d(np.asarray(omega, dtype=float))
+    th = np.linalg.norm(w, axis=1)
+    small = th < 1e-8
+    a = np.where(small, 1.0 - th**2 / 6, np.sin(th) / np.where(small, 1.0, th))
+    b = np.where(small, 0.5 - th**2 / 24, (1 - np.cos(th)) / np.where(small, 1.0, th) ** 2)
+    W = np.zeros((len(w), 3, 3))
+    W[:, 0, 1], W[:, 0, 2], W[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
+    W[:, 1, 0], W[:, 2, 0], W[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
+    return np.eye(3) + a[:, None, None] * W + b[:, None, None] * (W @ W)
+
+
+def register(P, zeta) -> np.ndarray:
+    """``T(zeta) P``: points (B, D, 3) of the base frame in the tracker frame."""
+    zeta = np.atleast_2d(zeta)
+    return np.einsum("bij,bdj->bdi", rotation(zeta[:, :3]), P) + zeta[:, None, 3:6]

@@ -56,6 +56,7 @@ from ..mechanics._loads import sigmoid_bound_inverse
 from ..mechanics._tendon import TENDON_STEPS, TendonRobot, applied_resultant, integrate_tendon, solve_tendon, wrench_scale
 from ._covariance import posterior_covariance
 from ._problem import Problem
+from ._registration import register, rotation
 from ._selection import bic, select_by_bic, undetermined_loads
 from ._solvers import levenberg_marquardt, levenberg_marquardt_rows, solve, solve_from_starts
 from ._threads import one_blas_thread
@@ -81,25 +82,6 @@ STALL_STEPS = 5
 #: iterations of the EKF (eq. 4.2) before Levenberg-Marquardt polishes: the filter's
 #: steps shrink like 1/i as it re-uses the same data, so it is the opening move
 EKF_ITER = 12
-
-
-def rotation(omega) -> np.ndarray:
-    """Rodrigues ``exp(omega^)`` for ``omega`` (B, 3) -> (B, 3, 3)."""
-    w = np.atleast_2d(np.asarray(omega, dtype=float))
-    th = np.linalg.norm(w, axis=1)
-    small = th < 1e-8
-    a = np.where(small, 1.0 - th**2 / 6, np.sin(th) / np.where(small, 1.0, th))
-    b = np.where(small, 0.5 - th**2 / 24, (1 - np.cos(th)) / np.where(small, 1.0, th) ** 2)
-    W = np.zeros((len(w), 3, 3))
-    W[:, 0, 1], W[:, 0, 2], W[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
-    W[:, 1, 0], W[:, 2, 0], W[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
-    return np.eye(3) + a[:, None, None] * W + b[:, None, None] * (W @ W)
-
-
-def register(P, zeta) -> np.ndarray:
-    """``T(zeta) P``: points (B, D, 3) of the base frame in the tracker frame."""
-    zeta = np.atleast_2d(zeta)
-    return np.einsum("bij,bdj->bdi", rotation(zeta[:, :3]), P) + zeta[:, None, 3:6]
 
 
 def gaussian_magnitude(g: Gaussian, gamma, L) -> np.ndarray:

@@ -63,7 +63,7 @@ def fitted_backbone(problem, x, spacing: float = FIT_SPACING):
     Returns ``None`` when the model has no static solution at ``x`` or the curve is
     not finite.
     """
-    from ..estimation._tendon import register
+    from ..estimation import register
 
     x = np.asarray(x, dtype=float)
     if not np.all(np.isfinite(x)):

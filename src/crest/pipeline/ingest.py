@@ -232,7 +232,7 @@ def min_disk_markers(n_loads: int) -> int:
 
 def _register(cfg, cm, reg_rows):
     """Map ``cm``'s markers onto the base frame through its base markers (residuals into ``cm.residuals``)."""
-    from ..estimation._registration import kabsch, rotation_angle
+    from ..estimation import kabsch, rotation_angle
 
     tr = cfg.tracker
     names = [n for n in tr.base_marker_names if n in cm.base]

@@ -56,7 +56,7 @@ TRACKER_POSE = ((25.0, -40.0, 110.0), (850.0, 1100.0, -420.0))
 
 def rotation_from_vector_deg(rv) -> np.ndarray:
     """Rotation matrix of a rotation vector [deg] (Rodrigues)."""
-    from ..estimation._tendon import rotation
+    from ..estimation import rotation
 
     return rotation(np.radians(np.asarray(rv, dtype=float))[None])[0]
 

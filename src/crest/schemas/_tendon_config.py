@@ -251,7 +251,7 @@ def base_registration_sigma(base_markers, sigma) -> tuple[float, float]:
     registration through ``base_markers`` (Kabsch with marker noise ``sigma``, at the base
     origin; :func:`crest.estimation._registration.registration_sigma`), floored by
     :data:`BASE_REGISTRATION_FLOOR`."""
-    from ..estimation._registration import registration_sigma
+    from ..estimation import registration_sigma
 
     rot, tr = registration_sigma([p for _, p in base_markers], sigma)
     return max(float(max(tr)), BASE_REGISTRATION_FLOOR[0]), max(float(max(rot)), BASE_REGISTRATION_FLOOR[1])
