@@ -190,3 +190,13 @@ def test_reproduce_budget_leaves_out_a_slow_part(tmp_path):
     assert "left out: stopped: the run&#x27;s time budget was used up" in html
     run = pd.read_csv(tmp_path / "rep" / "run_time.csv").set_index("part")
     assert "time budget" in run.loc["stiffness", "status"]
+
+
+def test_reproduce_cli_exit_code_says_a_part_was_left_out(tmp_path):
+    # the page is written (and says so), but a run that did not reproduce what it was asked for
+    # is not a success: exit 1 with one line naming the part
+    r = _crest("reproduce", "--out", tmp_path / "rep", "--only", "stiffness", "--jobs", "1", "--budget", "2")
+    assert r.returncode == 1, r.stderr
+    assert (tmp_path / "rep" / "index.html").exists()
+    last = r.stderr.strip().splitlines()[-1]
+    assert last.startswith("crest: 1 part(s) left out (stiffness: stopped: the run's time budget was used up)")
