@@ -205,7 +205,9 @@ def stiffness(dataset=None, out=None, *, verbose: bool = False, **options) -> pd
 
 def report(dataset, out=None, *, verbose: bool = False) -> Path:
     """``crest report``: writes ``DIR/report/`` and returns the path of its ``index.html``."""
-    _stage("report", "report", dataset, out, {}, verbose)
+    # the footer names how the page was made (from a notebook, sys.argv is the kernel's)
+    call = f"crest.api.report({str(dataset)!r}" + (f", out={str(out)!r})" if out is not None else ")")
+    _stage("report", "report", dataset, out, {"command": call}, verbose)
     return output_dir(dataset, out) / "report" / "index.html"
 
 

@@ -132,6 +132,9 @@ def test_api_returns_dataframes(ran, tmp_path):
     assert api.failures(ds, out).empty
     tables = api.run(ds, out)
     assert {"shapes", "estimates"} <= set(tables) and tables["estimates"].equals(est)
+    # the report's footer says how it was made from Python (not the interpreter's argv)
+    page = api.report(ds, out).read_text(encoding="utf-8")
+    assert f"crest.api.report({str(ds)!r}, out={str(out)!r})" in page.replace("&#x27;", "'")
 
 
 def test_registry_names_known_modules():
