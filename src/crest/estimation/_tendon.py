@@ -553,10 +553,6 @@ def _loads_in_base(problem: TendonProblem, x):
     return mu, mag, F
 
 
-def _solve(problem, x0, solver, max_iter):
-    return solve(problem, x0, solver, max_iter=max_iter)
-
-
 #: boundary-condition tolerance (scaled tip wrench) of the start search: a 1e-7 error
 #: moves the markers by ~1e-7 L, far below any tracker noise
 START_TOL = 1e-7
@@ -675,17 +671,17 @@ def estimate_case(problem: TendonProblem, *, solver: str = "ekf", x0=None, max_i
     D, n_seen = len(problem.markers), max(int(np.sum(problem.seen)), 1)
 
     def run(start):
-        res = _solve(problem, start, solver, min(max_iter, EKF_ITER) if solver == "ekf" and polish else max_iter)
+        res = solve(problem, start, solver, max_iter=min(max_iter, EKF_ITER) if solver == "ekf" and polish else max_iter)
         if solver == "ekf" and not (np.all(np.isfinite(res.x)) and np.all(np.isfinite(res.r))):
             # a step into a region without a static solution ends the filter;
             # Levenberg-Marquardt takes over from the same start
-            res = _solve(problem, start, "lm", max_iter)
+            res = solve(problem, start, "lm", max_iter=max_iter)
             res.message = "ekf diverged; lm: " + res.message
         elif solver == "ekf" and not res.converged and polish:
             # the filter's steps shrink as its covariance accumulates the (re-used)
             # data; in the long location/magnitude valley it may stop short.
             # Levenberg-Marquardt polishes from where it stopped.
-            pol = _solve(problem, res.x, "lm", max_iter)
+            pol = solve(problem, res.x, "lm", max_iter=max_iter)
             if pol.cost <= res.cost:
                 pol.message = f"ekf ({res.iterations} it.), lm polish: " + pol.message
                 pol.iterations += res.iterations
