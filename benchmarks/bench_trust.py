@@ -11,8 +11,11 @@ binomial standard deviation.
     python benchmarks/bench_trust.py [--seeds 10] [--methods dirac,gaussian,fourier] [--noise 0.01,0.05,0.1,0.2]
                                      [--smooth 0,1] [--mismatch] [--three-d]
 
-``--smooth 1``: a smooth error along the rod (a random Fourier series of modes 1-6,
-``tests/_support/reference.smooth_error``) of the same RMS as the white noise, added to it.
+``--smooth 1``: a smooth error along the rod of the same RMS as the white noise, added to it:
+``--generator sine`` (default) a random Fourier series of modes 1-6
+(``tests/_support/reference.smooth_error``, the generator the smooth-error sigma was tuned on, seeds
+0-19), ``--generator gp`` a squared-exponential Gaussian process along ``s`` of correlation length
+``--ell`` (default 30 mm, :func:`gp_error`; the held-out generator, judged on seeds 100-119).
 """
 
 from __future__ import annotations
@@ -32,6 +35,29 @@ from crest.estimation import fit_rod  # noqa: E402
 from crest.mechanics import Rod  # noqa: E402
 
 TRUE_S, TRUE_F = 0.173, 1.0
+#: the held-out smooth generator's correlation length [m] (chosen before any measurement: L / 10)
+GP_ELL = 0.03
+
+
+def gp_error(s, rms, rng, ell=GP_ELL, dims=2):
+    """``(N, dims)`` [m]: independent squared-exponential Gaussian processes along ``s`` (N,) [m],
+    ``cov(e(s), e(s')) = rms^2 exp(-(s - s')^2 / (2 ell^2))`` per coordinate (a segmentation error
+    correlated over ``~ell``, with no fixed modes: not the sine series the sigma was tuned on)."""
+    s = np.asarray(s, float)
+    K = np.exp(-0.5 * ((s[:, None] - s[None, :]) / ell) ** 2)
+    w, V = np.linalg.eigh(K)
+    root = V * np.sqrt(np.clip(w, 0.0, None))
+    return rms * root @ rng.standard_normal((s.size, dims))
+
+
+def planar_case(nz, seed, smooth, generator="sine", ell=GP_ELL):
+    """The issue's planar case with white noise ``nz`` [m] and a smooth error of RMS ``smooth`` [m]."""
+    if generator == "sine" or not smooth:
+        return issue_planar(nz, seed, smooth=smooth)
+    rod, q, s, sh = issue_planar(nz, seed)
+    q = q.copy()
+    q[:, [0, 2]] += gp_error(s, smooth, np.random.default_rng([seed, 15]), ell)
+    return rod, q, s, sh
 
 
 def one(rod, q, s, method):
@@ -56,14 +82,16 @@ def summary(rows):
     zm = np.abs(dF) / np.array([r["sF"] for r in rows])
     c1, e1 = cover(z, 1)
     c2, e2 = cover(z, 2)
+    conv = np.tile([r["conv"] for r in rows], 2)
+    zc = z[conv] if conv.any() else np.array([np.nan])
     return (
         f"{np.mean(np.abs(ds)):.2f} / {np.sqrt(np.mean(ds**2)):.2f} mm | {np.mean(np.abs(dF)):.3f} / {np.sqrt(np.mean(dF**2)):.3f} N | "
         f"{100 * c1:.0f} ± {100 * e1:.0f} % | {100 * c2:.0f} ± {100 * e2:.0f} % | {100 * np.mean(zl <= 1):.0f} / {100 * np.mean(zm <= 1):.0f} % | "
-        f"{sum(r['conv'] for r in rows)}/{len(rows)} | {np.median([r['t'] for r in rows]):.2f} s"
+        f"{sum(r['conv'] for r in rows)}/{len(rows)} | {100 * np.mean(zc <= 1):.0f} / {100 * np.mean(zc <= 2):.0f} % | {np.median([r['t'] for r in rows]):.2f} s"
     )
 
 
-HEADER = "| method | noise (mm) | location error mean / RMS | magnitude error mean / RMS | 1σ coverage | 2σ coverage | 1σ loc / mag | converged | median time |\n|---|---|---|---|---|---|---|---|---|"
+HEADER = "| method | noise (mm) | location error mean / RMS | magnitude error mean / RMS | 1σ coverage | 2σ coverage | 1σ loc / mag | converged | 1σ / 2σ of converged | median time |\n|---|---|---|---|---|---|---|---|---|---|"
 
 
 def main(argv=None):
@@ -73,21 +101,23 @@ def main(argv=None):
     ap.add_argument("--methods", default="dirac,gaussian,fourier")
     ap.add_argument("--noise", default="0.01,0.05,0.1,0.2")
     ap.add_argument("--smooth", default="0", help="smooth error RMS as a multiple of the white noise (comma list: one table block each)")
+    ap.add_argument("--generator", default="sine", choices=("sine", "gp"), help="the smooth error's generator")
+    ap.add_argument("--ell", type=float, default=GP_ELL * 1e3, help="--generator gp: correlation length [mm]")
     ap.add_argument("--mismatch", action="store_true")
     ap.add_argument("--three-d", action="store_true")
     a = ap.parse_args(argv)
     seeds = range(a.first_seed, a.first_seed + a.seeds)
     noises = [float(x) * 1e-3 for x in a.noise.split(",") if x]
-    print(f"held-out seeds {seeds.start}-{seeds.stop - 1}\n")
+    print(f"seeds {seeds.start}-{seeds.stop - 1}, smooth generator {a.generator}" + (f" (ell {a.ell:g} mm)" if a.generator == "gp" else "") + "\n")
     print(HEADER.replace("| noise (mm) |", "| noise (mm) | smooth |").replace("|---|", "|---|---|", 1))
     for smooth in [float(x) for x in a.smooth.split(",") if x]:
         for method in a.methods.split(","):
             for nz in noises:
                 rows = []
                 for seed in seeds:
-                    rod, q, s, _ = issue_planar(nz, seed, smooth=smooth * nz)
+                    rod, q, s, _ = planar_case(nz, seed, smooth * nz, a.generator, a.ell * 1e-3)
                     rows.append(one(rod, q, s, method))
-                print(f"| {method} | {nz * 1e3:g} | {smooth:g}x | {summary(rows)} |", flush=True)
+                print(f"| {method} | {nz * 1e3:g} | {smooth:g}x {a.generator if smooth else ''} | {summary(rows)} |", flush=True)
     if a.three_d:
         print("\n3-D registered case (0.5 mm / 1 deg, 0.05 mm noise), per seed and pooled\n")
         print("| method | seed | location | magnitude | converged (reason) | time |\n|---|---|---|---|---|---|")

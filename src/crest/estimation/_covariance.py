@@ -96,3 +96,53 @@ def posterior_covariance(J, r, n_data=None, dof=None, prior_information=None):
     if prior_information is not None:
         info = info + prior_information
     return inverse_psd(info), float(np.sqrt(s2))
+
+
+
+def smooth_noise_levels(r, R, B, lambdas=None):
+    """``(s_w2, s_s2, loglik)``: white and smooth error variances of residuals ``r`` by restricted maximum likelihood.
+
+    Error model of the data rows: ``e = w + B c``, ``w ~ N(0, s_w2 I)`` white and ``c ~ N(0, s_s2 I)``
+    the coefficients of a smooth error (``B`` (m, nb), e.g.
+    :meth:`~crest.estimation._rod_problem.RodShapeProblem.smooth_basis`), so
+    ``Sigma = s_w2 I + s_s2 B B^T``.  The fit absorbs part of it: the residuals are ``r = R e``
+    with ``R = I - H`` (``H`` the hat matrix of the linearized fit), ``r ~ N(0, R Sigma R^T)``,
+    so the residuals see only the part of the smooth error the load model cannot explain and
+    ``s_s2`` is inferred from that part (the absorbed part is taken to have the same variance
+    per coefficient: an error shaped exactly like a load is invisible, its share an
+    extrapolation).  The likelihood is that of ``r`` in the range of ``R R^T`` (REML: the fitted
+    directions carry no information about the errors), with ``s_w2`` profiled out and
+    ``lambda = s_s2 / s_w2`` maximized over a log grid refined once; ``lambda = 0`` (white
+    residuals) is a candidate, so ``s_s2 = 0`` when the residuals show no smooth part.
+    ``r`` may be a subset of the rows (n_obs,): then ``R`` is (n_obs, m), the rows of ``I - H``
+    that give them.  ``lambdas``: the grid (default 33 values over 8 decades scaled to ``B``;
+    empty: white only, ``lambda = 0``).  Units: those of ``r`` squared
+    (whitened residuals: per ``sigma_ref^2``); ``loglik`` up to a constant that depends on ``R``
+    only (comparable between bases ``B`` for the same fit).
+    """
+    r = np.asarray(r, dtype=float)
+    w0, U0 = np.linalg.eigh(R @ R.T)
+    ok = w0 > 1e-9 * max(w0.max(), 1e-300)
+    T = U0[:, ok] / np.sqrt(w0[ok])  # T^T R R^T T = I on the range
+    C = T.T @ (R @ B)
+    mu, V = np.linalg.eigh(C @ C.T)
+    mu = np.clip(mu, 0.0, None)
+    z2 = (V.T @ (T.T @ r)) ** 2
+    n = z2.size
+
+    def profile(lam):
+        d = 1.0 + lam * mu
+        s_w2 = float(np.mean(z2 / d))
+        return -0.5 * (n * np.log(max(s_w2, 1e-300)) + float(np.sum(np.log(d)))), s_w2
+
+    best = (profile(0.0)[0], 0.0)
+    scale = 1.0 / max(float(mu.max()), 1e-300)
+    grid = scale * np.logspace(-3, 5, 33) if lambdas is None else np.asarray(lambdas, float)
+    for lam in grid:
+        best = max(best, (profile(lam)[0], lam))
+    if best[1] > 0:
+        for lam in best[1] * np.logspace(-0.25, 0.25, 11):
+            best = max(best, (profile(lam)[0], lam))
+    ll, lam = best
+    s_w2 = profile(lam)[1]
+    return s_w2, lam * s_w2, ll

@@ -15,7 +15,7 @@ import numpy as np
 from ..mechanics import DEFAULT_STEPS, Rod
 from ._init import AngleData, fourier_start, point_load_starts
 from ._rod_problem import DECREMENT_TOL, DiracModel, FourierModel, GaussianModel, RodShapeProblem
-from ._covariance import inverse_psd, inverse_split, inverse_split_rows
+from ._covariance import inverse_psd, inverse_split, inverse_split_rows, smooth_noise_levels
 from ._selection import bic, select_by_bic, undetermined_loads
 from ._solvers import SOLVERS, solve, solve_from_starts
 from ._threads import one_blas_thread
@@ -254,7 +254,7 @@ def _starts(problem: RodShapeProblem, method, K, data: AngleData, n_starts):
 SANDWICH = True
 
 
-def _uncertainty(P: RodShapeProblem, x):
+def _uncertainty(P: RodShapeProblem, x, details=None):
     """Covariance in physical coordinates by one batched FD, and d n0 / d phys.
 
     ``cov = (J_d^T J_d / s^2 + J_p^T J_p)^-1`` with ``J_d`` the data rows,
@@ -323,18 +323,72 @@ def _uncertainty(P: RodShapeProblem, x):
             sd = np.full(P.n_full, np.inf)
             sd[idx] = np.sqrt(np.clip(np.diag(cov), 0, None))
             keep &= ~np.concatenate([unresolved(Ph[: P.n_gamma], sd[: P.n_gamma]), np.zeros(P.n_full - P.n_gamma, bool)])[idx]
-    infl = correlation_inflation(ev.r[0, :n_int])
+    k = np.ix_(keep, keep)
+    smooth = _smooth_part(P, Jd[:, keep], ev.r[0, :md], n_int, c_res[k], s2) if len(SMOOTH_MODES) else None
+    infl = correlation_inflation(ev.r[0, :n_int] if smooth is None else smooth["r_white"])
+    if details is not None:
+        details.update(smooth or {})
     if sandwich:
-        k = np.ix_(keep, keep)
         cs = np.zeros_like(cov)
-        cs[k] = sandwich_covariance(Jd[:, keep], ev.r[0, :md], n_int, (A / s2 + Pp)[k], Pp[k], s2, infl)
+        cs[k] = sandwich_covariance(Jd[:, keep], ev.r[0, :md], n_int, (A / s2 + Pp)[k], Pp[k], s2, infl, smooth=smooth)
+        cov = cs
+    elif smooth is not None:
+        G = Jd[:, keep] @ c_res[k]
+        GB = G.T @ smooth["B"]
+        cs = cov * infl * smooth["white"]
+        cs[k] += GB @ GB.T * (smooth["s_s2"] / s2**2)
         cov = cs
     else:
         cov = cov * infl
     return cov, dn0, Ph[idx], idx, J, float(np.sqrt(s2)) * P.sigma_ref, infl
 
 
-def sandwich_covariance(Jd, r, n_int, B, Pp, s2, infl):
+#: smooth errors along the rod in the sigmas (issue 15): cosine modes 0..k of every coordinate
+#: (:meth:`RodShapeProblem.smooth_basis`), k among these by the residuals' likelihood, their
+#: variance from the residuals (:func:`~crest.estimation._covariance.smooth_noise_levels`);
+#: empty: white residuals only
+SMOOTH_MODES = (3, 4, 6, 8, 12)
+#: ... used when it raises the residuals' log-likelihood over white residuals by SMOOTH_LR / 2
+SMOOTH_LR = 3.84
+
+
+def _smooth_part(P, Jd, r, n_int, cov_res, s2):
+    """The smooth error's share of the data rows' errors (:func:`smooth_noise_levels`), or None.
+
+    ``Jd`` (m_data, n) whitened Jacobian, ``r`` (m_data,) residuals, ``n_int`` interior rows,
+    ``cov_res`` (n, n) the resolved covariance at level ``s2`` (the hat matrix is
+    ``Jd cov_res Jd^T / s2``).  The variances come from the interior rows alone (the anchors
+    have their own errors).  Returns a dict: ``B`` (m_data, nb) the basis, ``s_s2`` [m^2] its
+    coefficients' variance and ``s_w2`` the white level (whitened units), ``white`` the white
+    share of the interior residuals' sum of squares, ``r_white`` the interior residuals less
+    their smooth part (for the correlation inflation), ``sigma_smooth`` [m] the smooth error's
+    RMS per coordinate.
+    """
+    H = Jd[:n_int] @ cov_res @ Jd.T / s2
+    R = np.eye(len(r))[:n_int] - H
+    # the anchors' errors are their own (an extraction 25-55 um off on the bench, docs/estimate.md):
+    # the interior residuals' part they explain is left out (it is smooth: the curve bends to them)
+    Na = np.linalg.svd(R[:, n_int:], full_matrices=False)[0]
+    ri = r[:n_int] - Na @ (Na.T @ r[:n_int])
+    Ri = R[:, :n_int] - Na @ (Na.T @ R[:, :n_int])
+    ll_white = smooth_noise_levels(ri, Ri, P.smooth_basis(0)[:n_int], lambdas=())[2]
+    best = None
+    for n_modes in SMOOTH_MODES:
+        B_k = P.smooth_basis(n_modes)
+        fit_k = smooth_noise_levels(ri, Ri, B_k[:n_int])
+        if best is None or fit_k[2] > best[0][2]:
+            best = (fit_k, B_k, n_modes)
+    (s_w2, s_s2, ll), B, n_modes = best
+    if s_s2 <= 0 or 2.0 * (ll - ll_white) < SMOOTH_LR:
+        return None
+    white = min(s_w2 * float(np.sum(Ri * Ri)) / max(float(ri @ ri), 1e-300), 1.0)
+    U, sv, _ = np.linalg.svd(B[:n_int], full_matrices=False)
+    Q = U[:, sv > 1e-10 * sv.max()]
+    r_white = ri - Q @ (Q.T @ ri)
+    return dict(B=B, s_s2=s_s2, s_w2=s_w2, white=white, r_white=r_white, sigma_smooth=float(np.sqrt(s_s2 * (1 + n_modes / 2))), n_modes=n_modes)
+
+
+def sandwich_covariance(Jd, r, n_int, B, Pp, s2, infl, smooth=None):
     """Leverage-corrected (HC3) sandwich covariance: each data row's error level from its own residual.
 
     The model covariance ``cov = B^-1``, ``B = J^T J / s2 + J_p^T J_p``, gives every
@@ -360,14 +414,23 @@ def sandwich_covariance(Jd, r, n_int, B, Pp, s2, infl):
     data do not need) keep that variance, times ``infl``: the sandwich is formed on the
     resolved part of ``B^-1`` only (a sandwich would give such a direction zero variance
     where its Jacobian column is zero, and overflow otherwise).
+
+    ``smooth`` (from :func:`_smooth_part`): the rows' errors are ``v`` times the white share
+    ``smooth["white"]`` of the residuals plus a smooth error ``s_s2 B_s B_s^T`` along the rod,
+    correlated over all rows, ``cov_s = cov (J^T (diag(v white) + s_s2 B_s B_s^T) J / s2^2 + ...) cov``.
     """
     cov, unres = inverse_split(B)
     h = np.einsum("ij,jk,ik->i", Jd, cov, Jd) / s2  # leverages
     e2 = (r / np.maximum(1.0 - h, 0.05)) ** 2  # 1 - h >= 0.05: a fully determined row counts at most 20x its residual
-    v = e2 * infl
-    v[n_int:] = np.maximum(e2[n_int:], s2 * infl)
+    white = 1.0 if smooth is None else smooth["white"]
+    v = e2 * infl * white
+    v[n_int:] = np.maximum(e2[n_int:], s2 * infl) * white
     G = Jd @ cov
-    return G.T @ ((v / s2**2)[:, None] * G) + cov @ Pp @ cov + unres * infl
+    out = G.T @ ((v / s2**2)[:, None] * G) + cov @ Pp @ cov + unres * infl
+    if smooth is not None:
+        GB = G.T @ smooth["B"]
+        out += GB @ GB.T * (smooth["s_s2"] / s2**2)
+    return out
 
 
 def correlation_inflation(r, max_lag=None):

@@ -469,6 +469,38 @@ class RodShapeProblem(Problem):
         h = self.model.phys_steps(P[: self.n_gamma], self.rod.L, self.Fc)
         return np.concatenate([h, [1e-8, 1e-8, 1e-8, 1e-7, 1e-7]])
 
+    def smooth_basis(self, n_modes):
+        """``(m_data, n_coords (n_modes + 1))`` whitened data rows of a smooth error along the rod.
+
+        The error model of :func:`crest.estimation._covariance.smooth_noise_levels`: every measured
+        coordinate (x, z planar; x, y, z in 3-D) off by ``sum_k c_k cos(pi k s / L)``,
+        ``k = 0..n_modes``, a smooth function of the arc length ``s`` (a segmentation off by the same
+        amount over many points).  Column ``(coordinate, k)`` is the change of the residuals per
+        unit coefficient [m] (divided by ``sigma_ref``): an interior point's normal offset moves by
+        the error's part normal to the curve (the tangent from the data's central differences),
+        the base and tip anchors by the whole error (residuals are model minus data: minus signs).
+        """
+        s, L = self.s_data, self.rod.L
+        return self.error_rows(np.cos(np.pi * np.arange(n_modes + 1)[None, :] * s[:, None] / L))
+
+    def error_rows(self, phi):
+        """``(m_data, n_coords nk)``: whitened data rows of the errors ``phi[:, k]`` (N, nk) [m] at the
+        points, each in every measured coordinate (columns coordinate-major; see :meth:`smooth_basis`)."""
+        q, s = self.q, self.s_data
+        t = np.gradient(q, s, axis=0)
+        t /= np.linalg.norm(t, axis=1, keepdims=True)
+        coords = [0, 2] if self.planar else [0, 1, 2]
+        nc, nk = len(coords), phi.shape[1]
+        if self.planar:
+            nu = np.stack([t[1:-1, 2], -t[1:-1, 0]], axis=1)  # (Q, 2) in-plane normal
+            interior = -nu[:, :, None] * phi[1:-1, None, :]  # (Q, coords, k)
+        else:
+            Pn = np.eye(3)[None] - t[1:-1, :, None] * t[1:-1, None, :]  # (Q, 3 row comps, 3 coords)
+            interior = -(Pn[:, :, :, None] * phi[1:-1, None, None, :]).reshape(-1, nc, nk)
+        ends = [-np.eye(nc)[:, :, None] * phi[j][None, None, :] for j in (0, -1)]  # (nc rows, nc, k)
+        rows = np.concatenate([interior] + ends, axis=0).reshape(-1, nc * nk)
+        return rows / self.sigma_ref
+
     def model_curve(self, x, s):
         """Fitted centreline at arc lengths ``s`` (M,) [m], world frame, (M, 3)."""
         ev = self.evaluate(np.atleast_2d(x))

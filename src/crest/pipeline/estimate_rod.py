@@ -40,8 +40,9 @@ LENGTH_TOLERANCE = 0.03
 #: reported as converged = false with the reason; 6: Fourier peaks at the midpoint of the lobe and its
 #: point-load refit, sigma sqrt(max(posterior, point-load bound)^2 + d^2 / 12); 7: the Fourier weight's
 #: noise scale floored at 1 (data below 0.02 mm), the prior-fit covariance from an SVD of its rows and
-#: the effective parameter count from its resolved part (sigma was 5e-147 m on 4 um data))
-ESTIMATOR_VERSION = 7
+#: the effective parameter count from its resolved part (sigma was 5e-147 m on 4 um data); 8: sigmas
+#: include a smooth error along the rod fitted to the residuals (issue 15, _estimate._smooth_part))
+ESTIMATOR_VERSION = 8
 
 
 def _stale(shapes: Path, dataset: Path) -> bool:
