@@ -43,29 +43,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..mechanics import DEFAULT_STEPS, Dirac, Fourier, Gaussian, Rod, integrate
-from ..mechanics._loads import sigmoid_bound_inverse, sine_bound, sine_bound_inverse
+from ..mechanics._loads import _D, Reversed, sigmoid_bound_inverse, sine_bound, sine_bound_inverse
 from ._closest import closest_points
 from ._problem import Problem
 
-_D = np.array([1.0, -1.0, -1.0])  # diag of the frame flip between s and L - s
-
-
-class _Reversed:
-    """A load parameterization seen from the tip: arc length ``L - s``, frame flipped by ``D``."""
-
-    def __init__(self, load, L):
-        self.load, self.L = load, L
-        self.frame = load.frame
-        self.n_params = load.n_params
-
-    def knots(self, gamma):
-        return self.L - self.load.knots(gamma)
-
-    def knot_forces(self, gamma):
-        return self.load.knot_forces(gamma) * _D
-
-    def distributed(self, gamma, s):
-        return self.load.distributed(gamma, self.L - np.asarray(s)) * _D
+_Reversed = Reversed  # the loads seen from the tip (moved to crest.mechanics._loads: discretized compiled there)
 
 
 def _rot_x(a):

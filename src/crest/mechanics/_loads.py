@@ -14,6 +14,11 @@ Every parameterization has
 
 ``gamma`` is always batched, shape ``(B, n_params)``: row ``b`` is one
 parameter set, so a finite-difference Jacobian is one call.
+
+:class:`Dirac`, :class:`Gaussian`, :class:`PointLoads` and :class:`Gravity` (also
+seen from the tip through :class:`Reversed`) are discretized by compiled code in
+:func:`crest.mechanics._rod.discretize` without calling these methods; any other
+object with them works through the general path.
 """
 
 from __future__ import annotations
@@ -265,3 +270,27 @@ class PointLoads(_NoDistributed):
         g = _as_batch(gamma, 0)
         F = np.asarray(self.F, dtype=float).reshape(-1, 3)
         return np.broadcast_to(F, (g.shape[0],) + F.shape).copy()
+
+
+_D = np.array([1.0, -1.0, -1.0])  # diag of the frame flip between s and L - s
+
+
+class Reversed:
+    """A local-frame load parameterization seen from the tip: arc length ``L - s``, frame flipped by ``D = diag(1, -1, -1)``.
+
+    Integrating the rod from the tip (the free-tip estimator) uses the loads this way.
+    """
+
+    def __init__(self, load, L):
+        self.load, self.L = load, L
+        self.frame = load.frame
+        self.n_params = load.n_params
+
+    def knots(self, gamma):
+        return self.L - self.load.knots(gamma)
+
+    def knot_forces(self, gamma):
+        return self.load.knot_forces(gamma) * _D
+
+    def distributed(self, gamma, s):
+        return self.load.distributed(gamma, self.L - np.asarray(s)) * _D

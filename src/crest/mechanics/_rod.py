@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit
 
 from ._kernel import STATE_SIZE, integrate_rk4
-from ._loads import _NoDistributed
+from ._loads import Dirac, Gaussian, Reversed, _NoDistributed
 
 DEFAULT_STEPS = 48
 
@@ -73,11 +73,16 @@ Applied = tuple  # (parameterization, gamma)
 
 
 def _batched_gamma(load, gamma, B):
+    """``gamma`` as ``(B, load.n_params)`` (a single row is broadcast); ValueError on any other shape."""
     g = np.asarray(gamma, dtype=float)
     if g.ndim == 1:
         g = g[None, :]
+    if g.shape[-1] != load.n_params:
+        raise ValueError(f"expected {load.n_params} load parameters, got {g.shape[-1]}")
     if g.shape[0] == 1 and B > 1:
         g = np.broadcast_to(g, (B, g.shape[1]))
+    if g.ndim != 2 or g.shape[0] != B:
+        raise ValueError(f"load parameters of shape {g.shape} for {B} rods")
     return g
 
 
@@ -278,15 +283,111 @@ def _grid_points(L, knots, forces, cols, steps, s, F_nodes, has_jump):
     return 0
 
 
-def discretize(rod: Rod, loads: Sequence[Applied], B: int, steps: int = DEFAULT_STEPS) -> Discretization:
-    """Grid and load arrays for :func:`integrate_rk4` from ``(parameterization, gamma)`` pairs.
+@njit(cache=True)
+def _dirac_knots(gamma, K, L, flip, knots, forces, k0):
+    """:class:`Dirac` knots ``mu_k = L/2 (1 + sin eta_k)`` [m] (eq. 3.11) and local forces ``[a^x, a^y, 0]`` [N].
 
-    The grid and the point forces' jumps are built by one compiled call
-    (:func:`_grid_points`); distributed loads are sampled by their
-    parameterization (skipped for purely point-force ones).
+    Rows of ``gamma`` (B, 3K) go to columns ``k0 .. k0 + K`` of ``knots`` (B, .) and ``forces``
+    (B, ., 3); ``flip``: seen from the tip (:class:`~crest.mechanics._loads.Reversed`: ``L - mu``,
+    ``D a``).  The arithmetic is :meth:`Dirac.knots` / :meth:`Dirac.knot_forces`' (bitwise).
     """
-    steps = int(steps)
-    gammas = [_batched_gamma(ld, g, B) for ld, g in loads]
+    for b in range(gamma.shape[0]):
+        for k in range(K):
+            mu = 0.5 * L * (1.0 + np.sin(gamma[b, 2 * K + k]))
+            knots[b, k0 + k] = L - mu if flip else mu
+            forces[b, k0 + k, 0] = gamma[b, k]
+            forces[b, k0 + k, 1] = -gamma[b, K + k] if flip else gamma[b, K + k]
+            forces[b, k0 + k, 2] = 0.0
+
+
+@njit(cache=True)
+def _gaussian_knots(gamma, K, L, eps, width, flip, mu, sig, knots, k0):
+    """:class:`Gaussian` centres ``mu`` and steepness ``sig`` (B, K) and its knots ``mu - 6w, mu, mu + 6w``
+    clipped to [0, L] into columns ``k0 .. k0 + 3K`` of ``knots`` (``L - knot`` with ``flip``).
+
+    ``width`` (B, K) [m] is :meth:`Gaussian.width` (numpy's ``tanh`` is not libm's); the rest of the
+    arithmetic is :meth:`Gaussian.mu` / :meth:`Gaussian.sigma` / :meth:`Gaussian.knots`' (bitwise).
+    A non-finite knot stays non-finite (the grid then rejects it).
+    """
+    for b in range(gamma.shape[0]):
+        for k in range(K):
+            eta = gamma[b, 2 * K + k]
+            m = 0.5 * L * (1.0 + eta / np.sqrt(eps + eta**2))
+            w = width[b, k]
+            mu[b, k] = m
+            sig[b, k] = 0.5 / w**2
+            for i, x in enumerate((m - 6 * w, m, m + 6 * w)):
+                if np.isfinite(x):
+                    x = min(max(x, 0.0), L)
+                knots[b, k0 + i * K + k] = L - x if flip else x
+
+
+@njit(cache=True)
+def _gaussian_fill(gamma, K, mu, sig, L, flip, c, s, f_nodes, f_mid):
+    """Add ``sum_k a_k exp(-sig_k (x - mu_k)^2)`` at the nodes and step midpoints of ``s`` (B, N+1)
+    to columns ``c, c + 1`` of ``f_nodes`` / ``f_mid`` (``x = L - s``, ``y`` negated with ``flip``).
+
+    The arithmetic is :meth:`Gaussian.distributed`'s on ``s`` and ``0.5 (s[1:] + s[:-1])`` (bitwise
+    for K <= 3).  Returns False if a value is not finite.
+    """
+    B, N1 = s.shape
+    for b in range(B):
+        for j in range(2 * N1 - 1):
+            h = j // 2
+            x = s[b, h] if j % 2 == 0 else 0.5 * (s[b, h + 1] + s[b, h])
+            if flip:
+                x = L - x
+            fx = 0.0
+            fy = 0.0
+            for k in range(K):
+                e = np.exp(-sig[b, k] * (x - mu[b, k]) ** 2)
+                fx += e * gamma[b, k]
+                fy += e * gamma[b, K + k]
+            if flip:
+                fy = -fy
+            if not (np.isfinite(fx) and np.isfinite(fy)):
+                return False
+            f = f_nodes[b, h] if j % 2 == 0 else f_mid[b, h]
+            f[c] += fx
+            f[c + 1] += fy
+    return True
+
+
+def _unflip(ld):
+    """``(parameterization, flip)``: a :class:`Reversed` load is its inner one seen from the tip."""
+    if isinstance(ld, Reversed) and type(ld.load) in (Dirac, Gaussian) and ld.L == ld.load.L:
+        return ld.load, True
+    return ld, False
+
+
+def _knots(loads, gammas, B):
+    """``(knots (B, K), forces (B, K, 3), cols (K,), gauss)`` of all loads' knots.
+
+    If every load is a :class:`Dirac` or :class:`Gaussian` (or one :class:`Reversed`), compiled
+    from the parameters, and ``gauss`` lists ``(load, gamma, mu, sig, flip, col)`` of the
+    Gaussians for :func:`_gaussian_fill`; otherwise by the loads' methods, ``gauss`` None.
+    """
+    counts, gauss = [], []
+    for (ld, _), g in zip(loads, gammas):
+        inner, _flip = _unflip(ld)
+        counts.append(inner.K if type(inner) is Dirac else 3 * inner.K if type(inner) is Gaussian else None)
+    if all(c is not None for c in counts):  # all compiled: fill one set of arrays in place
+        Kt = sum(counts)
+        knots, forces = np.empty((B, Kt)), np.zeros((B, Kt, 3))
+        cols = np.empty(Kt, dtype=np.int64)
+        k0 = 0
+        for (ld, _), g, k in zip(loads, gammas, counts):
+            inner, flip = _unflip(ld)
+            g = np.ascontiguousarray(g, dtype=float)
+            cols[k0 : k0 + k] = _frame_col(ld)
+            if type(inner) is Dirac:
+                _dirac_knots(g, inner.K, float(inner.L), flip, knots, forces, k0)
+            else:
+                mu, sig = np.empty((B, inner.K)), np.empty((B, inner.K))
+                _gaussian_knots(g, inner.K, float(inner.L), float(inner.eps), np.ascontiguousarray(inner.width(g)), flip, mu, sig, knots, k0)
+                gauss.append((inner, g, mu, sig, flip, _frame_col(ld)))
+            k0 += k
+        return knots, forces, cols, gauss
     knot_list, force_list, col_list = [], [], []
     for (ld, _), g in zip(loads, gammas):
         kn = ld.knots(g)
@@ -297,26 +398,46 @@ def discretize(rod: Rod, loads: Sequence[Applied], B: int, steps: int = DEFAULT_
             force_list.append(Fk if Fk.shape[0] == B else np.broadcast_to(Fk, (B, k, 3)))
             col_list.append(np.full(k, _frame_col(ld), dtype=np.int64))
     if len(knot_list) == 1:
-        knots, forces, cols = np.ascontiguousarray(knot_list[0], dtype=float), np.ascontiguousarray(force_list[0], dtype=float), col_list[0]
-    elif knot_list:
-        knots, forces, cols = np.concatenate(knot_list, axis=1), np.concatenate(force_list, axis=1), np.concatenate(col_list)
-    else:
-        knots, forces, cols = np.zeros((B, 0)), np.zeros((B, 0, 3)), np.zeros(0, dtype=np.int64)
+        return np.ascontiguousarray(knot_list[0], dtype=float), np.ascontiguousarray(force_list[0], dtype=float), col_list[0], None
+    if knot_list:
+        return np.concatenate(knot_list, axis=1), np.concatenate(force_list, axis=1), np.concatenate(col_list), None
+    return np.zeros((B, 0)), np.zeros((B, 0, 3)), np.zeros(0, dtype=np.int64), None
+
+
+def _raise_bad(bad):
+    if bad == 1:
+        raise ValueError("load locations must lie within [0, L]")
+    if bad == 2:
+        raise ValueError("non-finite load values")
+
+
+def discretize(rod: Rod, loads: Sequence[Applied], B: int, steps: int = DEFAULT_STEPS) -> Discretization:
+    """Grid and load arrays for :func:`integrate_rk4` from ``(parameterization, gamma)`` pairs.
+
+    The grid and the point forces' jumps are built by one compiled call
+    (:func:`_grid_points`); :class:`Dirac` and :class:`Gaussian` loads (also
+    :class:`Reversed`) are discretized compiled from their parameters
+    (:func:`_dirac_knots`, :func:`_gaussian_knots`, :func:`_gaussian_fill`), other
+    distributed loads are sampled by their parameterization (skipped for purely
+    point-force ones).
+    """
+    steps = int(steps)
+    gammas = [_batched_gamma(ld, g, B) for ld, g in loads]
+    knots, forces, cols, gauss = _knots(loads, gammas, B)
     K = knots.shape[1]
     N = (K + 1) * steps
     s = np.empty((B, N + 1))
     F_nodes = np.zeros((B, N + 1, 6))
     has_jump = np.zeros(N + 1, dtype=np.bool_)
-    bad = _grid_points(float(rod.L), knots, forces, cols, steps, s, F_nodes, has_jump)
-    if bad == 1:
-        raise ValueError("load locations must lie within [0, L]")
-    if bad == 2:
-        raise ValueError("non-finite load values")
+    _raise_bad(_grid_points(float(rod.L), knots, forces, cols, steps, s, F_nodes, has_jump))
     f_nodes = np.zeros((B, N + 1, 6))
     f_mid = np.zeros((B, N, 6))
+    for ld, g, mu, sig, flip, c in gauss or ():
+        if not _gaussian_fill(g, ld.K, mu, sig, float(ld.L), flip, c, s, f_nodes, f_mid):
+            raise ValueError("non-finite load values")
     s_mid = None
     for (ld, _), g in zip(loads, gammas):
-        if isinstance(ld, _NoDistributed):
+        if isinstance(ld, _NoDistributed) or gauss is not None:  # compiled: Gaussians filled above
             continue
         c = _frame_col(ld)
         fd_n = ld.distributed(g, s)
@@ -328,6 +449,35 @@ def discretize(rod: Rod, loads: Sequence[Applied], B: int, steps: int = DEFAULT_
     if s_mid is not None and not (np.all(np.isfinite(f_nodes)) and np.all(np.isfinite(f_mid))):
         raise ValueError("non-finite load values")
     return Discretization(s, f_nodes, f_mid, F_nodes, has_jump)
+
+
+@njit(cache=True)
+def _integrate_points(L, y0, knots, forces, cols, steps, kse_inv, kbt_inv):
+    """Grid, point-force jumps and RK4 in one compiled call (no distributed load).
+
+    Returns ``(bad, s, y)``: ``bad`` as :func:`_grid_points` (``y`` unset unless 0), ``s``
+    (B, N+1), ``y`` (B, N+1, 18) as :meth:`Discretization.run` gives them (bitwise).
+    """
+    B, K = knots.shape
+    N = (K + 1) * steps
+    s = np.empty((B, N + 1))
+    F_nodes = np.zeros((B, N + 1, 6))
+    has_jump = np.zeros(N + 1, dtype=np.bool_)
+    y = np.empty((B, N + 1, STATE_SIZE))
+    bad = _grid_points(L, knots, forces, cols, steps, s, F_nodes, has_jump)
+    if bad == 0:
+        integrate_rk4(y0, s, np.zeros((B, N + 1, 6)), np.zeros((B, N, 6)), F_nodes, has_jump, kse_inv, kbt_inv, y)
+    return bad, s, y
+
+
+@njit(cache=True)
+def _integrate_dirac(L, y0, gamma, K, L_load, flip, col, steps, kse_inv, kbt_inv):
+    """:func:`_integrate_points` for one :class:`Dirac` load (on ``[0, L_load]``), its knots computed in the same call."""
+    B = y0.shape[0]
+    knots = np.empty((B, K))
+    forces = np.empty((B, K, 3))
+    _dirac_knots(gamma, K, L_load, flip, knots, forces, 0)
+    return _integrate_points(L, y0, knots, forces, np.full(K, col, dtype=np.int64), steps, kse_inv, kbt_inv)
 
 
 def base_state(n0, m0, p0=None, R0=None) -> np.ndarray:
@@ -352,5 +502,21 @@ def integrate(rod: Rod, y0, loads: Sequence[Applied] = (), steps: int = DEFAULT_
     knots (so ``(K+1) steps`` in all for K knots).  Rows are independent: the
     result for a row is bitwise the one of integrating that row alone.
     """
-    y0 = np.atleast_2d(np.asarray(y0, dtype=float))
-    return discretize(rod, list(loads), y0.shape[0], int(steps)).run(rod, y0)
+    y0 = np.ascontiguousarray(np.atleast_2d(np.asarray(y0, dtype=float)))
+    B = y0.shape[0]
+    loads = list(loads)
+    if len(loads) == 1:  # the common case: one Dirac load, discretized and integrated in ONE compiled call
+        inner, flip = _unflip(loads[0][0])
+        if type(inner) is Dirac:
+            g = np.ascontiguousarray(_batched_gamma(inner, loads[0][1], B), dtype=float)
+            kse_inv, kbt_inv = rod._inverses()
+            bad, s, y = _integrate_dirac(float(rod.L), y0, g, inner.K, float(inner.L), flip, _frame_col(loads[0][0]), int(steps), kse_inv, kbt_inv)
+            _raise_bad(bad)
+            return RodSolution(rod=rod, s=s, y=y)
+    if all(isinstance(ld, _NoDistributed) for ld, _ in loads):  # point forces only
+        knots, forces, cols, _ = _knots(loads, [_batched_gamma(ld, g, B) for ld, g in loads], B)
+        kse_inv, kbt_inv = rod._inverses()
+        bad, s, y = _integrate_points(float(rod.L), y0, knots, forces, cols, int(steps), kse_inv, kbt_inv)
+        _raise_bad(bad)
+        return RodSolution(rod=rod, s=s, y=y)
+    return discretize(rod, loads, B, int(steps)).run(rod, y0)
