@@ -17,13 +17,14 @@ eq. 4.7 after every tendon termination and tip load has been applied,
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Sequence
 
 import numpy as np
 
 from ._loads import Gaussian, Gravity, PointLoads
 from ._rod import Applied, Rod, _hermite, _Pose, build_grid, discretize
-from ._tendon_kernel import STATE_SIZE, gaussian_grid, integrate_tendon_rk4
+from ._tendon_kernel import STATE_SIZE, disk_nodes, gaussian_grid, integrate_tendon_rk4
 
 #: RK4 steps between consecutive knots (disks, load knots) for estimation.
 #: The grid of a 9-disk robot then has ~10 * 8 steps; disk positions are
@@ -86,6 +87,15 @@ class TendonRobot:
         d = np.asarray(self.disks, dtype=float)
         return np.array([int(np.argmin(np.abs(d - t.end))) for t in self.tendons], dtype=np.int64)
 
+    @cached_property
+    def _arrays(self):
+        """The kernel's constant inputs, built once per robot: ``(kse, kbt, r, disks, end_disk, a_g)``
+        (``diag(Kse)``, ``diag(Kbt)`` (3,), ``r`` (T, 3), disks (D,), termination disks (T,), (3,))."""
+        return (
+            np.diag(self.rod.Kse).copy(), np.diag(self.rod.Kbt).copy(), np.ascontiguousarray(self.r),
+            np.ascontiguousarray(self.disks, dtype=float), self.end_disk, np.asarray(self.a_g, dtype=float),
+        )
+
 
 @dataclass
 class TendonSolution(_Pose):
@@ -132,7 +142,9 @@ class TendonSolution(_Pose):
     @property
     def tip_wrench(self):
         """``(B, 6)`` body-frame ``[nb(L+), mb(L+)]``: zero for a free tip (eq. 4.7)."""
-        return np.concatenate([self.nb[:, -1], self.mb[:, -1]], axis=1)
+        kse, kbt = self.robot._arrays[:2]
+        yL = self.y[:, -1]
+        return np.concatenate([kse * (yL[:, 12:15] - np.array([0.0, 0.0, 1.0])), kbt * yL[:, 15:18]], axis=1)
 
     def disk_positions(self) -> np.ndarray:
         """``(B, D, 3)`` backbone positions at the disks [m] (exact grid nodes)."""
@@ -176,9 +188,15 @@ def tendon_base_state(robot: TendonRobot, alpha, p0=None, R0=None) -> np.ndarray
     """``(B, 18)`` state ``[p, R, v, u]`` from the base wrench ``alpha = [n0, m0]`` (base frame)."""
     alpha = np.atleast_2d(np.asarray(alpha, dtype=float))
     B = alpha.shape[0]
-    R = np.broadcast_to(np.eye(3) if R0 is None else np.asarray(R0, float).reshape(-1, 3, 3), (B, 3, 3))
-    kse, kbt = np.diag(robot.rod.Kse), np.diag(robot.rod.Kbt)
+    kse, kbt = robot._arrays[:2]
     y0 = np.zeros((B, STATE_SIZE))
+    if p0 is None and R0 is None:
+        # R0 = I: the body frame is the base frame (the estimator's case; the same numbers)
+        y0[:, 3:12] = np.eye(3).reshape(9)
+        y0[:, 12:15] = alpha[:, :3] / kse + np.array([0.0, 0.0, 1.0])
+        y0[:, 15:18] = alpha[:, 3:6] / kbt
+        return y0
+    R = np.broadcast_to(np.eye(3) if R0 is None else np.asarray(R0, float).reshape(-1, 3, 3), (B, 3, 3))
     y0[:, 0:3] = 0.0 if p0 is None else np.asarray(p0, dtype=float).reshape(-1, 3)
     y0[:, 3:12] = R.reshape(B, 9)
     y0[:, 12:15] = np.einsum("bji,bj->bi", R, alpha[:, :3]) / kse + np.array([0.0, 0.0, 1.0])
@@ -231,12 +249,12 @@ def _discretize_gaussian(robot, rho, loads, B, steps):
         g = np.ascontiguousarray(np.broadcast_to(np.atleast_2d(np.asarray(g, dtype=float)), (B, ld.n_params)))
     else:
         K, eps, w_min, w_max, g = 0, 1.0, 0.0, 0.0, np.zeros((B, 0))
-    disks = np.ascontiguousarray(robot.disks, dtype=float)
+    disks, a_g = robot._arrays[3], robot._arrays[5]
     N = (disks.size + 3 * K + 1) * steps
     s = np.empty((B, N + 1))
     f_nodes = np.zeros((B, N + 1, 6))
     f_mid = np.zeros((B, N, 6))
-    fg = np.ascontiguousarray(rho[:, 0, None] * np.asarray(robot.a_g, dtype=float))
+    fg = np.ascontiguousarray(rho[:, 0, None] * a_g)
     if not gaussian_grid(disks, g, K, float(robot.L), float(eps), float(w_min), float(w_max), fg, int(steps), s, f_nodes, f_mid):
         raise ValueError("non-finite load values")
     return s, f_nodes, f_mid, np.zeros((B, N + 1, 6)), np.zeros(N + 1, dtype=np.bool_)
@@ -262,14 +280,14 @@ def integrate_tendon(
     taken between consecutive knots (disks and load knots).
     """
     alpha = np.atleast_2d(np.asarray(alpha, dtype=float))
-    T = robot.n_tendons
+    kse, kbt, r, disks, end_disk, a_g = robot._arrays
+    T = end_disk.size
     B = _batch_size(alpha, tau if np.ndim(tau) == 2 else None, *(g for _, g in loads))
     alpha = _rows(alpha, B, 6)
     tau = _rows(np.asarray(tau, dtype=float).reshape(-1, T) if T else np.zeros((1, 0)), B, T)
     if np.any(tau < 0) or not np.all(np.isfinite(tau)):
         raise ValueError("tendon tensions must be finite and non-negative")
     rho = np.broadcast_to(np.asarray(rho, dtype=float).reshape(-1, 1), (B, 1))
-    disks = np.asarray(robot.disks, dtype=float)
     fast = _discretize_distributed(robot, rho, loads, B, int(steps))
     if fast is not None:
         s, f_nodes, f_mid, F_nodes, has_jump = fast
@@ -281,15 +299,11 @@ def integrate_tendon(
         s, f_nodes, f_mid, F_nodes, has_jump = discretize(robot.rod, all_loads, B, int(steps))
     # first node at each disk's arc length: the state there is the proximal limit
     disk_node = np.empty((B, len(disks)), dtype=np.int64)
-    for b in range(B):
-        disk_node[b] = np.searchsorted(s[b], disks, side="left")
-    end_node = np.ascontiguousarray(disk_node[:, robot.end_disk]) if T else np.zeros((B, 0), dtype=np.int64)
-    y0 = np.ascontiguousarray(tendon_base_state(robot, alpha, p0, R0))
+    disk_nodes(s, disks, disk_node)
+    end_node = np.ascontiguousarray(disk_node[:, end_disk]) if T else np.zeros((B, 0), dtype=np.int64)
+    y0 = tendon_base_state(robot, alpha, p0, R0)
     out = np.empty((B, s.shape[1], STATE_SIZE))
-    integrate_tendon_rk4(
-        y0, s, f_nodes, f_mid, F_nodes, has_jump, tau, np.ascontiguousarray(robot.r), end_node,
-        np.diag(robot.rod.Kse).copy(), np.diag(robot.rod.Kbt).copy(), out,
-    )
+    integrate_tendon_rk4(y0, s, f_nodes, f_mid, F_nodes, has_jump, tau, r, end_node, kse, kbt, out)
     return TendonSolution(robot=robot, s=s, y=out, disk_node=disk_node)
 
 

@@ -405,6 +405,19 @@ def integrate_tendon_rk4(y0, s, f_nodes, f_mid, F_nodes, has_jump, tau, r, end_n
 
 
 @njit(cache=True, error_model="numpy")
+def disk_nodes(s, disks, out):
+    """``out[b, k]`` (B, D): the first node of row ``b`` at or past disk ``k``,
+    ``np.searchsorted(s[b], disks, side="left")`` for every row (``disks`` increasing)."""
+    M = s.shape[1]
+    for b in range(s.shape[0]):
+        j = 0
+        for k in range(disks.shape[0]):
+            while j < M and s[b, j] < disks[k]:
+                j += 1
+            out[b, k] = j
+
+
+@njit(cache=True, error_model="numpy")
 def gaussian_grid(disks, gamma, K, L, eps, w_min, w_max, fg, steps, s, f_nodes, f_mid):
     """The estimator's load discretization in one compiled pass: grid and Gaussian + gravity forces.
 
