@@ -254,7 +254,7 @@ def _starts(problem: RodShapeProblem, method, K, data: AngleData, n_starts):
 SANDWICH = True
 
 
-def _uncertainty(P: RodShapeProblem, x, details=None):
+def _uncertainty(P: RodShapeProblem, x, details=None, smooth_from=None):
     """Covariance in physical coordinates by one batched FD, and d n0 / d phys.
 
     ``cov = (J_d^T J_d / s^2 + J_p^T J_p)^-1`` with ``J_d`` the data rows,
@@ -324,21 +324,34 @@ def _uncertainty(P: RodShapeProblem, x, details=None):
             sd[idx] = np.sqrt(np.clip(np.diag(cov), 0, None))
             keep &= ~np.concatenate([unresolved(Ph[: P.n_gamma], sd[: P.n_gamma]), np.zeros(P.n_full - P.n_gamma, bool)])[idx]
     k = np.ix_(keep, keep)
-    smooth = _smooth_part(P, Jd[:, keep], ev.r[0, :md], n_int, c_res[k], s2) if len(SMOOTH_MODES) else None
-    infl = correlation_inflation(ev.r[0, :n_int] if smooth is None else smooth["r_white"])
+    if sandwich and len(SMOOTH_MODES):
+        smooth = _smooth_part(P, Jd[:, keep], ev.r[0, :md], n_int, c_res[k], s2)
+    elif smooth_from is not None:
+        # a prior (Fourier): the smooth part from another fit to the same data (the series' own misfit
+        # of a point contact is smooth and would be taken for a smooth error), the white level its own
+        smooth = dict(B=P.smooth_basis(smooth_from["n_modes"]), s_s2=smooth_from["s_s2"], white=1.0) if "n_modes" in smooth_from else None
+    else:
+        smooth = None
+    infl = correlation_inflation(ev.r[0, :n_int] if smooth is None or "r_white" not in smooth else smooth["r_white"])
     if details is not None:
         details.update(smooth or {})
     if sandwich:
         cs = np.zeros_like(cov)
         cs[k] = sandwich_covariance(Jd[:, keep], ev.r[0, :md], n_int, (A / s2 + Pp)[k], Pp[k], s2, infl, smooth=smooth)
         cov = cs
-    elif smooth is not None:
-        G = Jd[:, keep] @ c_res[k]
-        GB = G.T @ smooth["B"]
-        cs = cov * infl * smooth["white"]
-        cs[k] += GB @ GB.T * (smooth["s_s2"] / s2**2)
-        cov = cs
     else:
+        if details is not None:
+            # the regularized estimator's sampling covariance (no prior term): how the data's errors,
+            # white and smooth, move the coefficients
+            G = Jd[:, keep] @ c_res[k]
+            cn = np.zeros_like(cov)
+            # the white level: the other fit's (the series' misfit is no noise), else this fit's
+            w2 = s2 * infl if smooth_from is None else smooth_from["white_level"] / P.sigma_ref**2
+            cn[k] = G.T @ G * (w2 / s2**2)
+            if smooth is not None:
+                GB = G.T @ smooth["B"]
+                cn[k] += GB @ GB.T * (smooth["s_s2"] / s2**2)
+            details["cov_noise"] = cn
         cov = cov * infl
     return cov, dn0, Ph[idx], idx, J, float(np.sqrt(s2)) * P.sigma_ref, infl
 
@@ -458,7 +471,7 @@ def correlation_inflation(r, max_lag=None):
     return 1.0 + 2.0 * total
 
 
-def _fourier_peaks(P, phys_free, cov, idx, n_peaks, L):
+def _fourier_peaks(P, phys_free, cov, idx, n_peaks, L, cov_sigma=None):
     """Peaks of the in-plane distribution: location [m], lobe integral [N], their 1-sigmas.
 
     A peak's lobe is its run of one sign plus the adjacent opposite-sign side lobes
@@ -466,7 +479,8 @@ def _fourier_peaks(P, phys_free, cov, idx, n_peaks, L):
     main lobe.  Sigmas by the delta method through ``cov`` (including the move of a
     valley cut with the coefficients), and for the magnitude, in quadrature, the
     side lobes' integral: the ambiguity of "the integral over the peak's lobe" for a
-    ringing series.  Returns ``(peaks, s, f)``, peaks as ``(height, s, magnitude,
+    ringing series.  ``cov_sigma`` (default ``cov``): the covariance the reported sigmas come
+    from (``cov`` still ranks the lobes).  Returns ``(peaks, s, f)``, peaks as ``(height, s, magnitude,
     s_std, magnitude_std, sign)``, highest first.
     """
     N = P.model.N
@@ -505,6 +519,7 @@ def _fourier_peaks(P, phys_free, cov, idx, n_peaks, L):
         proj[ymap[xs], xs] = direction[1]
         basis_full, d1, d2 = proj @ basis_full, proj @ d1, proj @ d2
     B, B1, B2 = basis_full[idx], d1[idx], d2[idx]
+    cs = cov if cov_sigma is None else cov_sigma
     c = phys_free
     f = c @ B
     fpp = c @ B2
@@ -552,7 +567,7 @@ def _fourier_peaks(P, phys_free, cov, idx, n_peaks, L):
             mom = float(np.sum(s[seg] * f[seg] * w))
             mu = mom / integ
             g_mu = (g_mom - mu * g_int) / integ
-            var_mu = float(g_mu @ cov @ g_mu)
+            var_mu = float(g_mu @ cs @ g_mu)
         else:
             mu, var_mu = s[j], ((s[b - 1] - s[a]) / 2) ** 2
         lobes.append(dict(height=abs(f[j]), mu=mu, integ=integ, g=g_int, var_mu=var_mu, var_m=float(g_int @ cov @ g_int)))
@@ -577,7 +592,7 @@ def _fourier_peaks(P, phys_free, cov, idx, n_peaks, L):
         g_ext = g + sum(lobes[k]["g"] for k in side)
         # sigma^2: noise propagated through the extended integral, plus the ambiguity of the
         # lobe's extent (with or without its side lobes) in quadrature
-        var_m = float(g_ext @ cov @ g_ext) + (ext - integ) ** 2
+        var_m = float(g_ext @ cs @ g_ext) + (ext - integ) ** 2
         chosen.append((lb["height"], lb["mu"], abs(ext), np.sqrt(max(lb["var_mu"], 0.0)), np.sqrt(max(var_m, 0.0)), np.sign(integ) * direction))
     chosen.sort(key=lambda t: -t[0])
     return chosen, s, f
@@ -589,6 +604,13 @@ FOURIER_DISCREPANCY = True
 
 #: Fourier peak locations: add the point-load location bound and the location discrepancy (issue 15)
 FOURIER_LOCATION_CRB = True
+
+#: Fourier peaks: the noise part of the sigmas from a point-load fit to the same data (its smooth-error
+#: estimate, its sigmas as the bound; issue 15); False: the refit's Gauss-Newton bound at the Fourier level
+FOURIER_POINT_SIGMA = True
+#: the peaks' own sigma: "posterior" (the regularized fit's posterior) or "noise" (its sampling
+#: covariance: white and smooth errors propagated through the fit, no prior term)
+FOURIER_STAT = "noise"
 
 #: Fourier peaks: report the midpoint between the peak and its point-load refit (issue 15; False:
 #: the peak itself, with the discrepancy's RMS about an end of the interval, ``d^2 / 3``)
@@ -620,7 +642,7 @@ def _point_load_bounds(d, sigma, infl):
     return s_b, f_b
 
 
-def _fourier_discrepancy(rod, P, x, s, loads, max_iter=200, sigma=None, infl=1.0):
+def _fourier_discrepancy(rod, P, x, s, loads, max_iter=200, sigma=None, infl=1.0, point_fit=None):
     """Load-model discrepancy of Fourier peaks: point loads refitted on the Fourier fit's own curve.
 
     The 21-term series cannot represent a point contact: its lobe integral is biased
@@ -659,6 +681,10 @@ def _fourier_discrepancy(rod, P, x, s, loads, max_iter=200, sigma=None, infl=1.0
     best = min(permutations(range(Kf)), key=lambda p: sum(abs(loads[i].s - ps[j]) for i, j in enumerate(p)))
     use_crb = sigma is not None and FOURIER_LOCATION_CRB
     s_crb, f_crb = _point_load_bounds(d, sigma, infl) if use_crb else (np.zeros(Kf), np.zeros(Kf))
+    if use_crb and point_fit is not None and len(point_fit.loads) == Kf:
+        # the point-load fit to the data itself: its sigmas (white and smooth errors, HC3 rows)
+        s_crb = np.array([ld.s_std for ld in point_fit.loads])
+        f_crb = np.array([ld.magnitude_std for ld in point_fit.loads])
     out = []
     for i, j in enumerate(best):
         ld, pt = loads[i], d.loads[j]
@@ -767,7 +793,20 @@ def fit_rod(
     r_m = ev.r[0] * P.sigma_ref
     nq = len(q) - 2
     rms = float(np.sqrt(np.mean(r_m[:nq] ** 2))) if P.planar else float(np.sqrt(np.mean(np.sum(r_m[: 3 * nq].reshape(-1, 3) ** 2, axis=1))))
-    cov, dn0, phys, idx, Jp, sigma, infl = _uncertainty(P, x)
+    point_fit = None
+    if method == "fourier" and FOURIER_POINT_SIGMA:
+        # the point-load fit to the same data: its smooth-error estimate (its residuals are free of
+        # the series' misfit) and its sigmas, the noise part of a peak's (issue 15)
+        try:
+            point_fit = fit_rod(rod, q, s, method="dirac", K=max(K, 1), max_iter=max_iter, n_starts=n_starts, max_rms=np.inf, noise_factor=np.inf)
+        except (np.linalg.LinAlgError, ValueError, FloatingPointError):
+            point_fit = None
+    details = {}
+    smooth_from = None
+    if point_fit is not None:
+        pf = point_fit.extra.get("smooth", {})
+        smooth_from = dict(pf, white_level=point_fit.sigma**2 * point_fit.extra["inflation"] * pf.get("white", 1.0))
+    cov, dn0, phys, idx, Jp, sigma, infl = _uncertainty(P, x, details=details, smooth_from=smooth_from)
     n0 = ev.n0[0]
     m0 = ev.m0[0]
     n0n = float(np.linalg.norm(n0))
@@ -776,12 +815,12 @@ def fit_rod(
     loads = []
     discrepancy = None
     if method == "fourier":
-        lobes, _, _ = _fourier_peaks(P, phys, cov, idx, K, L)
+        lobes, _, _ = _fourier_peaks(P, phys, cov, idx, K, L, cov_sigma=details["cov_noise"] if FOURIER_STAT == "noise" else None)
         for height, mu, mag, mu_sd, mag_sd, sgn in lobes:
             loads.append(LoadRow(s=mu, magnitude=mag, F=np.zeros(3), s_std=mu_sd, magnitude_std=mag_sd))
         extra_stat = [ld.s_std for ld in loads]
         if loads and FOURIER_DISCREPANCY:
-            discrepancy = _fourier_discrepancy(rod, P, x, s, loads, max_iter=max_iter, sigma=sigma, infl=infl)
+            discrepancy = _fourier_discrepancy(rod, P, x, s, loads, max_iter=max_iter, sigma=sigma, infl=infl, point_fit=point_fit)
         for ld, lobe in zip(loads, lobes):
             # the force along the lobe's direction in the local frame where it is reported
             ex, ey = _local_x_at(P, x, ld.s, both=True)
@@ -848,6 +887,10 @@ def fit_rod(
         extra={"J_phys": Jp, "idx": idx, "phys": phys, "inflation": infl},
     )
     fit.extra["noise_data"] = noise
+    src = point_fit.extra.get("smooth", {}) if point_fit is not None else details
+    sm = {key: src[key] for key in ("s_s2", "s_w2", "sigma_smooth", "n_modes", "white") if key in src}
+    if "n_modes" in sm:
+        fit.extra["smooth"] = sm  # the smooth error fitted to the (point-load fit's) residuals (_smooth_part)
     if method == "fourier":
         fit.extra["fourier_stat_s_std"] = extra_stat  # the locations' posterior sigma alone
     if discrepancy is not None:
