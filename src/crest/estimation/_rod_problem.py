@@ -41,9 +41,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
 
 from ..mechanics import DEFAULT_STEPS, Dirac, Fourier, Gaussian, Rod, integrate
 from ..mechanics._loads import _D, Reversed, sigmoid_bound_inverse, sine_bound, sine_bound_inverse
+from ..mechanics._rod import _hermite
 from ._closest import closest_points
 from ._problem import Problem
 
@@ -245,6 +249,125 @@ def _unique_rows(A):
     return A[keep], inv
 
 
+@intrinsic
+def _fma(typingctx, a, b, c):
+    """``a b + c`` rounded once (LLVM's fma: one instruction where the CPU has it)."""
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        d = ir.DoubleType()
+        return builder.call(builder.module.declare_intrinsic("llvm.fma", [d], ir.FunctionType(d, [d, d, d])), args)
+
+    return sig, codegen
+
+
+@njit(cache=True, inline="always")
+def _dot3(fused, a0, a1, a2, b0, b1, b2):
+    """``a . b`` as numpy's matmul of (Q >= 2, 3) @ (3, 3) gives it: BLAS' fused chain or the plain sum."""
+    if fused:
+        return _fma(a2, b2, _fma(a1, b1, a0 * b0))
+    return a0 * b0 + a1 * b1 + a2 * b2
+
+
+def _matmul_is_fused() -> bool:
+    """Whether numpy's (Q, 3) @ (3, 3) product is ``fma(a2, b2, fma(a1, b1, a0 b0))`` here (OpenBLAS' FMA
+    kernels) rather than the plain sum, so that :func:`_point_rows` reproduces it bitwise."""
+    rng = np.random.default_rng(0)
+    A, M = rng.standard_normal((64, 3)), rng.standard_normal((3, 3))
+    out = np.empty((64, 3))
+    _probe(A, M, out)
+    return bool(np.array_equal(out, A @ M))
+
+
+@njit(cache=True)
+def _probe(A, M, out):
+    for k in range(A.shape[0]):
+        for i in range(3):
+            out[k, i] = _dot3(True, A[k, 0], A[k, 1], A[k, 2], M[0, i], M[1, i], M[2, i])
+
+
+@njit(cache=True)
+def _curve_rows(L, s_rev, y_rev, inv, tip_x, kse_inv, s_f, p_f, dp_f, tip):
+    """The flipped model curves of :meth:`RodShapeProblem.evaluate` (one compiled pass, issue 17).
+
+    ``s_rev`` (U, N+1) / ``y_rev`` (U, N+1, 18): the U distinct integrations from the tip; row
+    ``b`` of the B parameter rows uses ``inv[b]``.  Fills the forward grid ``s_f`` (B, N+1)
+    ``= L - s'`` ascending, positions ``p_f`` and tangents ``dp_f = -p'`` (B, N+1, 3), and the
+    tip point ``tip`` (U, 3) at reversed arc length ``tip_x`` (cubic Hermite,
+    :meth:`RodSolution.positions_at`).  Bitwise the numpy arithmetic of :meth:`RodSolution.dp_ds`
+    (its einsums: ``R^T n`` summed in order, ``R v`` as ``(0 + 2) + 1``).
+    """
+    U, N1 = s_rev.shape
+    p_r = np.empty((U, N1, 3))
+    dp_r = np.empty((U, N1, 3))
+    for u in range(U):
+        for j in range(N1):
+            y = y_rev[u, j]
+            v0 = kse_inv[0] * (y[3] * y[12] + y[6] * y[13] + y[9] * y[14])
+            v1 = kse_inv[1] * (y[4] * y[12] + y[7] * y[13] + y[10] * y[14])
+            v2 = kse_inv[2] * (y[5] * y[12] + y[8] * y[13] + y[11] * y[14]) + 1.0
+            for i in range(3):
+                p_r[u, j, i] = y[i]
+                dp_r[u, j, i] = (y[3 + 3 * i] * v0 + y[5 + 3 * i] * v2) + y[4 + 3 * i] * v1
+    out = np.empty((U, 1, 3))
+    _hermite(s_rev, p_r, dp_r, np.full((U, 1), tip_x), out)
+    tip[:] = out[:, 0]
+    for b in range(inv.shape[0]):
+        u = inv[b]
+        for j in range(N1):
+            s_f[b, N1 - 1 - j] = L - s_rev[u, j]
+            for i in range(3):
+                p_f[b, N1 - 1 - j, i] = p_r[u, j, i]
+                dp_f[b, N1 - 1 - j, i] = -dp_r[u, j, i]
+
+
+@njit(cache=True)
+def _point_rows(fused, interior, R_T, t_T, s_f, p_f, dp_f, guess, planar, s_out, r):
+    """Closest points and interior residuals of :meth:`RodShapeProblem.evaluate` (one compiled pass).
+
+    Per row ``b``: the points ``interior`` (Q, 3) [m] into the model frame (``R_T^T (q - t_T)``),
+    their closest points on the curve ``(s_f, p_f, dp_f)[b]`` from ``guess`` (B, Q) (arc lengths
+    into ``s_out``), and the offsets back in the world frame into ``r[b, :Q]`` (planar: the
+    signed in-plane normal distance) or ``r[b, :3Q]`` [m] (not whitened).  The products are
+    numpy's matmul's (``fused``: :func:`_matmul_is_fused`), so the residuals are bitwise those
+    of the numpy code this replaced.
+    """
+    B = guess.shape[0]
+    Q = interior.shape[0]
+    qm = np.empty((B, Q, 3))
+    for b in range(B):
+        R = R_T[b]
+        for k in range(Q):
+            x0 = interior[k, 0] - t_T[b, 0]
+            x1 = interior[k, 1] - t_T[b, 1]
+            x2 = interior[k, 2] - t_T[b, 2]
+            for i in range(3):
+                qm[b, k, i] = _dot3(fused, x0, x1, x2, R[0, i], R[1, i], R[2, i])
+    d_out = np.empty((B, Q, 3))
+    t_out = np.empty((B, Q, 3))
+    closest_points(s_f, p_f, dp_f, qm, guess, s_out, d_out, t_out)
+    for b in range(B):
+        R = R_T[b]
+        for k in range(Q):
+            d = d_out[b, k]
+            w0 = _dot3(fused, d[0], d[1], d[2], R[0, 0], R[0, 1], R[0, 2])
+            w1 = _dot3(fused, d[0], d[1], d[2], R[1, 0], R[1, 1], R[1, 2])
+            w2 = _dot3(fused, d[0], d[1], d[2], R[2, 0], R[2, 1], R[2, 2])
+            if planar:
+                tt = t_out[b, k]
+                tw0 = _dot3(fused, tt[0], tt[1], tt[2], R[0, 0], R[0, 1], R[0, 2])
+                tw2 = _dot3(fused, tt[0], tt[1], tt[2], R[2, 0], R[2, 1], R[2, 2])
+                nrm = np.sqrt(tw2 * tw2 + tw0 * tw0)
+                r[b, k] = w0 * (tw2 / nrm) + w2 * (-tw0 / nrm)
+            else:
+                r[b, 3 * k] = w0
+                r[b, 3 * k + 1] = w1
+                r[b, 3 * k + 2] = w2
+
+
+_FUSED = _matmul_is_fused()
+
+
 # --------------------------------------------------------------------------- problem
 
 
@@ -380,10 +503,10 @@ class RodShapeProblem(Problem):
         uniq, inv = _unique_rows(gam)
         sol = self._integrate(uniq)
         L = self.rod.L
-        # reversed grid s' ascending -> forward s = L - s' ascending after flipping
-        s_f = np.ascontiguousarray((L - sol.s)[:, ::-1])
-        p_f = np.ascontiguousarray(sol.p[:, ::-1])
-        dp_f = np.ascontiguousarray(-sol.dp_ds()[:, ::-1])
+        U, N1 = sol.s.shape
+        nq = self.interior.shape[0]
+        s_f, p_f, dp_f, tip_m = np.empty((B, N1)), np.empty((B, N1, 3)), np.empty((B, N1, 3)), np.empty((U, 3))
+        _curve_rows(float(L), sol.s, sol.y, inv, float(L - self.tip_s), self.rod._inverses()[0], s_f, p_f, dp_f, tip_m)
         R_end = sol.R[:, -1] * _D[None, None, :]  # base orientation in the model frame (R~ D)
         p_end = sol.p[:, -1]
         n_end = -sol.n[:, -1]
@@ -392,29 +515,22 @@ class RodShapeProblem(Problem):
         R0 = _rot_x(F[:, ng + 3]) @ _rot_y(F[:, ng + 4])
         R_T = R0 @ np.transpose(R_end[inv], (0, 2, 1))
         t_T = p0 - (R_T @ p_end[inv][:, :, None])[:, :, 0]
-        # interior points into each row's model frame
-        qm = (self.interior[None, :, :] - t_T[:, None, :]) @ R_T  # R_T^T (q - t) per point
-        nq = qm.shape[1]
-        guess = np.broadcast_to(self.s_interior if self._last_s is None else self._last_s, (B, nq)).copy()
+        guess = np.ascontiguousarray(np.broadcast_to(self.s_interior if self._last_s is None else self._last_s, (B, nq)))
         s_out = np.empty((B, nq))
-        d_out = np.empty((B, nq, 3))
-        t_out = np.empty((B, nq, 3))
-        closest_points(s_f[inv], p_f[inv], dp_f[inv], np.ascontiguousarray(qm), guess, s_out, d_out, t_out)
-        RtT = np.transpose(R_T, (0, 2, 1))
-        d_w = d_out @ RtT
-        # tip anchor at its measured arc length
-        tip_m = sol.positions_at(np.full((uniq.shape[0], 1), L - self.tip_s))[:, 0]
+        r = np.empty((B, self.m_data))
+        # interior points: model frame, closest points, offsets back in the world frame (compiled)
+        _point_rows(_FUSED and nq >= 2, self.interior, R_T, t_T, s_f, p_f, dp_f, guess, self.planar, s_out, r)
+        # base anchor, and the tip anchor at its measured arc length
         tip_w = (R_T @ tip_m[inv][:, :, None])[:, :, 0] + t_T
         base_r = p0 - self.q[0]
         tip_r = tip_w - self.q[-1]
+        k = nq if self.planar else 3 * nq
         if self.planar:
-            t_w = t_out @ RtT
-            nu = np.stack([t_w[..., 2], -t_w[..., 0]], axis=-1)
-            nu /= np.linalg.norm(nu, axis=-1, keepdims=True)
-            r_int = d_w[..., 0] * nu[..., 0] + d_w[..., 2] * nu[..., 1]
-            r = np.concatenate([r_int, base_r[:, [0, 2]], tip_r[:, [0, 2]]], axis=1)
+            r[:, k : k + 2] = base_r[:, [0, 2]]
+            r[:, k + 2 :] = tip_r[:, [0, 2]]
         else:
-            r = np.concatenate([d_w.reshape(B, -1), base_r, tip_r], axis=1)
+            r[:, k : k + 3] = base_r
+            r[:, k + 3 :] = tip_r
         if self.prior_tau is not None:
             if getattr(self, "prior_matrix", None) is not None:
                 pr = F[:, self.prior_rows] @ self.prior_matrix.T
