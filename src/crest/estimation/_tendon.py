@@ -99,6 +99,18 @@ def gaussian_magnitude(g: Gaussian, gamma, L) -> np.ndarray:
     return amp * np.sqrt(np.pi / sig) * frac
 
 
+def _broyden(Jinv, s, y):
+    """Broyden's ("good") rank-one update of inverse Jacobians ``Jinv`` (B, 6, 6) after steps ``s``
+    (B, 6) changed the residuals by ``y`` (B, 6): ``H + (s - H y) s^T H / (s^T H y)`` (the new
+    ``H`` maps ``y`` to ``s``); a row whose denominator vanishes is left as it is."""
+    Hy = np.einsum("bij,bj->bi", Jinv, y)
+    sH = np.einsum("bi,bij->bj", s, Jinv)
+    den = np.sum(s * Hy, axis=1)
+    ok = np.abs(den) > 1e-300
+    den = np.where(ok, den, 1.0)
+    return Jinv + np.where(ok[:, None, None], (s - Hy)[:, :, None] * sH[:, None, :] / den[:, None, None], 0.0)
+
+
 @dataclass
 class TendonProblem(Problem):
     """One case of eq. 4.1: a robot, its measured tensions and marker positions.
@@ -158,7 +170,7 @@ class TendonProblem(Problem):
             self.zsig = np.sqrt(np.diag(S))
         self._alpha = None  # warm start of the boundary-condition solve (scaled)
         self._Jinv = None
-        self._last = None  # (x, alpha) of the last single-row evaluation
+        self._last = None  # (x, alpha, solution) of the last single-row evaluation
         self._lin = None  # (x, alpha, d alpha / d u) of the last linearization
 
     @property
@@ -273,11 +285,16 @@ class TendonProblem(Problem):
         ``rho`` (B,) overrides the problem's density per row (calibration).
         ``tol`` (scaled tip wrench) sits just above the round-off floor of the
         ``v``-state formulation: ``EA eps_machine / (EI/L^2)`` ~ 1e-10.
-        Rows where the chord iteration does not contract fast are given up
+        Rows where the iteration does not contract fast are given up
         (a trial step too far: the caller rejects it) unless ``rescue``, which
         re-solves them by damped Newton.  ``Jinv`` (B, 6, 6): per-row chord
         Jacobians ``(dc/d alpha)^-1`` (from :meth:`linearize_rows`); default
-        one shared, refreshed at row 0.
+        the shared one of the last linearization, updated per row by Broyden's
+        rank-one formula after every step (:func:`_broyden`: superlinear
+        without new Jacobians; measured in tracking, it replaced the 7-robot
+        forward-difference refresh the chord iteration needed on most trial
+        steps, ~8 -> ~4 integrations a solve) and refreshed by forward
+        differences at row 0 if that does not contract.
         """
         B = gamma.shape[0]
         rho = self._rho(rho, B)
@@ -290,36 +307,41 @@ class TendonProblem(Problem):
         sol, c = self._integrate(alpha, gamma, tau, rho)
         norm = np.max(np.abs(c), axis=1)
         live = norm > tol
-        refreshed = False
-        if Jinv is not None:
-            Jinv = np.array(Jinv, dtype=float)
-            refreshes = 0
+        shared = Jinv is None
+        Jinv = np.repeat(self._Jinv[None], B, axis=0) if shared else np.array(Jinv, dtype=float)
+        refreshes = 0
         for it in range(max_iter):
             if not np.any(live):
                 break
-            step = c @ self._Jinv.T if Jinv is None else np.einsum("bij,bj->bi", Jinv, c)
+            step = np.einsum("bij,bj->bi", Jinv, c)
             alpha = np.where(live[:, None], alpha - step, alpha)
-            sol, c = self._integrate(alpha, gamma, tau, rho)
-            new = np.max(np.abs(c), axis=1)
-            if Jinv is not None:
+            sol, c_new = self._integrate(alpha, gamma, tau, rho)
+            new = np.max(np.abs(c_new), axis=1)
+            fin = np.isfinite(new)
+            if not shared:
                 # per-row chord Jacobians: rows that contract slowly (a long step from
                 # the linearization point) get Newton's Jacobian at their iterate, twice at most
-                slow = live & (new > 0.1 * norm) & (new > tol) & np.isfinite(new)
+                slow = live & (new > 0.1 * norm) & (new > tol) & fin
                 if np.any(slow) and refreshes < 2:
                     Jinv[slow] = self._jacobian_alpha_rows(alpha[slow], gamma[slow], tau[slow], rho[slow])
                     refreshes += 1
-                live = live & (new > tol) & np.isfinite(new) & ((new < 0.7 * norm) | slow)
-                norm = np.where(np.isfinite(new), new, np.inf)
+                live = live & (new > tol) & fin & ((new < 0.7 * norm) | slow)
+                norm = np.where(fin, new, np.inf)
+                c = c_new
                 continue
-            if not refreshed and np.any(live & (new > 1e-3 * norm) & (new > tol)):
-                # slow contraction: the chord Jacobian is stale; refresh it once at row 0
-                self._Jinv = self._jacobian_alpha(alpha[0], gamma[0], tau[0], rho[0])
-                refreshed = True
-                norm = new
-                continue
-            # chord contraction must be fast; rows that stall or grow go to full Newton
-            live = live & (new > tol) & (new < 0.7 * norm) & np.isfinite(new)
-            norm = np.where(np.isfinite(new), new, np.inf)
+            upd = live & fin & (new > tol)
+            if np.any(upd):
+                Jinv[upd] = _broyden(Jinv[upd], -step[upd], c_new[upd] - c[upd])
+            if refreshes == 0 and np.any(upd & (new > 0.5 * norm)):
+                # no contraction even along the updated model: a Jacobian at row 0's iterate
+                Jinv[upd] = self._jacobian_alpha(alpha[0], gamma[0], tau[0], rho[0])
+                refreshes += 1
+                live = live & (new > tol) & fin
+            else:
+                # rows that stall or grow go to full Newton (``rescue``) or are given up
+                live = live & (new > tol) & (new < 0.7 * norm) & fin
+            norm = np.where(fin, new, np.inf)
+            c = c_new
         ok = norm <= max(tol * 10, 1e-8)
         if rescue and not np.all(ok):
             bad = np.nonzero(~ok)[0]
@@ -329,9 +351,11 @@ class TendonProblem(Problem):
                 alpha[bad] = bvp.alpha / sc
                 ok[bad] = bvp.residual <= max(tol * 10, 1e-8)
                 sol, _ = self._integrate(alpha, gamma, tau, rho)
-            if ok[0] and Jinv is None:
+            if ok[0] and shared:
                 self._Jinv = self._jacobian_alpha(alpha[0], gamma[0], tau[0], rho[0])
-        if ok[0] and Jinv is None:
+        elif ok[0] and shared:
+            self._Jinv = Jinv[0]
+        if ok[0] and shared:
             self._alpha = alpha[0].copy()
         return sol, alpha, ok
 
@@ -347,9 +371,14 @@ class TendonProblem(Problem):
             raise FloatingPointError("non-finite unknowns")
         if rescue is None:
             rescue = X.shape[0] == 1
+        if alpha_init is None and X.shape[0] == 1 and self._last is not None and np.array_equal(self._last[0], X[0]):
+            # the point of the last single-row solve (the solver's accepted iterate, then the
+            # result's loads and moment): its solution, not a new integration of the same robot
+            sol, alpha = self._last[2], self._last[1][None]
+            return sol, register(sol.disk_positions(), zeta), alpha, np.ones(1, dtype=bool)
         sol, alpha, ok = self.solve_alpha(gamma, tau, rescue=rescue, alpha_init=self._predict_alpha(X) if alpha_init is None else alpha_init)
         if X.shape[0] == 1 and ok[0]:
-            self._last = (X[0].copy(), alpha[0].copy())
+            self._last = (X[0].copy(), alpha[0].copy(), sol)
         return sol, register(sol.disk_positions(), zeta), alpha, ok
 
     def _predict_alpha(self, X):
@@ -390,9 +419,10 @@ class TendonProblem(Problem):
         if self._last is not None and np.array_equal(self._last[0], x):
             alpha = self._last[1][None]
         else:
-            _, alpha, ok = self.solve_alpha(gamma, tau, rescue=True)
+            sol, alpha, ok = self.solve_alpha(gamma, tau, rescue=True, alpha_init=self._predict_alpha(x[None]))
             if not ok[0]:
                 raise FloatingPointError("no static solution at the current point")
+            self._last = (x.copy(), alpha[0].copy(), sol)
         r, J, Jinv, da_du = self.linearize_rows(x[None], alpha)
         self._Jinv = Jinv[0]
         self._lin = (x.copy(), alpha[0].copy(), da_du[0])
@@ -774,8 +804,17 @@ def track(problems, *, solver: str = "ekf", max_iter: int = 2):
     x, prev = None, None
     for pb in problems:
         if prev is not None:
-            # the last frame's base wrench and chord Jacobian warm-start the boundary conditions
+            # the last frame's base wrench and chord Jacobian warm-start the boundary conditions,
+            # and its linearization predicts this frame's base wrench to first order: its
+            # tension unknowns are offsets from the previous measurement, so the reference point
+            # moves by the change of the measured tensions (measured: the first solve of a frame
+            # started at a scaled tip residual ~1 without it)
             pb._alpha, pb._Jinv, pb._lin = prev._alpha, prev._Jinv, prev._lin
+            if prev._lin is not None and pb.T == prev.T:
+                x0, a0, da_du = prev._lin
+                x0 = x0.copy()
+                x0[4 * pb.n_loads + 6 :] += prev.tau - pb.tau
+                pb._lin = (x0, a0, da_du)
         est = estimate_case(pb, solver=solver, x0=x, max_iter=60 if x is None else max_iter, polish=x is None)
         x, prev = est.x, pb
         yield est
