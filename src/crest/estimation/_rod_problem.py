@@ -269,21 +269,31 @@ def _dot3(fused, a0, a1, a2, b0, b1, b2):
     return a0 * b0 + a1 * b1 + a2 * b2
 
 
-def _matmul_is_fused() -> bool:
-    """Whether numpy's (Q, 3) @ (3, 3) product is ``fma(a2, b2, fma(a1, b1, a0 b0))`` here (OpenBLAS' FMA
-    kernels) rather than the plain sum, so that :func:`_point_rows` reproduces it bitwise."""
+@njit(cache=True, inline="always")
+def _mv3(fused, R, x0, x1, x2, i):
+    """``(R x)_i`` as numpy's stacked (3, 3) @ (3, 1) gives it: OpenBLAS' gemv FMA order or the plain sum."""
+    if fused:
+        return _fma(R[i, 2], x2, _fma(R[i, 0], x0, R[i, 1] * x1))
+    return R[i, 0] * x0 + R[i, 1] * x1 + R[i, 2] * x2
+
+
+def _matmul_is_fused():
+    """``(gemm, gemv)``: whether numpy's (Q, 3) @ (3, 3) product is ``fma(a2, b2, fma(a1, b1, a0 b0))`` and
+    its (3, 3) @ (3, 1) product ``fma(a2, x2, fma(a0, x0, a1 x1))`` here (OpenBLAS' FMA kernels) rather
+    than plain sums, so that :func:`_model_rows` reproduces numpy's arithmetic bitwise."""
     rng = np.random.default_rng(0)
-    A, M = rng.standard_normal((64, 3)), rng.standard_normal((3, 3))
-    out = np.empty((64, 3))
-    _probe(A, M, out)
-    return bool(np.array_equal(out, A @ M))
+    A, M, x = rng.standard_normal((64, 3)), rng.standard_normal((64, 3, 3)), rng.standard_normal((64, 3, 1))
+    mm, mv = np.empty((64, 3)), np.empty((64, 3))
+    _probe(A, M[0], M, x, mm, mv)
+    return bool(np.array_equal(mm, A @ M[0])), bool(np.array_equal(mv, (M @ x)[:, :, 0]))
 
 
 @njit(cache=True)
-def _probe(A, M, out):
+def _probe(A, M0, M, x, mm, mv):
     for k in range(A.shape[0]):
         for i in range(3):
-            out[k, i] = _dot3(True, A[k, 0], A[k, 1], A[k, 2], M[0, i], M[1, i], M[2, i])
+            mm[k, i] = _dot3(True, A[k, 0], A[k, 1], A[k, 2], M0[0, i], M0[1, i], M0[2, i])
+            mv[k, i] = _mv3(True, M[k], x[k, 0, 0], x[k, 1, 0], x[k, 2, 0], i)
 
 
 @njit(cache=True)
@@ -363,6 +373,51 @@ def _point_rows(fused, interior, R_T, t_T, s_f, p_f, dp_f, guess, planar, s_out,
                 r[b, 3 * k] = w0
                 r[b, 3 * k + 1] = w1
                 r[b, 3 * k + 2] = w2
+
+
+@njit(cache=True)
+def _frame_rows(fused, y_rev, inv, reg, tip_m, q0, q_tip, planar, R_T, t_T, n0, m0, r):
+    """The rigid placement of :meth:`RodShapeProblem.evaluate` (compiled): per row ``b`` the base
+    rotation ``R0 = Rx(alpha) Ry(beta)`` and position from ``reg[b] = [p0 (3), alpha, beta]``, the
+    model -> world motion ``R_T`` (B, 3, 3), ``t_T`` (B, 3) that puts the integration's end
+    ``y_rev[inv[b], -1]`` (the base) there, the base wrench ``n0, m0`` (B, 3) in the world frame,
+    and the base and tip anchors' offsets from ``q0``, ``q_tip`` into the last 4 (planar: x, z)
+    or 6 columns of ``r``.  ``fused = (gemm, gemv)`` (:func:`_matmul_is_fused`): numpy's products.
+    """
+    mm, mv = fused
+    Rx = np.zeros((3, 3))
+    Ry = np.zeros((3, 3))
+    R0 = np.empty((3, 3))
+    Re = np.empty((3, 3))
+    m = r.shape[1]
+    for b in range(inv.shape[0]):
+        ye = y_rev[inv[b], y_rev.shape[1] - 1]
+        c, s = np.cos(reg[b, 3]), np.sin(reg[b, 3])
+        Rx[0, 0], Rx[1, 1], Rx[1, 2], Rx[2, 1], Rx[2, 2] = 1.0, c, -s, s, c
+        c, s = np.cos(reg[b, 4]), np.sin(reg[b, 4])
+        Ry[1, 1], Ry[0, 0], Ry[0, 2], Ry[2, 0], Ry[2, 2] = 1.0, c, s, -s, c
+        for i in range(3):
+            for k in range(3):
+                R0[i, k] = _dot3(mm, Rx[i, 0], Rx[i, 1], Rx[i, 2], Ry[0, k], Ry[1, k], Ry[2, k])
+                Re[i, k] = ye[3 + 3 * i + k] * _D[k]  # base orientation in the model frame (R~ D)
+        R = R_T[b]
+        for i in range(3):
+            for k in range(3):
+                R[i, k] = _dot3(mm, R0[i, 0], R0[i, 1], R0[i, 2], Re[k, 0], Re[k, 1], Re[k, 2])
+        for i in range(3):
+            t_T[b, i] = reg[b, i] - _mv3(mv, R, ye[0], ye[1], ye[2], i)
+            n0[b, i] = _mv3(mv, R, -ye[12], -ye[13], -ye[14], i)
+            m0[b, i] = _mv3(mv, R, -ye[15], -ye[16], -ye[17], i)
+        tm = tip_m[inv[b]]
+        for i in range(3):
+            base = reg[b, i] - q0[i]
+            tip = (_mv3(mv, R, tm[0], tm[1], tm[2], i) + t_T[b, i]) - q_tip[i]
+            if not planar:
+                r[b, m - 6 + i] = base
+                r[b, m - 3 + i] = tip
+            elif i != 1:
+                r[b, m - 4 + i // 2] = base
+                r[b, m - 2 + i // 2] = tip
 
 
 _FUSED = _matmul_is_fused()
@@ -507,38 +562,20 @@ class RodShapeProblem(Problem):
         nq = self.interior.shape[0]
         s_f, p_f, dp_f, tip_m = np.empty((B, N1)), np.empty((B, N1, 3)), np.empty((B, N1, 3)), np.empty((U, 3))
         _curve_rows(float(L), sol.s, sol.y, inv, float(L - self.tip_s), self.rod._inverses()[0], s_f, p_f, dp_f, tip_m)
-        R_end = sol.R[:, -1] * _D[None, None, :]  # base orientation in the model frame (R~ D)
-        p_end = sol.p[:, -1]
-        n_end = -sol.n[:, -1]
-        m_end = -sol.m[:, -1]
-        p0 = F[:, ng : ng + 3]
-        R0 = _rot_x(F[:, ng + 3]) @ _rot_y(F[:, ng + 4])
-        R_T = R0 @ np.transpose(R_end[inv], (0, 2, 1))
-        t_T = p0 - (R_T @ p_end[inv][:, :, None])[:, :, 0]
+        reg = np.ascontiguousarray(F[:, ng:])
+        R_T, t_T, n0, m0 = np.empty((B, 3, 3)), np.empty((B, 3)), np.empty((B, 3)), np.empty((B, 3))
+        r = np.empty((B, self.m_data))
+        _frame_rows(_FUSED, sol.y, inv, reg, tip_m, self.q[0], self.q[-1], self.planar, R_T, t_T, n0, m0, r)
         guess = np.ascontiguousarray(np.broadcast_to(self.s_interior if self._last_s is None else self._last_s, (B, nq)))
         s_out = np.empty((B, nq))
-        r = np.empty((B, self.m_data))
         # interior points: model frame, closest points, offsets back in the world frame (compiled)
-        _point_rows(_FUSED and nq >= 2, self.interior, R_T, t_T, s_f, p_f, dp_f, guess, self.planar, s_out, r)
-        # base anchor, and the tip anchor at its measured arc length
-        tip_w = (R_T @ tip_m[inv][:, :, None])[:, :, 0] + t_T
-        base_r = p0 - self.q[0]
-        tip_r = tip_w - self.q[-1]
-        k = nq if self.planar else 3 * nq
-        if self.planar:
-            r[:, k : k + 2] = base_r[:, [0, 2]]
-            r[:, k + 2 :] = tip_r[:, [0, 2]]
-        else:
-            r[:, k : k + 3] = base_r
-            r[:, k + 3 :] = tip_r
+        _point_rows(_FUSED[0] and nq >= 2, self.interior, R_T, t_T, s_f, p_f, dp_f, guess, self.planar, s_out, r)
         if self.prior_tau is not None:
             if getattr(self, "prior_matrix", None) is not None:
                 pr = F[:, self.prior_rows] @ self.prior_matrix.T
             else:
                 pr = F[:, self.prior_rows] / self.prior_tau
             r = np.concatenate([r, pr * self.sigma_ref], axis=1)
-        n0 = (R_T @ n_end[inv][:, :, None])[:, :, 0]
-        m0 = (R_T @ m_end[inv][:, :, None])[:, :, 0]
         return Evaluation(r=r / self.sigma_ref, n0=n0, m0=m0, s_closest=s_out, solution=(sol, inv), R_T=R_T, t_T=t_T)
 
     def residuals(self, X):
