@@ -19,11 +19,18 @@ constraints (eqs. 2.4-2.5)::
 its actuator's load cell (positive in tension).
 
 Shooting: unknowns are the six base wrenches ``w_i = [n_i(0), m_i(0)]`` and the
-plate pose (an increment ``dtheta`` with ``R <- R exp(dtheta^)``).  Because
-rod ``i``'s tip depends only on its own ``w_i``, a forward-difference Jacobian
-over all 36 rod unknowns is 6 perturbations x 6 rods + 6 nominal rods: one
-batched :func:`integrate` call of 42 rows; the plate-pose columns are
-analytic.  Newton steps with Levenberg-Marquardt fallback.
+plate pose (an increment ``dtheta`` with ``R <- R exp(dtheta^)``).  Rod ``i``'s
+tip depends only on its own ``w_i``; its six Jacobian columns are exact
+forward-mode sensitivities (the variational equations integrated with the
+state, :mod:`crest.mechanics._pcr_kernel`), so the whole Jacobian is one
+compiled integration of the six rods with six tangent columns each; the
+plate-pose columns are analytic.  The Newton iteration (Levenberg-Marquardt
+fallback) runs compiled, recomputing the Jacobian only when a step contracts
+the residual by less than ``_RHO``.  (Until issue 17 the rod columns were
+forward differences, a 42-row batch per iteration, and the actuation
+Jacobian central differences over 72 rods.)  :func:`actuation_jacobian` and
+:func:`tip_compliance` follow from the exact Jacobian at the solution by the
+implicit function theorem (one factorization for both).
 
 * :func:`forward_kinetostatics` -- ``FK_{q,F,M}`` (eq. 2.6): ``q, F, M -> g, tau``.
 * :func:`sense_tip_wrench` -- ``FK_{q,tau}`` (eq. 2.7): ``q, tau -> g, F, M``
@@ -41,9 +48,8 @@ from functools import lru_cache
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from numba import njit
-
-from ._lie import hat, se3, se3_inv, se3_log, so3_exp, so3_log
+from ._lie import se3, se3_inv, se3_log
+from . import _pcr_kernel as _pk
 from ._rod import DEFAULT_STEPS, Rod, base_state, discretize, integrate
 
 _E3 = np.array([0.0, 0.0, 1.0])
@@ -143,7 +149,8 @@ class PCRState:
     steps: int = DEFAULT_STEPS
     K_env: np.ndarray | None = None  # (3, 3) environment stiffness in the load model (FK_{q,F,M})
     _lin: tuple | None = field(default=None, repr=False)
-    _J: np.ndarray | None = field(default=None, repr=False)  # solver's last forward-difference Jacobian here
+    _J: np.ndarray | None = field(default=None, repr=False)  # exact Jacobian here or nearby (warm starts)
+    _J_here: bool = field(default=False, repr=False)  # _J is the one at this state
 
     @property
     def tau(self) -> np.ndarray:
@@ -181,63 +188,12 @@ def _y0(robot: PCR, q, w, P=None) -> np.ndarray:
     return base_state(W[:, :3], W[:, 3:], P, None)
 
 
-@njit(cache=True)
-def _pieces_kernel(tips, p, R, r, c, e):
-    """Compiled body of :func:`_pieces` over rows ``(N, 6 rods, 18)``; returns False if an angle is near pi."""
-    ok = True
-    N = tips.shape[0]
-    for k in range(N):
-        for i in range(6):
-            y = tips[k, i]
-            # pos = p_L - p - R r_i
-            for a in range(3):
-                c[k, i, a] = y[a] - p[a] - (R[a, 0] * r[i, 0] + R[a, 1] * r[i, 1] + R[a, 2] * r[i, 2])
-            # E = R^T R_L  (R_L row-major in y[3:12])
-            E = np.empty((3, 3))
-            for a in range(3):
-                for b in range(3):
-                    E[a, b] = R[0, a] * y[3 + b] + R[1, a] * y[6 + b] + R[2, a] * y[9 + b]
-            v0 = 0.5 * (E[2, 1] - E[1, 2])
-            v1 = 0.5 * (E[0, 2] - E[2, 0])
-            v2 = 0.5 * (E[1, 0] - E[0, 1])
-            sn = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
-            cs = 0.5 * (E[0, 0] + E[1, 1] + E[2, 2] - 1.0)
-            th = np.arctan2(sn, cs)
-            if th > 3.0:
-                ok = False
-            f = 1.0 + th * th / 6.0 if sn < 1e-8 else th / sn
-            c[k, i, 3] = f * v0
-            c[k, i, 4] = f * v1
-            c[k, i, 5] = f * v2
-            # e = [n_L, (p_L - p) x n_L + m_L]
-            d0 = y[0] - p[0]
-            d1 = y[1] - p[1]
-            d2 = y[2] - p[2]
-            e[k, i, 0] = y[12]
-            e[k, i, 1] = y[13]
-            e[k, i, 2] = y[14]
-            e[k, i, 3] = d1 * y[14] - d2 * y[13] + y[15]
-            e[k, i, 4] = d2 * y[12] - d0 * y[14] + y[16]
-            e[k, i, 5] = d0 * y[13] - d1 * y[12] + y[17]
-    return ok
-
-
-def _pieces(tips, p, R, r):
-    """Per-rod constraint ``c`` (pos, rot) and equilibrium contribution ``e`` (force, moment).
-
-    ``tips (..., 6, 18)``; returns ``c, e`` of shape ``(..., 6, 6)`` (unscaled) and
-    ``phi = log(R^T R_i(L))^v`` (the rotation part of ``c``).
-    """
-    lead = tips.shape[:-2]
-    T = np.ascontiguousarray(tips.reshape(-1, 6, 18))
-    c = np.empty((T.shape[0], 6, 6))
-    e = np.empty((T.shape[0], 6, 6))
-    if not _pieces_kernel(T, np.ascontiguousarray(p, dtype=float), np.ascontiguousarray(R, dtype=float), np.ascontiguousarray(r), c, e):
-        RL = T[..., 3:12].reshape(T.shape[:2] + (3, 3))
-        c[..., 3:] = so3_log(np.einsum("ji,...jk->...ik", R, RL))  # robust near pi
-    c = c.reshape(lead + (6, 6))
-    e = e.reshape(lead + (6, 6))
-    return c, e, c[..., 3:]
+def _plate_wrench(tips, p) -> np.ndarray:
+    """``(6,)`` eq. 2.3's rod side at the tips ``(6, 18)``: ``[sum n_i(L), sum (p_i(L) - p) x n_i(L) + m_i(L)]``."""
+    n = tips[:, 12:15]
+    d = tips[:, :3] - p
+    mom = d[:, [1, 2, 0]] * n[:, [2, 0, 1]] - d[:, [2, 0, 1]] * n[:, [1, 2, 0]] + tips[:, 15:18]  # d x n + m
+    return np.concatenate([n.sum(axis=0), mom.sum(axis=0)])
 
 
 @lru_cache(maxsize=64)
@@ -246,35 +202,58 @@ def _grid(rod: Rod, B: int, steps: int):
     return discretize(rod, (), B, steps)
 
 
+_COLS = {
+    "FM": np.arange(42),
+    "tau": np.array([6 * i + j for i in range(6) for j in (0, 1, 3, 4, 5)] + list(range(36, 42))),
+}
+
+
+@lru_cache(maxsize=64)
+def _geometry(robot: PCR, steps: int):
+    """What every problem of ``robot`` shares, built once: ``(rod, base points, plate points, grid row, kse_inv, kbt_inv)``."""
+    rod = robot.rod
+    kse_inv, kbt_inv = rod._inverses()
+    if kse_inv[0] != kse_inv[1] or kbt_inv[0] != kbt_inv[1]:
+        raise ValueError("the PCR kernels assume circular rods")
+    return rod, robot.base_points, np.ascontiguousarray(robot.plate_points), _grid(rod, 1, steps).s[0].copy(), kse_inv, kbt_inv
+
+
 class _Problem:
-    """Scaled residual and Jacobian of eqs. 2.3-2.5 for one robot and one set of knowns."""
+    """Scaled residual and exact Jacobian of eqs. 2.3-2.5 for one robot and one set of knowns.
+
+    Unknowns (scaled): the six base wrenches ``w_i / [Fc, Fc, Fc, Fc L, Fc L, Fc L]``
+    (``Fc = EI / L^2``) and the plate pose ``[dp / L, dtheta]``; residuals: the
+    rod-to-plate constraints ``[(p_i(L) - p - R r_i) / L, log(R^T R_i(L))^v]``
+    and, in FK_{q,F,M}, the plate equilibrium over ``[Fc, Fc L]``.  Evaluated by
+    the compiled kernels of :mod:`crest.mechanics._pcr_kernel`.
+    """
 
     def __init__(self, robot: PCR, q, *, mode: str, F=None, M=None, tau=None, K_env=None, p_env=None, steps=DEFAULT_STEPS):
         self.robot = robot
-        self.rod = robot.rod
         self.q = np.asarray(q, dtype=float).reshape(6)
         self.mode = mode
         self.steps = int(steps)
-        self.r = robot.plate_points
-        self.P0 = _base_positions(robot, self.q)
-        self.hat_r = hat(self.r)
-        self.Dq_pos = np.zeros((36, 6))
-        for i in range(6):
-            self.Dq_pos[6 * i + 2, i] = 1.0 / robot.L
+        self.rod, base, self.r, s, kse_inv, kbt_inv = _geometry(robot, self.steps)
+        self.P0 = base.copy()
+        self.P0[:, 2] = self.q
         Fc = robot.force_scale
         L = robot.L
         self.L, self.Fc = L, Fc
         self.wscale = np.array([Fc, Fc, Fc, Fc * L, Fc * L, Fc * L])
-        self.cscale = np.array([L, L, L, 1.0, 1.0, 1.0])
         self.escale = np.array([Fc, Fc, Fc, Fc * L, Fc * L, Fc * L])
-        self.free = np.array([0, 1, 2, 3, 4, 5]) if mode == "FM" else np.array([0, 1, 3, 4, 5])
         self.F = np.zeros(3) if F is None else np.asarray(F, float).reshape(3)
         self.M = np.zeros(3) if M is None else np.asarray(M, float).reshape(3)
         self.tau = None if tau is None else np.asarray(tau, float).reshape(6)
         self.K_env = None if K_env is None else np.asarray(K_env, float).reshape(3, 3)
         self.p_env = np.zeros(3) if p_env is None else np.asarray(p_env, float).reshape(3)
         self.last_J = None
+        self.last_J_here = False
         self.n_res = 42 if mode == "FM" else 36
+        # the compiled kernels' problem arguments: (P0, s, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env)
+        self._args = (
+            self.P0, s, kse_inv, kbt_inv, self.r, L, Fc, mode == "FM",
+            self.F, self.M, np.zeros((3, 3)) if self.K_env is None else self.K_env, self.K_env is not None, self.p_env,
+        )
 
     def applied_force(self, p):
         if self.K_env is None:
@@ -282,77 +261,43 @@ class _Problem:
         return self.F - self.K_env @ (p - self.p_env)
 
     # --- evaluation -------------------------------------------------------
-    def tips(self, w):
-        """Tip states ``(reps, 6, 18)`` for wrenches ``w (reps, 6, 6)`` in one batched call."""
-        reps = w.shape[0]
-        sol = _grid(self.rod, 6 * reps, self.steps).run(self.rod, _y0(self.robot, self.q, w, self.P0))
-        return sol.y[:, -1, :].reshape(reps, 6, 18)
+    def evaluate(self, w, p, R, tangent: bool = False):
+        """One integration of the six rods at base wrenches ``w (6, 6)`` and plate pose ``(p, R)``.
+
+        Returns ``(tips (6, 18), r (n_res,), J)``: with ``tangent`` the exact
+        scaled Jacobian ``J (42, 42)`` (always the FK_{q,F,M} layout: FK_{q,tau}
+        uses its first 36 rows, the equilibrium rows serve the stability check),
+        else ``None``.
+        """
+        tips, r, J = np.empty((6, 18)), np.empty(42), np.empty((42, 42))
+        ok = _pk.evaluate(
+            *self._args, np.ascontiguousarray(w, dtype=float), np.asarray(p, float), np.ascontiguousarray(R, dtype=float),
+            tangent, np.empty((6, 18)), tips, np.empty((6, _pk.NTAN, _pk.NCOL)), r, np.empty((6, 3)), J,
+        )
+        r = r[: self.n_res] if ok else np.full(self.n_res, np.inf)
+        return tips, r, (J if tangent else None)
+
+    def dr_dq(self, tips):
+        """``(42, 6)``: the scaled residual per metre of stroke (a stroke translates its rod along e3)."""
+        Dq = np.zeros((42, 6))
+        Dq[6 * np.arange(6) + 2, np.arange(6)] = 1.0 / self.L
+        Dq[39, :] = -tips[:, 13] / (self.Fc * self.L)  # e3 x n_i(L)
+        Dq[40, :] = tips[:, 12] / (self.Fc * self.L)
+        return Dq
 
     def residual(self, tips, p, R):
-        c, e, phi = _pieces(tips, p, R, self.r)
-        rc = (c / self.cscale).reshape(-1)
-        if self.mode == "FM":
-            req = (e.sum(axis=0) - np.concatenate([self.applied_force(p), self.M])) / self.escale
-            return np.concatenate([rc, req]), c, e, phi
-        return rc, c, e, phi
-
-    def jacobian(self, w, p, R, eps=1e-6, central=False):
-        """Scaled Jacobian over all 36 rod unknowns + pose: ``(n_res, 42)``, plus ``d r / d q (n_res, 6)``.
-
-        Rod columns: 6 perturbations per rod, all rods at once (forward: 42
-        rows, central: 72 rows); pose and ``q`` columns analytic.
-        """
-        k = np.arange(6)
-        if central:
-            Wp = np.repeat(w[None], 12, axis=0)
-            Wp[k, :, k] += eps * self.wscale[k, None]
-            Wp[6 + k, :, k] -= eps * self.wscale[k, None]
-            T = self.tips(Wp)
-            c, e, _ = _pieces(T, p, R, self.r)
-            dc = (c[:6] - c[6:]) / (2 * eps)
-            de = (e[:6] - e[6:]) / (2 * eps)
-            T0 = self.tips(w[None])[0]
-        else:
-            Wp = np.repeat(w[None], 7, axis=0)
-            Wp[1 + k, :, k] += eps * self.wscale[k, None]
-            T = self.tips(Wp)
-            c, e, _ = _pieces(T, p, R, self.r)
-            dc = (c[1:] - c[:1]) / eps
-            de = (e[1:] - e[:1]) / eps
-            T0 = T[0]
-        # dc[k, i, :]: d c_i / d (scaled) w_i[k]
-        dc = dc / self.cscale
-        de = de / self.escale
-        r0, c0, e0, phi = self.residual(T0, p, R)
-        # always the FK_{q,F,M} layout (42 rows); FK_{q,tau} uses the first 36 (eqs. 2.4-2.5),
-        # the equilibrium rows serve its stability check
-        J = np.zeros((42, 42))
-        # rod blocks: dc[k, i, res] -> J[6 i + res, 6 i + k] (block diagonal)
-        blk = np.zeros((6, 6, 6, 6))
-        k6 = np.arange(6)
-        blk[k6, :, k6, :] = dc.transpose(1, 2, 0)
-        J[:36, :36] = blk.reshape(36, 36)
-        # pose columns (p scaled by L, dtheta in rad); J_l^-1(phi) to O(|phi|^4) (phi is a residual)
-        P = np.zeros((6, 6, 6))
-        P[:, :3, :3] = -np.eye(3)
-        P[:, :3, 3:] = R @ self.hat_r / self.L
-        Phi = hat(phi)
-        P[:, 3:, 3:] = -(np.eye(3) - 0.5 * Phi + (Phi @ Phi) / 12.0)
-        J[:36, 36:42] = P.reshape(36, 6)
-        Dq = np.zeros((42, 6))
-        Dq[:36] = self.Dq_pos
-        J[36:42, :36] = de.transpose(2, 1, 0).reshape(6, 36)
-        nL = T0[:, 12:15]
-        if self.K_env is not None:
-            J[36:39, 36:39] = self.K_env * self.L / self.Fc
-        J[39:42, 36:39] = hat(nL.sum(axis=0)) / self.Fc
-        Dq[39:42, :] = np.cross(_E3, nL).T / (self.Fc * self.L)
-        return J, Dq, T0, r0
+        """Scaled residual ``(n_res,)`` at given tips ``(6, 18)``."""
+        r = np.empty(42)
+        ok = _pk.residual(
+            np.ascontiguousarray(tips, dtype=float), np.asarray(p, float), np.ascontiguousarray(R, dtype=float), self.r,
+            self.L, self.Fc, self.mode == "FM", self.applied_force(np.asarray(p, float)), self.M, r, np.empty((6, 3)),
+        )
+        return r[: self.n_res] if ok else np.full(self.n_res, np.inf)
 
     # --- unknown packing ---------------------------------------------------
     def cols(self):
-        idx = [6 * i + j for i in range(6) for j in self.free]
-        return np.array(idx + list(range(36, 42)))
+        """The free unknowns among the 42: all in FK_{q,F,M}, all but the known ``n_i(0)·e3`` in FK_{q,tau}."""
+        return _COLS[self.mode]
 
     def toward(self, start: "PCRState", lam: float) -> "_Problem":
         """The problem whose knowns are ``lam`` of the way from ``start``'s to this one's (homotopy)."""
@@ -390,78 +335,32 @@ def _initial_guess(robot: PCR, q, F, tau):
     return w, p, R
 
 
-def _newton(prob: _Problem, w, p, R, lam, tol, max_iter, J0=None):
-    """Newton steps (LM-damped when a step does not reduce the residual) from ``(w, p, R)``.
+_RHO = 0.2  # recompute the Jacobian when a Newton step contracts the residual by less than this
 
-    An undamped step is tried together with the finite differences at the
-    trial point (one 42-row batch): when it is accepted, as it nearly always
-    is from a warm start, the next Jacobian comes with it.  ``J0``: a
-    Jacobian from a nearby point (the previous solution) for the first step;
-    if that step fails it is recomputed here.
+
+def _newton(prob: _Problem, w, p, R, lam, tol, max_iter, J0=None):
+    """Newton steps (LM-damped when a step does not reduce the residual) from ``(w, p, R)``, compiled.
+
+    Trials integrate the six rods alone; the exact Jacobian (the rods with their
+    tangent columns, one integration) is recomputed at the current point only
+    when a step contracted the residual by less than ``_RHO``, or failed from an
+    older Jacobian (:func:`crest.mechanics._pcr_kernel.newton`).  ``J0``: a
+    Jacobian from a nearby point (the previous solution) for the first step.
+    Sets ``prob.last_J`` to the newest Jacobian of this call (None if there was
+    none) and ``prob.last_J_here`` if it is the one at the returned point.
     """
-    w = prob.fix_known(w)
-    cols = prob.cols()
-    sw = prob.wscale
-    J = J0
-    stale = J0 is not None
-    T = prob.tips(w[None])[0]
-    r, *_ = prob.residual(T, p, R)
-    cost = float(r @ r)
-    it = 0
-    norm = float(np.max(np.abs(r))) if np.all(np.isfinite(r)) else float("inf")
-    stalled = 0
-    while norm > tol and it < max_iter:
-        it += 1
-        if J is None:
-            J, _, T, r = prob.jacobian(w, p, R)
-        A = J[: prob.n_res][:, cols]
-        accepted = False
-        for attempt in range(16):
-            if lam == 0.0:
-                try:
-                    dx = -np.linalg.solve(A, r)
-                except np.linalg.LinAlgError:
-                    lam = 1e-6
-                    continue
-            else:
-                JtJ = A.T @ A
-                dx = -np.linalg.solve(JtJ + lam * np.diag(np.maximum(np.diag(JtJ), 1e-12)), A.T @ r)
-            dxf = np.zeros(42)
-            dxf[cols] = dx
-            wt = prob.fix_known(w + dxf[:36].reshape(6, 6) * sw)
-            pt = p + dxf[36:39] * prob.L
-            Rt = R @ so3_exp(dxf[39:42])
-            if attempt == 0 and lam == 0.0:
-                Jt, _, Tt, rt = prob.jacobian(wt, pt, Rt)
-            else:
-                Jt = None
-                Tt = prob.tips(wt[None])[0]
-                rt = prob.residual(Tt, pt, Rt)[0] if np.all(np.isfinite(Tt)) else None
-            if rt is None or not np.all(np.isfinite(rt)):
-                lam = max(10 * lam, 1e-4)
-                continue
-            ct = float(rt @ rt)
-            if ct < cost:
-                w, p, R, T, r, cost, J = wt, pt, Rt, Tt, rt, ct, Jt
-                lam = 0.0 if lam < 1e-7 else lam / 10
-                accepted = True
-                break
-            if stale:
-                break  # retry with a fresh Jacobian before damping
-            lam = max(10 * lam, 1e-6)
-        if not accepted and stale:
-            J, stale = None, False
-            continue
-        stale = False
-        if not accepted:
-            break
-        new_norm = float(np.max(np.abs(r)))
-        stalled = stalled + 1 if new_norm > 0.5 * norm else 0
-        norm = new_norm
-        if stalled >= 4 and norm < 1e3 * tol:
-            break  # at the round-off floor
-    prob.last_J = None if stale else J  # forward-difference Jacobian at the returned point (or None)
-    return w, p, R, T, norm, it
+    w = np.array(w, dtype=float, order="C")
+    p = np.array(p, dtype=float)
+    R = np.array(R, dtype=float, order="C")
+    J = np.zeros((42, 42)) if J0 is None else np.array(J0, dtype=float, order="C")
+    T = np.empty((6, 18))
+    tau = np.zeros(6) if prob.tau is None else prob.tau
+    norm, it, jstate = _pk.newton(
+        *prob._args, tau, prob.cols(), w, p, R, float(lam), float(tol), int(max_iter), J, 0 if J0 is None else 1, _RHO, T,
+    )
+    prob.last_J = J if jstate > 0 else None
+    prob.last_J_here = jstate == 1
+    return w, p, R, T, float(norm), int(it)
 
 
 def _solve(prob: _Problem, guess, tol, max_iter, direct: bool = True):
@@ -503,6 +402,7 @@ def _solve(prob: _Problem, guess, tol, max_iter, direct: bool = True):
             F = sub.applied_force(p) if sub.mode == "FM" else np.zeros(3)
             start = _state(sub, w, p, R, T, norm, it, tol, F, sub.M)
             prob.last_J = sub.last_J if trial == 1.0 else None
+            prob.last_J_here = sub.last_J_here and trial == 1.0
             best = (w, p, R, T, norm)
             h = min(2 * h, 1.0)
         else:
@@ -512,8 +412,7 @@ def _solve(prob: _Problem, guess, tol, max_iter, direct: bool = True):
     if lam < 1.0:  # report the target problem's residual at the furthest point reached
         w, p, R, T, _ = best
         w = prob.fix_known(w)
-        T = prob.tips(w[None])[0]
-        r, *_ = prob.residual(T, p, R)
+        T, r, _ = prob.evaluate(w, p, R)
         norm = float(np.max(np.abs(r))) if np.all(np.isfinite(r)) else float("inf")
     return w, p, R, T, norm, total
 
@@ -575,11 +474,11 @@ def forward_kinetostatics(
     w, p, R, T, norm, it = _solve(prob, guess, tol, max_iter)
     Fa = prob.applied_force(p)
     st = _state(prob, w, p, R, T, norm, it, tol, Fa, M, K_env=prob.K_env)
-    st._J = prob.last_J
+    st._J, st._J_here = prob.last_J, prob.last_J_here
     if check:
         if not st.converged or not np.all(np.isfinite(w)):
             raise _fail("forward kinetostatics FK_{q,F,M}", st, tol)
-        _check_stable(st, prob.last_J)
+        _check_stable(st, st._J if st._J_here else None)
     return st
 
 
@@ -608,10 +507,9 @@ def sense_tip_wrench(
 
     def solve(direct):
         w, p, R, T, norm, it = _solve(prob, guess, tol, max_iter, direct=direct)
-        _, _, e, _ = prob.residual(T, p, R)
-        wrench = e.sum(axis=0)
+        wrench = _plate_wrench(T, p)
         st = _state(prob, w, p, R, T, norm, it, tol, wrench[:3], wrench[3:])
-        st._J = prob.last_J
+        st._J, st._J_here = prob.last_J, prob.last_J_here
         return st
 
     st = solve(True)
@@ -620,7 +518,7 @@ def sense_tip_wrench(
     if not st.converged or not np.all(np.isfinite(st.w)):
         raise _fail("tip-wrench sensing FK_{q,tau}", st, tol)
     try:
-        _check_stable(st, st._J)
+        _check_stable(st, st._J if st._J_here else None)
     except KinetostaticsError:
         # at large loads q, tau can also be met by an unstable equilibrium: follow the stable
         # branch from the guess by continuation instead
@@ -629,28 +527,45 @@ def sense_tip_wrench(
         st = solve(False)
         if not st.converged:
             raise _fail("tip-wrench sensing FK_{q,tau}", st, tol) from None
-        _check_stable(st, st._J)
+        _check_stable(st, st._J if st._J_here else None)
     return st
 
 
-def _linearize(state: PCRState):
-    """Fresh central-difference Jacobian at ``state`` in the FK_{q,F,M} formulation (cached)."""
+def _linearize(state: PCRState, J=None):
+    """The exact Jacobian at ``state`` (FK_{q,F,M} formulation, with the state's environment spring) and,
+    from its one factorization, the plate compliance and the actuation Jacobian (cached).
+
+    Implicit function theorem on the scaled residual ``r(x; q, F, M) = 0``:
+    ``dx = -J^-1 (d r / d [F, M, q]) d[F, M, q]``.  The Jacobian becomes the
+    state's warm-start Jacobian (``_J``) for the next solve.  ``J``: the solver's
+    exact Jacobian at ``state``, if it has one (saves an integration).
+    """
     if state._lin is None:
         prob = _Problem(state.robot, state.q, mode="FM", F=state.F, M=state.M, K_env=state.K_env, p_env=state.p, steps=state.steps)
-        J, Dq, _, _ = prob.jacobian(state.w, state.p, state.R, eps=1e-3, central=True)
-        state._lin = (J, Dq, prob)
+        if J is None:
+            T, _, J = prob.evaluate(state.w, state.p, state.R, tangent=True)
+        else:
+            T = state.tips
+        Dq = prob.dr_dq(T)
+        rhs = np.zeros((42, 12))
+        rhs[36:42, :6] = -np.diag(1.0 / prob.escale)  # d r_eq / d [F, M]
+        rhs[:, 6:] = Dq  # d r / d q
+        dx = -np.linalg.solve(J, rhs)  # scaled unknowns per unit [F, M] and per metre of stroke
+        C = np.vstack([dx[36:39, :6] * prob.L, state.R @ dx[39:42, :6]])
+        Jq = np.vstack([state.R.T @ dx[36:39, 6:] * prob.L, dx[39:42, 6:]])
+        state._lin = (J, C, Jq)
+        state._J = J
     return state._lin
 
 
 def actuation_jacobian(state: PCRState) -> np.ndarray:
     """``J (6, 6)``: body twist ``[R^T dp, dtheta]`` of the plate per unit stroke [m/m, rad/m].
 
-    Holds the external wrench (and any environment spring of the state) constant.
+    Holds the external wrench (and any environment spring of the state)
+    constant.  Exact (forward-mode sensitivities of the rods and the implicit
+    function theorem), computed once per state together with :func:`tip_compliance`.
     """
-    J, Dq, prob = _linearize(state)
-    dx = -np.linalg.solve(J, Dq)  # scaled unknowns per metre of stroke
-    dp = dx[36:39] * prob.L
-    return np.vstack([state.R.T @ dp, dx[39:42]])
+    return _linearize(state)[2].copy()
 
 
 def tip_compliance(state: PCRState) -> np.ndarray:
@@ -659,26 +574,15 @@ def tip_compliance(state: PCRState) -> np.ndarray:
     Includes the environment spring if the state was solved with one.  The
     plate's natural translational stiffness is ``inv(C[:3, :3])``.
     """
-    J, _, prob = _linearize(state)
-    return _compliance(J, prob, state.R)
-
-
-def _compliance(J, prob, R):
-    Dw = np.zeros((42, 6))
-    Dw[36:42, :] = -np.diag(1.0 / prob.escale)  # d r_eq / d [F, M]
-    dx = -np.linalg.solve(J, Dw)
-    return np.vstack([dx[36:39] * prob.L, R @ dx[39:42]])
+    return _linearize(state)[1].copy()
 
 
 def _check_stable(state: PCRState, J=None):
-    """Raise if the equilibrium is unstable: the plate compliance is not positive definite.
+    """Raise if the equilibrium is unstable: the plate compliance (exact, at ``state``) is not positive definite.
 
-    ``J``: the solver's last (forward-difference) Jacobian at ``state``, if any.
+    ``J``: the solver's exact Jacobian at ``state``, if it has one.
     """
-    if J is None:
-        C = tip_compliance(state)
-    else:
-        C = _compliance(J, _Problem(state.robot, state.q, mode="FM"), state.R)
+    C = _linearize(state, J)[1]
     L = state.robot.L
     D = np.diag([1, 1, 1, L, L, L])  # [dp, L dtheta] per [F, M / L]: congruent, same inertia
     Cs = D @ C @ D * (state.robot.force_scale / L)

@@ -1,0 +1,669 @@
+"""Compiled rod integrations and Newton iteration of the PCR kinetostatics (issue 17).
+
+The PCR's rods carry no distributed or point loads, so along each rod the
+internal force ``n`` is constant and the state is integrated by the rod
+kernel's own RK4 arithmetic (:func:`crest.mechanics._kernel._deriv` with zero
+loads: the tips are bitwise those of :func:`~crest.mechanics._kernel.integrate_rk4`).
+
+Sensitivities (forward mode).  With the loads zero the variational equations
+of eqs. 1.1-1.3 are simplest in the global frame: a perturbation ``dR = theta^ R``
+(``theta``: spatial rotation), ``dp``, ``dn`` (constant) and ``dm`` obey::
+
+    theta' = R Kbt^-1 R^T (dm - theta x m)
+    dp'    = theta x p' + R Kse^-1 R^T (dn - theta x n)
+    dm'    = -(dp' x n + p' x dn)
+
+and for a circular rod (``Kse = diag(GA, GA, EA)``, ``Kbt = diag(EI, EI, GJ)``)
+``R K^-1 R^T x = k1 x + (k3 - k1) d3 (d3 . x)`` with ``d3 = R e3``: no matrix
+products.  Six columns per rod (unit base force / moment components, global
+frame) are integrated with the same RK4 stages as the state, the body-frame
+kernel's scheme (``_kernel.tip_tangent_row``): a 4th-order discretization of
+the variational equations, ~1e-9 relative from the derivative of the discrete
+map at 48 steps (tests/mechanics/test_pcr_sensitivities.py checks both against
+central differences).
+
+The unknowns, residual and scalings are those of ``_pcr._Problem`` (eqs.
+2.3-2.5); :func:`residual_jacobian` builds both from one integration of the six
+rods with their tangents, and :func:`newton` runs the whole damped Newton
+iteration of ``_pcr._newton`` compiled.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ._kernel import STATE_SIZE, _deriv
+
+NCOL = 6  # tangent columns per rod: d / d [n0 (3), m0 (3)]
+NTAN = 12  # tangent rows: theta (3), dp (3), dm (3), dn (3, constant)
+
+
+# Workspace layout of :func:`rod_tips`: one flat array, each row of NB rod lanes (state) or
+# NL = NCOL x NB lanes (tangents, lane ``c NB + b`` = column c of rod b), so that every loop
+# is over contiguous lanes at constant offsets and compiles to SIMD code (a flat array is
+# what lets LLVM prove the rows independent; measured 3-4x the per-rod scalar loop).
+NB = 8  # rod lanes: the six rods and two idle ones
+NL = NCOL * NB
+_Y = 0  # state at the step start (18 rows)
+_YT = 18 * NB  # state at the stage point
+_KC = 36 * NB  # its derivative
+_KA = 54 * NB  # RK4 combination k1 + 2 k2 + 2 k3 + k4
+_T = 72 * NB  # tangents at the step start (12 rows: theta, dp, dm, dn)
+_TT = _T + 12 * NL  # at the stage point (9 rows; dn is constant)
+_TK = _TT + 9 * NL  # derivative
+_TA = _TK + 9 * NL  # RK4 combination
+_WORK = _TA + 9 * NL
+
+
+@njit(cache=True, inline="always")
+def _state_deriv(W, yo, i0, i1, i2, j0, j1, j2):
+    """``W[_KC] = y'`` at the state rows ``W[yo]`` of every lane: ``_kernel._deriv``'s arithmetic, zero loads.
+
+    ``n`` is constant (no loads) and read from ``W[_Y]``; ``n'`` is not stored.
+    """
+    for b in range(NB):
+        r00 = W[yo + 3 * NB + b]
+        r01 = W[yo + 4 * NB + b]
+        r02 = W[yo + 5 * NB + b]
+        r10 = W[yo + 6 * NB + b]
+        r11 = W[yo + 7 * NB + b]
+        r12 = W[yo + 8 * NB + b]
+        r20 = W[yo + 9 * NB + b]
+        r21 = W[yo + 10 * NB + b]
+        r22 = W[yo + 11 * NB + b]
+        n0 = W[_Y + 12 * NB + b]
+        n1 = W[_Y + 13 * NB + b]
+        n2 = W[_Y + 14 * NB + b]
+        m0 = W[yo + 15 * NB + b]
+        m1 = W[yo + 16 * NB + b]
+        m2 = W[yo + 17 * NB + b]
+        v0 = i0 * (r00 * n0 + r10 * n1 + r20 * n2)
+        v1 = i1 * (r01 * n0 + r11 * n1 + r21 * n2)
+        v2 = i2 * (r02 * n0 + r12 * n1 + r22 * n2) + 1.0
+        u0 = j0 * (r00 * m0 + r10 * m1 + r20 * m2)
+        u1 = j1 * (r01 * m0 + r11 * m1 + r21 * m2)
+        u2 = j2 * (r02 * m0 + r12 * m1 + r22 * m2)
+        dp0 = r00 * v0 + r01 * v1 + r02 * v2
+        dp1 = r10 * v0 + r11 * v1 + r12 * v2
+        dp2 = r20 * v0 + r21 * v1 + r22 * v2
+        W[_KC + b] = dp0
+        W[_KC + NB + b] = dp1
+        W[_KC + 2 * NB + b] = dp2
+        W[_KC + 3 * NB + b] = r01 * u2 - r02 * u1
+        W[_KC + 4 * NB + b] = -r00 * u2 + r02 * u0
+        W[_KC + 5 * NB + b] = r00 * u1 - r01 * u0
+        W[_KC + 6 * NB + b] = r11 * u2 - r12 * u1
+        W[_KC + 7 * NB + b] = -r10 * u2 + r12 * u0
+        W[_KC + 8 * NB + b] = r10 * u1 - r11 * u0
+        W[_KC + 9 * NB + b] = r21 * u2 - r22 * u1
+        W[_KC + 10 * NB + b] = -r20 * u2 + r22 * u0
+        W[_KC + 11 * NB + b] = r20 * u1 - r21 * u0
+        W[_KC + 15 * NB + b] = -(dp1 * n2 - dp2 * n1)
+        W[_KC + 16 * NB + b] = -(dp2 * n0 - dp0 * n2)
+        W[_KC + 17 * NB + b] = -(dp0 * n1 - dp1 * n0)
+
+
+@njit(cache=True, inline="always")
+def _tangent_deriv(W, yo, to, a1, a3, b1, b3):
+    """``W[_TK] = d/ds`` of the tangent columns ``W[to]`` at the state ``W[yo]`` (``W[_KC]`` its derivative)."""
+    for c in range(NCOL):
+        for b in range(NB):
+            l = c * NB + b
+            d0 = W[yo + 5 * NB + b]
+            d1 = W[yo + 8 * NB + b]
+            d2 = W[yo + 11 * NB + b]
+            n0 = W[_Y + 12 * NB + b]
+            n1 = W[_Y + 13 * NB + b]
+            n2 = W[_Y + 14 * NB + b]
+            m0 = W[yo + 15 * NB + b]
+            m1 = W[yo + 16 * NB + b]
+            m2 = W[yo + 17 * NB + b]
+            q0 = W[_KC + b]
+            q1 = W[_KC + NB + b]
+            q2 = W[_KC + 2 * NB + b]
+            t0 = W[to + l]
+            t1 = W[to + NL + l]
+            t2 = W[to + 2 * NL + l]
+            e0 = W[_T + 9 * NL + l]
+            e1 = W[_T + 10 * NL + l]
+            e2 = W[_T + 11 * NL + l]
+            x0 = W[to + 6 * NL + l] - (t1 * m2 - t2 * m1)
+            x1 = W[to + 7 * NL + l] - (t2 * m0 - t0 * m2)
+            x2 = W[to + 8 * NL + l] - (t0 * m1 - t1 * m0)
+            g = (b3 - b1) * (d0 * x0 + d1 * x1 + d2 * x2)
+            W[_TK + l] = b1 * x0 + g * d0
+            W[_TK + NL + l] = b1 * x1 + g * d1
+            W[_TK + 2 * NL + l] = b1 * x2 + g * d2
+            z0 = e0 - (t1 * n2 - t2 * n1)
+            z1 = e1 - (t2 * n0 - t0 * n2)
+            z2 = e2 - (t0 * n1 - t1 * n0)
+            g = (a3 - a1) * (d0 * z0 + d1 * z1 + d2 * z2)
+            v0 = t1 * q2 - t2 * q1 + a1 * z0 + g * d0
+            v1 = t2 * q0 - t0 * q2 + a1 * z1 + g * d1
+            v2 = t0 * q1 - t1 * q0 + a1 * z2 + g * d2
+            W[_TK + 3 * NL + l] = v0
+            W[_TK + 4 * NL + l] = v1
+            W[_TK + 5 * NL + l] = v2
+            W[_TK + 6 * NL + l] = -(v1 * n2 - v2 * n1 + q1 * e2 - q2 * e1)
+            W[_TK + 7 * NL + l] = -(v2 * n0 - v0 * n2 + q2 * e0 - q0 * e2)
+            W[_TK + 8 * NL + l] = -(v0 * n1 - v1 * n0 + q0 * e1 - q1 * e0)
+
+
+@njit(cache=True, inline="always")
+def _combine(W, y, k, acc, stage, size, a, wk):
+    """RK4 bookkeeping of one block of ``size`` entries after a stage's derivatives ``W[k]``: add them to
+    the combination ``W[acc]`` (``wk`` 0: start it, weight 1; else weight ``wk``) and, unless ``a`` is 0
+    (the last stage), form the next stage point ``W[stage] = W[y] + a W[k]``.
+    """
+    if wk == 0.0:
+        for i in range(size):
+            W[acc + i] = W[k + i]
+    elif wk == 2.0:
+        for i in range(size):
+            W[acc + i] = W[acc + i] + 2.0 * W[k + i]
+    else:
+        for i in range(size):
+            W[acc + i] = W[acc + i] + W[k + i]
+    if a != 0.0:
+        for i in range(size):
+            W[stage + i] = W[y + i] + a * W[k + i]
+
+
+@njit(cache=True, inline="always")
+def _stage(W, a, wk, tangent):
+    """:func:`_combine` for the state and (with ``tangent``) the tangent columns."""
+    _combine(W, _Y, _KC, _KA, _YT, 18 * NB, a, wk)
+    if tangent:
+        _combine(W, _T, _TK, _TA, _TT, 9 * NL, a, wk)
+
+
+@njit(cache=True)
+def rod_tips(y0, s, kse_inv, kbt_inv, tips, D, tangent):
+    """Integrate the six rods ``y0 (6, 18)`` over the grid ``s (N+1,)`` to their tips, in place.
+
+    ``tips (6, 18)`` receives the tip states (bitwise :func:`~crest.mechanics._kernel.integrate_rk4`'s,
+    up to the sign of a zero force component); with ``tangent``, ``D (6, 12, 6)``
+    receives the tip sensitivities ``d [theta, p, m, n](L) / d [n0, m0]`` (global
+    frame; ``theta`` the spatial rotation, ``dR = theta^ R``).  The rod must be
+    circular (``kse_inv[0] == kse_inv[1]``, ``kbt_inv[0] == kbt_inv[1]``).
+    """
+    N = s.shape[0] - 1
+    i0, i1, i2 = kse_inv[0], kse_inv[1], kse_inv[2]
+    j0, j1, j2 = kbt_inv[0], kbt_inv[1], kbt_inv[2]
+    W = np.zeros(_WORK)
+    for b in range(6):
+        for i in range(18):
+            W[_Y + i * NB + b] = y0[b, i]
+    for b in range(NB):
+        W[_Y + 3 * NB + b] = 1.0 if b >= 6 else W[_Y + 3 * NB + b]  # idle lanes: R = I, zero wrench
+        W[_Y + 7 * NB + b] = 1.0 if b >= 6 else W[_Y + 7 * NB + b]
+        W[_Y + 11 * NB + b] = 1.0 if b >= 6 else W[_Y + 11 * NB + b]
+        for c in range(3):
+            W[_T + (9 + c) * NL + c * NB + b] = 1.0  # dn = e_c
+            W[_T + (6 + c) * NL + (3 + c) * NB + b] = 1.0  # dm = e_c
+    for j in range(N):
+        h = s[j + 1] - s[j]
+        _state_deriv(W, _Y, i0, i1, i2, j0, j1, j2)
+        if tangent:
+            _tangent_deriv(W, _Y, _T, i0, i2, j0, j2)
+        _stage(W, 0.5 * h, 0.0, tangent)
+        _state_deriv(W, _YT, i0, i1, i2, j0, j1, j2)
+        if tangent:
+            _tangent_deriv(W, _YT, _TT, i0, i2, j0, j2)
+        _stage(W, 0.5 * h, 2.0, tangent)
+        _state_deriv(W, _YT, i0, i1, i2, j0, j1, j2)
+        if tangent:
+            _tangent_deriv(W, _YT, _TT, i0, i2, j0, j2)
+        _stage(W, h, 2.0, tangent)
+        _state_deriv(W, _YT, i0, i1, i2, j0, j1, j2)
+        if tangent:
+            _tangent_deriv(W, _YT, _TT, i0, i2, j0, j2)
+        _stage(W, 0.0, 1.0, tangent)
+        w = h / 6.0
+        for i in range(12 * NB):
+            W[_Y + i] += w * W[_KA + i]
+        for i in range(15 * NB, 18 * NB):
+            W[_Y + i] += w * W[_KA + i]
+        if tangent:
+            for i in range(9 * NL):
+                W[_T + i] += w * W[_TA + i]
+    for b in range(6):
+        for i in range(18):
+            tips[b, i] = W[_Y + i * NB + b]
+    if tangent:
+        for b in range(6):
+            for i in range(NTAN):
+                for c in range(NCOL):
+                    D[b, i, c] = W[_T + i * NL + c * NB + b]
+
+
+# --- residual, Jacobian and Newton iteration (eqs. 2.3-2.5, scaled as in _pcr._Problem) ---------
+
+
+@njit(cache=True)
+def base_states(P0, w, y0):
+    """``y0 (6, 18)``: rods clamped upright (``R = I``) at ``P0 (6, 3)`` with base wrenches ``w (6, 6)``."""
+    for i in range(6):
+        for a in range(STATE_SIZE):
+            y0[i, a] = 0.0
+        for a in range(3):
+            y0[i, a] = P0[i, a]
+            y0[i, 3 + 4 * a] = 1.0
+        for a in range(6):
+            y0[i, 12 + a] = w[i, a]
+
+
+@njit(cache=True)
+def so3_exp(v, out):
+    """Rodrigues ``out (3, 3) = exp(v^)``, the coefficients of ``_lie._coeffs`` (series below 1e-4 rad)."""
+    t2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
+    t = np.sqrt(t2)
+    if t < 1e-4:
+        a = 1.0 - t2 / 6.0 + t2 * t2 / 120.0
+        b = 0.5 - t2 / 24.0 + t2 * t2 / 720.0
+    else:
+        a = np.sin(t) / t
+        b = (1.0 - np.cos(t)) / (t * t)
+    W = np.zeros((3, 3))
+    W[0, 1] = -v[2]
+    W[0, 2] = v[1]
+    W[1, 0] = v[2]
+    W[1, 2] = -v[0]
+    W[2, 0] = -v[1]
+    W[2, 1] = v[0]
+    for i in range(3):
+        for j in range(3):
+            acc = 0.0
+            for k in range(3):
+                acc += W[i, k] * W[k, j]
+            out[i, j] = (1.0 if i == j else 0.0) + a * W[i, j] + b * acc
+
+
+@njit(cache=True)
+def left_jacobian_inv(phi, out):
+    """``out (3, 3) = J_l(phi)^-1 = I - phi^/2 + (1/t^2 - (1 + cos t) / (2 t sin t)) phi^2`` (``t = |phi|``)."""
+    t2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
+    t = np.sqrt(t2)
+    if t < 1e-3:
+        c = 1.0 / 12.0 + t2 / 720.0 + t2 * t2 / 30240.0
+    else:
+        c = 1.0 / t2 - (1.0 + np.cos(t)) / (2.0 * t * np.sin(t))
+    P = np.zeros((3, 3))
+    P[0, 1] = -phi[2]
+    P[0, 2] = phi[1]
+    P[1, 0] = phi[2]
+    P[1, 2] = -phi[0]
+    P[2, 0] = -phi[1]
+    P[2, 1] = phi[0]
+    for i in range(3):
+        for j in range(3):
+            acc = 0.0
+            for k in range(3):
+                acc += P[i, k] * P[k, j]
+            out[i, j] = (1.0 if i == j else 0.0) - 0.5 * P[i, j] + c * acc
+
+
+@njit(cache=True)
+def residual(tips, p, R, rp, L, Fc, fm, Fa, M, r, phi):
+    """Scaled residual ``r`` (36 constraints, then 6 equilibrium rows if ``fm``) of eqs. 2.3-2.5.
+
+    ``tips (6, 18)`` rod tips, ``(p, R)`` plate pose, ``rp (6, 3)`` plate points,
+    ``Fa`` the applied force at ``p`` and ``M`` the moment (``fm`` only).
+    ``phi (6, 3)`` receives ``log(R^T R_i(L))^v`` (the kernel ``_pcr._pieces_kernel``'s
+    formula).  Returns False if a residual is not finite or an angle is beyond
+    3 rad (outside the formula's range: the trial is rejected).
+    """
+    ok = True
+    E = np.empty((3, 3))
+    sf = np.zeros(6)
+    for i in range(6):
+        y = tips[i]
+        for a in range(3):
+            r[6 * i + a] = (y[a] - p[a] - (R[a, 0] * rp[i, 0] + R[a, 1] * rp[i, 1] + R[a, 2] * rp[i, 2])) / L
+        for a in range(3):
+            for b in range(3):
+                E[a, b] = R[0, a] * y[3 + b] + R[1, a] * y[6 + b] + R[2, a] * y[9 + b]
+        v0 = 0.5 * (E[2, 1] - E[1, 2])
+        v1 = 0.5 * (E[0, 2] - E[2, 0])
+        v2 = 0.5 * (E[1, 0] - E[0, 1])
+        sn = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+        cs = 0.5 * (E[0, 0] + E[1, 1] + E[2, 2] - 1.0)
+        th = np.arctan2(sn, cs)
+        if not th <= 3.0:
+            ok = False
+        f = 1.0 + th * th / 6.0 if sn < 1e-8 else th / sn
+        phi[i, 0] = f * v0
+        phi[i, 1] = f * v1
+        phi[i, 2] = f * v2
+        for a in range(3):
+            r[6 * i + 3 + a] = phi[i, a]
+        if fm:
+            d0 = y[0] - p[0]
+            d1 = y[1] - p[1]
+            d2 = y[2] - p[2]
+            sf[0] += y[12]
+            sf[1] += y[13]
+            sf[2] += y[14]
+            sf[3] += d1 * y[14] - d2 * y[13] + y[15]
+            sf[4] += d2 * y[12] - d0 * y[14] + y[16]
+            sf[5] += d0 * y[13] - d1 * y[12] + y[17]
+    if fm:
+        for a in range(3):
+            r[36 + a] = (sf[a] - Fa[a]) / Fc
+            r[39 + a] = (sf[3 + a] - M[a]) / (Fc * L)
+    n = 42 if fm else 36
+    for k in range(n):
+        if not np.isfinite(r[k]):
+            ok = False
+    return ok
+
+
+@njit(cache=True)
+def jacobian(tips, D, p, R, rp, phi, L, Fc, K_env, has_K, J):
+    """The scaled Jacobian ``J (42, 42)`` of :func:`residual` (FK_{q,F,M} layout) in the unknowns.
+
+    Columns: the six rods' base wrenches (scaled by ``[Fc, Fc, Fc, Fc L, Fc L, Fc L]``),
+    then the plate pose ``[dp / L, dtheta]`` (``R <- R exp(dtheta^)``).  Rows as
+    :func:`residual` with ``fm``.  ``D (6, 12, 6)``: the rods' tip sensitivities
+    (:func:`rod_tips`).  ``K_env (3, 3)``: environment spring (if ``has_K``).
+    """
+    for a in range(42):
+        for b in range(42):
+            J[a, b] = 0.0
+    Jl = np.empty((3, 3))
+    psi = np.empty(3)
+    ws = np.array([Fc, Fc, Fc, Fc * L, Fc * L, Fc * L])
+    sn = np.zeros(3)
+    for i in range(6):
+        y = tips[i]
+        left_jacobian_inv(phi[i], Jl)
+        d0 = y[0] - p[0]
+        d1 = y[1] - p[1]
+        d2 = y[2] - p[2]
+        n0 = y[12]
+        n1 = y[13]
+        n2 = y[14]
+        sn[0] += n0
+        sn[1] += n1
+        sn[2] += n2
+        for k in range(6):
+            col = 6 * i + k
+            s = ws[k]
+            t0 = D[i, 0, k]
+            t1 = D[i, 1, k]
+            t2 = D[i, 2, k]
+            for a in range(3):
+                psi[a] = R[0, a] * t0 + R[1, a] * t1 + R[2, a] * t2
+            for a in range(3):
+                J[6 * i + a, col] = D[i, 3 + a, k] * s / L
+                J[6 * i + 3 + a, col] = (Jl[a, 0] * psi[0] + Jl[a, 1] * psi[1] + Jl[a, 2] * psi[2]) * s
+                J[36 + a, col] = D[i, 9 + a, k] * s / Fc
+            q0 = D[i, 3, k]
+            q1 = D[i, 4, k]
+            q2 = D[i, 5, k]
+            e0 = D[i, 9, k]
+            e1 = D[i, 10, k]
+            e2 = D[i, 11, k]
+            sm = s / (Fc * L)
+            J[39, col] = (q1 * n2 - q2 * n1 + d1 * e2 - d2 * e1 + D[i, 6, k]) * sm
+            J[40, col] = (q2 * n0 - q0 * n2 + d2 * e0 - d0 * e2 + D[i, 7, k]) * sm
+            J[41, col] = (q0 * n1 - q1 * n0 + d0 * e1 - d1 * e0 + D[i, 8, k]) * sm
+        # plate pose columns: c_pos = (p_L - p - R r_i) / L, c_rot = log(R^T R_L)
+        h0 = rp[i, 0]
+        h1 = rp[i, 1]
+        h2 = rp[i, 2]
+        for a in range(3):
+            J[6 * i + a, 36 + a] = -1.0
+            # (R hat(r_i))[a, :] / L
+            J[6 * i + a, 39] = (R[a, 1] * h2 - R[a, 2] * h1) / L
+            J[6 * i + a, 40] = (R[a, 2] * h0 - R[a, 0] * h2) / L
+            J[6 * i + a, 41] = (R[a, 0] * h1 - R[a, 1] * h0) / L
+            for b in range(3):
+                J[6 * i + 3 + a, 39 + b] = -Jl[a, b]
+    if has_K:
+        for a in range(3):
+            for b in range(3):
+                J[36 + a, 36 + b] = K_env[a, b] * L / Fc
+    J[39, 37] = -sn[2] / Fc
+    J[39, 38] = sn[1] / Fc
+    J[40, 36] = sn[2] / Fc
+    J[40, 38] = -sn[0] / Fc
+    J[41, 36] = -sn[1] / Fc
+    J[41, 37] = sn[0] / Fc
+
+
+@njit(cache=True)
+def evaluate(P0, s, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env, w, p, R, tangent, y0, tips, D, r, phi, J):
+    """Rods at the base wrenches ``w``: tips, the scaled residual ``r`` and (with ``tangent``) ``J``.
+
+    One integration of the six rods (with their tangent columns if
+    ``tangent``).  Returns :func:`residual`'s flag.
+    """
+    base_states(P0, w, y0)
+    rod_tips(y0, s, kse_inv, kbt_inv, tips, D, tangent)
+    Fa = F.copy()
+    if has_K:
+        for a in range(3):
+            for b in range(3):
+                Fa[a] -= K_env[a, b] * (p[b] - p_env[b])
+    ok = residual(tips, p, R, rp, L, Fc, fm, Fa, M, r, phi)
+    if tangent:
+        jacobian(tips, D, p, R, rp, phi, L, Fc, K_env, has_K, J)
+    return ok
+
+
+@njit(cache=True)
+def lu_factor(A, piv):
+    """In-place LU factorization with partial pivoting of the square ``A``; False if a pivot is zero."""
+    n = A.shape[0]
+    for k in range(n):
+        p = k
+        best = abs(A[k, k])
+        for i in range(k + 1, n):
+            if abs(A[i, k]) > best:
+                best = abs(A[i, k])
+                p = i
+        piv[k] = p
+        if not best > 0.0:
+            return False
+        if p != k:
+            for j in range(n):
+                A[k, j], A[p, j] = A[p, j], A[k, j]
+        inv = 1.0 / A[k, k]
+        for i in range(k + 1, n):
+            f = A[i, k] * inv
+            A[i, k] = f
+            if f != 0.0:
+                for j in range(k + 1, n):
+                    A[i, j] -= f * A[k, j]
+    return True
+
+
+@njit(cache=True)
+def lu_solve(LU, piv, b, x):
+    """``x = A^-1 b`` from :func:`lu_factor`'s ``LU, piv`` (``b`` is not modified)."""
+    n = LU.shape[0]
+    for i in range(n):
+        x[i] = b[i]
+    for k in range(n):
+        p = piv[k]
+        if p != k:
+            x[k], x[p] = x[p], x[k]
+    for i in range(n):
+        acc = x[i]
+        for j in range(i):
+            acc -= LU[i, j] * x[j]
+        x[i] = acc
+    for i in range(n - 1, -1, -1):
+        acc = x[i]
+        for j in range(i + 1, n):
+            acc -= LU[i, j] * x[j]
+        x[i] = acc / LU[i, i]
+
+
+@njit(cache=True)
+def newton(P0, s, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env, tau, cols, w, p, R, lam, tol, max_iter, J, jstate, rho, tips):
+    """Damped Newton on eqs. 2.3-2.5 from ``(w, p, R)`` (updated in place), the logic of ``_pcr._newton``.
+
+    ``cols``: the free unknowns among the 42 (all in FK_{q,F,M}; without the
+    known ``n_i(0)·e3 = tau_i`` in FK_{q,tau}, whose ``tau`` is then imposed).
+    Trials integrate the rods alone, except one that the last contraction
+    predicts to converge, which carries the tangents (so the solution comes
+    with its Jacobian).  The exact Jacobian is recomputed at the current point
+    when an undamped step contracted the residual by less than ``rho``
+    (``rho = 0``: Newton's method), when a step from an older Jacobian failed
+    (before damping), or when there is none; its LU factorization serves every
+    undamped step until then.  ``J (42, 42)`` in/out, valid on entry if
+    ``jstate > 0``.  Returns ``(norm, iterations, jstate)``: ``jstate`` 1 if ``J``
+    is the exact Jacobian at the returned point, 2 if at an earlier iterate of
+    this call, 0 if it is the one passed in (or none).
+    """
+    n_res = 42 if fm else 36
+    n = cols.shape[0]
+    y0 = np.empty((6, STATE_SIZE))
+    D = np.empty((6, NTAN, NCOL))
+    r = np.empty(42)
+    rt = np.empty(42)
+    mr = np.empty(n_res)
+    phi = np.empty((6, 3))
+    wt = np.empty((6, 6))
+    pt = np.empty(3)
+    Rt = np.empty((3, 3))
+    Tt = np.empty((6, STATE_SIZE))
+    Jt = np.empty((42, 42))
+    E = np.empty((3, 3))
+    A = np.empty((n_res, n))
+    LU = np.empty((n, n))
+    piv = np.empty(n, dtype=np.int64)
+    dx = np.empty(n)
+    dxf = np.zeros(42)
+    if not fm:
+        for i in range(6):
+            w[i, 2] = tau[i]
+    have = jstate > 0  # a Jacobian to step with
+    fresh = False  # ... computed at the current point
+    factored = False  # LU holds its factorization
+    singular = False
+    out = 0
+    ok = evaluate(P0, s, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env, w, p, R, False, y0, tips, D, r, phi, J)
+    cost = 0.0
+    norm = 0.0
+    for k in range(n_res):
+        cost += r[k] * r[k]
+        norm = max(norm, abs(r[k]))
+    if not ok:
+        norm = np.inf
+    it = 0
+    stalled = 0
+    undamped = False
+    ratio = 1.0  # last contraction of the max residual
+    while norm > tol and it < max_iter:
+        it += 1
+        if not have:
+            evaluate(P0, s, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env, w, p, R, True, y0, tips, D, r, phi, J)
+            have = True
+            fresh = True
+            factored = False
+            out = 1
+        if not factored:
+            for a in range(n_res):
+                for b in range(n):
+                    A[a, b] = J[a, cols[b]]
+            LU[:, :] = A
+            singular = not lu_factor(LU, piv)
+            factored = True
+        accepted = False
+        new_norm = norm
+        with_J = False
+        for attempt in range(16):
+            if lam == 0.0:
+                if singular:
+                    lam = 1e-6
+                    continue
+                for a in range(n_res):
+                    mr[a] = -r[a]
+                lu_solve(LU, piv, mr, dx)
+            else:
+                JtJ = np.empty((n, n))
+                g = np.empty(n)
+                for a in range(n):
+                    acc = 0.0
+                    for k in range(n_res):
+                        acc -= A[k, a] * r[k]
+                    g[a] = acc
+                    for b in range(n):
+                        acc = 0.0
+                        for k in range(n_res):
+                            acc += A[k, a] * A[k, b]
+                        JtJ[a, b] = acc
+                for a in range(n):
+                    JtJ[a, a] += lam * max(JtJ[a, a], 1e-12)
+                pv = np.empty(n, dtype=np.int64)
+                if not lu_factor(JtJ, pv):
+                    lam = max(10.0 * lam, 1e-4)
+                    continue
+                lu_solve(JtJ, pv, g, dx)
+            for a in range(42):
+                dxf[a] = 0.0
+            for b in range(n):
+                dxf[cols[b]] = dx[b]
+            for i in range(6):
+                for a in range(6):
+                    wt[i, a] = w[i, a] + dxf[6 * i + a] * (Fc if a < 3 else Fc * L)
+                if not fm:
+                    wt[i, 2] = tau[i]
+            for a in range(3):
+                pt[a] = p[a] + dxf[36 + a] * L
+            so3_exp(dxf[39:42], E)
+            for a in range(3):
+                for b in range(3):
+                    Rt[a, b] = R[a, 0] * E[0, b] + R[a, 1] * E[1, b] + R[a, 2] * E[2, b]
+            with_J = lam == 0.0 and attempt == 0 and ratio * norm <= tol
+            okt = evaluate(P0, s, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env, wt, pt, Rt, with_J, y0, Tt, D, rt, phi, Jt)
+            if not okt:
+                lam = max(10.0 * lam, 1e-4)
+                continue
+            ct = 0.0
+            tn = 0.0
+            for k in range(n_res):
+                ct += rt[k] * rt[k]
+                tn = max(tn, abs(rt[k]))
+            if ct < cost:
+                w[:, :] = wt
+                p[:] = pt
+                R[:, :] = Rt
+                tips[:, :] = Tt
+                r[:] = rt
+                cost = ct
+                new_norm = tn
+                undamped = lam == 0.0
+                lam = 0.0 if lam < 1e-7 else lam / 10.0
+                accepted = True
+                break
+            with_J = False
+            if not fresh:
+                break  # retry with the Jacobian at the current point before damping
+            lam = max(10.0 * lam, 1e-6)
+        if not accepted and not fresh:
+            have = False
+            continue
+        if not accepted:
+            break
+        if with_J:  # the accepted trial carried its Jacobian
+            J[:, :] = Jt
+            fresh = True
+            factored = False
+            out = 1
+        else:
+            fresh = False
+            if out == 1:
+                out = 2  # the Jacobian is now an earlier iterate's
+            if new_norm > tol and (new_norm > rho * norm or not undamped):
+                have = False  # poor contraction: recompute at the new point
+        ratio = new_norm / norm if norm > 0.0 else 0.0
+        stalled = stalled + 1 if new_norm > 0.5 * norm else 0
+        norm = new_norm
+        if stalled >= 4 and norm < 1e3 * tol:
+            break  # at the round-off floor
+    return norm, it, out
