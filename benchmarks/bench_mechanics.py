@@ -23,7 +23,7 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import root
 
 from crest.mechanics import DEFAULT_STEPS, Dirac, PointLoads, Rod, base_state, integrate, solve_cantilever
-from crest.mechanics._rod import discretize
+from crest.mechanics._rod import _integrate_dirac, discretize
 
 ROD = Rod.circular(L=0.2, diameter=1.4e-3, E=207e9, G=79e9)
 LOAD = Dirac(ROD.L, K=1)
@@ -114,12 +114,13 @@ def numpy_reference(y0, steps):
 
 
 def first_call_seconds(clear_cache: bool) -> float:
-    """Wall time of import + first BVP in a fresh interpreter (numba compile or cache load)."""
+    """Wall time of import + first BVP + first integration in a fresh interpreter (numba compile or cache load)."""
     code = (
         "import time; t=time.perf_counter();"
-        "from crest.mechanics import Rod, Dirac, solve_cantilever;"
+        "from crest.mechanics import Rod, Dirac, base_state, integrate, solve_cantilever;"
         "r=Rod.circular(0.2,1.4e-3,207e9,79e9); d=Dirac(r.L,1);"
         "solve_cantilever(r,[(d,d.pack([1.0],[0.0],[0.1]))]);"
+        "integrate(r,base_state([1.0,0,0],[0,0.1,0]),[(d,d.pack([1.0],[0.0],[0.1]))]);"
         "print(time.perf_counter()-t)"
     )
     env = dict(os.environ)
@@ -135,6 +136,11 @@ def main():
     print(f"machine: {machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}\n")
     y0 = base_state([4.0, 0, 0], [0, 0.27, 0])
     one, one_cpu = wall_cpu(lambda: integrate(ROD, y0, [(LOAD, GAMMA)], DEFAULT_STEPS), 400)
+    # the one compiled call integrate makes for a Dirac load (discretization + RK4), without the Python around it
+    kse_inv, kbt_inv = ROD._inverses()
+    g2 = np.ascontiguousarray(GAMMA[None])
+    call_t = median_time(lambda: _integrate_dirac(ROD.L, y0, g2, LOAD.K, LOAD.L, False, 0, DEFAULT_STEPS, kse_inv, kbt_inv), 400, cpu=True)
+    # the Discretization path (shooting: discretize once, integrate many times)
     disc_t = median_time(lambda: discretize(ROD, [(LOAD, GAMMA)], 1, DEFAULT_STEPS), 400, cpu=True)
     disc = discretize(ROD, [(LOAD, GAMMA)], 1, DEFAULT_STEPS)
     run_t = median_time(lambda: disc.run(ROD, y0), 400, cpu=True)
@@ -159,14 +165,15 @@ def main():
     print("| what | crest wall (CPU) | plain numpy RK4 | target |")
     print("|---|---|---|---|")
     print(f"| one integration ({nsteps} steps, 1 point load) | {one * 1e6:.0f} us ({one_cpu * 1e6:.0f} us) | {np_one * 1e3:.2f} ms | <= 30 us |")
-    print(f"| of which: discretization / kernel (CPU) | {disc_t * 1e6:.0f} us / {run_t * 1e6:.0f} us | | |")
+    print(f"| of which: the one compiled call (discretization + RK4) / Python around it (CPU) | {call_t * 1e6:.0f} us / {(one_cpu - call_t) * 1e6:.0f} us | | |")
+    print(f"| Discretization path: discretize / run (CPU) | {disc_t * 1e6:.0f} us / {run_t * 1e6:.0f} us | | |")
     print(f"| batch of 100 integrations | {batch * 1e3:.2f} ms ({batch_cpu * 1e3:.2f} ms) | {np_batch * 1e3:.2f} ms | <= 10 ms |")
     print(f"| shooting BVP, 4.17 N at 67 mm (Table 3.2 #1), from zero | {bvp * 1e3:.3f} ms ({bvp_cpu * 1e3:.3f} ms; {res.iterations} iterations) | | <= 0.3 ms |")
     print(f"| hand-written BVP (solve_ivp RK45 + root lm) | {hw * 1e3:.0f} ms ({hw_cpu * 1e3:.0f} ms; {calls} residual calls) | | |")
     print(f"| ratio hand-written / crest | {hw / bvp:.0f}x (CPU {hw_cpu / bvp_cpu:.0f}x) | | >= 200x |")
     print(f"\nload average (1 min) before / after: {load0:.1f} / {os.getloadavg()[0]:.1f}")
     print(f"base force agreement crest vs hand-written: {agree:.1e} N")
-    print(f"first call in a fresh process (import + compile + BVP): {first_call_seconds(True):.1f} s; with the on-disk cache: {first_call_seconds(False):.2f} s\n")
+    print(f"first call in a fresh process (import + compile + BVP + one integration): {first_call_seconds(True):.1f} s; with the on-disk cache: {first_call_seconds(False):.2f} s\n")
 
     # step-count / accuracy trade-off against a 4x finer grid
     print("| steps between knots | tip error [m] (Table 3.3 #1 loads) | one integration |")
