@@ -99,7 +99,7 @@ def posterior_covariance(J, r, n_data=None, dof=None, prior_information=None):
 
 
 
-def smooth_noise_levels(r, R, B, lambdas=None):
+def smooth_noise_levels(r, R, B, lambdas=None, whitener=None):
     """``(s_w2, s_s2, loglik)``: white and smooth error variances of residuals ``r`` by restricted maximum likelihood.
 
     Error model of the data rows: ``e = w + B c``, ``w ~ N(0, s_w2 I)`` white and ``c ~ N(0, s_s2 I)``
@@ -116,27 +116,26 @@ def smooth_noise_levels(r, R, B, lambdas=None):
     residuals) is a candidate, so ``s_s2 = 0`` when the residuals show no smooth part.
     ``r`` may be a subset of the rows (n_obs,): then ``R`` is (n_obs, m), the rows of ``I - H``
     that give them.  ``lambdas``: the grid (default 33 values over 8 decades scaled to ``B``;
-    empty: white only, ``lambda = 0``).  Units: those of ``r`` squared
+    empty: white only, ``lambda = 0``).  ``whitener``: :func:`residual_whitener` of ``R`` (the same
+    for every basis ``B`` of one fit: computed once).  Units: those of ``r`` squared
     (whitened residuals: per ``sigma_ref^2``); ``loglik`` up to a constant that depends on ``R``
     only (comparable between bases ``B`` for the same fit).
     """
-    r = np.asarray(r, dtype=float)
-    w0, U0 = np.linalg.eigh(R @ R.T)
-    ok = w0 > 1e-9 * max(w0.max(), 1e-300)
-    T = U0[:, ok] / np.sqrt(w0[ok])  # T^T R R^T T = I on the range
-    C = T.T @ (R @ B)
-    mu, V = np.linalg.eigh(C @ C.T)
-    mu = np.clip(mu, 0.0, None)
-    z2 = (V.T @ (T.T @ r)) ** 2
-    n = z2.size
+    T = residual_whitener(R) if whitener is None else whitener
+    zr = T.T @ r
+    U, sv, _ = np.linalg.svd(T.T @ (R @ B), full_matrices=False)
+    mu = sv**2  # the nonzero eigenvalues of C C^T; the other directions have mu = 0
+    zt2 = (U.T @ zr) ** 2
+    rest = max(float(zr @ zr) - float(np.sum(zt2)), 0.0)
+    n = zr.size
 
     def profile(lam):
         d = 1.0 + lam * mu
-        s_w2 = float(np.mean(z2 / d))
+        s_w2 = (float(np.sum(zt2 / d)) + rest) / n
         return -0.5 * (n * np.log(max(s_w2, 1e-300)) + float(np.sum(np.log(d)))), s_w2
 
     best = (profile(0.0)[0], 0.0)
-    scale = 1.0 / max(float(mu.max()), 1e-300)
+    scale = 1.0 / max(float(mu.max()) if mu.size else 0.0, 1e-300)
     grid = scale * np.logspace(-3, 5, 33) if lambdas is None else np.asarray(lambdas, float)
     for lam in grid:
         best = max(best, (profile(lam)[0], lam))
@@ -146,3 +145,11 @@ def smooth_noise_levels(r, R, B, lambdas=None):
     ll, lam = best
     s_w2 = profile(lam)[1]
     return s_w2, lam * s_w2, ll
+
+
+def residual_whitener(R):
+    """``T`` (n_obs, p): ``T^T R R^T T = I`` on the range of ``R R^T`` (p its rank), for
+    :func:`smooth_noise_levels` (``T^T r`` are the residuals' independent components under white errors)."""
+    w0, U0 = np.linalg.eigh(R @ R.T)
+    ok = w0 > 1e-9 * max(w0.max(), 1e-300)
+    return U0[:, ok] / np.sqrt(w0[ok])

@@ -15,7 +15,7 @@ import numpy as np
 from ..mechanics import DEFAULT_STEPS, Rod
 from ._init import AngleData, fourier_start, point_load_starts
 from ._rod_problem import DECREMENT_TOL, DiracModel, FourierModel, GaussianModel, RodShapeProblem
-from ._covariance import inverse_psd, inverse_split, inverse_split_rows, smooth_noise_levels
+from ._covariance import inverse_psd, inverse_split, inverse_split_rows, residual_whitener, smooth_noise_levels
 from ._selection import bic, select_by_bic, undetermined_loads
 from ._solvers import SOLVERS, solve, solve_from_starts
 from ._threads import one_blas_thread
@@ -384,11 +384,12 @@ def _smooth_part(P, Jd, r, n_int, cov_res, s2):
     Na = np.linalg.svd(R[:, n_int:], full_matrices=False)[0]
     ri = r[:n_int] - Na @ (Na.T @ r[:n_int])
     Ri = R[:, :n_int] - Na @ (Na.T @ R[:, :n_int])
-    ll_white = smooth_noise_levels(ri, Ri, P.smooth_basis(0)[:n_int], lambdas=())[2]
+    T = residual_whitener(Ri)
+    ll_white = smooth_noise_levels(ri, Ri, P.smooth_basis(0)[:n_int], lambdas=(), whitener=T)[2]
     best = None
     for n_modes in SMOOTH_MODES:
         B_k = P.smooth_basis(n_modes)
-        fit_k = smooth_noise_levels(ri, Ri, B_k[:n_int])
+        fit_k = smooth_noise_levels(ri, Ri, B_k[:n_int], whitener=T)
         if best is None or fit_k[2] > best[0][2]:
             best = (fit_k, B_k, n_modes)
     (s_w2, s_s2, ll), B, n_modes = best
