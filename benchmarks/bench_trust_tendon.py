@@ -45,15 +45,15 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent / "tests"))
 sys.path.insert(0, str(HERE))
 
-from _support import tendon_reference  # noqa: E402
-from _support.tendon_reference import RefLoads, solve_tendon_reference  # noqa: E402
-from bench_trust import cover  # noqa: E402
+from _support import tendon_reference
+from _support.tendon_reference import RefLoads, solve_tendon_reference
+from bench_trust import cover
 
-from crest.benches.tendon import bench_inputs, config_text  # noqa: E402
-from crest.estimation import fit_tendon  # noqa: E402
-from crest.pipeline.estimate_tendon import _problem  # noqa: E402
-from crest.schemas import parse_config  # noqa: E402
-from crest.schemas._config import tomllib  # noqa: E402
+from crest.benches.tendon import bench_inputs, config_text
+from crest.estimation import fit_tendon
+from crest.pipeline.estimate_tendon import _problem
+from crest.schemas import parse_config
+from crest.schemas._config import tomllib
 
 TENSION_NOISE = 0.05  # N, as the Tables 4.2-4.4 bench (crest simulate's default)
 GP_DISKS = 2.0  # correlation length of the per-marker offsets [disk spacings]
