@@ -204,11 +204,14 @@ class TendonProblem(Problem):
         k = 4 * K
         gamma = X[:, :k].copy()
         if K:
-            gamma[:, 2 * K : 3 * K] = sigmoid_bound_inverse(np.clip(X[:, 2 * K : 3 * K], 0.0, self.robot.L), self.robot.L, self.gauss.eps)
+            L = self.robot.L
+            mu = np.minimum(np.maximum(X[:, 2 * K : 3 * K], 0.0), L)  # np.clip, without its dispatch cost
+            gamma[:, 2 * K : 3 * K] = sigmoid_bound_inverse(mu, L, self.gauss.eps)
             sig = self.gauss.sigma(gamma)
-            rs, mu, L = np.sqrt(sig), X[:, 2 * K : 3 * K], self.robot.L
-            frac = 0.5 * (erf(rs * (L - np.clip(mu, 0, L))) + erf(rs * np.clip(mu, 0, L)))  # part on [0, L]
-            gamma[:, : 2 * K] *= np.tile(np.sqrt(sig / np.pi) / frac, 2)
+            rs = np.sqrt(sig)
+            frac = 0.5 * (erf(rs * (L - mu)) + erf(rs * mu))  # part on [0, L]
+            a = np.sqrt(sig / np.pi) / frac
+            gamma[:, : 2 * K] *= np.concatenate([a, a], axis=1)
         return gamma, X[:, k : k + 6], self.tau[None] + X[:, k + 6 :]
 
     def project(self, X) -> np.ndarray:

@@ -1,0 +1,105 @@
+"""The tendon robot's fast paths (issue 17): compiled 6x6 solve, disk-node search, the Broyden
+boundary-condition solve and the estimator's solution cache give the answers of the plain methods."""
+
+import numpy as np
+import pytest
+
+from crest.estimation._tendon import TendonProblem, _broyden
+from crest.mechanics import Rod, Tendon, TendonRobot, integrate_tendon, solve_tendon
+from crest.mechanics._tendon_kernel import _solve6, disk_nodes
+
+
+@pytest.fixture(scope="module")
+def robot():
+    """The 1-DoF bench robot's build: 40 cm, 1.4 mm spring steel, one tendon at 7 mm, gravity."""
+    rod = Rod.circular(L=0.4, diameter=1.4e-3, E=207e9, G=79e9)
+    return TendonRobot(rod, tuple(0.4 * k / 9 for k in range(1, 10)), (Tendon(7e-3, 0.0, 0.4),))
+
+
+def test_solve6_matches_lapack_on_kernel_like_systems():
+    # diag(Kse, Kbt) plus tendon terms M^T A M: the kernel's conditioning (~1e7)
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        D = np.diag(np.concatenate([rng.uniform(1e5, 4e5, 3), rng.uniform(0.02, 0.05, 3)]))
+        K = D.copy()
+        for _t in range(rng.integers(0, 4)):
+            p = rng.normal(size=3)
+            r = rng.normal(scale=7e-3, size=3)
+            A = rng.uniform(1, 20) * (p @ p * np.eye(3) - np.outer(p, p))
+            rx = np.array([[0, -r[2], r[1]], [r[2], 0, -r[0]], [-r[1], r[0], 0]])
+            M = np.hstack([np.eye(3), -rx])
+            K += M.T @ A @ M
+        rhs = rng.normal(size=6) * np.array([1e2, 1e2, 1e2, 1e-2, 1e-2, 1e-2])
+        out = np.empty(6)
+        _solve6(K.copy(), rhs, out)
+        ref = np.linalg.solve(K, rhs)
+        # forward error of a backward-stable solve: cond(K) eps relative, in the K-norm
+        err = np.sqrt((out - ref) @ K @ (out - ref) / (ref @ K @ ref))
+        assert err < 1e-12
+
+
+def test_disk_nodes_is_searchsorted_left():
+    rng = np.random.default_rng(0)
+    disks = np.sort(rng.uniform(0, 1, 7))
+    s = np.sort(np.concatenate([rng.uniform(0, 1, (4, 30)), np.repeat(disks[None, [1, 4]], 4, axis=0)], axis=1), axis=1)
+    s[:, 5] = s[:, 6]  # a zero-length step
+    out = np.empty((4, disks.size), dtype=np.int64)
+    disk_nodes(s, disks, out)
+    for b in range(4):
+        np.testing.assert_array_equal(out[b], np.searchsorted(s[b], disks, side="left"))
+
+
+def test_broyden_update_satisfies_the_secant_condition():
+    rng = np.random.default_rng(1)
+    H = rng.normal(size=(3, 6, 6)) + 5 * np.eye(6)
+    s, y = rng.normal(size=(3, 6)), rng.normal(size=(3, 6))
+    H1 = _broyden(H, s, y)
+    np.testing.assert_allclose(np.einsum("bij,bj->bi", H1, y), s, rtol=1e-12, atol=1e-12)
+    # the update is rank one
+    assert np.all(np.linalg.matrix_rank(H1 - H) == 1)
+
+
+def _problem(robot, tau=12.0):
+    return TendonProblem(robot, [tau], 0.03, np.zeros((9, 3)), n_loads=1)
+
+
+def test_broyden_bc_solve_agrees_with_damped_newton(robot):
+    # trial-like solves (as the solvers' steps: loads, centres and tensions moved from the last
+    # linearization, the base wrench predicted to first order, the shared chord Jacobian from
+    # there): the Broyden iteration reaches the free-tip condition and the base wrench of
+    # solve_tendon's damped Newton
+    pb = _problem(robot)
+    x = pb.start([0.25])
+    x[0] = -1.0
+    pb.linearize(x)
+    X = np.repeat(x[None], 4, axis=0)
+    X[:, 0] += [-0.2, 0.1, 0.2, -0.1]  # N
+    X[:, 2] += [0.01, -0.02, 0.0, 0.03]  # m
+    X[:, -1] += [0.0, 0.1, -0.1, 0.05]  # N
+    sol, alpha, ok = pb.solve_alpha(*pb.split(X)[::2], alpha_init=pb._predict_alpha(X))
+    assert np.all(ok)
+    G, _, T = pb.split(X)
+    sc = np.array([robot.rod.EI / robot.L**2] * 3 + [robot.rod.EI / robot.L] * 3)
+    assert np.max(np.abs(sol.tip_wrench / sc)) < 1e-8
+    ref = solve_tendon(robot, T, 0.03, [(pb.gauss, G)])
+    assert np.all(ref.converged)
+    np.testing.assert_allclose(alpha * sc, ref.alpha, rtol=0, atol=1e-8 * np.max(np.abs(ref.alpha)))
+
+
+def test_model_cache_is_the_solution_at_that_point(robot):
+    pb = _problem(robot)
+    x = pb.start([0.3])
+    x[0] = -0.8
+    sol, P, alpha, ok = pb.model(x[None])  # solved, then cached
+    sol2, P2, alpha2, ok2 = pb.model(x[None])  # the cache
+    assert sol2 is sol and ok2[0]
+    np.testing.assert_array_equal(P2, P)
+    g, _, tau = pb.split(x[None])
+    fresh = integrate_tendon(robot, alpha * np.array([robot.rod.EI / robot.L**2] * 3 + [robot.rod.EI / robot.L] * 3), tau, 0.03, [(pb.gauss, g)])
+    np.testing.assert_array_equal(fresh.disk_positions(), sol.disk_positions())
+    # another point is solved, not served from the cache
+    y = x.copy()
+    y[0] = -0.9
+    sol3, *_ = pb.model(y[None])
+    assert sol3 is not sol
+    assert np.max(np.abs(sol3.disk_positions() - sol.disk_positions())) > 1e-6
