@@ -24,7 +24,7 @@ import numpy as np
 
 from ._loads import Gaussian, Gravity, PointLoads
 from ._rod import Applied, Rod, _hermite, _Pose, build_grid, discretize
-from ._tendon_kernel import STATE_SIZE, disk_nodes, gaussian_grid, integrate_tendon_rk4
+from ._tendon_kernel import STATE_SIZE, disk_nodes, gaussian_grid, integrate_gaussian, integrate_tendon_rk4
 
 #: RK4 steps between consecutive knots (disks, load knots) for estimation.
 #: The grid of a 9-disk robot then has ~10 * 8 steps; disk positions are
@@ -288,6 +288,20 @@ def integrate_tendon(
     if np.any(tau < 0) or not np.all(np.isfinite(tau)):
         raise ValueError("tendon tensions must be finite and non-negative")
     rho = np.broadcast_to(np.asarray(rho, dtype=float).reshape(-1, 1), (B, 1))
+    if p0 is None and R0 is None and len(loads) <= 1 and all(isinstance(ld, Gaussian) and ld.frame == "local" for ld, _ in loads):
+        # gravity and at most one local Gaussian from the straight clamp (the estimator's model):
+        # discretization, base state and integration in one compiled call
+        if loads:
+            ld, g = loads[0]
+            K, eps, w_min, w_max = ld.K, ld.eps, ld.w_min, ld.w_max
+            g = np.ascontiguousarray(np.broadcast_to(np.atleast_2d(np.asarray(g, dtype=float)), (B, ld.n_params)))
+        else:
+            K, eps, w_min, w_max, g = 0, 1.0, 0.0, 0.0, np.zeros((B, 0))
+        fg = np.ascontiguousarray(rho[:, 0, None] * a_g)
+        ok, s, out, disk_node = integrate_gaussian(alpha, g, K, float(robot.L), float(eps), float(w_min), float(w_max), fg, int(steps), disks, tau, r, end_disk, kse, kbt)
+        if not ok:
+            raise ValueError("non-finite load values")
+        return TendonSolution(robot=robot, s=s, y=out, disk_node=disk_node)
     fast = _discretize_distributed(robot, rho, loads, B, int(steps))
     if fast is not None:
         s, f_nodes, f_mid, F_nodes, has_jump = fast

@@ -497,3 +497,42 @@ def gaussian_grid(disks, gamma, K, L, eps, w_min, w_max, fg, steps, s, f_nodes, 
                 f_mid[b, h, 4] = fg[b, 1]
                 f_mid[b, h, 5] = fg[b, 2]
     return True
+
+
+@njit(cache=True, error_model="numpy")
+def integrate_gaussian(alpha, gamma, K, L, eps, w_min, w_max, fg, steps, disks, tau, r, end_disk, kse, kbt):
+    """The estimator's integration in one compiled call: :func:`gaussian_grid`, :func:`disk_nodes`,
+    the base state for ``R0 = I``, ``p0 = 0`` and :func:`integrate_tendon_rk4`.
+
+    ``alpha`` (B, 6) base wrenches [N, N m]; ``gamma``, ``K`` ... ``steps`` as in
+    :func:`gaussian_grid`; ``disks`` (D,); ``tau`` (B, T); ``end_disk`` (T,) termination disk of
+    each tendon.  Returns ``(ok, s (B, N+1), states (B, N+1, 18), disk_node (B, D))``; ``ok``
+    False when a load parameter or force is not finite.  The same numbers as the separate calls
+    (one Python dispatch and no numpy temporaries instead of ~40).
+    """
+    B = alpha.shape[0]
+    D = disks.shape[0]
+    T = end_disk.shape[0]
+    N = (D + 3 * K + 1) * steps
+    s = np.empty((B, N + 1))
+    f_nodes = np.zeros((B, N + 1, 6))
+    f_mid = np.zeros((B, N, 6))
+    out = np.empty((B, N + 1, STATE_SIZE))
+    disk_node = np.empty((B, D), dtype=np.int64)
+    if not gaussian_grid(disks, gamma, K, L, eps, w_min, w_max, fg, steps, s, f_nodes, f_mid):
+        return False, s, out, disk_node
+    disk_nodes(s, disks, disk_node)
+    end_node = np.empty((B, T), dtype=np.int64)
+    y0 = np.zeros((B, STATE_SIZE))
+    for b in range(B):
+        for t in range(T):
+            end_node[b, t] = disk_node[b, end_disk[t]]
+        y0[b, 3] = 1.0
+        y0[b, 7] = 1.0
+        y0[b, 11] = 1.0
+        for i in range(3):
+            y0[b, 12 + i] = alpha[b, i] / kse[i] + (1.0 if i == 2 else 0.0)
+            y0[b, 15 + i] = alpha[b, 3 + i] / kbt[i]
+    # no point forces: the kernel reads F_nodes only at nodes with has_jump
+    integrate_tendon_rk4(y0, s, f_nodes, f_mid, np.zeros((1, 1, 6)), np.zeros(N + 1, dtype=np.bool_), tau, r, end_node, kse, kbt, out)
+    return True, s, out, disk_node
