@@ -241,14 +241,18 @@ def _discretize_distributed(robot, rho, loads, B, steps):
     return s, f_nodes, f_mid, np.zeros((B, N + 1, 6)), np.zeros(N + 1, dtype=np.bool_)
 
 
+def _gaussian_args(loads, B):
+    """``(K, eps, w_min, w_max, gamma (B, 4 K))`` of at most one :class:`Gaussian` load for the compiled grid."""
+    if not loads:
+        return 0, 1.0, 0.0, 0.0, np.zeros((B, 0))
+    ld, g = loads[0]
+    g = np.ascontiguousarray(np.broadcast_to(np.atleast_2d(np.asarray(g, dtype=float)), (B, ld.n_params)))
+    return ld.K, ld.eps, ld.w_min, ld.w_max, g
+
+
 def _discretize_gaussian(robot, rho, loads, B, steps):
     """:func:`_discretize_distributed` for gravity plus at most one local :class:`Gaussian` load (compiled)."""
-    if loads:
-        ld, g = loads[0]
-        K, eps, w_min, w_max = ld.K, ld.eps, ld.w_min, ld.w_max
-        g = np.ascontiguousarray(np.broadcast_to(np.atleast_2d(np.asarray(g, dtype=float)), (B, ld.n_params)))
-    else:
-        K, eps, w_min, w_max, g = 0, 1.0, 0.0, 0.0, np.zeros((B, 0))
+    K, eps, w_min, w_max, g = _gaussian_args(loads, B)
     disks, a_g = robot._arrays[3], robot._arrays[5]
     N = (disks.size + 3 * K + 1) * steps
     s = np.empty((B, N + 1))
@@ -291,12 +295,7 @@ def integrate_tendon(
     if p0 is None and R0 is None and len(loads) <= 1 and all(isinstance(ld, Gaussian) and ld.frame == "local" for ld, _ in loads):
         # gravity and at most one local Gaussian from the straight clamp (the estimator's model):
         # discretization, base state and integration in one compiled call
-        if loads:
-            ld, g = loads[0]
-            K, eps, w_min, w_max = ld.K, ld.eps, ld.w_min, ld.w_max
-            g = np.ascontiguousarray(np.broadcast_to(np.atleast_2d(np.asarray(g, dtype=float)), (B, ld.n_params)))
-        else:
-            K, eps, w_min, w_max, g = 0, 1.0, 0.0, 0.0, np.zeros((B, 0))
+        K, eps, w_min, w_max, g = _gaussian_args(loads, B)
         fg = np.ascontiguousarray(rho[:, 0, None] * a_g)
         ok, s, out, disk_node = integrate_gaussian(alpha, g, K, float(robot.L), float(eps), float(w_min), float(w_max), fg, int(steps), disks, tau, r, end_disk, kse, kbt)
         if not ok:
