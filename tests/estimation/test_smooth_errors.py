@@ -119,3 +119,26 @@ def test_fourier_sigma_uses_the_point_load_fits_smooth_part():
     disc = fo.extra["fourier_discrepancy"][0]
     assert disc["s_crb"] == pytest.approx(d.loads[0].s_std, rel=1e-9)
     assert fo.loads[0].s_std >= d.loads[0].s_std
+
+
+@pytest.mark.parametrize("three_d", [False, True])
+def test_smooth_basis_is_the_residuals_response_to_a_smooth_error(three_d):
+    """Each column of ``smooth_basis`` is the change of the whitened residuals when every point moves
+    by that cosine mode in that coordinate (interior: the normal part, anchors: all of it), to first order."""
+    from crest.estimation._rod_problem import RodShapeProblem
+    from _support.reference import issue_3d
+
+    rod, q, s, _ = issue_3d(0, noise=0.0) if three_d else bench_trust.planar_case(0.0, 0, 0.0)
+    fit = fit_rod(rod, q, s, method="dirac", K=1)
+    P = fit.problem
+    B = P.smooth_basis(3)
+    coords = [0, 1, 2] if three_d else [0, 2]
+    r0 = P.evaluate(fit.x[None, :]).r[0, : P.m_data]
+    eps = 1e-7
+    for col in (1, 3 + 2, B.shape[1] - 1):  # (x, k=1), (next coordinate, k=1), (last coordinate, k=3)
+        c, k = divmod(col, 4)
+        dq = np.zeros_like(q)
+        dq[:, coords[c]] = eps * np.cos(np.pi * k * s / rod.L)
+        P2 = RodShapeProblem(rod, P.model, q + dq, s, planar=P.planar, steps=P.steps)
+        dr = (P2.evaluate(fit.x[None, :]).r[0, : P.m_data] - r0) / eps
+        assert dr == pytest.approx(B[:, col], rel=2e-3, abs=2e-3 * np.abs(B[:, col]).max())

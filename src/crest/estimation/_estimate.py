@@ -329,7 +329,7 @@ def _uncertainty(P: RodShapeProblem, x, details=None, smooth_from=None):
     elif smooth_from is not None:
         # a prior (Fourier): the smooth part from another fit to the same data (the series' own misfit
         # of a point contact is smooth and would be taken for a smooth error), the white level its own
-        smooth = dict(B=P.smooth_basis(smooth_from["n_modes"]), s_s2=smooth_from["s_s2"], white=1.0) if "n_modes" in smooth_from else None
+        smooth = dict(B=P.smooth_basis(smooth_from["n_modes"], smooth_from["slope"]), s_s2=smooth_from["s_s2"], white=1.0) if "n_modes" in smooth_from else None
     else:
         smooth = None
     infl = correlation_inflation(ev.r[0, :n_int] if smooth is None or "r_white" not in smooth else smooth["r_white"])
@@ -348,7 +348,7 @@ def _uncertainty(P: RodShapeProblem, x, details=None, smooth_from=None):
             # the white level: the other fit's (the series' misfit is no noise), else this fit's
             w2 = s2 * infl if smooth_from is None else smooth_from["white_level"] / P.sigma_ref**2
             cn[k] = G.T @ G * (w2 / s2**2)
-            if smooth is not None:
+            if smooth is not None and FOURIER_STAT_SMOOTH:
                 GB = G.T @ smooth["B"]
                 cn[k] += GB @ GB.T * (smooth["s_s2"] / s2**2)
             details["cov_noise"] = cn
@@ -363,6 +363,8 @@ def _uncertainty(P: RodShapeProblem, x, details=None, smooth_from=None):
 SMOOTH_MODES = (3, 4, 6, 8, 12)
 #: ... used when it raises the residuals' log-likelihood over white residuals by SMOOTH_LR / 2
 SMOOTH_LR = 3.84
+#: ... and the spectrum's slope: mode k's variance falls as (1 + k)^-slope, slope among these
+SMOOTH_SLOPES = (0.0,)
 
 
 def _smooth_part(P, Jd, r, n_int, cov_res, s2):
@@ -388,18 +390,19 @@ def _smooth_part(P, Jd, r, n_int, cov_res, s2):
     ll_white = smooth_noise_levels(ri, Ri, P.smooth_basis(0)[:n_int], lambdas=(), whitener=T)[2]
     best = None
     for n_modes in SMOOTH_MODES:
-        B_k = P.smooth_basis(n_modes)
-        fit_k = smooth_noise_levels(ri, Ri, B_k[:n_int], whitener=T)
-        if best is None or fit_k[2] > best[0][2]:
-            best = (fit_k, B_k, n_modes)
-    (s_w2, s_s2, ll), B, n_modes = best
+        for slope in SMOOTH_SLOPES:
+            B_k = P.smooth_basis(n_modes, slope)
+            fit_k = smooth_noise_levels(ri, Ri, B_k[:n_int], whitener=T)
+            if best is None or fit_k[2] > best[0][2]:
+                best = (fit_k, B_k, n_modes, slope)
+    (s_w2, s_s2, ll), B, n_modes, slope = best
     if s_s2 <= 0 or 2.0 * (ll - ll_white) < SMOOTH_LR:
         return None
     white = min(s_w2 * float(np.sum(Ri * Ri)) / max(float(ri @ ri), 1e-300), 1.0)
     U, sv, _ = np.linalg.svd(B[:n_int], full_matrices=False)
     Q = U[:, sv > 1e-10 * sv.max()]
     r_white = ri - Q @ (Q.T @ ri)
-    return dict(B=B, s_s2=s_s2, s_w2=s_w2, white=white, r_white=r_white, sigma_smooth=float(np.sqrt(s_s2 * (1 + n_modes / 2))), n_modes=n_modes)
+    return dict(B=B, s_s2=s_s2, s_w2=s_w2, white=white, r_white=r_white, sigma_smooth=float(np.sqrt(s_s2 * (1.0 + 0.5 * np.sum((1.0 + np.arange(1, n_modes + 1)) ** -slope)))), n_modes=n_modes, slope=slope)
 
 
 def sandwich_covariance(Jd, r, n_int, B, Pp, s2, infl, smooth=None):
@@ -612,6 +615,9 @@ FOURIER_POINT_SIGMA = True
 #: the peaks' own sigma: "posterior" (the regularized fit's posterior) or "noise" (its sampling
 #: covariance: white and smooth errors propagated through the fit, no prior term)
 FOURIER_STAT = "noise"
+#: ... with the smooth error propagated through the regularized fit (False: white only; the smooth
+#: part then enters through the point-load fit's sigma, the bound)
+FOURIER_STAT_SMOOTH = False
 
 #: Fourier peaks: report the midpoint between the peak and its point-load refit (issue 15; False:
 #: the peak itself, with the discrepancy's RMS about an end of the interval, ``d^2 / 3``)
@@ -662,7 +668,9 @@ def _fourier_discrepancy(rod, P, x, s, loads, max_iter=200, sigma=None, infl=1.0
     fit's residual noise level [m], and :data:`FOURIER_LOCATION_CRB`) the point load's bound
     at the data's noise (the refit's Gauss-Newton covariance at ``sigma`` times the correlation
     inflation ``infl``): the L1 fit's posterior is conditional on the support its weights found
-    and shrank with the noise (0.5 mm at 0.2 mm noise for errors of 1-4 mm, issue 15).
+    and shrank with the noise (0.5 mm at 0.2 mm noise for errors of 1-4 mm, issue 15).  With
+    ``point_fit`` (a dirac fit with the same K to the data, :data:`FOURIER_POINT_SIGMA`) ``sigma_crb``
+    is that fit's sigmas instead: white and smooth errors (:func:`_smooth_part`), HC3 rows.
     Changes ``loads`` in place; returns one dict per load (``F_peak``, ``s_peak``, ``F_point``
     [N], ``s_point`` [m], ``d_F`` = peak - point [N], ``d_s`` [m], ``s_stat``, ``F_stat``,
     ``s_crb`` [m], ``F_crb`` [N], ``rms_point`` [m]: how well the point loads reproduce the
@@ -889,7 +897,7 @@ def fit_rod(
     )
     fit.extra["noise_data"] = noise
     src = point_fit.extra.get("smooth", {}) if point_fit is not None else details
-    sm = {key: src[key] for key in ("s_s2", "s_w2", "sigma_smooth", "n_modes", "white") if key in src}
+    sm = {key: src[key] for key in ("s_s2", "s_w2", "sigma_smooth", "n_modes", "slope", "white") if key in src}
     if "n_modes" in sm:
         fit.extra["smooth"] = sm  # the smooth error fitted to the (point-load fit's) residuals (_smooth_part)
     if method == "fourier":

@@ -604,7 +604,7 @@ class RodShapeProblem(Problem):
         h = self.model.phys_steps(P[: self.n_gamma], self.rod.L, self.Fc)
         return np.concatenate([h, [1e-8, 1e-8, 1e-8, 1e-7, 1e-7]])
 
-    def smooth_basis(self, n_modes):
+    def smooth_basis(self, n_modes, slope=0.0):
         """``(m_data, n_coords (n_modes + 1))`` whitened data rows of a smooth error along the rod.
 
         The error model of :func:`crest.estimation._covariance.smooth_noise_levels`: every measured
@@ -614,9 +614,12 @@ class RodShapeProblem(Problem):
         unit coefficient [m] (divided by ``sigma_ref``): an interior point's normal offset moves by
         the error's part normal to the curve (the tangent from the data's central differences),
         the base and tip anchors by the whole error (residuals are model minus data: minus signs).
+        ``slope``: mode ``k`` scaled by ``(1 + k)^(-slope / 2)`` (its variance by ``(1 + k)^-slope``:
+        a spectrum falling with the order, as a blur's).
         """
         s, L = self.s_data, self.rod.L
-        return self.error_rows(np.cos(np.pi * np.arange(n_modes + 1)[None, :] * s[:, None] / L))
+        k = np.arange(n_modes + 1)
+        return self.error_rows(np.cos(np.pi * k[None, :] * s[:, None] / L) * (1.0 + k) ** (-0.5 * slope))
 
     def error_rows(self, phi):
         """``(m_data, n_coords nk)``: whitened data rows of the errors ``phi[:, k]`` (N, nk) [m] at the
