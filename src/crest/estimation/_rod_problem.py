@@ -261,7 +261,7 @@ def _fma(typingctx, a, b, c):
     return sig, codegen
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _dot3(fused, a0, a1, a2, b0, b1, b2):
     """``a . b`` as numpy's matmul of (Q >= 2, 3) @ (3, 3) gives it: BLAS' fused chain or the plain sum."""
     if fused:
@@ -269,7 +269,7 @@ def _dot3(fused, a0, a1, a2, b0, b1, b2):
     return a0 * b0 + a1 * b1 + a2 * b2
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _mv3(fused, R, x0, x1, x2, i):
     """``(R x)_i`` as numpy's stacked (3, 3) @ (3, 1) gives it: OpenBLAS' gemv FMA order or the plain sum."""
     if fused:
@@ -319,9 +319,14 @@ def _curve_rows(L, s_rev, y_rev, inv, tip_x, kse_inv, s_f, p_f, dp_f, tip):
             for i in range(3):
                 p_r[u, j, i] = y[i]
                 dp_r[u, j, i] = (y[3 + 3 * i] * v0 + y[5 + 3 * i] * v2) + y[4 + 3 * i] * v1
+    sq = np.empty((U, 1))
     out = np.empty((U, 1, 3))
-    _hermite(s_rev, p_r, dp_r, np.full((U, 1), tip_x), out)
-    tip[:] = out[:, 0]
+    for u in range(U):
+        sq[u, 0] = tip_x
+    _hermite(s_rev, p_r, dp_r, sq, out)
+    for u in range(U):
+        for i in range(3):
+            tip[u, i] = out[u, 0, i]
     for b in range(inv.shape[0]):
         u = inv[b]
         for j in range(N1):
@@ -376,15 +381,14 @@ def _point_rows(fused, interior, R_T, t_T, s_f, p_f, dp_f, guess, planar, s_out,
 
 
 @njit(cache=True)
-def _frame_rows(fused, y_rev, inv, reg, tip_m, q0, q_tip, planar, R_T, t_T, n0, m0, r):
+def _frame_rows(mm, mv, y_rev, inv, reg, tip_m, q0, q_tip, planar, R_T, t_T, n0, m0, r):
     """The rigid placement of :meth:`RodShapeProblem.evaluate` (compiled): per row ``b`` the base
     rotation ``R0 = Rx(alpha) Ry(beta)`` and position from ``reg[b] = [p0 (3), alpha, beta]``, the
     model -> world motion ``R_T`` (B, 3, 3), ``t_T`` (B, 3) that puts the integration's end
     ``y_rev[inv[b], -1]`` (the base) there, the base wrench ``n0, m0`` (B, 3) in the world frame,
     and the base and tip anchors' offsets from ``q0``, ``q_tip`` into the last 4 (planar: x, z)
-    or 6 columns of ``r``.  ``fused = (gemm, gemv)`` (:func:`_matmul_is_fused`): numpy's products.
+    or 6 columns of ``r``.  ``mm, mv``: numpy's gemm / gemv products are fused (:func:`_matmul_is_fused`).
     """
-    mm, mv = fused
     Rx = np.zeros((3, 3))
     Ry = np.zeros((3, 3))
     R0 = np.empty((3, 3))
@@ -392,10 +396,20 @@ def _frame_rows(fused, y_rev, inv, reg, tip_m, q0, q_tip, planar, R_T, t_T, n0, 
     m = r.shape[1]
     for b in range(inv.shape[0]):
         ye = y_rev[inv[b], y_rev.shape[1] - 1]
-        c, s = np.cos(reg[b, 3]), np.sin(reg[b, 3])
-        Rx[0, 0], Rx[1, 1], Rx[1, 2], Rx[2, 1], Rx[2, 2] = 1.0, c, -s, s, c
-        c, s = np.cos(reg[b, 4]), np.sin(reg[b, 4])
-        Ry[1, 1], Ry[0, 0], Ry[0, 2], Ry[2, 0], Ry[2, 2] = 1.0, c, s, -s, c
+        c = np.cos(reg[b, 3])
+        s = np.sin(reg[b, 3])
+        Rx[0, 0] = 1.0
+        Rx[1, 1] = c
+        Rx[1, 2] = -s
+        Rx[2, 1] = s
+        Rx[2, 2] = c
+        c = np.cos(reg[b, 4])
+        s = np.sin(reg[b, 4])
+        Ry[1, 1] = 1.0
+        Ry[0, 0] = c
+        Ry[0, 2] = s
+        Ry[2, 0] = -s
+        Ry[2, 2] = c
         for i in range(3):
             for k in range(3):
                 R0[i, k] = _dot3(mm, Rx[i, 0], Rx[i, 1], Rx[i, 2], Ry[0, k], Ry[1, k], Ry[2, k])
@@ -565,7 +579,7 @@ class RodShapeProblem(Problem):
         reg = np.ascontiguousarray(F[:, ng:])
         R_T, t_T, n0, m0 = np.empty((B, 3, 3)), np.empty((B, 3)), np.empty((B, 3)), np.empty((B, 3))
         r = np.empty((B, self.m_data))
-        _frame_rows(_FUSED, sol.y, inv, reg, tip_m, self.q[0], self.q[-1], self.planar, R_T, t_T, n0, m0, r)
+        _frame_rows(_FUSED[0], _FUSED[1], sol.y, inv, reg, tip_m, self.q[0], self.q[-1], self.planar, R_T, t_T, n0, m0, r)
         guess = np.ascontiguousarray(np.broadcast_to(self.s_interior if self._last_s is None else self._last_s, (B, nq)))
         s_out = np.empty((B, nq))
         # interior points: model frame, closest points, offsets back in the world frame (compiled)
