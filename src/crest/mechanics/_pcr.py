@@ -44,12 +44,13 @@ implicit function theorem (one factorization for both).
 from __future__ import annotations
 
 import math
-from functools import lru_cache
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 
 import numpy as np
-from ._lie import se3, se3_inv, se3_log
+
 from . import _pcr_kernel as _pk
+from ._lie import se3, se3_inv, se3_log
 from ._rod import DEFAULT_STEPS, Rod, base_state, discretize, integrate
 
 _E3 = np.array([0.0, 0.0, 1.0])

@@ -1,9 +1,11 @@
 """Compiled rod integrations and Newton iteration of the PCR kinetostatics (issue 17).
 
 The PCR's rods carry no distributed or point loads, so along each rod the
-internal force ``n`` is constant and the state is integrated by the rod
-kernel's own RK4 arithmetic (:func:`crest.mechanics._kernel._deriv` with zero
-loads: the tips are bitwise those of :func:`~crest.mechanics._kernel.integrate_rk4`).
+internal force ``n`` is constant.  The six rods are integrated in lock-step,
+one SIMD lane each, with the rod kernel's RK4 arithmetic operation for
+operation (:func:`crest.mechanics._kernel._deriv` at zero loads, in the same
+order and without fused multiply-adds): the tips are bitwise those of
+:func:`~crest.mechanics._kernel.integrate_rk4` (tested).
 
 Sensitivities (forward mode).  With the loads zero the variational equations
 of eqs. 1.1-1.3 are simplest in the global frame: a perturbation ``dR = theta^ R``
@@ -33,7 +35,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ._kernel import STATE_SIZE, _deriv
+from ._kernel import STATE_SIZE
 
 NCOL = 6  # tangent columns per rod: d / d [n0 (3), m0 (3)]
 NTAN = 12  # tangent rows: theta (3), dp (3), dm (3), dn (3, constant)
@@ -57,27 +59,27 @@ _WORK = _TA + 9 * NL
 
 
 @njit(cache=True, inline="always")
-def _state_deriv(W, yo, i0, i1, i2, j0, j1, j2):
-    """``W[_KC] = y'`` at the state rows ``W[yo]`` of every lane: ``_kernel._deriv``'s arithmetic, zero loads.
+def _state_deriv(W, i0, i1, i2, j0, j1, j2):
+    """``W[_KC] = y'`` at the stage point ``W[_YT]`` of every lane: ``_kernel._deriv``'s arithmetic, zero loads.
 
     ``n`` is constant (no loads) and read from ``W[_Y]``; ``n'`` is not stored.
     """
     for b in range(NB):
-        r00 = W[yo + 3 * NB + b]
-        r01 = W[yo + 4 * NB + b]
-        r02 = W[yo + 5 * NB + b]
-        r10 = W[yo + 6 * NB + b]
-        r11 = W[yo + 7 * NB + b]
-        r12 = W[yo + 8 * NB + b]
-        r20 = W[yo + 9 * NB + b]
-        r21 = W[yo + 10 * NB + b]
-        r22 = W[yo + 11 * NB + b]
+        r00 = W[_YT + 3 * NB + b]
+        r01 = W[_YT + 4 * NB + b]
+        r02 = W[_YT + 5 * NB + b]
+        r10 = W[_YT + 6 * NB + b]
+        r11 = W[_YT + 7 * NB + b]
+        r12 = W[_YT + 8 * NB + b]
+        r20 = W[_YT + 9 * NB + b]
+        r21 = W[_YT + 10 * NB + b]
+        r22 = W[_YT + 11 * NB + b]
         n0 = W[_Y + 12 * NB + b]
         n1 = W[_Y + 13 * NB + b]
         n2 = W[_Y + 14 * NB + b]
-        m0 = W[yo + 15 * NB + b]
-        m1 = W[yo + 16 * NB + b]
-        m2 = W[yo + 17 * NB + b]
+        m0 = W[_YT + 15 * NB + b]
+        m1 = W[_YT + 16 * NB + b]
+        m2 = W[_YT + 17 * NB + b]
         v0 = i0 * (r00 * n0 + r10 * n1 + r20 * n2)
         v1 = i1 * (r01 * n0 + r11 * n1 + r21 * n2)
         v2 = i2 * (r02 * n0 + r12 * n1 + r22 * n2) + 1.0
@@ -105,32 +107,32 @@ def _state_deriv(W, yo, i0, i1, i2, j0, j1, j2):
 
 
 @njit(cache=True, inline="always")
-def _tangent_deriv(W, yo, to, a1, a3, b1, b3):
-    """``W[_TK] = d/ds`` of the tangent columns ``W[to]`` at the state ``W[yo]`` (``W[_KC]`` its derivative)."""
+def _tangent_deriv(W, a1, a3, b1, b3):
+    """``W[_TK] = d/ds`` of the tangent columns ``W[_TT]`` at the stage point ``W[_YT]`` (``W[_KC]`` its derivative)."""
     for c in range(NCOL):
         for b in range(NB):
             l = c * NB + b
-            d0 = W[yo + 5 * NB + b]
-            d1 = W[yo + 8 * NB + b]
-            d2 = W[yo + 11 * NB + b]
+            d0 = W[_YT + 5 * NB + b]
+            d1 = W[_YT + 8 * NB + b]
+            d2 = W[_YT + 11 * NB + b]
             n0 = W[_Y + 12 * NB + b]
             n1 = W[_Y + 13 * NB + b]
             n2 = W[_Y + 14 * NB + b]
-            m0 = W[yo + 15 * NB + b]
-            m1 = W[yo + 16 * NB + b]
-            m2 = W[yo + 17 * NB + b]
+            m0 = W[_YT + 15 * NB + b]
+            m1 = W[_YT + 16 * NB + b]
+            m2 = W[_YT + 17 * NB + b]
             q0 = W[_KC + b]
             q1 = W[_KC + NB + b]
             q2 = W[_KC + 2 * NB + b]
-            t0 = W[to + l]
-            t1 = W[to + NL + l]
-            t2 = W[to + 2 * NL + l]
+            t0 = W[_TT + l]
+            t1 = W[_TT + NL + l]
+            t2 = W[_TT + 2 * NL + l]
             e0 = W[_T + 9 * NL + l]
             e1 = W[_T + 10 * NL + l]
             e2 = W[_T + 11 * NL + l]
-            x0 = W[to + 6 * NL + l] - (t1 * m2 - t2 * m1)
-            x1 = W[to + 7 * NL + l] - (t2 * m0 - t0 * m2)
-            x2 = W[to + 8 * NL + l] - (t0 * m1 - t1 * m0)
+            x0 = W[_TT + 6 * NL + l] - (t1 * m2 - t2 * m1)
+            x1 = W[_TT + 7 * NL + l] - (t2 * m0 - t0 * m2)
+            x2 = W[_TT + 8 * NL + l] - (t0 * m1 - t1 * m0)
             g = (b3 - b1) * (d0 * x0 + d1 * x1 + d2 * x2)
             W[_TK + l] = b1 * x0 + g * d0
             W[_TK + NL + l] = b1 * x1 + g * d1
@@ -202,32 +204,30 @@ def rod_tips(y0, s, kse_inv, kbt_inv, tips, D, tangent):
         for c in range(3):
             W[_T + (9 + c) * NL + c * NB + b] = 1.0  # dn = e_c
             W[_T + (6 + c) * NL + (3 + c) * NB + b] = 1.0  # dm = e_c
+    for i in range(18 * NB):
+        W[_YT + i] = W[_Y + i]
+    for i in range(9 * NL):
+        W[_TT + i] = W[_T + i]
     for j in range(N):
         h = s[j + 1] - s[j]
-        _state_deriv(W, _Y, i0, i1, i2, j0, j1, j2)
-        if tangent:
-            _tangent_deriv(W, _Y, _T, i0, i2, j0, j2)
-        _stage(W, 0.5 * h, 0.0, tangent)
-        _state_deriv(W, _YT, i0, i1, i2, j0, j1, j2)
-        if tangent:
-            _tangent_deriv(W, _YT, _TT, i0, i2, j0, j2)
-        _stage(W, 0.5 * h, 2.0, tangent)
-        _state_deriv(W, _YT, i0, i1, i2, j0, j1, j2)
-        if tangent:
-            _tangent_deriv(W, _YT, _TT, i0, i2, j0, j2)
-        _stage(W, h, 2.0, tangent)
-        _state_deriv(W, _YT, i0, i1, i2, j0, j1, j2)
-        if tangent:
-            _tangent_deriv(W, _YT, _TT, i0, i2, j0, j2)
-        _stage(W, 0.0, 1.0, tangent)
+        for stage in range(4):  # the stage point is in W[_YT], W[_TT]: the step's start at stage 0
+            _state_deriv(W, i0, i1, i2, j0, j1, j2)
+            if tangent:
+                _tangent_deriv(W, i0, i2, j0, j2)
+            a = 0.5 * h if stage < 2 else (h if stage == 2 else 0.0)  # to the next stage point
+            _stage(W, a, 0.0 if stage == 0 else (2.0 if stage < 3 else 1.0), tangent)
         w = h / 6.0
         for i in range(12 * NB):
             W[_Y + i] += w * W[_KA + i]
         for i in range(15 * NB, 18 * NB):
             W[_Y + i] += w * W[_KA + i]
+        for i in range(18 * NB):
+            W[_YT + i] = W[_Y + i]
         if tangent:
             for i in range(9 * NL):
                 W[_T + i] += w * W[_TA + i]
+            for i in range(9 * NL):
+                W[_TT + i] = W[_T + i]
     for b in range(6):
         for i in range(18):
             tips[b, i] = W[_Y + i * NB + b]
@@ -255,16 +255,8 @@ def base_states(P0, w, y0):
 
 
 @njit(cache=True)
-def so3_exp(v, out):
-    """Rodrigues ``out (3, 3) = exp(v^)``, the coefficients of ``_lie._coeffs`` (series below 1e-4 rad)."""
-    t2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
-    t = np.sqrt(t2)
-    if t < 1e-4:
-        a = 1.0 - t2 / 6.0 + t2 * t2 / 120.0
-        b = 0.5 - t2 / 24.0 + t2 * t2 / 720.0
-    else:
-        a = np.sin(t) / t
-        b = (1.0 - np.cos(t)) / (t * t)
+def _quadratic_in_hat(v, a, b, out):
+    """``out (3, 3) = I + a v^ + b v^ v^``: Rodrigues' form, which both of the maps below take."""
     W = np.zeros((3, 3))
     W[0, 1] = -v[2]
     W[0, 2] = v[1]
@@ -281,6 +273,20 @@ def so3_exp(v, out):
 
 
 @njit(cache=True)
+def so3_exp(v, out):
+    """Rodrigues ``out (3, 3) = exp(v^)``, the coefficients of ``_lie._coeffs`` (series below 1e-4 rad)."""
+    t2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
+    t = np.sqrt(t2)
+    if t < 1e-4:
+        a = 1.0 - t2 / 6.0 + t2 * t2 / 120.0
+        b = 0.5 - t2 / 24.0 + t2 * t2 / 720.0
+    else:
+        a = np.sin(t) / t
+        b = (1.0 - np.cos(t)) / (t * t)
+    _quadratic_in_hat(v, a, b, out)
+
+
+@njit(cache=True)
 def left_jacobian_inv(phi, out):
     """``out (3, 3) = J_l(phi)^-1 = I - phi^/2 + (1/t^2 - (1 + cos t) / (2 t sin t)) phi^2`` (``t = |phi|``)."""
     t2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
@@ -289,19 +295,7 @@ def left_jacobian_inv(phi, out):
         c = 1.0 / 12.0 + t2 / 720.0 + t2 * t2 / 30240.0
     else:
         c = 1.0 / t2 - (1.0 + np.cos(t)) / (2.0 * t * np.sin(t))
-    P = np.zeros((3, 3))
-    P[0, 1] = -phi[2]
-    P[0, 2] = phi[1]
-    P[1, 0] = phi[2]
-    P[1, 2] = -phi[0]
-    P[2, 0] = -phi[1]
-    P[2, 1] = phi[0]
-    for i in range(3):
-        for j in range(3):
-            acc = 0.0
-            for k in range(3):
-                acc += P[i, k] * P[k, j]
-            out[i, j] = (1.0 if i == j else 0.0) - 0.5 * P[i, j] + c * acc
+    _quadratic_in_hat(phi, -0.5, c, out)
 
 
 @njit(cache=True)
@@ -503,6 +497,59 @@ def lu_solve(LU, piv, b, x):
 
 
 @njit(cache=True)
+def _copy(src, dst):
+    """``dst[:, :] = src`` for 2-D arrays (explicit loops compile faster than slice assignment)."""
+    for i in range(src.shape[0]):
+        for j in range(src.shape[1]):
+            dst[i, j] = src[i, j]
+
+
+@njit(cache=True)
+def _lm_step(A, r, lam, dx):
+    """Levenberg-Marquardt step ``dx = -(A^T A + lam diag(max(diag(A^T A), 1e-12)))^-1 A^T r``; False if singular."""
+    n_res, n = A.shape
+    JtJ = np.empty((n, n))
+    g = np.empty(n)
+    for a in range(n):
+        acc = 0.0
+        for k in range(n_res):
+            acc -= A[k, a] * r[k]
+        g[a] = acc
+        for b in range(n):
+            acc = 0.0
+            for k in range(n_res):
+                acc += A[k, a] * A[k, b]
+            JtJ[a, b] = acc
+    for a in range(n):
+        JtJ[a, a] += lam * max(JtJ[a, a], 1e-12)
+    pv = np.empty(n, dtype=np.int64)
+    if not lu_factor(JtJ, pv):
+        return False
+    lu_solve(JtJ, pv, g, dx)
+    return True
+
+
+@njit(cache=True)
+def _trial(w, p, R, dx, cols, L, Fc, fm, tau, wt, pt, Rt):
+    """The iterate ``(wt, pt, Rt)`` a step ``dx`` in the free scaled unknowns ``cols`` leads to (``R exp(dtheta^)``)."""
+    dxf = np.zeros(42)
+    for b in range(cols.shape[0]):
+        dxf[cols[b]] = dx[b]
+    for i in range(6):
+        for a in range(6):
+            wt[i, a] = w[i, a] + dxf[6 * i + a] * (Fc if a < 3 else Fc * L)
+        if not fm:
+            wt[i, 2] = tau[i]
+    for a in range(3):
+        pt[a] = p[a] + dxf[36 + a] * L
+    E = np.empty((3, 3))
+    so3_exp(dxf[39:42], E)
+    for a in range(3):
+        for b in range(3):
+            Rt[a, b] = R[a, 0] * E[0, b] + R[a, 1] * E[1, b] + R[a, 2] * E[2, b]
+
+
+@njit(cache=True)
 def newton(P0, s, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env, tau, cols, w, p, R, lam, tol, max_iter, J, jstate, rho, tips):
     """Damped Newton on eqs. 2.3-2.5 from ``(w, p, R)`` (updated in place), the logic of ``_pcr._newton``.
 
@@ -532,12 +579,10 @@ def newton(P0, s, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env, ta
     Rt = np.empty((3, 3))
     Tt = np.empty((6, STATE_SIZE))
     Jt = np.empty((42, 42))
-    E = np.empty((3, 3))
     A = np.empty((n_res, n))
     LU = np.empty((n, n))
     piv = np.empty(n, dtype=np.int64)
     dx = np.empty(n)
-    dxf = np.zeros(42)
     if not fm:
         for i in range(6):
             w[i, 2] = tau[i]
@@ -570,7 +615,7 @@ def newton(P0, s, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env, ta
             for a in range(n_res):
                 for b in range(n):
                     A[a, b] = J[a, cols[b]]
-            LU[:, :] = A
+            _copy(A, LU)
             singular = not lu_factor(LU, piv)
             factored = True
         accepted = False
@@ -585,40 +630,10 @@ def newton(P0, s, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env, ta
                     mr[a] = -r[a]
                 lu_solve(LU, piv, mr, dx)
             else:
-                JtJ = np.empty((n, n))
-                g = np.empty(n)
-                for a in range(n):
-                    acc = 0.0
-                    for k in range(n_res):
-                        acc -= A[k, a] * r[k]
-                    g[a] = acc
-                    for b in range(n):
-                        acc = 0.0
-                        for k in range(n_res):
-                            acc += A[k, a] * A[k, b]
-                        JtJ[a, b] = acc
-                for a in range(n):
-                    JtJ[a, a] += lam * max(JtJ[a, a], 1e-12)
-                pv = np.empty(n, dtype=np.int64)
-                if not lu_factor(JtJ, pv):
+                if not _lm_step(A, r, lam, dx):
                     lam = max(10.0 * lam, 1e-4)
                     continue
-                lu_solve(JtJ, pv, g, dx)
-            for a in range(42):
-                dxf[a] = 0.0
-            for b in range(n):
-                dxf[cols[b]] = dx[b]
-            for i in range(6):
-                for a in range(6):
-                    wt[i, a] = w[i, a] + dxf[6 * i + a] * (Fc if a < 3 else Fc * L)
-                if not fm:
-                    wt[i, 2] = tau[i]
-            for a in range(3):
-                pt[a] = p[a] + dxf[36 + a] * L
-            so3_exp(dxf[39:42], E)
-            for a in range(3):
-                for b in range(3):
-                    Rt[a, b] = R[a, 0] * E[0, b] + R[a, 1] * E[1, b] + R[a, 2] * E[2, b]
+            _trial(w, p, R, dx, cols, L, Fc, fm, tau, wt, pt, Rt)
             with_J = lam == 0.0 and attempt == 0 and ratio * norm <= tol
             okt = evaluate(P0, s, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env, wt, pt, Rt, with_J, y0, Tt, D, rt, phi, Jt)
             if not okt:
@@ -630,11 +645,13 @@ def newton(P0, s, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env, ta
                 ct += rt[k] * rt[k]
                 tn = max(tn, abs(rt[k]))
             if ct < cost:
-                w[:, :] = wt
-                p[:] = pt
-                R[:, :] = Rt
-                tips[:, :] = Tt
-                r[:] = rt
+                _copy(wt, w)
+                for a in range(3):
+                    p[a] = pt[a]
+                _copy(Rt, R)
+                _copy(Tt, tips)
+                for k in range(42):
+                    r[k] = rt[k]
                 cost = ct
                 new_norm = tn
                 undamped = lam == 0.0
@@ -651,7 +668,7 @@ def newton(P0, s, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env, ta
         if not accepted:
             break
         if with_J:  # the accepted trial carried its Jacobian
-            J[:, :] = Jt
+            _copy(Jt, J)
             fresh = True
             factored = False
             out = 1
