@@ -13,7 +13,13 @@ tracker displacements and force estimates within 1e-6 relative (measured
 import numpy as np
 import pytest
 
-from crest.control import DISSERTATION_KD, SensorNoise, dissertation_series, run_series, stiffness_matrix
+from crest.control import (
+    DISSERTATION_KD,
+    SensorNoise,
+    dissertation_series,
+    run_series,
+    stiffness_matrix,
+)
 from crest.mechanics import PCR
 
 RECORDED = {
