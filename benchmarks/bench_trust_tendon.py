@@ -11,7 +11,10 @@ published density).  Measurements as a tracker gives them:
   per axis about the base, translation 0.5 sigma per axis) plus a smooth per-marker offset
   along the robot (Gaussian process over the disks, correlation length 2 disk spacings) of RMS
   0.5 sigma, plus white noise of RMS 0.5 sigma: about sigma per coordinate in all, little of it
-  white;
+  white; or (``prior``) white noise sigma after a rigid registration error drawn from the
+  estimator's own registration prior (``[tracker]`` defaults 2 deg / 5 mm per axis, about the
+  base): the data the posterior sigma is computed for (the other variants' registration error is
+  zero or ~0.1 sigma, far inside that prior);
 * tensions with the bench's noise (0.05 N, clipped at 0, as ``crest simulate``).
 
 Each case is fitted by crest's tendon estimator as ``crest estimate`` calls it
@@ -107,16 +110,24 @@ def crest_difference(robot, log):
     return worst
 
 
-def measure(disks, noise, variant, rng):
-    """Tracker markers (D, 3) [m]: ``iid`` white noise, or ``corr`` rigid + smooth + white (module docstring)."""
+def _rotation(rv):
+    """Rotation matrix of a rotation vector [rad] (Rodrigues)."""
+    th = np.linalg.norm(rv)
+    K = np.array([[0, -rv[2], rv[1]], [rv[2], 0, -rv[0]], [-rv[1], rv[0], 0]])
+    return np.eye(3) + (np.sin(th) / th if th else 1.0) * K + ((1 - np.cos(th)) / th**2 if th else 0.5) * K @ K
+
+
+def measure(disks, noise, variant, rng, prior=None):
+    """Tracker markers (D, 3) [m]: ``iid`` white noise, ``corr`` rigid + smooth + white (module
+    docstring), or ``prior``: a rigid registration error drawn from the estimator's own registration
+    prior ``prior = (rotation sigma [rad], translation sigma [m])`` about the base, plus white noise."""
     D = len(disks)
     if variant == "iid":
         return disks + rng.normal(0.0, noise, disks.shape)
+    if variant == "prior":
+        return disks @ _rotation(rng.normal(0.0, prior[0], 3)).T + rng.normal(0.0, prior[1], 3) + rng.normal(0.0, noise, disks.shape)
     part = 0.5 * noise
-    rot = rng.normal(0.0, part / 0.1, 3)  # rad: 0.5 sigma of displacement 100 mm from the base
-    th = np.linalg.norm(rot)
-    K = np.array([[0, -rot[2], rot[1]], [rot[2], 0, -rot[0]], [-rot[1], rot[0], 0]])
-    R = np.eye(3) + (np.sin(th) / th if th else 1.0) * K + ((1 - np.cos(th)) / th**2 if th else 0.5) * K @ K
+    R = _rotation(rng.normal(0.0, part / 0.1, 3))  # 0.5 sigma of displacement 100 mm from the base
     k = np.arange(D)
     C = np.exp(-0.5 * ((k[:, None] - k[None, :]) / GP_DISKS) ** 2) + 1e-10 * np.eye(D)
     smooth = np.linalg.cholesky(C) @ rng.normal(0.0, part, (D, 3))
@@ -134,14 +145,15 @@ def fit_case(cfg, tau_true, markers, K, rng):
 def run(robot, noise, variant, seeds, log):
     """Rows per load: errors and sigmas of location [m] and magnitude [N], fit flags."""
     base = bench_config(robot)
-    cfg = dataclasses.replace(base, tracker=dataclasses.replace(base.tracker, sigma=noise if variant == "iid" else 0.5 * noise))
+    cfg = dataclasses.replace(base, tracker=dataclasses.replace(base.tracker, sigma=0.5 * noise if variant == "corr" else noise))
+    prior = (cfg.tracker.registration_angle, cfg.tracker.registration)
     rows, times = [], []
     for case, tau, pts in cases_of(robot):
         disks = reference_disks(robot, case, tau, pts, log)
         truth = sorted((s, float(np.linalg.norm(F))) for s, F in pts)
         for seed in seeds:
             rng = np.random.default_rng(zlib.crc32(f"{robot}:{case}:{variant}:{noise:.6g}:{seed}".encode()))
-            est, dt = fit_case(cfg, tau, measure(disks, noise, variant, rng), len(pts), rng)
+            est, dt = fit_case(cfg, tau, measure(disks, noise, variant, rng, prior), len(pts), rng)
             times.append(dt)
             o = np.argsort(est.s)
             for j, (s, F) in zip(o, truth):
