@@ -4,8 +4,9 @@ Shapes from the independent reference of ``tests/_support/reference.py`` (scipy 
 1e-10; matches the exact elastica to 1e-12 L): the issue's case, a 300 mm, 1.4 mm spring-steel
 rod (E 207 GPa, G 79 GPa) with 1 N at 173 mm, 134 points, planar, plus the 3-D registered case
 (base registration off by 0.5 mm / 1 deg, 0.05 mm noise, the load 30 deg out of the image plane).
-Seeds 0-3 were used to tune (the Fourier weight, the sigma rules); the tables use held-out seeds
-(100 and up).  Coverage: share of |error| <= k sigma over locations and magnitudes, with the
+Seeds 0-3 were used to tune the Fourier weight, seeds 0-19 with the sine generator the sigma rules
+(estimator version 8: the smooth-error part); the tables use held-out seeds (100 and up) and, for
+smooth errors, the GP generator.  Coverage: share of |error| <= k sigma over locations and magnitudes, with the
 binomial standard deviation.
 
     python benchmarks/bench_trust.py [--seeds 10] [--methods dirac,gaussian,fourier] [--noise 0.01,0.05,0.1,0.2]
