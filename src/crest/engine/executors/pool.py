@@ -1,22 +1,16 @@
 """Process-pool executor (``--jobs N``): a pool kept for the later stages of this process.
 
 Workers die with the parent, ignore Ctrl-C, drop the DIR locks they inherit and run BLAS
-at one thread.  They start warm: the modules the worker function imports in its body
-(``from ..estimation import estimate_rod``) are imported once in the parent before a new
-``fork`` pool starts, so every worker inherits them instead of importing them itself (a cold
-``crest estimate --jobs 2`` paid ~0.7 s of CPU per worker for ``crest.estimation``); under
-``spawn``/``forkserver`` each worker imports them in its initializer.  A worker that dies under a case breaks the pool: the cases in flight are
+at one thread.  A worker that dies under a case breaks the pool: the cases in flight are
 rerun one at a time in a rebuilt pool, so only the case that kills its worker again fails
 (:data:`WORKER_DIED`).
 """
 
 from __future__ import annotations
 
-import dis
 import os
 import sys
 import time
-import types
 
 from ..._blas import single_thread_process
 from ..._files import HELD_FDS
@@ -28,56 +22,11 @@ WORKER_DIED = "internal error: the worker process died while running this case (
 _POOL = {}  # (jobs, start method) -> a ProcessPoolExecutor kept for the next stage of this process
 
 
-def body_imports(worker) -> tuple:
-    """The imports ``worker`` runs in its body, in the functions defined in it and in the
-    functions of its own module it calls, read from their bytecode:
-    ``((module, name, fromlist, level), ...)``, the arguments ``__import__`` gets, ``module``
-    naming the module the import is resolved against.  ``()`` for a callable without code
-    (a builtin, a ``functools.partial``)."""
-    code = getattr(worker, "__code__", None)
-    module = getattr(worker, "__module__", None)
-    if not isinstance(code, types.CodeType) or not isinstance(module, str):
-        return ()
-    namespace = vars(sys.modules[module]) if module in sys.modules else {}
-    found, codes, seen = [], [code], set()
-    while codes:
-        c = codes.pop()
-        if c in seen:
-            continue
-        seen.add(c)
-        ins = list(dis.get_instructions(c))
-        for i, x in enumerate(ins):
-            if x.opname == "IMPORT_NAME" and i >= 2 and ins[i - 2].opname == "LOAD_CONST" and ins[i - 1].opname == "LOAD_CONST":
-                entry = (module, x.argval, tuple(ins[i - 1].argval or ()), int(ins[i - 2].argval or 0))
-                if entry not in found:
-                    found.append(entry)
-            elif x.opname == "LOAD_GLOBAL":
-                f = namespace.get(x.argval)
-                if isinstance(f, types.FunctionType) and f.__module__ == module:
-                    codes.append(f.__code__)
-        codes.extend(k for k in c.co_consts if isinstance(k, types.CodeType))
-    return tuple(found)
-
-
-def warm_imports(imports) -> None:
-    """Run the imports :func:`body_imports` found, as the worker's first case would; one that
-    fails is left for that case to report (as an error row), never raised here."""
-    import importlib
-
-    for module, name, fromlist, level in imports:
-        try:
-            namespace = vars(sys.modules[module]) if module in sys.modules else vars(importlib.import_module(module))
-            __import__(name, namespace, None, fromlist, level)
-        except Exception:  # noqa: BLE001 -- reported by the case that needs it
-            continue
-
-
-def _worker_init(parent: int | None = None, imports: tuple = ()) -> None:
+def _worker_init(parent: int | None = None) -> None:
     """Pool-worker initializer: die with the parent (a ``kill -9`` of crest must not leave
     workers computing for minutes), ignore Ctrl-C (the parent stops the workers; no traceback
     from each of them), drop the inherited DIR locks (a worker must never keep the next run
-    out), one BLAS thread per process, then the worker's body ``imports`` (already there under
-    ``fork`` from a warmed parent: a dictionary lookup each)."""
+    out), then one BLAS thread per process."""
     import signal
 
     _die_with_parent(parent)
@@ -89,7 +38,6 @@ def _worker_init(parent: int | None = None, imports: tuple = ()) -> None:
             pass
     HELD_FDS.clear()
     single_thread_process()
-    warm_imports(imports)
 
 
 def _die_with_parent(parent: int | None) -> None:
@@ -122,11 +70,9 @@ def _die_with_parent(parent: int | None) -> None:
         threading.Thread(target=watch, name="crest-parent-watch", daemon=True).start()
 
 
-def _pool(jobs: int, worker=None):
+def _pool(jobs: int):
     """A process pool of ``jobs`` workers, reused by the later stages of this process
-    (``crest run``: segment then estimate) so each worker pays its start-up once.  A new
-    pool starts warm for ``worker`` (:func:`body_imports`): under ``fork`` the parent imports
-    them first and the workers inherit them; otherwise each worker's initializer imports them."""
+    (``crest run``: segment then estimate) so each worker pays its start-up once."""
     import atexit
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
@@ -135,10 +81,7 @@ def _pool(jobs: int, worker=None):
     key = (jobs, method)
     ex = _POOL.get(key)
     if ex is None or getattr(ex, "_broken", False) or getattr(ex, "_shutdown_thread", False):
-        imports = body_imports(worker) if worker is not None else ()
-        if method == "fork":
-            warm_imports(imports)  # once, here: the forked workers inherit the modules
-        ex = ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context(method), initializer=_worker_init, initargs=(os.getpid(), imports))
+        ex = ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context(method), initializer=_worker_init, initargs=(os.getpid(),))
         if not _POOL:
             atexit.register(_close_pools)
         _POOL[key] = ex
@@ -178,10 +121,10 @@ class PoolExecutor(Executor):
         from concurrent.futures import FIRST_COMPLETED, wait
         from concurrent.futures.process import BrokenProcessPool
 
-        if not todo:  # nothing to run: no pool (and no imports for it)
+        if not todo:  # nothing to run: no pool
             return
         jobs = min(self.jobs, len(todo))
-        key, ex = _pool(jobs, worker)
+        key, ex = _pool(jobs)
         pending = {}
         rank = {c: i for i, c in enumerate(todo)}
         queue = list(reversed(todo))
@@ -191,7 +134,7 @@ class PoolExecutor(Executor):
 
         def fresh():
             _drop_pool(key)
-            return _pool(jobs, worker)
+            return _pool(jobs)
 
         try:
             while queue or pending or suspects:
