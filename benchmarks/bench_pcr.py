@@ -55,10 +55,10 @@ def main():
     ]
 
     def jac():
-        st._lin = None
+        st._lin = None  # from scratch: one integration of the rods with their tangents, one factorization
         actuation_jacobian(st)
 
-    rows.append(("actuation Jacobian (central differences, 72 rods)", median_ms(jac, args.repeat), ""))
+    rows.append(("actuation Jacobian (exact: rod tangents + implicit function theorem)", median_ms(jac, args.repeat), ""))
     it2 = iter(noisy * 2)
     rows.append(
         (
