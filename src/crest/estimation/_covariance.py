@@ -99,6 +99,85 @@ def posterior_covariance(J, r, n_data=None, dof=None, prior_information=None):
 
 
 
+class ResidualWhitener:
+    """The row space of a residual map ``R`` (n_obs, m), for :func:`smooth_noise_levels`.
+
+    ``R = alpha (I - Q Q^T) + left diag(sv) right^T`` with ``left``, ``right`` (n_obs / m, p)
+    orthonormal: either ``R`` itself by an SVD (``alpha = 0``, :func:`residual_whitener`) or a
+    square ``R`` that is the identity but on a few directions (``alpha = 1``, ``Q`` (m, q)
+    orthonormal, ``left``, ``right`` in its span; :func:`low_rank_whitener`), e.g. ``I - H`` for
+    the hat matrix ``H`` of a fit with few unknowns: then nothing here is larger than (m, q).
+    Directions of singular value at most ``sqrt(1e-9)`` of the largest are left out (the rank
+    threshold of the eigenvalues of ``R R^T`` at ``1e-9``).  :meth:`solve` gives ``R^+ r`` (its
+    norm is that of the whitened components ``T^T r``, ``T^T R R^T T = I``), :meth:`project`
+    ``R^+ R B`` (the projection on the row space: the singular values and left vectors of
+    ``T^T R B`` are those of it, rotated), ``rank`` the number of directions kept and ``frob2``
+    ``sum R_ij^2``.
+    """
+
+    def __init__(self, left, sv, right, Q=None):
+        self.Q = Q
+        m_free = 0 if Q is None else Q.shape[0] - Q.shape[1]  # singular value 1 on the complement of Q
+        self.frob2 = float(m_free + np.sum(sv**2))
+        top = max(float(sv.max()) ** 2 if sv.size else 0.0, 1.0 if m_free else 0.0, 1e-300)
+        ok = sv**2 > 1e-9 * top
+        self.left, self.sv, self.right = left[:, ok], sv[ok], right[:, ok]
+        self.rank = m_free + int(np.count_nonzero(ok))
+
+    def solve(self, r):
+        """``R^+ r`` (m,) for ``r`` (n_obs,): the minimum-norm ``x`` with ``R x = r`` on the kept directions."""
+        x = self.right @ ((self.left.T @ r) / self.sv)
+        return x if self.Q is None else x + r - self.Q @ (self.Q.T @ r)
+
+    def project(self, B):
+        """``R^+ R B`` (m, nb): ``B`` (m, nb) projected on the row space kept."""
+        x = self.right @ (self.right.T @ B)
+        return x if self.Q is None else x + B - self.Q @ (self.Q.T @ B)
+
+
+def residual_whitener(R):
+    """:class:`ResidualWhitener` of a residual map ``R`` (n_obs, m) given as a matrix (an SVD of it)."""
+    U, sv, Vt = np.linalg.svd(np.asarray(R, float), full_matrices=False)
+    return ResidualWhitener(U, sv, Vt.T)
+
+
+def low_rank_whitener(Q, S):
+    """:class:`ResidualWhitener` of ``R = I - Q (I - S) Q^T`` (m, m): ``Q`` (m, q) orthonormal, ``S`` (q, q),
+    ``R`` the identity on the complement of ``Q`` (costs an SVD of ``S``, nothing of size m^2)."""
+    a, sv, bt = np.linalg.svd(S)
+    return ResidualWhitener(Q @ a, sv, Q @ bt.T, Q)
+
+
+def _profile(lams, mu, zt2, rest, n):
+    """``(loglik, s_w2)`` (G,) of the profiled likelihood at ``lambda`` in ``lams`` (G,) (see :func:`smooth_noise_levels`)."""
+    d = 1.0 + lams[:, None] * mu[None, :]
+    s_w2 = (np.sum(zt2 / d, axis=1) + rest) / n
+    return -0.5 * (n * np.log(np.maximum(s_w2, 1e-300)) + np.sum(np.log(d), axis=1)), s_w2
+
+
+def _best(best, lams, mu, zt2, rest, n):
+    """The largest ``(loglik, lambda)`` among ``best`` and ``lams`` (ties: the larger lambda)."""
+    ll = _profile(lams, mu, zt2, rest, n)[0]
+    for i in np.flatnonzero(ll >= np.nanmax(ll, initial=-np.inf)):
+        best = max(best, (float(ll[i]), float(lams[i])))
+    return best
+
+
+def _reml(mu, zt2, zz, n, lambdas):
+    """``(s_w2, s_s2, loglik)`` from the spectrum ``mu`` of ``C C^T``, the whitened residuals' squared
+    components ``zt2`` along its vectors, their squared norm ``zz`` and number ``n`` (:func:`smooth_noise_levels`)."""
+    rest = max(zz - float(np.sum(zt2)), 0.0)
+    best = (float(_profile(np.zeros(1), mu, zt2, rest, n)[0][0]), 0.0)
+    scale = 1.0 / max(float(mu.max()) if mu.size else 0.0, 1e-300)
+    grid = scale * np.logspace(-3, 5, 33) if lambdas is None else np.asarray(lambdas, float)
+    best = _best(best, grid, mu, zt2, rest, n)
+    if best[1] > 0:
+        best = _best(best, best[1] * np.logspace(-0.25, 0.25, 11), mu, zt2, rest, n)
+    ll, lam = best
+    s_w2 = float(_profile(np.array([lam]), mu, zt2, rest, n)[1][0])
+    return s_w2, lam * s_w2, ll
+
+
 def smooth_noise_levels(r, R, B, lambdas=None, whitener=None):
     """``(s_w2, s_s2, loglik)``: white and smooth error variances of residuals ``r`` by restricted maximum likelihood.
 
@@ -116,40 +195,36 @@ def smooth_noise_levels(r, R, B, lambdas=None, whitener=None):
     residuals) is a candidate, so ``s_s2 = 0`` when the residuals show no smooth part.
     ``r`` may be a subset of the rows (n_obs,): then ``R`` is (n_obs, m), the rows of ``I - H``
     that give them.  ``lambdas``: the grid (default 33 values over 8 decades scaled to ``B``;
-    empty: white only, ``lambda = 0``).  ``whitener``: :func:`residual_whitener` of ``R`` (the same
-    for every basis ``B`` of one fit: computed once).  Units: those of ``r`` squared
-    (whitened residuals: per ``sigma_ref^2``); ``loglik`` up to a constant that depends on ``R``
-    only (comparable between bases ``B`` for the same fit).
+    empty: white only, ``lambda = 0``).  ``whitener``: :func:`residual_whitener` of ``R`` or
+    :func:`low_rank_whitener` (the same for every basis ``B`` of one fit: computed once; ``R`` is
+    then not used).  Units: those of ``r`` squared (whitened residuals: per ``sigma_ref^2``);
+    ``loglik`` up to a constant that depends on ``R`` only (comparable between bases ``B`` for
+    the same fit).  :func:`nested_smooth_noise_levels`: the same for several leading column
+    blocks of one ``B`` at once.
+
+    With ``T^T R R^T T = I`` on the range of ``R R^T``, the whitened residuals ``z = T^T r`` have
+    the covariance ``s_w2 (I + lambda C C^T)``, ``C = T^T R B``; ``T^T R`` has orthonormal rows
+    spanning the row space of ``R``, so ``|z| = |R^+ r|``, ``C`` has the singular values of
+    ``R^+ R B`` and ``U^T z`` is ``U'^T R^+ r`` with ``U'`` the left vectors of ``R^+ R B``:
+    all from (m, nb) matrices.
     """
-    T = residual_whitener(R) if whitener is None else whitener
-    zr = T.T @ r
-    U, sv, _ = np.linalg.svd(T.T @ (R @ B), full_matrices=False)
-    mu = sv**2  # the nonzero eigenvalues of C C^T; the other directions have mu = 0
-    zt2 = (U.T @ zr) ** 2
-    rest = max(float(zr @ zr) - float(np.sum(zt2)), 0.0)
-    n = zr.size
-
-    def profile(lam):
-        d = 1.0 + lam * mu
-        s_w2 = (float(np.sum(zt2 / d)) + rest) / n
-        return -0.5 * (n * np.log(max(s_w2, 1e-300)) + float(np.sum(np.log(d)))), s_w2
-
-    best = (profile(0.0)[0], 0.0)
-    scale = 1.0 / max(float(mu.max()) if mu.size else 0.0, 1e-300)
-    grid = scale * np.logspace(-3, 5, 33) if lambdas is None else np.asarray(lambdas, float)
-    for lam in grid:
-        best = max(best, (profile(lam)[0], lam))
-    if best[1] > 0:
-        for lam in best[1] * np.logspace(-0.25, 0.25, 11):
-            best = max(best, (profile(lam)[0], lam))
-    ll, lam = best
-    s_w2 = profile(lam)[1]
-    return s_w2, lam * s_w2, ll
+    return nested_smooth_noise_levels(r, R, B, (np.shape(B)[1],), lambdas, whitener)[0]
 
 
-def residual_whitener(R):
-    """``T`` (n_obs, p): ``T^T R R^T T = I`` on the range of ``R R^T`` (p its rank), for
-    :func:`smooth_noise_levels` (``T^T r`` are the residuals' independent components under white errors)."""
-    w0, U0 = np.linalg.eigh(R @ R.T)
-    ok = w0 > 1e-9 * max(w0.max(), 1e-300)
-    return U0[:, ok] / np.sqrt(w0[ok])
+def nested_smooth_noise_levels(r, R, B, sizes, lambdas=None, whitener=None):
+    """:func:`smooth_noise_levels` of the bases ``B[:, :c]`` for ``c`` in ``sizes``, as a list.
+
+    ``R^+ R B = Z Rz`` (thin QR) once, so ``R^+ R B[:, :c] = Z[:, :c] Rz[:c, :c]`` and each basis
+    costs an SVD of ``Rz[:c, :c]`` (c, c) (the order of a basis' columns does not matter).
+    """
+    W = residual_whitener(R) if whitener is None else whitener
+    rho = W.solve(r)
+    zz = float(rho @ rho)
+    Z, Rz = np.linalg.qr(W.project(B))
+    zc = Z.T @ rho
+    out = []
+    for c in sizes:
+        U, sv, _ = np.linalg.svd(Rz[: min(c, Rz.shape[0]), :c], full_matrices=False)
+        # mu: the nonzero eigenvalues of C C^T; the other directions have mu = 0
+        out.append(_reml(sv**2, (U.T @ zc[: U.shape[0]]) ** 2, zz, W.rank, lambdas))
+    return out

@@ -15,7 +15,7 @@ import numpy as np
 from ..mechanics import DEFAULT_STEPS, Rod
 from ._init import AngleData, fourier_start, point_load_starts
 from ._rod_problem import DECREMENT_TOL, DiracModel, FourierModel, GaussianModel, RodShapeProblem
-from ._covariance import inverse_psd, inverse_split, inverse_split_rows, residual_whitener, smooth_noise_levels
+from ._covariance import inverse_psd, inverse_split, inverse_split_rows, low_rank_whitener, nested_smooth_noise_levels, smooth_noise_levels
 from ._selection import bic, select_by_bic, undetermined_loads
 from ._solvers import SOLVERS, solve, solve_from_starts
 from ._threads import one_blas_thread
@@ -367,6 +367,33 @@ SMOOTH_LR = 3.84
 SMOOTH_SLOPES = (0.0,)
 
 
+def _interior_whitener(Jd, r, n_int, cov_res, s2):
+    """``(ri, T)``: the interior residuals less the anchors' part (n_int,) and the
+    :func:`~crest.estimation._covariance.low_rank_whitener` of the map ``Ri`` (n_int, n_int) from the
+    interior errors to them, for :func:`_smooth_part` (arguments as there).
+
+    The hat matrix's interior rows are ``H = X G [X^T, Y^T]``, ``X`` the interior rows of ``Jd``,
+    ``Y`` the anchors', ``G = cov_res / s2``; the anchors' part is spanned by ``Na``, the left
+    singular vectors of ``R[:, n_int:] = -X G Y^T`` (n_int, n_anchor rows).  ``Ri = (I - Na Na^T)
+    (I - X G X^T)`` is the identity but on the span of ``[X, Na]`` (n + n_anchor columns, ``Q`` by a
+    thin QR), ``Ri = I - Q (I - S) Q^T`` with ``S = Q^T Ri Q``: nothing here is larger than
+    (n_int, n + n_anchor).  (``Na`` lies in the span of ``X``; it is taken as it comes, not projected
+    on it: its direction of least singular value, ~1e-7 of the largest on the bench, is only known
+    to ~1e-9, and so the results are those of the dense ``Ri`` to that.)
+    """
+    X, Y = Jd[:n_int], Jd[n_int:]
+    XC = X @ cov_res
+    # the anchors' errors are their own (an extraction 25-55 um off on the bench, docs/estimate.md):
+    # the interior residuals' part they explain is left out (it is smooth: the curve bends to them)
+    Na = np.linalg.svd(-(XC @ Y.T / s2), full_matrices=False)[0]
+    ri = r[:n_int] - Na @ (Na.T @ r[:n_int])
+    Q = np.linalg.qr(np.hstack([X, Na]))[0]
+    QNa = Q.T @ Na
+    PaX = X - Na @ (Na.T @ X)  # (I - Na Na^T) X
+    S = np.eye(Q.shape[1]) - QNa @ QNa.T - (Q.T @ PaX) @ ((XC.T @ Q) / s2)
+    return ri, low_rank_whitener(Q, S)
+
+
 def _smooth_part(P, Jd, r, n_int, cov_res, s2):
     """The smooth error's share of the data rows' errors (:func:`smooth_noise_levels`), or None.
 
@@ -379,26 +406,28 @@ def _smooth_part(P, Jd, r, n_int, cov_res, s2):
     their smooth part (for the correlation inflation), ``sigma_smooth`` [m] the smooth error's
     RMS per coordinate.
     """
-    H = Jd[:n_int] @ cov_res @ Jd.T / s2
-    R = np.eye(len(r))[:n_int] - H
-    # the anchors' errors are their own (an extraction 25-55 um off on the bench, docs/estimate.md):
-    # the interior residuals' part they explain is left out (it is smooth: the curve bends to them)
-    Na = np.linalg.svd(R[:, n_int:], full_matrices=False)[0]
-    ri = r[:n_int] - Na @ (Na.T @ r[:n_int])
-    Ri = R[:, :n_int] - Na @ (Na.T @ R[:, :n_int])
-    T = residual_whitener(Ri)
-    ll_white = smooth_noise_levels(ri, Ri, P.smooth_basis(0)[:n_int], lambdas=(), whitener=T)[2]
+    ri, T = _interior_whitener(Jd, r, n_int, cov_res, s2)
+    fits = {}
+    for slope in SMOOTH_SLOPES:
+        # the bases of fewer modes are columns of the largest (column (coordinate, k), coordinate-major)
+        K = max(SMOOTH_MODES)
+        B_all = P.smooth_basis(K, slope)
+        nc = B_all.shape[1] // (K + 1)
+        by_mode = np.arange(B_all.shape[1]).reshape(nc, K + 1).T.ravel()  # mode-major: modes 0..k lead
+        levels = nested_smooth_noise_levels(ri, None, B_all[:n_int, by_mode], [nc * (k + 1) for k in SMOOTH_MODES], whitener=T)
+        for n_modes, fit_k in zip(SMOOTH_MODES, levels):
+            fits[n_modes, slope] = fit_k, B_all[:, np.arange(B_all.shape[1]).reshape(nc, K + 1)[:, : n_modes + 1].ravel()]
+    ll_white = smooth_noise_levels(ri, None, B_all[:n_int, by_mode[:nc]], lambdas=(), whitener=T)[2]
     best = None
     for n_modes in SMOOTH_MODES:
         for slope in SMOOTH_SLOPES:
-            B_k = P.smooth_basis(n_modes, slope)
-            fit_k = smooth_noise_levels(ri, Ri, B_k[:n_int], whitener=T)
+            fit_k, B_k = fits[n_modes, slope]
             if best is None or fit_k[2] > best[0][2]:
                 best = (fit_k, B_k, n_modes, slope)
     (s_w2, s_s2, ll), B, n_modes, slope = best
     if s_s2 <= 0 or 2.0 * (ll - ll_white) < SMOOTH_LR:
         return None
-    white = min(s_w2 * float(np.sum(Ri * Ri)) / max(float(ri @ ri), 1e-300), 1.0)
+    white = min(s_w2 * T.frob2 / max(float(ri @ ri), 1e-300), 1.0)
     U, sv, _ = np.linalg.svd(B[:n_int], full_matrices=False)
     Q = U[:, sv > 1e-10 * sv.max()]
     r_white = ri - Q @ (Q.T @ ri)
