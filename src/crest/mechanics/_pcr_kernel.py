@@ -20,14 +20,20 @@ and for a circular rod (``Kse = diag(GA, GA, EA)``, ``Kbt = diag(EI, EI, GJ)``)
 products.  Six columns per rod (unit base force / moment components, global
 frame) are integrated with the same RK4 stages as the state, the body-frame
 kernel's scheme (``_kernel.tip_tangent_row``): a 4th-order discretization of
-the variational equations, ~1e-9 relative from the derivative of the discrete
-map at 48 steps (tests/mechanics/test_pcr_sensitivities.py checks both against
-central differences).
+the variational equations, not the derivative of the discrete map (the RK4
+stages leave SO(3), which ``theta`` cannot follow).  The two differ by the
+integration error: up to 1e-6 relative per column at 48 steps under the
+bench's 5 N, 8.1e-7 on the actuation Jacobian, 1.0e-7 at 96 steps
+(tests/mechanics/test_pcr_sensitivities.py).  The exact derivative of the
+discrete map would carry ``dR`` as nine numbers, about twice the work.
 
 The unknowns, residual and scalings are those of ``_pcr._Problem`` (eqs.
-2.3-2.5); :func:`residual_jacobian` builds both from one integration of the six
-rods with their tangents, and :func:`newton` runs the whole damped Newton
-iteration of ``_pcr._newton`` compiled.
+2.3-2.5); :func:`evaluate` builds both from one integration of the six rods
+(with their tangents), and :func:`newton` runs the whole damped Newton
+iteration compiled.
+
+Compile cost: ~43 s CPU on a fresh numba cache (each jitted level that calls
+:func:`rod_tips` re-optimizes its inlined SIMD body); cached, under a second.
 """
 
 from __future__ import annotations
