@@ -182,13 +182,35 @@ def tracking(frames, solver):
     t0 = time.perf_counter()
     it = track(problems, solver=solver)
     first = next(it)
-    t1 = time.perf_counter()
+    t1, c1, n1 = time.perf_counter(), time.process_time(), dict(_counts)
     ests = [first] + list(it)
-    t2 = time.perf_counter()
+    t2, c2 = time.perf_counter(), time.process_time()
     fps = (frames - 1) / (t2 - t1)
     err = np.array([abs(e.magnitude[0] - 1.0) for e in ests[1:]])
     loc = np.array([abs(e.s[0] - 0.25) for e in ests[1:]])
-    return fps, t1 - t0, float(np.mean(err)), float(np.mean(loc)) * 100
+    per = {k: (_counts[k] - n1[k]) / (frames - 1) for k in _counts}
+    return fps, t1 - t0, float(np.mean(err)), float(np.mean(loc)) * 100, (frames - 1) / (c2 - c1), per
+
+
+#: integrations and robot rows of the tracking run (:func:`_counting`)
+_counts = {"integrations": 0, "rows": 0}
+
+
+def _counting():
+    """Count the estimator's integrations (calls of ``integrate_tendon``) and their robot rows."""
+    import crest.estimation._tendon as et
+
+    if getattr(et.integrate_tendon, "_counting", False):
+        return
+    inner = et.integrate_tendon
+
+    def counted(robot, alpha, *a, **k):
+        _counts["integrations"] += 1
+        _counts["rows"] += np.atleast_2d(alpha).shape[0]
+        return inner(robot, alpha, *a, **k)
+
+    counted._counting = True
+    et.integrate_tendon = counted
 
 
 def main():
@@ -289,10 +311,11 @@ def print_paired(args):
 
 
 def print_tracking(args):
-    fps, t_first, e_mag, e_loc = tracking(args.frames, args.solver)
-    print("\n| tracking mode | frames/s | first frame [s] | mean magnitude error [N] | mean location error [cm] |")
-    print("|---|---|---|---|---|")
-    print(f"| 1-DoF, one Gaussian, {args.frames} frames | {fps:.1f} | {t_first:.2f} | {e_mag:.3f} | {e_loc:.2f} |")
+    _counting()
+    fps, t_first, e_mag, e_loc, fps_cpu, per = tracking(args.frames, args.solver)
+    print("\n| tracking mode | frames/s wall (CPU) | integrations (robot rows) a frame | first frame [s] | mean magnitude error [N] | mean location error [cm] |")
+    print("|---|---|---|---|---|---|")
+    print(f"| 1-DoF, one Gaussian, {args.frames} frames | {fps:.1f} ({fps_cpu:.1f}) | {per['integrations']:.1f} ({per['rows']:.1f}) | {t_first:.2f} | {e_mag:.3f} | {e_loc:.2f} |")
 
 
 if __name__ == "__main__":
