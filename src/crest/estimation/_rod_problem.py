@@ -337,33 +337,27 @@ def _curve_rows(L, s_rev, y_rev, inv, tip_x, kse_inv, s_f, p_f, dp_f, tip):
 
 
 @njit(cache=True)
-def _point_rows(fused, interior, R_T, t_T, s_f, p_f, dp_f, guess, planar, s_out, r):
-    """Closest points and interior residuals of :meth:`RodShapeProblem.evaluate` (one compiled pass).
-
-    Per row ``b``: the points ``interior`` (Q, 3) [m] into the model frame (``R_T^T (q - t_T)``),
-    their closest points on the curve ``(s_f, p_f, dp_f)[b]`` from ``guess`` (B, Q) (arc lengths
-    into ``s_out``), and the offsets back in the world frame into ``r[b, :Q]`` (planar: the
-    signed in-plane normal distance) or ``r[b, :3Q]`` [m] (not whitened).  The products are
-    numpy's matmul's (``fused``: :func:`_matmul_is_fused`), so the residuals are bitwise those
-    of the numpy code this replaced.
-    """
-    B = guess.shape[0]
-    Q = interior.shape[0]
-    qm = np.empty((B, Q, 3))
-    for b in range(B):
+def _to_model(fused, interior, R_T, t_T, qm):
+    """``qm[b, k] = R_T[b]^T (interior[k] - t_T[b])``: the points (Q, 3) [m] in each row's model frame,
+    as numpy's ``(q - t) @ R_T`` gives it (``fused``: :func:`_matmul_is_fused`)."""
+    for b in range(qm.shape[0]):
         R = R_T[b]
-        for k in range(Q):
+        for k in range(interior.shape[0]):
             x0 = interior[k, 0] - t_T[b, 0]
             x1 = interior[k, 1] - t_T[b, 1]
             x2 = interior[k, 2] - t_T[b, 2]
             for i in range(3):
                 qm[b, k, i] = _dot3(fused, x0, x1, x2, R[0, i], R[1, i], R[2, i])
-    d_out = np.empty((B, Q, 3))
-    t_out = np.empty((B, Q, 3))
-    closest_points(s_f, p_f, dp_f, qm, guess, s_out, d_out, t_out)
-    for b in range(B):
+
+
+@njit(cache=True)
+def _offset_rows(fused, R_T, d_out, t_out, planar, r):
+    """The closest points' offsets ``d_out`` (B, Q, 3) (model frame) back in the world frame into
+    ``r[b, :Q]`` (planar: the signed in-plane normal distance, from the tangents ``t_out``) or
+    ``r[b, :3Q]`` [m] (not whitened), with numpy's ``d @ R_T^T`` products (``fused``)."""
+    for b in range(d_out.shape[0]):
         R = R_T[b]
-        for k in range(Q):
+        for k in range(d_out.shape[1]):
             d = d_out[b, k]
             w0 = _dot3(fused, d[0], d[1], d[2], R[0, 0], R[0, 1], R[0, 2])
             w1 = _dot3(fused, d[0], d[1], d[2], R[1, 0], R[1, 1], R[1, 2])
@@ -580,10 +574,14 @@ class RodShapeProblem(Problem):
         R_T, t_T, n0, m0 = np.empty((B, 3, 3)), np.empty((B, 3)), np.empty((B, 3)), np.empty((B, 3))
         r = np.empty((B, self.m_data))
         _frame_rows(_FUSED[0], _FUSED[1], sol.y, inv, reg, tip_m, self.q[0], self.q[-1], self.planar, R_T, t_T, n0, m0, r)
-        guess = np.ascontiguousarray(np.broadcast_to(self.s_interior if self._last_s is None else self._last_s, (B, nq)))
-        s_out = np.empty((B, nq))
-        # interior points: model frame, closest points, offsets back in the world frame (compiled)
-        _point_rows(_FUSED[0] and nq >= 2, self.interior, R_T, t_T, s_f, p_f, dp_f, guess, self.planar, s_out, r)
+        guess = np.broadcast_to(self.s_interior if self._last_s is None else self._last_s, (B, nq)).copy()  # writable: one compiled signature
+        # interior points: model frame, closest points, offsets back in the world frame (compiled;
+        # closest_points called from here keeps the passes' cold compile short)
+        fused = _FUSED[0] and nq >= 2
+        qm, d_out, t_out, s_out = np.empty((B, nq, 3)), np.empty((B, nq, 3)), np.empty((B, nq, 3)), np.empty((B, nq))
+        _to_model(fused, self.interior, R_T, t_T, qm)
+        closest_points(s_f, p_f, dp_f, qm, guess, s_out, d_out, t_out)
+        _offset_rows(fused, R_T, d_out, t_out, self.planar, r)
         if self.prior_tau is not None:
             if getattr(self, "prior_matrix", None) is not None:
                 pr = F[:, self.prior_rows] @ self.prior_matrix.T
