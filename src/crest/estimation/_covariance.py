@@ -149,33 +149,54 @@ def low_rank_whitener(Q, S):
 
 
 def _profile(lams, mu, zt2, rest, n):
-    """``(loglik, s_w2)`` (G,) of the profiled likelihood at ``lambda`` in ``lams`` (G,) (see :func:`smooth_noise_levels`)."""
-    d = 1.0 + lams[:, None] * mu[None, :]
-    s_w2 = (np.sum(zt2 / d, axis=1) + rest) / n
-    return -0.5 * (n * np.log(np.maximum(s_w2, 1e-300)) + np.sum(np.log(d), axis=1)), s_w2
+    """``(loglik, s_w2)`` (K, G) of the profiled likelihood at ``lambda = lams`` (K, G) for K spectra ``mu``,
+    ``zt2`` (K, w) (zero-padded: ``mu = 0`` adds nothing), ``rest`` (K,) (see :func:`smooth_noise_levels`)."""
+    d = 1.0 + lams[:, :, None] * mu[:, None, :]
+    s_w2 = (np.sum(zt2[:, None, :] / d, axis=2) + rest[:, None]) / n
+    return -0.5 * (n * np.log(np.maximum(s_w2, 1e-300)) + np.sum(np.log(d), axis=2)), s_w2
 
 
-def _best(best, lams, mu, zt2, rest, n):
-    """The largest ``(loglik, lambda)`` among ``best`` and ``lams`` (ties: the larger lambda)."""
-    ll = _profile(lams, mu, zt2, rest, n)[0]
-    for i in np.flatnonzero(ll >= np.nanmax(ll, initial=-np.inf)):
-        best = max(best, (float(ll[i]), float(lams[i])))
+def _best(best, lams, ll, s_w2):
+    """``(loglik, lambda, s_w2)``: the largest ``(loglik, lambda)`` among ``best`` and ``(ll, lams)`` (G,)
+    (ties: the larger lambda; NaN never) and the white level there."""
+    ok = ~np.isnan(ll)
+    if ok.any():
+        for i in np.flatnonzero(ll == ll[ok].max()):
+            best = max(best, (float(ll[i]), float(lams[i]), float(s_w2[i])))
     return best
 
 
-def _reml(mu, zt2, zz, n, lambdas):
-    """``(s_w2, s_s2, loglik)`` from the spectrum ``mu`` of ``C C^T``, the whitened residuals' squared
-    components ``zt2`` along its vectors, their squared norm ``zz`` and number ``n`` (:func:`smooth_noise_levels`)."""
-    rest = max(zz - float(np.sum(zt2)), 0.0)
-    best = (float(_profile(np.zeros(1), mu, zt2, rest, n)[0][0]), 0.0)
-    scale = 1.0 / max(float(mu.max()) if mu.size else 0.0, 1e-300)
-    grid = scale * np.logspace(-3, 5, 33) if lambdas is None else np.asarray(lambdas, float)
-    best = _best(best, grid, mu, zt2, rest, n)
-    if best[1] > 0:
-        best = _best(best, best[1] * np.logspace(-0.25, 0.25, 11), mu, zt2, rest, n)
-    ll, lam = best
-    s_w2 = float(_profile(np.array([lam]), mu, zt2, rest, n)[1][0])
-    return s_w2, lam * s_w2, ll
+#: the lambda grid of :func:`smooth_noise_levels` (times 1 / max mu) and its refinement around the best
+_GRID, _REFINE = np.logspace(-3, 5, 33), np.logspace(-0.25, 0.25, 11)
+
+
+def _reml(spectra, zz, n, lambdas):
+    """``[(s_w2, s_s2, loglik)]`` for each ``(mu, zt2)`` of ``spectra``: the spectrum ``mu`` of ``C C^T`` and
+    the whitened residuals' squared components ``zt2`` along its vectors; ``zz`` their squared norm and
+    ``n`` their number (:func:`smooth_noise_levels`; the likelihoods of all spectra at once)."""
+    mu, zt2 = np.zeros((2, len(spectra), max(len(m) for m, _ in spectra)))
+    for i, (m, z) in enumerate(spectra):
+        mu[i, : len(m)], zt2[i, : len(z)] = m, z
+    rest = np.maximum(zz - np.sum(zt2, axis=1), 0.0)
+    if lambdas is None:
+        scale = 1.0 / np.maximum(np.max(mu, axis=1, initial=0.0), 1e-300)
+        grid = scale[:, None] * _GRID[None, :]
+    else:
+        grid = np.broadcast_to(np.asarray(lambdas, float), (len(spectra), len(lambdas)))
+    # lambda = 0 first: white residuals
+    lams = np.concatenate([np.zeros((len(spectra), 1)), grid], axis=1)
+    best = [_best((-np.inf, -np.inf, np.nan), *args) for args in zip(lams, *_profile(lams, mu, zt2, rest, n))]
+    lams = np.array([b[1] for b in best])[:, None] * _REFINE[None, :]
+    refined = _profile(lams, mu, zt2, rest, n)
+    best = [_best(b, *args) if b[1] > 0 else b for b, *args in zip(best, lams, *refined)]
+    return [(s_w2, lam * s_w2, ll) for ll, lam, s_w2 in best]
+
+
+def white_loglik(r, whitener):
+    """The log-likelihood of :func:`smooth_noise_levels` at ``lambda = 0`` (white residuals; the same for every
+    basis): ``-n/2 log(|z|^2 / n)``, ``z`` the ``n`` whitened components of ``r``."""
+    zz = float(np.sum(whitener.solve(r) ** 2))
+    return -0.5 * whitener.rank * np.log(max(zz / whitener.rank, 1e-300))
 
 
 def smooth_noise_levels(r, R, B, lambdas=None, whitener=None):
@@ -222,9 +243,9 @@ def nested_smooth_noise_levels(r, R, B, sizes, lambdas=None, whitener=None):
     zz = float(rho @ rho)
     Z, Rz = np.linalg.qr(W.project(B))
     zc = Z.T @ rho
-    out = []
+    spectra = []
     for c in sizes:
         U, sv, _ = np.linalg.svd(Rz[: min(c, Rz.shape[0]), :c], full_matrices=False)
         # mu: the nonzero eigenvalues of C C^T; the other directions have mu = 0
-        out.append(_reml(sv**2, (U.T @ zc[: U.shape[0]]) ** 2, zz, W.rank, lambdas))
-    return out
+        spectra.append((sv**2, (U.T @ zc[: U.shape[0]]) ** 2))
+    return _reml(spectra, zz, W.rank, lambdas)

@@ -15,7 +15,7 @@ import numpy as np
 from ..mechanics import DEFAULT_STEPS, Rod
 from ._init import AngleData, fourier_start, point_load_starts
 from ._rod_problem import DECREMENT_TOL, DiracModel, FourierModel, GaussianModel, RodShapeProblem
-from ._covariance import inverse_psd, inverse_split, inverse_split_rows, low_rank_whitener, nested_smooth_noise_levels, smooth_noise_levels
+from ._covariance import inverse_psd, inverse_split, inverse_split_rows, low_rank_whitener, nested_smooth_noise_levels, white_loglik
 from ._selection import bic, select_by_bic, undetermined_loads
 from ._solvers import SOLVERS, solve, solve_from_starts
 from ._threads import one_blas_thread
@@ -395,7 +395,7 @@ def _interior_whitener(Jd, r, n_int, cov_res, s2):
 
 
 def _smooth_part(P, Jd, r, n_int, cov_res, s2):
-    """The smooth error's share of the data rows' errors (:func:`smooth_noise_levels`), or None.
+    """The smooth error's share of the data rows' errors (:func:`~crest.estimation._covariance.smooth_noise_levels`), or None.
 
     ``Jd`` (m_data, n) whitened Jacobian, ``r`` (m_data,) residuals, ``n_int`` interior rows,
     ``cov_res`` (n, n) the resolved covariance at level ``s2`` (the hat matrix is
@@ -417,7 +417,7 @@ def _smooth_part(P, Jd, r, n_int, cov_res, s2):
         levels = nested_smooth_noise_levels(ri, None, B_all[:n_int, by_mode], [nc * (k + 1) for k in SMOOTH_MODES], whitener=T)
         for n_modes, fit_k in zip(SMOOTH_MODES, levels):
             fits[n_modes, slope] = fit_k, B_all[:, np.arange(B_all.shape[1]).reshape(nc, K + 1)[:, : n_modes + 1].ravel()]
-    ll_white = smooth_noise_levels(ri, None, B_all[:n_int, by_mode[:nc]], lambdas=(), whitener=T)[2]
+    ll_white = white_loglik(ri, T)
     best = None
     for n_modes in SMOOTH_MODES:
         for slope in SMOOTH_SLOPES:
