@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from crest.estimation import _estimate, fit_rod
-from crest.estimation._covariance import smooth_noise_levels
+from crest.estimation._covariance import nested_smooth_noise_levels, smooth_noise_levels, white_loglik
 from crest.estimation._threads import one_blas_thread
 
 _spec = importlib.util.spec_from_file_location("bench_trust", Path(__file__).resolve().parents[2] / "benchmarks" / "bench_trust.py")
@@ -142,3 +142,186 @@ def test_smooth_basis_is_the_residuals_response_to_a_smooth_error(three_d):
         P2 = RodShapeProblem(rod, P.model, q + dq, s, planar=P.planar, steps=P.steps)
         dr = (P2.evaluate(fit.x[None, :]).r[0, : P.m_data] - r0) / eps
         assert dr == pytest.approx(B[:, col], rel=2e-3, abs=2e-3 * np.abs(B[:, col]).max())
+
+
+# --- the fast (low-rank) smooth part against the dense formulas it replaced (81437b0) -----------------
+
+
+def _dense_residual_whitener(R):
+    """The dense reference (81437b0): ``T`` (n_obs, p), ``T^T R R^T T = I`` on the range of ``R R^T``."""
+    w0, U0 = np.linalg.eigh(R @ R.T)
+    ok = w0 > 1e-9 * max(w0.max(), 1e-300)
+    return U0[:, ok] / np.sqrt(w0[ok])
+
+
+def _dense_smooth_noise_levels(r, R, B, lambdas=None, whitener=None):
+    """The dense reference (81437b0) of :func:`smooth_noise_levels`."""
+    T = _dense_residual_whitener(R) if whitener is None else whitener
+    zr = T.T @ r
+    U, sv, _ = np.linalg.svd(T.T @ (R @ B), full_matrices=False)
+    mu = sv**2
+    zt2 = (U.T @ zr) ** 2
+    rest = max(float(zr @ zr) - float(np.sum(zt2)), 0.0)
+    n = zr.size
+
+    def profile(lam):
+        d = 1.0 + lam * mu
+        s_w2 = (float(np.sum(zt2 / d)) + rest) / n
+        return -0.5 * (n * np.log(max(s_w2, 1e-300)) + float(np.sum(np.log(d)))), s_w2
+
+    best = (profile(0.0)[0], 0.0)
+    scale = 1.0 / max(float(mu.max()) if mu.size else 0.0, 1e-300)
+    grid = scale * np.logspace(-3, 5, 33) if lambdas is None else np.asarray(lambdas, float)
+    for lam in grid:
+        best = max(best, (profile(lam)[0], lam))
+    if best[1] > 0:
+        for lam in best[1] * np.logspace(-0.25, 0.25, 11):
+            best = max(best, (profile(lam)[0], lam))
+    ll, lam = best
+    s_w2 = profile(lam)[1]
+    return s_w2, lam * s_w2, ll
+
+
+def _dense_interior(Jd, r, n_int, cov_res, s2):
+    """The dense reference (81437b0) of ``_estimate._interior_whitener``: ``(ri, Ri)`` with ``Ri`` (n_int, n_int)."""
+    H = Jd[:n_int] @ cov_res @ Jd.T / s2
+    R = np.eye(len(r))[:n_int] - H
+    Na = np.linalg.svd(R[:, n_int:], full_matrices=False)[0]
+    ri = r[:n_int] - Na @ (Na.T @ r[:n_int])
+    return ri, R[:, :n_int] - Na @ (Na.T @ R[:, :n_int])
+
+
+def _dense_smooth_part(P, Jd, r, n_int, cov_res, s2):
+    """The dense reference (81437b0) of ``_estimate._smooth_part``."""
+    ri, Ri = _dense_interior(Jd, r, n_int, cov_res, s2)
+    T = _dense_residual_whitener(Ri)
+    ll_white = _dense_smooth_noise_levels(ri, Ri, P.smooth_basis(0)[:n_int], lambdas=(), whitener=T)[2]
+    best = None
+    for n_modes in _estimate.SMOOTH_MODES:
+        for slope in _estimate.SMOOTH_SLOPES:
+            B_k = P.smooth_basis(n_modes, slope)
+            fit_k = _dense_smooth_noise_levels(ri, Ri, B_k[:n_int], whitener=T)
+            if best is None or fit_k[2] > best[0][2]:
+                best = (fit_k, B_k, n_modes, slope)
+    (s_w2, s_s2, ll), B, n_modes, slope = best
+    if s_s2 <= 0 or 2.0 * (ll - ll_white) < _estimate.SMOOTH_LR:
+        return None
+    white = min(s_w2 * float(np.sum(Ri * Ri)) / max(float(ri @ ri), 1e-300), 1.0)
+    U, sv, _ = np.linalg.svd(B[:n_int], full_matrices=False)
+    Q = U[:, sv > 1e-10 * sv.max()]
+    r_white = ri - Q @ (Q.T @ ri)
+    return dict(B=B, s_s2=s_s2, s_w2=s_w2, white=white, r_white=r_white, sigma_smooth=float(np.sqrt(s_s2 * (1.0 + 0.5 * np.sum((1.0 + np.arange(1, n_modes + 1)) ** -slope)))), n_modes=n_modes, slope=slope)
+
+
+REL = 1e-9
+
+
+def _assert_same_smooth_part(fast, dense):
+    assert (fast is None) == (dense is None)
+    if fast is None:
+        return
+    assert fast["n_modes"] == dense["n_modes"] and fast["slope"] == dense["slope"]
+    assert np.array_equal(fast["B"], dense["B"])
+    for key in ("s_s2", "s_w2", "white", "sigma_smooth"):
+        assert fast[key] == pytest.approx(dense[key], rel=REL), key
+    assert fast["r_white"] == pytest.approx(dense["r_white"], rel=REL, abs=REL * np.abs(dense["r_white"]).max())
+
+
+def _assert_same_candidates(P, Jd, r, n_int, cov_res, s2):
+    """Every candidate basis' ``(s_w2, s_s2, loglik)`` and the white log-likelihood, fast vs dense."""
+    ri, T = _estimate._interior_whitener(Jd, r, n_int, cov_res, s2)
+    ri_d, Ri = _dense_interior(Jd, r, n_int, cov_res, s2)
+    Td = _dense_residual_whitener(Ri)
+    assert T.rank == Td.shape[1]
+    for slope in _estimate.SMOOTH_SLOPES:
+        by_mode, bases = _estimate._smooth_bases(P, slope)
+        fast = nested_smooth_noise_levels(ri, None, by_mode[:n_int], [B.shape[1] for B in bases], whitener=T)
+        for k, B, got in zip(_estimate.SMOOTH_MODES, bases, fast):
+            assert np.array_equal(B, P.smooth_basis(k, slope))  # the nested columns are smooth_basis' own
+            assert got == pytest.approx(_dense_smooth_noise_levels(ri_d, Ri, B[:n_int], whitener=Td), rel=REL)
+    assert white_loglik(ri, T) == pytest.approx(_dense_smooth_noise_levels(ri_d, Ri, P.smooth_basis(0)[:n_int], lambdas=(), whitener=Td)[2], rel=REL)
+
+
+class _CosineRows:
+    """A stand-in for a rod problem's :meth:`smooth_basis`: column (coordinate c, mode k) is ``M_c cos(pi k t)``."""
+
+    def __init__(self, M, t):
+        self.M, self.t = M, t
+
+    def smooth_basis(self, n_modes, slope=0.0):
+        k = np.arange(n_modes + 1)
+        phi = np.cos(np.pi * k[None, :] * self.t[:, None]) * (1.0 + k) ** (-0.5 * slope)
+        return np.column_stack([Mc @ phi[:, j] for Mc in self.M for j in range(n_modes + 1)])  # a column per product: the same bits in every basis
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_low_rank_smooth_part_equals_the_dense_one_on_random_fits(seed):
+    """Random linear fits (n = 4-9 smooth unknowns, 4 or 6 anchor rows, 60-150 interior rows) with
+    white + smooth residuals (none, weak, strong; 3-9 true modes): each candidate's levels and
+    likelihood and the returned smooth part (None or not) equal the dense formulas' to 1e-9 relative
+    (measured <= ~1e-13 on the real fits' candidates)."""
+    rng = np.random.default_rng([seed, 17])
+    n_int, na, n = int(rng.integers(60, 150)), int(rng.choice([4, 6])), int(rng.integers(6, 10))
+    t = np.linspace(0, 1, n_int + na)
+    Jd = np.column_stack([np.cos(np.pi * j * t + rng.uniform(0, np.pi)) for j in range(n)]) * rng.uniform(0.1, 10, n)
+    Jd[n_int:] += rng.standard_normal((na, n))  # anchors: rows of their own
+    s2 = float(rng.uniform(0.5, 2.0))
+    cov_res = s2 * np.linalg.inv(Jd.T @ Jd)
+    P = _CosineRows([rng.standard_normal((n_int + na, n_int + na)) * 0.1 + np.eye(n_int + na) for _ in range(2)], t)
+    B = P.smooth_basis(int(rng.integers(2, 9)))  # the true modes
+    e = rng.standard_normal(n_int + na) + B @ ([0.0, 0.3, 3.0][seed % 3] * rng.standard_normal(B.shape[1]))
+    r = e - Jd @ (cov_res @ (Jd.T @ e)) / s2
+    args = (P, Jd, r, n_int, cov_res, s2)
+    _assert_same_candidates(*args)
+    _assert_same_smooth_part(_estimate._smooth_part(*args), _dense_smooth_part(*args))
+
+
+def test_smooth_noise_levels_of_a_dense_map_equals_the_dense_formula():
+    """:func:`smooth_noise_levels` given ``R`` itself (square, and a subset of its rows) equals the dense formula."""
+    rng = np.random.default_rng(3)
+    m = 120
+    s = np.linspace(0, 1, m)
+    B = np.cos(np.pi * np.arange(7)[None, :] * s[:, None])
+    J = np.column_stack([s**k for k in range(5)])
+    R = np.eye(m) - J @ np.linalg.pinv(J)
+    for rows in (slice(None), slice(10, 100)):
+        r = (R @ (rng.standard_normal(m) + B @ (2.0 * rng.standard_normal(7))))[rows]
+        assert smooth_noise_levels(r, R[rows], B) == pytest.approx(_dense_smooth_noise_levels(r, R[rows], B), rel=REL)
+
+
+def _three_d_with_smooth_error(seed):
+    from _support.reference import issue_3d
+
+    rod, q, s, sh = issue_3d(seed)
+    q = q.copy()
+    q += bench_trust.gp_error(s, NOISE, np.random.default_rng([seed, 17]), dims=3)
+    return rod, q, s, sh
+
+
+@pytest.mark.parametrize("case", ["planar", "three_d"])
+def test_fits_with_the_low_rank_smooth_part_equal_those_with_the_dense_one(case, monkeypatch):
+    """A real dirac fit (planar: held-out GP seed 202; 3-D registered: GP smooth error, seed 0), both
+    with a smooth part detected: the smooth part on the fit's own Jacobian, and the fit's sigmas,
+    chosen number of modes and flags with the dense smooth part, equal to 1e-9 relative."""
+    rod, q, s, _ = bench_trust.planar_case(NOISE, 202, NOISE, "gp") if case == "planar" else _three_d_with_smooth_error(0)
+    calls = []
+    fast_part = _estimate._smooth_part
+
+    def recording(*args):
+        out = fast_part(*args)
+        calls.append((args, out))
+        return out
+
+    monkeypatch.setattr(_estimate, "_smooth_part", recording)
+    fast = fit_rod(rod, q, s, method="dirac", K=1)
+    assert calls and calls[-1][1] is not None  # a smooth part was detected
+    for args, out in calls:
+        _assert_same_candidates(*args)
+        _assert_same_smooth_part(out, _dense_smooth_part(*args))
+    monkeypatch.setattr(_estimate, "_smooth_part", _dense_smooth_part)
+    dense = fit_rod(rod, q, s, method="dirac", K=1)
+    assert fast.converged == dense.converged and fast.determined == dense.determined
+    assert fast.extra["smooth"]["n_modes"] == dense.extra["smooth"]["n_modes"]
+    for a, b in zip(fast.loads, dense.loads, strict=True):
+        assert (a.s, a.magnitude) == (b.s, b.magnitude)
+        assert a.s_std == pytest.approx(b.s_std, rel=REL) and a.magnitude_std == pytest.approx(b.magnitude_std, rel=REL)

@@ -394,6 +394,18 @@ def _interior_whitener(Jd, r, n_int, cov_res, s2):
     return ri, low_rank_whitener(Q, S)
 
 
+def _smooth_bases(P, slope):
+    """``(by_mode, bases)``: ``P.smooth_basis(max(SMOOTH_MODES), slope)`` (m_data, nc (K + 1)) with its
+    columns mode-major (the bases of modes 0..k are its leading nc (k + 1) columns, for
+    :func:`~crest.estimation._covariance.nested_smooth_noise_levels`) and the bases of
+    ``SMOOTH_MODES``, columns of it as :meth:`RodShapeProblem.smooth_basis` gives them
+    (column (coordinate, k), coordinate-major): one basis computed, not one per candidate."""
+    K = max(SMOOTH_MODES)
+    B_all = P.smooth_basis(K, slope)
+    cols = np.arange(B_all.shape[1]).reshape(-1, K + 1)  # (coordinate, k)
+    return B_all[:, cols.T.ravel()], [B_all[:, cols[:, : k + 1].ravel()] for k in SMOOTH_MODES]
+
+
 def _smooth_part(P, Jd, r, n_int, cov_res, s2):
     """The smooth error's share of the data rows' errors (:func:`~crest.estimation._covariance.smooth_noise_levels`), or None.
 
@@ -409,14 +421,10 @@ def _smooth_part(P, Jd, r, n_int, cov_res, s2):
     ri, T = _interior_whitener(Jd, r, n_int, cov_res, s2)
     fits = {}
     for slope in SMOOTH_SLOPES:
-        # the bases of fewer modes are columns of the largest (column (coordinate, k), coordinate-major)
-        K = max(SMOOTH_MODES)
-        B_all = P.smooth_basis(K, slope)
-        nc = B_all.shape[1] // (K + 1)
-        by_mode = np.arange(B_all.shape[1]).reshape(nc, K + 1).T.ravel()  # mode-major: modes 0..k lead
-        levels = nested_smooth_noise_levels(ri, None, B_all[:n_int, by_mode], [nc * (k + 1) for k in SMOOTH_MODES], whitener=T)
-        for n_modes, fit_k in zip(SMOOTH_MODES, levels):
-            fits[n_modes, slope] = fit_k, B_all[:, np.arange(B_all.shape[1]).reshape(nc, K + 1)[:, : n_modes + 1].ravel()]
+        by_mode, bases = _smooth_bases(P, slope)
+        levels = nested_smooth_noise_levels(ri, None, by_mode[:n_int], [B_k.shape[1] for B_k in bases], whitener=T)
+        for n_modes, fit_k, B_k in zip(SMOOTH_MODES, levels, bases):
+            fits[n_modes, slope] = fit_k, B_k
     ll_white = white_loglik(ri, T)
     best = None
     for n_modes in SMOOTH_MODES:
