@@ -14,6 +14,7 @@ distributed loads (Fourier) get the same linear fit on their coefficients.
 
 from __future__ import annotations
 
+import functools
 import itertools
 
 import numpy as np
@@ -69,6 +70,17 @@ class AngleData:
         return self._at_chords(_cumtrapz(m, s)) / self.EI
 
 
+@functools.lru_cache(maxsize=8)
+def _combos(M: int, K: int) -> np.ndarray:
+    """``(C, K)`` all ``K``-subsets of ``range(M)`` in lexicographic order (read-only, cached)."""
+    if K == 0:
+        c = np.zeros((1, 0), dtype=int)  # the one empty subset
+    else:
+        c = np.fromiter(itertools.chain.from_iterable(itertools.combinations(range(M), K)), dtype=int).reshape(-1, K)
+    c.flags.writeable = False
+    return c
+
+
 def point_load_starts(data: AngleData, L: float, K: int, *, spacing=None, min_sep=0.006, n_starts=3, exclude=0.01):
     """Up to ``n_starts`` ``(mu (K,), a (K,), theta0, rss)`` for K point loads, best first.
 
@@ -90,7 +102,8 @@ def point_load_starts(data: AngleData, L: float, K: int, *, spacing=None, min_se
     gy = G @ y
     yy = y @ y
     sy = one @ y
-    combos = np.array([c for c in itertools.combinations(range(len(grid)), K) if np.all(np.diff(grid[list(c)]) >= min_sep)], dtype=int)
+    combos = _combos(len(grid), K)
+    combos = combos[np.all(np.diff(grid[combos], axis=1) >= min_sep, axis=1)]
     if combos.size == 0:
         return []
     n = K + 1
