@@ -88,27 +88,74 @@ def _bounded_step(S, u, A, g, free, damping):
     (least squares on a singular ``A``).  Returns ``(h, fixed, M)``: the step (n,), the
     unknowns fixed on a bound by it, and the damped matrix of the re-solved system.
     """
+    H, fixed, Ms = _bounded_steps(S, u, A, g, free, (damping,))
+    return H[0], fixed[0], Ms[0]
+
+
+def _eye(k: int) -> np.ndarray:
+    """``np.eye(k)``, read-only and cached (the damping's identity, allocated once per size)."""
+    e = _EYES.get(k)
+    if e is None:
+        e = _EYES[k] = np.eye(k)
+        e.flags.writeable = False
+    return e
+
+
+_EYES: dict = {}
+
+
+def _damped_solve(A_f, rhs, damping):
+    """``(h, M)``: the solve of :func:`_bounded_step` on one set of free unknowns, ``M = A_f + damping I``."""
+    M = A_f + damping * _eye(A_f.shape[0])
+    if damping == 0:
+        return np.linalg.lstsq(M, rhs, rcond=1e-12)[0], M
+    try:
+        return np.linalg.solve(M, rhs), M
+    except np.linalg.LinAlgError:
+        return np.linalg.lstsq(M, rhs, rcond=None)[0], M
+
+
+def _bounded_steps(S, u, A, g, free, dampings):
+    """:func:`_bounded_step` at each of ``dampings`` (T,): ``(H (T, n), fixed (T, n), [M] * T)``.
+
+    The same arithmetic as one call per damping (every result bitwise equal), with the
+    shared work done once: the free block of ``A``, the damped systems solved in one batched
+    call (LAPACK's ``gesv`` per matrix, as single calls do), one projection of all trial steps.
+    """
     n = u.size
-
-    def solve_on(f, rhs):
-        M = A[np.ix_(f, f)] + damping * np.eye(int(f.sum()))
-        if damping == 0:
-            return np.linalg.lstsq(M, rhs, rcond=1e-12)[0], M
+    T = len(dampings)
+    all_free = bool(free.all())
+    k = n if all_free else int(np.count_nonzero(free))
+    A_f = A if all_free else A[np.ix_(free, free)]
+    rhs = -g if all_free else -g[free]
+    eye = _eye(k)
+    Ms = [A_f + d * eye for d in dampings]
+    sols = None
+    if T > 1 and all(d != 0 for d in dampings):
         try:
-            return np.linalg.solve(M, rhs), M
+            sols = np.linalg.solve(np.stack(Ms), np.broadcast_to(rhs, (T, k))[..., None])[..., 0]
         except np.linalg.LinAlgError:
-            return np.linalg.lstsq(M, rhs, rcond=None)[0], M
-
-    h = np.zeros(n)
-    h[free], M = solve_on(free, -g[free])
-    target = S.project(u + h)
-    fixed = free & (np.abs(target - (u + h)) > 1e-12 * (1.0 + np.abs(u)))
-    if np.any(fixed):
-        f = free & ~fixed
+            sols = None  # one of them singular: each on its own (with its lstsq fallback)
+    if sols is None:
+        sols = [_damped_solve(A_f, rhs, d)[0] for d in dampings]
+    H = np.zeros((T, n))
+    if all_free:
+        H[:] = sols
+    else:
+        H[:, free] = sols
+    target = S.project(u[None, :] + H)
+    fixed = free[None, :] & (np.abs(target - (u[None, :] + H)) > 1e-12 * (1.0 + np.abs(u))[None, :])
+    for i in np.nonzero(fixed.any(axis=1))[0]:
+        fx = fixed[i]
+        f = free & ~fx
         h = np.zeros(n)
-        h[fixed] = target[fixed] - u[fixed]
-        h[f], M = solve_on(f, -(g[f] + A[np.ix_(f, fixed)] @ h[fixed])) if np.any(f) else (h[f], np.zeros((0, 0)))
-    return h, fixed, M
+        h[fx] = target[i, fx] - u[fx]
+        if f.any():
+            h[f], Ms[i] = _damped_solve(A[np.ix_(f, f)], -(g[f] + A[np.ix_(f, fx)] @ h[fx]), dampings[i])
+        else:
+            Ms[i] = np.zeros((0, 0))
+        H[i] = h
+    return H, fixed, Ms
 
 
 def _decrement(S, u, A, g, free) -> float:
@@ -235,12 +282,8 @@ def levenberg_marquardt(
                 converged, message = True, "Gauss-Newton decrement below tolerance"
                 break
         it += 1
-        H = np.zeros((trial.size, n))
-        Ms, frees = [], []
-        for i, t in enumerate(trial):
-            H[i], fixed, M = _bounded_step(S, u, A, g, free, mu * t)
-            Ms.append(M)
-            frees.append(free & ~fixed)
+        H, fixed, Ms = _bounded_steps(S, u, A, g, free, mu * trial)
+        frees = free[None, :] & ~fixed
         if accel:
             # geodesic acceleration: rvv ~ second directional derivative of r along h
             tt = 0.1
