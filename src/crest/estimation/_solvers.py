@@ -133,7 +133,9 @@ def _bounded_steps(S, u, A, g, free, dampings):
     sols = None
     if T > 1 and all(d != 0 for d in dampings):
         try:
-            sols = np.linalg.solve(np.stack(Ms), np.broadcast_to(rhs, (T, k))[..., None])[..., 0]
+            B = np.empty((T, k, 1))
+            B[:] = rhs[:, None]
+            sols = np.linalg.solve(np.stack(Ms), B)[..., 0]
         except np.linalg.LinAlgError:
             sols = None  # one of them singular: each on its own (with its lstsq fallback)
     if sols is None:
@@ -160,10 +162,22 @@ def _bounded_steps(S, u, A, g, free, dampings):
 
 def _decrement(S, u, A, g, free) -> float:
     """:func:`gn_decrement` of the bounded undamped step (:func:`_bounded_step`): the cost it
-    would remove by the local model; equal to ``gn_decrement`` when no bound stops it."""
-    h, fixed, _ = _bounded_step(S, u, A, g, free, 0.0)
-    if not np.any(fixed):
-        return gn_decrement(A, g, free)
+    would remove by the local model; equal to ``gn_decrement`` when no bound stops it.
+
+    Then it is computed from that step, ``h_f = -lstsq(A_ff, g_f)``, without a second
+    least-squares solve: the step's matrix ``A_ff + 0 I`` is ``A_ff`` bit for bit unless
+    ``A_ff`` holds a ``-0.0`` (then :func:`gn_decrement` solves again), and ``lstsq`` is odd
+    in its right-hand side up to the signs of zeros, so the value is the same.
+    """
+    H, fixed, _ = _bounded_steps(S, u, A, g, free, (0.0,))
+    h = H[0]
+    if not fixed[0].any():
+        all_free = bool(free.all())
+        A_f = A if all_free else A[np.ix_(free, free)]
+        if h.size == 0 or np.any((A_f == 0) & np.signbit(A_f)):
+            return gn_decrement(A, g, free)
+        g_f, h_f = (g, h) if all_free else (g[free], h[free])
+        return 0.5 * float(g_f @ -h_f) if g_f.size else 0.0
     return max(-(g @ h) - 0.5 * h @ A @ h, 0.0)
 
 
