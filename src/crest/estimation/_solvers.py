@@ -129,24 +129,32 @@ def _bounded_steps(S, u, A, g, free, dampings):
     A_f = A if all_free else A[np.ix_(free, free)]
     rhs = -g if all_free else -g[free]
     eye = _eye(k)
-    Ms = [A_f + d * eye for d in dampings]
     sols = None
     if T > 1 and all(d != 0 for d in dampings):
+        St = A_f + np.asarray(dampings, dtype=float)[:, None, None] * eye
+        Ms = list(St)
+        B = np.empty((T, k, 1))
+        B[:] = rhs[:, None]
         try:
-            B = np.empty((T, k, 1))
-            B[:] = rhs[:, None]
-            sols = np.linalg.solve(np.stack(Ms), B)[..., 0]
+            sols = np.linalg.solve(St, B)[..., 0]
         except np.linalg.LinAlgError:
             sols = None  # one of them singular: each on its own (with its lstsq fallback)
     if sols is None:
-        sols = [_damped_solve(A_f, rhs, d)[0] for d in dampings]
+        sols, Ms = [], []
+        for d in dampings:
+            h_f, M = _damped_solve(A_f, rhs, d)
+            sols.append(h_f)
+            Ms.append(M)
     H = np.zeros((T, n))
     if all_free:
         H[:] = sols
     else:
         H[:, free] = sols
-    target = S.project(u[None, :] + H)
-    fixed = free[None, :] & (np.abs(target - (u[None, :] + H)) > 1e-12 * (1.0 + np.abs(u))[None, :])
+    V = u + H
+    target = S.project(V)
+    fixed = free & (np.abs(target - V) > 1e-12 * (1.0 + np.abs(u)))
+    if not fixed.any():
+        return H, fixed, Ms
     for i in np.nonzero(fixed.any(axis=1))[0]:
         fx = fixed[i]
         f = free & ~fx
