@@ -23,6 +23,7 @@ internally by ``x_scale`` to order one (the damping and the convergence tests ac
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -293,8 +294,10 @@ def levenberg_marquardt(
     it = 0
     converged, message = False, f"no convergence after {max_iter} iterations"
     small_gain, history, fresh = 0, [cost], True
+    free = None  # S.free(u, g), recomputed only when u and g change
     while it < max_iter:
-        free = S.free(u, g)
+        if free is None:
+            free = S.free(u, g)
         if np.max(np.abs(g[free]), initial=0.0) <= gtol * (1.0 + cost):
             converged, message = True, "gradient below tolerance"
             break
@@ -334,7 +337,7 @@ def levenberg_marquardt(
         h = H[k]
         pred = -(g @ h) - 0.5 * h @ A @ h  # predicted reduction of the model
         actual = cost - costs[k]
-        small_step = np.linalg.norm(h) <= xtol * (xtol + np.linalg.norm(u))
+        small_step = math.sqrt(h @ h) <= xtol * (xtol + math.sqrt(u @ u))  # = np.linalg.norm, bit for bit
         if actual > 0 and np.isfinite(costs[k]):
             rho = actual / pred if pred > 0 else 1.0
             mu = mu * trial[k] * max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
@@ -344,6 +347,7 @@ def levenberg_marquardt(
             history.append(cost)
             r, J = S.linearize(u, Rt[k])
             A, g = J.T @ J, J.T @ r
+            free = None
             fresh = True
             if small_step:
                 converged, message = True, "step below tolerance"
@@ -357,7 +361,8 @@ def levenberg_marquardt(
                 break
             if decrement_tol is not None:
                 fresh = False
-                if _decrement(S, u, A, g, S.free(u, g)) <= decrement_tol:
+                free = S.free(u, g)
+                if _decrement(S, u, A, g, free) <= decrement_tol:
                     converged, message = True, "Gauss-Newton decrement below tolerance"
                     break
             if stall is not None and len(history) > stall[0] and history[-stall[0] - 1] - cost < stall[1]:
