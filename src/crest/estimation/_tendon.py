@@ -99,6 +99,10 @@ def gaussian_magnitude(g: Gaussian, gamma, L) -> np.ndarray:
     return amp * np.sqrt(np.pi / sig) * frac
 
 
+_EYE6 = np.eye(6)
+_EYE6.flags.writeable = False
+
+
 def _broyden(Jinv, s, y):
     """Broyden's ("good") rank-one update of inverse Jacobians ``Jinv`` (B, 6, 6) after steps ``s``
     (B, 6) changed the residuals by ``y`` (B, 6): ``H + (s - H y) s^T H / (s^T H y)`` (the new
@@ -168,6 +172,20 @@ class TendonProblem(Problem):
             S = np.asarray(self.zeta_cov, dtype=float)
             self.Wz = np.linalg.inv(np.linalg.cholesky(S))
             self.zsig = np.sqrt(np.diag(S))
+        # per-problem constants, built once (read-only: shared by every evaluation)
+        self._sc = wrench_scale(self.robot)
+        K = self.n_loads
+        self._xs = np.concatenate([np.ones(2 * K), np.full(K, 0.05), np.ones(K), np.full(3, 1e-2), np.full(3, 1e-3), np.full(self.T, self.sigma_tau)])
+        ng, n, T = 4 * K, self.n, self.T
+        self._lt = np.concatenate([np.arange(ng), ng + 6 + np.arange(T)])  # the load and tension columns
+        # the prior rows of the Jacobian per scaled unknown (the priors are linear in the unknowns)
+        xs = self._xs
+        self._Jp = np.zeros((6 + K + T, n))
+        self._Jp[:6, ng : ng + 6] = self.Wz * xs[None, ng : ng + 6]
+        self._Jp[6 + np.arange(K), 3 * K + np.arange(K)] = xs[3 * K : 4 * K] / self.width_prior
+        self._Jp[6 + K + np.arange(T), ng + 6 + np.arange(T)] = xs[ng + 6 :] / self.sigma_tau
+        for a in (self._sc, self._xs, self._lt, self._Jp):
+            a.flags.writeable = False
         self._alpha = None  # warm start of the boundary-condition solve (scaled)
         self._Jinv = None
         self._last = None  # (x, alpha, solution) of the last single-row evaluation
@@ -207,11 +225,13 @@ class TendonProblem(Problem):
             L = self.robot.L
             mu = np.minimum(np.maximum(X[:, 2 * K : 3 * K], 0.0), L)  # np.clip, without its dispatch cost
             gamma[:, 2 * K : 3 * K] = sigmoid_bound_inverse(mu, L, self.gauss.eps)
-            sig = self.gauss.sigma(gamma)
+            g = self.gauss  # its sigma(gamma), without the batch check
+            sig = 0.5 / (g.w_min + (g.w_max - g.w_min) * 0.5 * (1.0 + np.tanh(gamma[:, 3 * K :]))) ** 2
             rs = np.sqrt(sig)
             frac = 0.5 * (erf(rs * (L - mu)) + erf(rs * mu))  # part on [0, L]
             a = np.sqrt(sig / np.pi) / frac
-            gamma[:, : 2 * K] *= np.concatenate([a, a], axis=1)
+            gamma[:, :K] *= a
+            gamma[:, K : 2 * K] *= a
         return gamma, X[:, k : k + 6], self.tau[None] + X[:, k + 6 :]
 
     def project(self, X) -> np.ndarray:
@@ -253,17 +273,21 @@ class TendonProblem(Problem):
         return {"trial_dampings": (1.0,), "accel": True, "xtol": 0.0, "ftol": 0.0, "decrement_tol": GAIN_TOL, "stall": (STALL_STEPS, STALL_TOL)}
 
     def x_scale(self) -> np.ndarray:
-        K = self.n_loads
-        return np.concatenate([np.ones(2 * K), np.full(K, 0.05), np.ones(K), np.full(3, 1e-2), np.full(3, 1e-3), np.full(self.T, self.sigma_tau)])
+        """Scales of the unknowns (read-only, built once): forces 1 N, centres 5 cm, width parameters 1,
+        rotations 10 mrad, translations 1 mm, tensions ``sigma_tau``."""
+        return self._xs
 
     def _loads(self, gamma):
         return [(self.gauss, gamma)] if self.n_loads else []
 
     def _rho(self, rho, B):
-        return np.broadcast_to(np.asarray(self.rho if rho is None else rho, dtype=float).reshape(-1), (B,))
+        if rho is None:
+            return np.full(B, float(self.rho))
+        r = np.asarray(rho, dtype=float).reshape(-1)
+        return r if r.shape == (B,) else np.broadcast_to(r, (B,))
 
     def _integrate(self, alpha_scaled, gamma, tau, rho=None):
-        sc = wrench_scale(self.robot)
+        sc = self._sc
         sol = integrate_tendon(self.robot, alpha_scaled * sc, np.maximum(tau, 0.0), self._rho(rho, len(alpha_scaled)), self._loads(gamma), steps=self.steps)
         return sol, sol.tip_wrench / sc
 
@@ -308,18 +332,18 @@ class TendonProblem(Problem):
             self._Jinv = self._jacobian_alpha(alpha[0], gamma[0], tau[0], rho[0])
         alpha0 = alpha.copy()
         sol, c = self._integrate(alpha, gamma, tau, rho)
-        norm = np.max(np.abs(c), axis=1)
+        norm = np.abs(c).max(axis=1)
         live = norm > tol
         shared = Jinv is None
         Jinv = np.repeat(self._Jinv[None], B, axis=0) if shared else np.array(Jinv, dtype=float)
         refreshes = 0
         for it in range(max_iter):
-            if not np.any(live):
+            if not live.any():
                 break
             step = np.einsum("bij,bj->bi", Jinv, c)
             alpha = np.where(live[:, None], alpha - step, alpha)
             sol, c_new = self._integrate(alpha, gamma, tau, rho)
-            new = np.max(np.abs(c_new), axis=1)
+            new = np.abs(c_new).max(axis=1)
             fin = np.isfinite(new)
             if not shared:
                 # per-row chord Jacobians: rows that contract slowly (a long step from
@@ -333,9 +357,11 @@ class TendonProblem(Problem):
                 c = c_new
                 continue
             upd = live & fin & (new > tol)
-            if np.any(upd):
+            if upd.all():
+                Jinv = _broyden(Jinv, -step, c_new - c)
+            elif upd.any():
                 Jinv[upd] = _broyden(Jinv[upd], -step[upd], c_new[upd] - c[upd])
-            if refreshes == 0 and np.any(upd & (new > 0.5 * norm)):
+            if refreshes == 0 and (upd & (new > 0.5 * norm)).any():
                 # no contraction even along the updated model: a Jacobian at row 0's iterate
                 Jinv[upd] = self._jacobian_alpha(alpha[0], gamma[0], tau[0], rho[0])
                 refreshes += 1
@@ -346,7 +372,7 @@ class TendonProblem(Problem):
             norm = np.where(fin, new, np.inf)
             c = c_new
         ok = norm <= max(tol * 10, 1e-8)
-        if rescue and not np.all(ok):
+        if rescue and not ok.all():
             bad = np.nonzero(~ok)[0]
             sc = wrench_scale(self.robot)
             bvp = solve_tendon(self.robot, np.maximum(tau[bad], 0.0), rho[bad], self._loads(gamma[bad]), steps=self.steps, guess=alpha0[bad] * sc, tol=tol, max_iter=40)
@@ -369,8 +395,12 @@ class TendonProblem(Problem):
         solve (default: predicted from the last linearization); ``rescue``:
         re-solve rows whose chord iteration fails (default: single rows only).
         """
-        gamma, zeta, tau = self.split(X)
-        if not np.all(np.isfinite(X)):
+        return self._model(X, alpha_init, rescue)[:4]
+
+    def _model(self, X, alpha_init=None, rescue=None):
+        """:meth:`model`, and the rows' :meth:`split` ``(gamma, zeta, tau)`` last."""
+        parts = gamma, zeta, tau = self.split(X)
+        if not np.isfinite(X).all():
             raise FloatingPointError("non-finite unknowns")
         if rescue is None:
             rescue = X.shape[0] == 1
@@ -378,20 +408,18 @@ class TendonProblem(Problem):
             # the point of the last single-row solve (the solver's accepted iterate, then the
             # result's loads and moment): its solution, not a new integration of the same robot
             sol, alpha = self._last[2], self._last[1][None]
-            return sol, register(sol.disk_positions(), zeta), alpha, np.ones(1, dtype=bool)
+            return sol, register(sol.disk_positions(), zeta), alpha, np.ones(1, dtype=bool), parts
         sol, alpha, ok = self.solve_alpha(gamma, tau, rescue=rescue, alpha_init=self._predict_alpha(X) if alpha_init is None else alpha_init)
         if X.shape[0] == 1 and ok[0]:
             self._last = (X[0].copy(), alpha[0].copy(), sol)
-        return sol, register(sol.disk_positions(), zeta), alpha, ok
+        return sol, register(sol.disk_positions(), zeta), alpha, ok, parts
 
     def _predict_alpha(self, X):
         """First-order base wrench of rows X from the last linearization (None if there is none)."""
         if self._lin is None:
             return None
         x0, a0, da_du = self._lin
-        ng = 4 * self.n_loads
-        du = (X - x0[None]) / self.x_scale()[None]
-        du = np.concatenate([du[:, :ng], du[:, ng + 6 :]], axis=1)
+        du = ((X - x0[None]) / self._xs[None])[:, self._lt]
         return a0[None] + du @ da_du.T
 
     def residuals(self, X, alpha_init=None, rescue=None) -> np.ndarray:
@@ -402,12 +430,12 @@ class TendonProblem(Problem):
         X = np.atleast_2d(X)
         B = X.shape[0]
         try:
-            sol, P, alpha, ok = self.model(X, alpha_init, rescue)
+            sol, P, alpha, ok, parts = self._model(X, alpha_init, rescue)
         except (FloatingPointError, ValueError, np.linalg.LinAlgError):
             return np.full((B, 3 * len(self.markers) + 6 + self.n_loads + self.T), np.inf)
         rm = self.marker_residuals(P)
         rm[~ok] = np.inf
-        return self.residuals_from(rm, X)
+        return self._with_priors(rm, *parts)
 
     def linearize(self, x, r=None):
         """``(r, J)`` at ``x``: whitened residuals (m,) and their Jacobian (m, n) per unit of ``x``
@@ -418,10 +446,10 @@ class TendonProblem(Problem):
         prediction used by the next evaluations.
         """
         x = np.asarray(x, dtype=float)
-        gamma, zeta, tau = self.split(x[None])
         if self._last is not None and np.array_equal(self._last[0], x):
             alpha = self._last[1][None]
         else:
+            gamma, zeta, tau = self.split(x[None])
             sol, alpha, ok = self.solve_alpha(gamma, tau, rescue=True, alpha_init=self._predict_alpha(x[None]))
             if not ok[0]:
                 raise FloatingPointError("no static solution at the current point")
@@ -429,7 +457,7 @@ class TendonProblem(Problem):
         r, J, Jinv, da_du = self.linearize_rows(x[None], alpha)
         self._Jinv = Jinv[0]
         self._lin = (x.copy(), alpha[0].copy(), da_du[0])
-        return r[0], J[0] / self.x_scale()[None, :]
+        return r[0], J[0] / self._xs[None, :]
 
     def linearize_rows(self, X, alpha, free=None):
         """Batched linearization of rows ``X`` (B, n) with solved scaled base wrenches ``alpha`` (B, 6).
@@ -447,16 +475,16 @@ class TendonProblem(Problem):
         """
         X = np.atleast_2d(np.asarray(X, dtype=float))
         B = X.shape[0]
-        xs = self.x_scale()
+        xs = self._xs
         K, T = self.n_loads, self.T
         ng, n = 4 * K, self.n
-        lt = np.concatenate([np.arange(ng), ng + 6 + np.arange(T)])  # load/tension columns
+        lt = self._lt
         cols = lt if free is None else np.asarray(free, dtype=int)
         f = cols.size
         eps = 1e-6
         R = 7 + f
         A = np.repeat(np.asarray(alpha, dtype=float), R, axis=0).reshape(B, R, 6)
-        A[:, 1:7] += eps * np.eye(6)
+        A[:, 1:7] += eps * _EYE6
         Xr = np.repeat(X, R, axis=0).reshape(B, R, n)
         hs = eps * self.fd_signs(X)[:, cols]  # (B, f): backward at a centre's upper bound
         Xr[:, 7 + np.arange(f), cols] += hs * xs[cols]
@@ -465,7 +493,8 @@ class TendonProblem(Problem):
         P = sol.disk_positions()
         D = P.shape[1]
         zeta = X[:, ng : ng + 6]
-        Pr = register(P, np.repeat(zeta, R, axis=0))
+        # each row's R robots registered by its own zeta (one rotation per row)
+        Pr = register(P.reshape(B, R * D, 3), zeta).reshape(B * R, D, 3)
         rm = self.marker_residuals(Pr).reshape(B, R, 3 * D)
         c = c.reshape(B, R, 6)
         dR_da = (rm[:, 1:7] - rm[:, :1]) / eps  # (B, 6, 3D)
@@ -481,12 +510,9 @@ class TendonProblem(Problem):
         Z = np.repeat(zeta, 6, axis=0) + np.tile(np.diag(eps * xs[ng : ng + 6]), (B, 1))
         rz = self.marker_residuals(register(np.repeat(P0, 6, axis=0), Z)).reshape(B, 6, 3 * D)
         Jm[:, :, ng : ng + 6] = np.swapaxes((rz - rm[:, :1]) / eps, 1, 2)
-        # priors are linear in the unknowns
-        r_full = self.residuals_from(rm[:, 0], X)
-        Jp = np.zeros((6 + K + T, n))
-        Jp[:6, ng : ng + 6] = self.Wz * xs[None, ng : ng + 6]
-        Jp[6 + np.arange(K), 3 * K + np.arange(K)] = xs[3 * K : 4 * K] / self.width_prior
-        Jp[6 + K + np.arange(T), ng + 6 + np.arange(T)] = xs[ng + 6 :] / self.sigma_tau
+        # priors are linear in the unknowns (row b R of the split is row b of X)
+        r_full = self._with_priors(rm[:, 0], G[::R], zeta, Tt[::R])
+        Jp = self._Jp
         da_du = np.zeros((B, 6, ng + T))
         da_du[:, :, np.searchsorted(lt, cols)] = da
         return r_full, np.concatenate([Jm, np.broadcast_to(Jp, (B,) + Jp.shape)], axis=1), Jinv, da_du
@@ -497,7 +523,10 @@ class TendonProblem(Problem):
 
     def residuals_from(self, rm, X):
         """Append the prior residuals to marker residuals ``rm`` (B, 3D)."""
-        gamma, zeta, tau = self.split(X)
+        return self._with_priors(rm, *self.split(X))
+
+    def _with_priors(self, rm, gamma, zeta, tau):
+        """:meth:`residuals_from` given the rows' :meth:`split`."""
         rz = (zeta - self.zeta0[None]) @ self.Wz.T
         rw = (gamma[:, 3 * self.n_loads :] - self._zw0) / self.width_prior
         rt = (tau - self.tau[None]) / self.sigma_tau
@@ -841,7 +870,7 @@ class DensityCalibration:
 
 
 @one_blas_thread
-def calibrate_density(robot: TendonRobot, tensions, markers, *, sigma=0.2e-3, sigma_tau=0.05, registration=5e-3, registration_angle=np.radians(2.0), rho0=0.1, steps=TENDON_STEPS, max_iter=40, case_registration=None) -> DensityCalibration:
+def calibrate_density(robot: TendonRobot, tensions, markers, *, sigma=0.2e-3, sigma_tau=0.05, registration=5e-3, registration_angle=np.radians(2.0), rho0=0.1, steps=TENDON_STEPS, max_iter=40, case_registration=None, registration_groups=None) -> DensityCalibration:
     """Fit ``rho`` to C gravity-only poses at once (eq. 4.1 with ``gamma = rho``), by LM as in sec. 4.2.1.
 
     ``tensions`` (C, T) [N], ``markers`` (C, D, 3) [m].  Unknowns
@@ -861,13 +890,16 @@ def calibrate_density(robot: TendonRobot, tensions, markers, *, sigma=0.2e-3, si
     of the shared ``zeta``: independent per-pose registration errors are not noise a
     shared registration can absorb (measured, 1-DoF bench, 3 base markers on a 30 mm
     circle: density within 1 % on 6 of 12 seeds shared, see docs/tendon.md).
+    ``registration_groups`` (C,) ints: poses that share one registration (``crest ingest``
+    pooled them: their base did not move) share one unknown ``zeta_g`` with the prior
+    ``case_registration[g]`` ((G, 6, 6)); default: every pose its own group.
     """
     tau = np.asarray(tensions, dtype=float)
     Pm = np.asarray(markers, dtype=float)
     C, D = Pm.shape[0], Pm.shape[1]
     probs = [TendonProblem(robot, tau[c], rho0, Pm[c], n_loads=0, sigma=sigma, registration=registration, registration_angle=registration_angle, steps=steps) for c in range(C)]
     if case_registration is not None:
-        return _calibrate_density_per_case(probs, tau, case_registration, sigma=sigma, sigma_tau=sigma_tau, rho0=rho0, max_iter=max_iter)
+        return _calibrate_density_per_case(probs, tau, case_registration, sigma=sigma, sigma_tau=sigma_tau, rho0=rho0, max_iter=max_iter, groups=registration_groups)
     T = tau.shape[1]
     x0 = np.concatenate([[rho0], np.zeros(6 + C * T)])
     xs = np.concatenate([[0.05], np.full(3, 1e-2), np.full(3, 1e-3), np.full(C * T, sigma_tau)])
@@ -911,7 +943,7 @@ def _unique_rows(A):
     return idx[perm], rank[np.asarray(inv).reshape(-1)]
 
 
-def _calibrate_density_per_case(probs, tau, case_registration, *, sigma, sigma_tau, rho0, max_iter) -> DensityCalibration:
+def _calibrate_density_per_case(probs, tau, case_registration, *, sigma, sigma_tau, rho0, max_iter, groups=None) -> DensityCalibration:
     """:func:`calibrate_density` with one registration per pose: unknowns
     ``[rho, zeta_1 .. zeta_C (6 C), dtau (C T)]``, pose c's registration with the Gaussian
     prior ``N(0, case_registration[c])`` (whitened by its Cholesky factor).  A Jacobian
@@ -920,17 +952,21 @@ def _calibrate_density_per_case(probs, tau, case_registration, *, sigma, sigma_t
     :func:`~crest.estimation._covariance.posterior_covariance`: ``(J_m^T J_m / s^2 + J_p^T J_p)^-1``, ``s^2`` over all ``m - n``
     degrees of freedom (the priors' sigmas are known).  ``zeta`` / ``zeta_std``: the mean
     of the poses' registrations and its one sigma; each pose's in ``case_zeta``.
+    ``groups`` (C,): pose c's registration unknown is its group's (G = groups.max() + 1
+    unknowns, ``case_registration`` (G, 6, 6)); default ``arange(C)``.
     """
     C, T, D = len(probs), tau.shape[1], len(probs[0].markers)
+    g = np.arange(C) if groups is None else np.asarray(groups, dtype=int)
+    G = int(g.max()) + 1
     S = np.asarray(case_registration, dtype=float)
-    if S.shape == (C, 6):  # per-component sigmas
+    if S.shape == (G, 6):  # per-component sigmas
         S = np.einsum("ci,ij->cij", S**2, np.eye(6))
-    if S.shape != (C, 6, 6) or not np.all(np.isfinite(S)):
-        raise ValueError(f"case_registration must be (C, 6, 6) covariances, got shape {S.shape}")
-    Winv = np.linalg.inv(np.linalg.cholesky(S))  # r_c = L_c^-1 zeta_c: |r_c|^2 = zeta_c^T S_c^-1 zeta_c
-    nz = 6 * C
+    if g.shape != (C,) or g.min() < 0 or S.shape != (G, 6, 6) or not np.all(np.isfinite(S)):
+        raise ValueError(f"case_registration must be (G, 6, 6) covariances for the {G} registration group(s), got shape {S.shape}")
+    Winv = np.linalg.inv(np.linalg.cholesky(S))  # r_g = L_g^-1 zeta_g: |r_g|^2 = zeta_g^T S_g^-1 zeta_g
+    nz = 6 * G
     x0 = np.concatenate([[rho0], np.zeros(nz + C * T)])
-    xs = np.concatenate([[0.05], np.tile(np.concatenate([np.full(3, 1e-2), np.full(3, 1e-3)]), C), np.full(C * T, sigma_tau)])
+    xs = np.concatenate([[0.05], np.tile(np.concatenate([np.full(3, 1e-2), np.full(3, 1e-3)]), G), np.full(C * T, sigma_tau)])
     m3 = C * 3 * D
 
     def fun(X):
@@ -939,13 +975,13 @@ def _calibrate_density_per_case(probs, tau, case_registration, *, sigma, sigma_t
         rho = X[:, 0]
         if not np.all(np.isfinite(X)) or np.any(rho < 0):
             return np.full((B, m3 + nz + C * T), np.inf)
-        Z = X[:, 1 : 1 + nz].reshape(B, C, 6)
+        Z = X[:, 1 : 1 + nz].reshape(B, G, 6)
         out = []
         for c, pb in enumerate(probs):
             dtau = X[:, 1 + nz + c * T : 1 + nz + (c + 1) * T]
             first, back = _unique_rows(np.concatenate([rho[:, None], dtau], axis=1))
             sol, _, ok = pb.solve_alpha(np.zeros((first.size, 0)), pb.tau[None] + dtau[first], rho[first])
-            rm = pb.marker_residuals(register(sol.disk_positions()[back], Z[:, c]))
+            rm = pb.marker_residuals(register(sol.disk_positions()[back], Z[:, g[c]]))
             rm[~ok[back]] = np.inf
             out.append(rm)
         out.append(np.einsum("cij,bcj->bci", Winv, Z).reshape(B, nz))
@@ -961,11 +997,11 @@ def _calibrate_density_per_case(probs, tau, case_registration, *, sigma, sigma_t
     cov, _ = posterior_covariance(J, r, n_data=m3, dof=d)
     rr = r[:m3].reshape(C, D, 3) * sigma
     per = np.sqrt(np.sum(rr**2, axis=(1, 2)) / np.maximum([np.sum(pb.seen) for pb in probs], 1))
-    Zc = res.x[1 : 1 + nz].reshape(C, 6)
-    Czz = cov[1 : 1 + nz, 1 : 1 + nz].reshape(C, 6, C, 6)
+    Zc = res.x[1 : 1 + nz].reshape(G, 6)[g]
+    Czz = cov[1 : 1 + nz, 1 : 1 + nz].reshape(G, 6, G, 6)[g][:, :, g]
     zeta_std = np.sqrt(np.maximum(np.einsum("aibi->i", Czz) / C**2, 0.0))
     return DensityCalibration(
         rho=float(res.x[0]), rho_std=float(np.sqrt(max(cov[0, 0], 0.0))), rms=float(np.sqrt(np.mean(per**2))),
         per_case_rms=per, converged=ok, iterations=res.iterations, zeta=Zc.mean(axis=0), zeta_std=zeta_std,
-        case_zeta=Zc, case_zeta_std=np.sqrt(np.maximum(np.diagonal(cov)[1 : 1 + nz], 0.0)).reshape(C, 6),
+        case_zeta=Zc, case_zeta_std=np.sqrt(np.maximum(np.diagonal(cov)[1 : 1 + nz], 0.0)).reshape(G, 6)[g],
     )

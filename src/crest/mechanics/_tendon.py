@@ -109,6 +109,10 @@ class TendonSolution(_Pose):
     s: np.ndarray
     y: np.ndarray
     disk_node: np.ndarray
+    #: the tip wrench and the disk positions as the compiled model path computed them (the same
+    #: numbers as :attr:`tip_wrench` and :meth:`disk_positions` derive from ``y``); None: derived
+    tip: np.ndarray | None = field(default=None, repr=False)
+    disk_p: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def v(self):
@@ -142,12 +146,16 @@ class TendonSolution(_Pose):
     @property
     def tip_wrench(self):
         """``(B, 6)`` body-frame ``[nb(L+), mb(L+)]``: zero for a free tip (eq. 4.7)."""
+        if self.tip is not None:
+            return self.tip
         kse, kbt = self.robot._arrays[:2]
         yL = self.y[:, -1]
         return np.concatenate([kse * (yL[:, 12:15] - np.array([0.0, 0.0, 1.0])), kbt * yL[:, 15:18]], axis=1)
 
     def disk_positions(self) -> np.ndarray:
         """``(B, D, 3)`` backbone positions at the disks [m] (exact grid nodes)."""
+        if self.disk_p is not None:
+            return self.disk_p
         return np.take_along_axis(self.p, self.disk_node[:, :, None], axis=1)
 
     def dp_ds(self):
@@ -264,6 +272,40 @@ def _discretize_gaussian(robot, rho, loads, B, steps):
     return s, f_nodes, f_mid, np.zeros((B, N + 1, 6)), np.zeros(N + 1, dtype=np.bool_)
 
 
+def _integrate_gaussian(robot, alpha, g, K, eps, w_min, w_max, fg, tau, steps) -> TendonSolution:
+    """:func:`crest.mechanics._tendon_kernel.integrate_gaussian` on C-contiguous float arrays."""
+    kse, kbt, r, disks, end_disk, _ = robot._arrays
+    status, s, out, disk_node, tip, disk_p = integrate_gaussian(alpha, g, K, float(robot.L), float(eps), float(w_min), float(w_max), fg, int(steps), disks, tau, r, end_disk, kse, kbt)
+    if status:
+        raise ValueError("tendon tensions must be finite and non-negative" if status == 2 else "non-finite load values")
+    return TendonSolution(robot=robot, s=s, y=out, disk_node=disk_node, tip=tip, disk_p=disk_p)
+
+
+def _c_float(a) -> bool:
+    return type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous
+
+
+def _integrate_model(robot, alpha, tau, rho, loads, steps):
+    """:func:`integrate_tendon` of the estimator's model given as arrays, without the broadcasting
+    of the general path: ``alpha`` (B, 6), ``tau`` (B, T) C-contiguous float arrays, ``rho`` (B,)
+    float, gravity and at most one local :class:`Gaussian` with ``gamma`` (B, 4 K) C-contiguous
+    (the same numbers as the general path); None for any other input."""
+    if not (_c_float(alpha) and alpha.ndim == 2 and _c_float(tau) and tau.ndim == 2 and type(rho) is np.ndarray and rho.ndim == 1 and len(loads) <= 1):
+        return None
+    B = alpha.shape[0]
+    a_g = robot._arrays[5]
+    if alpha.shape[1] != 6 or tau.shape != (B, robot._arrays[4].size) or rho.shape != (B,) or rho.dtype != np.float64:
+        return None
+    if loads:
+        ld, g = loads[0]
+        if not (type(ld) is Gaussian and ld.frame == "local" and _c_float(g) and g.shape == (B, 4 * ld.K)):
+            return None
+        K, eps, w_min, w_max = ld.K, ld.eps, ld.w_min, ld.w_max
+    else:
+        K, eps, w_min, w_max, g = 0, 1.0, 0.0, 0.0, np.zeros((B, 0))
+    return _integrate_gaussian(robot, alpha, g, K, eps, w_min, w_max, rho[:, None] * a_g, tau, steps)
+
+
 def integrate_tendon(
     robot: TendonRobot,
     alpha,
@@ -283,6 +325,10 @@ def integrate_tendon(
     pairs (local-frame Gaussians, point loads, ...).  ``steps`` RK4 steps are
     taken between consecutive knots (disks and load knots).
     """
+    if p0 is None and R0 is None:
+        sol = _integrate_model(robot, alpha, tau, rho, loads, steps)
+        if sol is not None:
+            return sol
     alpha = np.atleast_2d(np.asarray(alpha, dtype=float))
     kse, kbt, r, disks, end_disk, a_g = robot._arrays
     T = end_disk.size
@@ -296,11 +342,7 @@ def integrate_tendon(
         # gravity and at most one local Gaussian from the straight clamp (the estimator's model):
         # discretization, base state and integration in one compiled call
         K, eps, w_min, w_max, g = _gaussian_args(loads, B)
-        fg = np.ascontiguousarray(rho[:, 0, None] * a_g)
-        ok, s, out, disk_node = integrate_gaussian(alpha, g, K, float(robot.L), float(eps), float(w_min), float(w_max), fg, int(steps), disks, tau, r, end_disk, kse, kbt)
-        if not ok:
-            raise ValueError("non-finite load values")
-        return TendonSolution(robot=robot, s=s, y=out, disk_node=disk_node)
+        return _integrate_gaussian(robot, alpha, g, K, eps, w_min, w_max, np.ascontiguousarray(rho[:, 0, None] * a_g), tau, steps)
     fast = _discretize_distributed(robot, rho, loads, B, int(steps))
     if fast is not None:
         s, f_nodes, f_mid, F_nodes, has_jump = fast

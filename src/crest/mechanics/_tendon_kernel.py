@@ -501,14 +501,18 @@ def gaussian_grid(disks, gamma, K, L, eps, w_min, w_max, fg, steps, s, f_nodes, 
 
 @njit(cache=True, error_model="numpy")
 def integrate_gaussian(alpha, gamma, K, L, eps, w_min, w_max, fg, steps, disks, tau, r, end_disk, kse, kbt):
-    """The estimator's integration in one compiled call: :func:`gaussian_grid`, :func:`disk_nodes`,
-    the base state for ``R0 = I``, ``p0 = 0`` and :func:`integrate_tendon_rk4`.
+    """The estimator's integration in one compiled call: the tensions' check, :func:`gaussian_grid`,
+    :func:`disk_nodes`, the base state for ``R0 = I``, ``p0 = 0``, :func:`integrate_tendon_rk4`,
+    the tip wrench and the disk positions.
 
     ``alpha`` (B, 6) base wrenches [N, N m]; ``gamma``, ``K`` ... ``steps`` as in
     :func:`gaussian_grid`; ``disks`` (D,); ``tau`` (B, T); ``end_disk`` (T,) termination disk of
-    each tendon.  Returns ``(ok, s (B, N+1), states (B, N+1, 18), disk_node (B, D))``; ``ok``
-    False when a load parameter or force is not finite.  The same numbers as the separate calls
-    (one Python dispatch and no numpy temporaries instead of ~40).
+    each tendon.  Returns ``(status, s (B, N+1), states (B, N+1, 18), disk_node (B, D), tip (B, 6),
+    disk_p (B, D, 3))``: ``status`` 0, 1 when a load parameter or force is not finite, 2 when a
+    tension is negative or not finite (nothing integrated then); ``tip`` the body-frame
+    ``[nb(L+), mb(L+)]`` (:attr:`crest.mechanics._tendon.TendonSolution.tip_wrench`), ``disk_p``
+    the states' positions at ``disk_node``.  The same numbers as the separate calls and numpy
+    expressions (one Python dispatch and no numpy temporaries instead of ~50).
     """
     B = alpha.shape[0]
     D = disks.shape[0]
@@ -519,8 +523,14 @@ def integrate_gaussian(alpha, gamma, K, L, eps, w_min, w_max, fg, steps, disks, 
     f_mid = np.zeros((B, N, 6))
     out = np.empty((B, N + 1, STATE_SIZE))
     disk_node = np.empty((B, D), dtype=np.int64)
+    tip = np.empty((B, 6))
+    disk_p = np.empty((B, D, 3))
+    for b in range(B):
+        for t in range(T):
+            if not (tau[b, t] >= 0.0 and tau[b, t] < np.inf):
+                return 2, s, out, disk_node, tip, disk_p
     if not gaussian_grid(disks, gamma, K, L, eps, w_min, w_max, fg, steps, s, f_nodes, f_mid):
-        return False, s, out, disk_node
+        return 1, s, out, disk_node, tip, disk_p
     disk_nodes(s, disks, disk_node)
     end_node = np.empty((B, T), dtype=np.int64)
     y0 = np.zeros((B, STATE_SIZE))
@@ -535,4 +545,11 @@ def integrate_gaussian(alpha, gamma, K, L, eps, w_min, w_max, fg, steps, disks, 
             y0[b, 15 + i] = alpha[b, 3 + i] / kbt[i]
     # no point forces: the kernel reads F_nodes only at nodes with has_jump
     integrate_tendon_rk4(y0, s, f_nodes, f_mid, np.zeros((1, 1, 6)), np.zeros(N + 1, dtype=np.bool_), tau, r, end_node, kse, kbt, out)
-    return True, s, out, disk_node
+    for b in range(B):
+        for i in range(3):
+            tip[b, i] = kse[i] * (out[b, N, 12 + i] - (1.0 if i == 2 else 0.0))
+            tip[b, 3 + i] = kbt[i] * out[b, N, 15 + i]
+        for k in range(D):
+            for i in range(3):
+                disk_p[b, k, i] = out[b, disk_node[b, k], i]
+    return 0, s, out, disk_node, tip, disk_p
