@@ -4,7 +4,10 @@
   against central differences of the tip wrench in the base wrench, relative 1e-6;
 * ``solve_cantilever`` (Newton on those sensitivities, compiled) against the base
   wrenches the forward-difference solver it replaced gave (recorded below), within
-  1e-10 relative, with the same iteration counts;
+  1e-10 relative (the iteration counts are today's: follower rows start from the
+  tip-to-base integration, fixed-direction rows solve for the base moment alone);
+* the reduced path (fixed-direction loads: base force from equilibrium, 3 unknowns)
+  against the general one (6 unknowns), and follower / mixed loads on the general path;
 * ``discretize`` (grid and jumps compiled) bitwise against the numpy construction
   it replaced.
 """
@@ -44,19 +47,21 @@ def _cases():
     }
 
 
-# [n0, m0] and iterations of the forward-difference solver (commit 92931e4) on the cases above
+# [n0, m0] of the forward-difference solver (commit 92931e4) on the cases above, and today's
+# iteration counts (the FD solver's and the LM before the follower start / reduced path:
+# 5, 12, 5, 3, 20, 31, 5)
 RECORDED = {
-    "bench": (5, [[4.0511557388140229e00, 0, -9.8845191027666213e-01, 0, 2.7779185604294232e-01, 0]]),
-    "two_point": (12, [[3.5185399988469093e00, 0, -3.5169888333395466e-01, 0, -1.6570166689578864e-01, 0]]),
+    "bench": (1, [[4.0511557388140229e00, 0, -9.8845191027666213e-01, 0, 2.7779185604294232e-01, 0]]),
+    "two_point": (1, [[3.5185399988469093e00, 0, -3.5169888333395466e-01, 0, -1.6570166689578864e-01, 0]]),
     "dirac2_3d": (
-        5,
+        1,
         [[5.0414154365871788e-01, 9.9470148518673174e-01, -8.9591625962121529e-02, -7.9860101919542847e-02, -2.4834552849353739e-02, 4.8165246301570735e-14]],
     ),
-    "gauss_gravity_pose": (3, [[0.44030851961855877, -0.148212926134013, -0.24004419922014464, 0.01600599528788575, 0.06010230817091872, -0.00676722626622768]]),
-    "tip_9N_global": (20, [[8.9999999999999929e00, 0, 6.3433199287172553e-15, 0, 8.3796483805416233e-01, 0]]),
-    "follower_9N": (31, [[-8.431575005324966e00, 0, -3.147760612158548e00, 0, -4.957284754384350e-01, 0]]),
+    "gauss_gravity_pose": (2, [[0.44030851961855877, -0.148212926134013, -0.24004419922014464, 0.01600599528788575, 0.06010230817091872, -0.00676722626622768]]),
+    "tip_9N_global": (19, [[8.9999999999999929e00, 0, 6.3433199287172553e-15, 0, 8.3796483805416233e-01, 0]]),
+    "follower_9N": (2, [[-8.431575005324966e00, 0, -3.147760612158548e00, 0, -4.957284754384350e-01, 0]]),
     "batch": (
-        5,
+        1,
         [
             [9.9181653318994267e-01, 0, -1.2767131426671441e-01, 0, 9.9836173314324636e-02, 0],
             [-1.2393748132829963e00, 6.1968740664149813e-01, -1.7549750837690716e00, -1.6553606742042284e-01, -3.3107213484084558e-01, 8.8927942143820160e-18],
