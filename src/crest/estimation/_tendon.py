@@ -447,19 +447,20 @@ class TendonProblem(Problem):
         """
         x = np.asarray(x, dtype=float)
         if self._last is not None and np.array_equal(self._last[0], x):
-            alpha = self._last[1][None]
+            alpha, sol = self._last[1][None], self._last[2]
         else:
             gamma, zeta, tau = self.split(x[None])
             sol, alpha, ok = self.solve_alpha(gamma, tau, rescue=True, alpha_init=self._predict_alpha(x[None]))
             if not ok[0]:
                 raise FloatingPointError("no static solution at the current point")
             self._last = (x.copy(), alpha[0].copy(), sol)
-        r, J, Jinv, da_du = self.linearize_rows(x[None], alpha)
+        # the base point's robot is the solve's last integration: not integrated again
+        r, J, Jinv, da_du = self.linearize_rows(x[None], alpha, base=(sol.disk_positions(), sol.tip_wrench / self._sc))
         self._Jinv = Jinv[0]
         self._lin = (x.copy(), alpha[0].copy(), da_du[0])
         return r[0], J[0] / self._xs[None, :]
 
-    def linearize_rows(self, X, alpha, free=None):
+    def linearize_rows(self, X, alpha, free=None, base=None):
         """Batched linearization of rows ``X`` (B, n) with solved scaled base wrenches ``alpha`` (B, 6).
 
         Returns ``r`` (B, m), ``J`` (B, m, n) per *scaled* unknown (zero in the
@@ -472,6 +473,9 @@ class TendonProblem(Problem):
         ``d alpha/du = -(dc/d alpha)^-1 dc/du``, and the registration part is
         analytic-cheap (no integration).  ``free``: indices into the load and
         tension unknowns ``[0, ng) U [ng + 6, n)`` (default all of them).
+        ``base``: ``(P (B, D, 3), c (B, 6))``, the disk positions and scaled tip wrenches of the
+        rows' own robots (the boundary-condition solve's last integration at ``alpha``), which
+        are then not integrated again (``B (6 + f)`` robots).
         """
         X = np.atleast_2d(np.asarray(X, dtype=float))
         B = X.shape[0]
@@ -489,8 +493,20 @@ class TendonProblem(Problem):
         hs = eps * self.fd_signs(X)[:, cols]  # (B, f): backward at a centre's upper bound
         Xr[:, 7 + np.arange(f), cols] += hs * xs[cols]
         G, _, Tt = self.split(Xr.reshape(B * R, n))
-        sol, c = self._integrate(A.reshape(B * R, 6), G, Tt)
-        P = sol.disk_positions()
+        if base is None:
+            sol, c = self._integrate(A.reshape(B * R, 6), G, Tt)
+            P = sol.disk_positions()
+        else:
+
+            def perturbed(a):  # the rows' perturbed robots (all but the first of each row's R)
+                w = a.shape[-1]
+                return a.reshape(B, R, w)[:, 1:].reshape(B * (R - 1), w)
+
+            P0, c0 = base
+            sol, c = self._integrate(perturbed(A), perturbed(G), perturbed(Tt))
+            D = P0.shape[1]
+            P = np.concatenate([P0[:, None], sol.disk_positions().reshape(B, R - 1, D, 3)], axis=1).reshape(B * R, D, 3)
+            c = np.concatenate([c0[:, None], c.reshape(B, R - 1, 6)], axis=1).reshape(B * R, 6)
         D = P.shape[1]
         zeta = X[:, ng : ng + 6]
         # each row's R robots registered by its own zeta (one rotation per row)
@@ -620,7 +636,7 @@ def _loads_in_base(problem: TendonProblem, x):
 START_TOL = 1e-7
 
 
-def fit_rows(problem: TendonProblem, X, alpha=None, *, iterations: int = 5, centres: bool = False):
+def fit_rows(problem: TendonProblem, X, alpha=None, *, base=None, iterations: int = 5, centres: bool = False):
     """Levenberg-Marquardt on many rows at once (the core's :func:`levenberg_marquardt_rows`), every load's width (and centre) held fixed.
 
     ``X`` (B, n) starting unknowns (e.g. a grid of candidate centres): per row
@@ -630,8 +646,9 @@ def fit_rows(problem: TendonProblem, X, alpha=None, *, iterations: int = 5, cent
     integration of ``B (7 + 2 K + T)`` robots (``3 K`` with centres) and one
     batched residual evaluation per iteration, each row with its own damping.
     ``alpha`` (B, 6): solved scaled base wrenches of X (solved here when
-    None).  Returns ``(X, cost, alpha)``; rows without a static solution get
-    ``cost = inf``.
+    None); ``base``: with ``alpha``, the rows' disk positions and scaled tip wrenches there (as
+    returned; each row's own robot is then never integrated again by the linearizations).
+    Returns ``(X, cost, alpha, base)``; rows without a static solution get ``cost = inf``.
     """
     X = problem.project(X)
     B, n = X.shape
@@ -644,13 +661,15 @@ def fit_rows(problem: TendonProblem, X, alpha=None, *, iterations: int = 5, cent
     lt = np.searchsorted(np.concatenate([np.arange(ng), ng + 6 + np.arange(T)]), free_lt)  # free_lt in d alpha / du
     if alpha is None:
         g, _, tau = problem.split(X)
-        _, alpha, ok = problem.solve_alpha(g, tau, rescue=True, tol=START_TOL)
+        sol, alpha, ok = problem.solve_alpha(g, tau, rescue=True, tol=START_TOL)
+        base = (sol.disk_positions().copy(), sol.tip_wrench / problem._sc)
     else:
         alpha = np.array(alpha, dtype=float)
         ok = np.ones(B, dtype=bool)
+        base = None if base is None else (np.array(base[0], dtype=float), np.array(base[1], dtype=float))
 
     def linearize(idx):
-        r, J, Jinv, da_du = problem.linearize_rows(X[idx], alpha[idx], free=free_lt)
+        r, J, Jinv, da_du = problem.linearize_rows(X[idx], alpha[idx], free=free_lt, base=None if base is None else (base[0][idx], base[1][idx]))
         return r, J[:, :, cols], (da_du, Jinv)
 
     def evaluate(idx, h, aux):
@@ -665,22 +684,26 @@ def fit_rows(problem: TendonProblem, X, alpha=None, *, iterations: int = 5, cent
         g_t, _, tau_t = problem.split(Xt)
         try:
             sol, a_t, ok_t = problem.solve_alpha(g_t, tau_t, alpha_init=a_pred, Jinv=Jinv, tol=START_TOL)
-            rt = problem.residuals_from(problem.marker_residuals(register(sol.disk_positions(), Xt[:, ng : ng + 6])), Xt)
+            P_t, c_t = sol.disk_positions(), sol.tip_wrench / problem._sc
+            rt = problem.residuals_from(problem.marker_residuals(register(P_t, Xt[:, ng : ng + 6])), Xt)
             with np.errstate(over="ignore", invalid="ignore"):  # a wild trial row is simply rejected
                 ct = np.where(ok_t & np.all(np.isfinite(rt), axis=1), 0.5 * np.sum(rt**2, axis=1), np.inf)
             ct = np.where(np.isfinite(ct), ct, np.inf)
         except (FloatingPointError, ValueError, np.linalg.LinAlgError):
-            ct, a_t = np.full(idx.size, np.inf), alpha[idx]
+            ct, a_t, P_t, c_t = np.full(idx.size, np.inf), alpha[idx], None, None
 
         def commit(better):
             X[idx[better]] = Xt[better]
             alpha[idx[better]] = a_t[better]
+            if base is not None and P_t is not None:
+                base[0][idx[better]] = P_t[better]
+                base[1][idx[better]] = c_t[better]
 
         return ct, commit
 
     cost = levenberg_marquardt_rows(linearize, evaluate, ok, iterations=iterations)
     problem._last = problem._lin = None
-    return X, cost, alpha
+    return X, cost, alpha, base
 
 
 #: candidate centres of :func:`grid_starts`: ``(k - 1/2) L / N`` for one load, pairs of a
@@ -710,14 +733,14 @@ def grid_starts(problem: TendonProblem, *, n_best: int = 3, points: int | None =
     # a start needs no more than a coarse grid: half the RK4 steps (the base
     # wrenches returned still warm-start the full-resolution solves)
     coarse = replace(problem, steps=max(2, problem.steps // 2))
-    X, cost, alpha = fit_rows(coarse, X0, iterations=iterations)
+    X, cost, alpha, base = fit_rows(coarse, X0, iterations=iterations)
     top = [i for i in np.argsort(cost, kind="stable") if np.isfinite(cost[i])][:n_refine]
     if not top:
         return []
     # the best few, centres freed, again in one batch: a start that only looked
     # good on the grid then shows it (measured: a two-load start in a local
     # minimum cost 70 full iterations before the next start solved in 13)
-    X, cost, alpha = fit_rows(coarse, X[top], alpha[top], iterations=refine_iterations, centres=True)
+    X, cost, alpha, _ = fit_rows(coarse, X[top], alpha[top], base=(base[0][top], base[1][top]), iterations=refine_iterations, centres=True)
     order = [i for i in np.argsort(cost, kind="stable") if np.isfinite(cost[i])][:n_best]
     return [(float(cost[i]), X[i], alpha[i]) for i in order]
 
