@@ -32,7 +32,7 @@ import pandas as pd
 from crest.estimation._tendon import TendonProblem, estimate_case, track
 from crest.mechanics import Gaussian, solve_tendon
 from crest.pipeline.calibrate import calibrate
-from crest.pipeline.calibrate_tendon import case_registration_priors, registration_prior
+from crest.pipeline.calibrate_tendon import case_registration, registration_prior
 from crest.pipeline.estimate_tendon import _problem
 from crest.pipeline.ingest import ingest, read_ingested
 from crest.pipeline.simulate import simulate
@@ -60,14 +60,12 @@ def bench(robot, root, solver, seed=0, paired=False, layout="base1"):
     shapes, tensions = read_ingested(ds / "crest-out", n_disks=len(cfg.robot.disks))
     cases = pd.read_csv(ds / "cases.csv")
     truth = pd.read_csv(ds / "truth.csv")
-    zeta = registration_prior(ds / "crest-out")  # what crest estimate uses ...
-    zcov = case_registration_priors(cfg, ds / "crest-out", list(cases.case))  # ... and per case with base markers
-    zcov = {} if zcov is None else dict(zip(cases.case, zcov))
+    priors = case_registration(cfg, ds / "crest-out", list(cases.case))  # what crest estimate uses
     rows = []
     for c in cases.itertuples():
         if c.role != "test":
             continue
-        pb = _problem(cfg, tensions[c.case], shapes[c.case], rho, int(c.n_loads), zeta, zcov.get(c.case))
+        pb = _problem(cfg, tensions[c.case], shapes[c.case], rho, int(c.n_loads), *priors[c.case])
         t = time.perf_counter()
         est = estimate_case(pb, solver=solver)
         dt = time.perf_counter() - t
@@ -112,7 +110,7 @@ def density_seed(root, layout, seed):
     """``{"shared", "per_case"}`` relative errors of the 1-DoF density on one seed (``sd_*`` the
     reported relative 1 sigma, ``t_*`` wall [s]); no ``per_case`` for base-frame data."""
     from crest.estimation._tendon import calibrate_density
-    from crest.pipeline.calibrate_tendon import case_registration_priors
+    from crest.pipeline.calibrate_tendon import registration_groups
     from crest.pipeline.simulate_tendon import simulate_tendon
 
     d = root / f"{layout}-{seed}"
@@ -133,10 +131,10 @@ def density_seed(root, layout, seed):
     res = calibrate_density(*args, **kw)
     out["t_shared"] = time.perf_counter() - t
     out["shared"], out["sd_shared"] = res.rho / rho_true - 1, res.rho_std / rho_true
-    prior = case_registration_priors(cfg, d / "ds" / "crest-out", use)
+    groups, prior = registration_groups(cfg, d / "ds" / "crest-out", use)  # as crest calibrate: pooled poses share one
     if prior is not None:
         t = time.perf_counter()
-        res = calibrate_density(*args, **kw, case_registration=prior)
+        res = calibrate_density(*args, **kw, case_registration=prior, registration_groups=groups)
         out["t_per_case"] = time.perf_counter() - t
         out["per_case"], out["sd_per_case"] = res.rho / rho_true - 1, res.rho_std / rho_true
     return out
@@ -285,15 +283,15 @@ def print_load_layouts(args):
                     print(f"  {robot} {layout} seed {seed}: rho {100 * (rho / true - 1):+.2f} %, {len(df)} cases, {time.perf_counter() - t:.0f} s", flush=True)
     df = pd.concat(rows)
     print(f"\n## Load errors per layout (solver {args.solver}; seeds {args.load_seeds}; ratio to {layouts[0]})\n")
-    print("| robot | layout | loads | fits | mean location error [cm] | ratio | mean magnitude error [N] | ratio | mean reported 1 sigma [N / cm] | 1 / 2 sigma coverage | mean |rho error| |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| robot | layout | loads | fits | mean location error [cm] | ratio | mean magnitude error [N] | ratio | mean reported 1 sigma [N / cm] | 1 / 2 sigma coverage | mean |rho error| | rho within 1 % |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for robot, gr in df.groupby("robot", sort=False):
         ref = gr[gr.layout == layouts[0]]
         for layout in layouts:
             g = gr[gr.layout == layout]
             for K, gk in g.groupby("K"):
                 rk = ref[ref.K == K]
-                print(f"| {robot} | {LAYOUT_NAMES[layout]} | {K} | {len(gk)} | {gk.loc_err_cm.mean():.3f} | {gk.loc_err_cm.mean() / rk.loc_err_cm.mean():.2f} | {gk.mag_err.mean():.4f} | {gk.mag_err.mean() / rk.mag_err.mean():.2f} | {gk.mag_std.mean():.3f} / {gk.loc_std_cm.mean():.2f} | {coverage(gk.z)} | {gk.groupby('seed').rho_err.first().abs().mean():.2f} % |")
+                print(f"| {robot} | {LAYOUT_NAMES[layout]} | {K} | {len(gk)} | {gk.loc_err_cm.mean():.3f} | {gk.loc_err_cm.mean() / rk.loc_err_cm.mean():.2f} | {gk.mag_err.mean():.4f} | {gk.mag_err.mean() / rk.mag_err.mean():.2f} | {gk.mag_std.mean():.3f} / {gk.loc_std_cm.mean():.2f} | {coverage(gk.z)} | {gk.groupby('seed').rho_err.first().abs().mean():.2f} % | {int((g.groupby('seed').rho_err.first().abs() <= 1).sum())} of {g.seed.nunique()} |")
 
 
 def print_paired(args):

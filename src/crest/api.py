@@ -127,7 +127,7 @@ def estimate(dataset, out=None, *, method=None, n_loads=None, solver=None, fouri
 
 
 def _tendon_setup(dataset, out):
-    from .pipeline.estimate_tendon import linear_density, registration_prior
+    from .pipeline.calibrate_tendon import linear_density, registration_prior
     from .schemas import CrestInputError, load_config
 
     cfg = load_config(Path(dataset) / "crest.toml")
@@ -175,18 +175,17 @@ def tendon_problems(dataset, out=None, *, n_loads=None) -> dict:
 
     Runs ``crest ingest`` first when needed; ``n_loads`` overrides cases.csv / crest.toml.
     """
-    from .pipeline.calibrate_tendon import case_registration_priors
+    from .pipeline.calibrate_tendon import case_registration
     from .pipeline.estimate_tendon import _problem, case_roles
     from .pipeline.ingest import ensure_ingested, read_ingested
 
-    cfg, rho, zeta = _tendon_setup(dataset, out)
+    cfg, rho, _ = _tendon_setup(dataset, out)
     out_dir = ensure_ingested(dataset, out, log=lambda m: None)
     shapes, tensions = read_ingested(out_dir)
-    zcov = case_registration_priors(cfg, out_dir, list(shapes))
-    zcov = {} if zcov is None else dict(zip(shapes, zcov))
+    priors = case_registration(cfg, out_dir, list(shapes))
     role, per_case = case_roles(dataset)
     return {
-        c: _problem(cfg, tensions[c], shapes[c], rho, int(n_loads) if n_loads is not None else per_case.get(c, cfg.estimate.n_loads), zeta, zcov.get(c))
+        c: _problem(cfg, tensions[c], shapes[c], rho, int(n_loads) if n_loads is not None else per_case.get(c, cfg.estimate.n_loads), *priors[c])
         for c in shapes
         if role.get(c, "test") != "calibration"
     }

@@ -192,8 +192,13 @@ def test_tracker_frame_with_base_markers_equals_base_frame(tmp_path):
         assert base[case].shape == (10, 3) and np.all(np.abs(base[case][0]) < 1e-12)  # the marker on the base
         np.testing.assert_allclose(reg[case] * 1e3, base[case] * 1e3, rtol=0, atol=1e-9)
     r = pd.read_parquet(moved / "crest-out" / "registration.parquet")
-    assert list(r.columns) == ["case", "n_markers", "rms_mm", "max_mm", "worst_marker", "rotation_deg", "translation_mm"]
+    assert list(r.columns) == [
+        "case", "n_markers", "rms_mm", "max_mm", "worst_marker", "rotation_deg", "translation_mm",
+        "registration", "n_pooled", "deviation_deg", "deviation_mm", "statistic", "bound", "noise_mm",
+    ]
     assert r.rms_mm.max() < 1e-9 and (r.n_markers == 4).all() and np.allclose(r.translation_mm, np.linalg.norm([850, 1100, -420]), rtol=0.05)
+    # one base pose for the whole dataset: every case pooled, no deviation beyond roundoff
+    assert (r.registration == "pooled").all() and (r.n_pooled == 3).all() and r.deviation_mm.max() < 1e-9
 
 
 def test_units_m(tmp_path):
@@ -310,3 +315,81 @@ def test_base_markers_set_the_registration_prior():
     assert 0.05e-3 <= tr.registration < 0.3e-3 and np.radians(0.1) < tr.registration_angle < np.radians(0.5)
     tr2 = parse_config(tomllib.loads(text + "registration_mm = 2.0\n")).tracker
     assert tr2.registration == pytest.approx(2e-3) and tr2.registration_angle == tr.registration_angle
+
+
+def _move_base(ds, case, rv_deg, t_mm):
+    """Move the robot's base (its disk and base markers) in ``case`` by the rigid motion
+    ``(rotation vector [deg], translation [mm])`` of the base frame, as if it was knocked."""
+    from crest.pipeline.simulate_tendon import TRACKER_POSE, rotation_from_vector_deg
+
+    R, t = rotation_from_vector_deg(TRACKER_POSE[0]), np.array(TRACKER_POSE[1], dtype=float)
+    Rm = rotation_from_vector_deg(rv_deg)
+    tr = pd.read_csv(ds / "tracker.csv")
+    i = tr.case == case
+    p = tr.loc[i, ["x_mm", "y_mm", "z_mm"]].to_numpy(float)
+    base = (p - t) @ R  # base frame
+    tr.loc[i, ["x_mm", "y_mm", "z_mm"]] = (base @ Rm.T + np.asarray(t_mm)) @ R.T + t
+    tr.to_csv(ds / "tracker.csv", index=False)
+
+
+def test_a_case_whose_base_moved_keeps_its_own_registration(tmp_path):
+    """One base pose for the dataset: the three cases share the registration through all their
+    base markers.  The base of double-in-01 knocked by 1 deg and 3 mm: detected (F statistic
+    far above its bound), warned with the deviation, registered on its own base markers --
+    its shape then equals base_fixed = false's; the two others stay pooled."""
+    ds = _sim(tmp_path / "b", BASE_MARKERS, noise=0.2)
+    _move_base(ds, "double-in-01", [0.6, 0.0, 0.8], [0.0, 3.0, 0.0])  # 1 deg about (0.6, 0, 0.8)
+    logs = []
+    assert ingest(ds, log=logs.append) == []
+    r = pd.read_parquet(ds / "crest-out" / "registration.parquet").set_index("case")
+    assert r.loc["double-in-01", "registration"] == "own" and (r.drop("double-in-01").registration == "pooled").all()
+    assert (r.n_pooled == 2).all() and r.loc["double-in-01", "statistic"] > 5 * r.loc["double-in-01", "bound"]
+    # the deviation is the knock undone: 1 deg; at the base origin 3 mm (to a few Kabsch sigmas:
+    # ~0.3 deg / 0.1 mm for these 4 markers, x sqrt(1.5) against a fit over 2 cases)
+    assert r.loc["double-in-01", "deviation_deg"] == pytest.approx(1.0, abs=0.5)
+    assert r.loc["double-in-01", "deviation_mm"] == pytest.approx(3.0, abs=0.5)
+    warn = [m for m in logs if m.startswith("ingest: double-in-01: warning:") and "base moved" in m]
+    assert len(warn) == 1 and " mm / " in warn[0] and " deg " in warn[0], logs
+    knocked = read_ingested(ds / "crest-out")[0]
+    _set_toml(ds, "[tracker]\n", "[tracker]\nbase_fixed = false\n")
+    logs = []
+    assert ingest(ds, log=logs.append) == [] and not any("base moved" in m for m in logs)
+    own = read_ingested(ds / "crest-out")[0]
+    assert (pd.read_parquet(ds / "crest-out" / "registration.parquet").registration == "own").all()
+    np.testing.assert_allclose(knocked["double-in-01"], own["double-in-01"], rtol=0, atol=1e-12)
+    # a pooled case's shape differs from its own registration's by that fit's error against the
+    # pooled one (over two cases: half the difference of two fits' errors, 1/sqrt 2 of one's sigma):
+    # within 4 sigma of one case's Kabsch error at the disk furthest from the base
+    from crest.estimation import registration_sigma
+    from crest.schemas import load_config
+
+    cfg = load_config(ds / "crest.toml")
+    rot, trn = registration_sigma([p for _, p in cfg.tracker.base_markers], 0.2e-3)
+    reach = np.linalg.norm(own["single-in-04"], axis=1).max()
+    bound = 4 * np.hypot(rot.max() * reach, trn.max())
+    assert 0 < np.nanmax(np.linalg.norm(knocked["single-in-04"] - own["single-in-04"], axis=1)) < bound
+
+
+def test_a_single_case_is_registered_on_its_own(tmp_path):
+    """One case: nothing to pool; the same registration and shapes as base_fixed = false."""
+    ds = _sim(tmp_path / "b", BASE_MARKERS, noise=0.2)
+    c = pd.read_csv(ds / "cases.csv")
+    c[c.case == "single-in-04"].to_csv(ds / "cases.csv", index=False)
+    for name in ("tracker.csv", "tensions.csv"):
+        t = pd.read_csv(ds / name)
+        t[t.case == "single-in-04"].to_csv(ds / name, index=False)
+    single = _ingested(ds)
+    r = pd.read_parquet(ds / "crest-out" / "registration.parquet")
+    assert r.registration.tolist() == ["own"] and r.n_pooled.tolist() == [0]
+    _set_toml(ds, "[tracker]\n", "[tracker]\nbase_fixed = false\n")
+    np.testing.assert_allclose(_ingested(ds)["single-in-04"], single["single-in-04"], rtol=0, atol=0)
+
+
+def test_base_fixed_must_be_a_boolean():
+    from crest.schemas import CrestInputError, parse_config
+    from crest.benches.tendon import config_text
+    from crest.schemas._config import tomllib
+
+    text = config_text("1dof").replace("contract = 1", "contract = 2") + f"\n[tracker]\n{BASE_MARKERS}\nbase_fixed = \"yes\"\n"
+    with pytest.raises(CrestInputError, match=r"\[tracker\] base_fixed.*must be true or false"):
+        parse_config(tomllib.loads(text))

@@ -1,5 +1,7 @@
-"""crest calibrate on tracker-frame data with base markers (contract 2): each calibration pose
-has its own registration unknowns with its Kabsch prior (issue 13's density acceptance)."""
+"""crest calibrate on tracker-frame data with base markers (contract 2): the poses ingest pooled
+(the base did not move) share one registration unknown with the pooled Kabsch prior; with
+``[tracker] base_fixed = false`` each pose has its own with its own Kabsch prior (issue 13's
+density acceptance)."""
 
 import numpy as np
 import pandas as pd
@@ -32,13 +34,16 @@ def _calibration_dataset(root, tracker=BASE_MARKERS, seed=SEED):
 
 
 def test_tracker_frame_density_within_one_percent(tmp_path):
-    """Seed 8: one shared registration put the density +5.9 % off (each pose's 0.3 deg Kabsch
-    error is its own); per-pose registrations with their priors: -0.4 %, asserted within 1 %."""
+    """Seed 8: one shared registration over per-pose registered data put the density +5.9 % off
+    (each pose's 0.3 deg Kabsch error is its own); the pooled registration (one error, shared
+    by the 7 poses, its prior 1/7 of one pose's covariance) as one shared unknown: asserted
+    within 1 %."""
     ds, rho_true = _calibration_dataset(tmp_path)
-    assert (ds / "crest-out" / "registration.parquet").exists()
+    assert (pd.read_parquet(ds / "crest-out" / "registration.parquet").registration == "pooled").all()
     table, failures = calibrate(ds, **quiet)
     assert failures == []
     cal = table.set_index("parameter")
+    assert cal.loc["registration_pooled_poses", "value"] == 7
     err = cal.loc["linear_density", "value"] / rho_true - 1
     assert abs(err) < 0.01, f"density {100 * err:+.2f} % (one shared registration: {100 * SHARED_ERROR:+.2f} %)"
     assert 0 < cal.loc["linear_density", "std"] < 0.01 * rho_true
@@ -46,11 +51,15 @@ def test_tracker_frame_density_within_one_percent(tmp_path):
 
 
 def test_case_registration_priors_follow_the_markers_seen(tmp_path):
-    """The per-case prior is the Kabsch covariance of the base markers each case saw; its
-    largest sigmas are [tracker]'s default registration_mm / _deg; none for base-frame data."""
-    from crest.pipeline.calibrate_tendon import case_registration_priors
+    """With base_fixed = false the per-case prior is the Kabsch covariance of the base markers
+    each case saw; its largest sigmas are [tracker]'s default registration_mm / _deg.  Pooled
+    (the default; the simulated base does not move), the 7 poses share one registration whose
+    covariance is 1/7 of that (sigma_mm = 0.2 is above the measured base-marker noise, and the
+    survey floor is below these sigmas); none for base-frame data."""
+    from crest.pipeline.calibrate_tendon import case_registration_priors, registration_groups
+    from crest.schemas._tendon_config import BASE_REGISTRATION_FLOOR
 
-    ds, _ = _calibration_dataset(tmp_path / "t")
+    ds, _ = _calibration_dataset(tmp_path / "t", tracker=BASE_MARKERS + "\nbase_fixed = false")
     cfg = load_config(ds / "crest.toml")
     cases = sorted(pd.read_csv(ds / "cases.csv").case)
     S = case_registration_priors(cfg, ds / "crest-out", cases)
@@ -58,5 +67,21 @@ def test_case_registration_priors_follow_the_markers_seen(tmp_path):
     sd = np.sqrt(np.diagonal(S[0]))
     assert sd[:3].max() == pytest.approx(cfg.tracker.registration_angle, rel=1e-9)
     assert sd[3:].max() == pytest.approx(cfg.tracker.registration, rel=1e-9)
+    groups, _ = registration_groups(cfg, ds / "crest-out", cases)
+    assert groups.tolist() == list(range(len(cases)))
+    pooled, _ = _calibration_dataset(tmp_path / "p")
+    reg = pd.read_parquet(pooled / "crest-out" / "registration.parquet")
+    assert (reg.registration == "pooled").all() and reg.noise_mm.max() < 0.2
+    groups, covs = registration_groups(load_config(pooled / "crest.toml"), pooled / "crest-out", cases)
+    assert groups.tolist() == [0] * len(cases) and covs.shape == (1, 6, 6)
+    # sigma^2 (J^T J)^-1 over the 7 x 3 base markers, J_i = [-q_i^, I], each component raised to the survey floor
+    Q = np.array([p for _, p in cfg.tracker.base_markers] * len(cases))
+    J = np.concatenate([np.hstack([-np.array([[0, -q[2], q[1]], [q[2], 0, -q[0]], [-q[1], q[0], 0]]), np.eye(3)]) for q in Q])
+    expect = cfg.tracker.sigma**2 * np.linalg.inv(J.T @ J)
+    floor = np.array([BASE_REGISTRATION_FLOOR[1] ** 2] * 3 + [BASE_REGISTRATION_FLOOR[0] ** 2] * 3)
+    expect += np.diag(np.maximum(floor - np.diag(expect), 0.0))
+    np.testing.assert_allclose(covs[0], expect, rtol=1e-9, atol=1e-9 * expect.max())  # atol: roundoff of the zero entries
+    # the rotation sigmas (above the floor) are one pose's / sqrt(7)
+    np.testing.assert_allclose(np.sqrt(np.diag(covs[0]))[:3], sd[:3] / np.sqrt(len(cases)), rtol=1e-9)
     base, _ = _calibration_dataset(tmp_path / "b", tracker="")
     assert case_registration_priors(load_config(base / "crest.toml"), base / "crest-out", cases) is None

@@ -22,8 +22,9 @@ from .ingest import ensure_ingested, read_ingested
 
 #: bump when crest calibrate's numbers change, so calibration.parquet is remade (in its inputs
 #: digest; 2: with base markers (registration.parquet) each calibration pose has its own
-#: registration unknowns with its Kabsch prior, not one shared registration)
-TENDON_CALIBRATOR_VERSION = 2
+#: registration unknowns with its Kabsch prior, not one shared registration; 3: the poses crest
+#: ingest pooled share one registration unknown with the pooled Kabsch prior)
+TENDON_CALIBRATOR_VERSION = 3
 #: a fit whose marker RMS exceeds this many times the nominal noise (x sqrt 3) is not accepted
 RMS_FACTOR = 4.0
 
@@ -84,16 +85,19 @@ def registration_prior(out_dir):
     The tracker and the robot's base do not move between the calibration poses and
     the test cases of a dataset, so the registration fitted by ``crest calibrate``
     is the prior of every case's (eq. 4.1) twist: its sigma plus a small drift.
-    Not so when crest ingest registered each case through its base markers
-    (DIR/registration.parquet): each case's registration error is its own, and its
-    prior is that rigid fit's error ([tracker] registration_mm / _deg defaults).
+    Not so when crest ingest registered the cases through base markers
+    (DIR/registration.parquet): then :func:`case_registration` gives each case's prior.
     """
     if (Path(out_dir) / "registration.parquet").exists():
         return None, None
     path = Path(out_dir) / "calibration.parquet"
     if not path.exists():
         return None, None
-    cal = pd.read_parquet(path).set_index("parameter")
+    return _calibrated_registration(pd.read_parquet(path).set_index("parameter"))
+
+
+def _calibrated_registration(cal):
+    """``(zeta0, sigma)`` of calibration.parquet's ``registration_*`` rows (indexed by parameter), with the drift."""
     names = [f"registration_{a}" for a in ("rx", "ry", "rz", "tx", "ty", "tz")]
     if not all(n in cal.index for n in names):
         return None, None
@@ -111,49 +115,129 @@ def kabsch_covariance(points, sigma, floor=None) -> np.ndarray:
     full matrix of :func:`crest.estimation._registration.registration_sigma`), each
     component's sigma raised to at least ``floor = (translation, rotation)`` (the base
     markers' survey; as :func:`crest.schemas._tendon_config.base_registration_sigma`)."""
-    Q = np.asarray(points, dtype=float)
-    J = np.zeros((3 * len(Q), 6))
-    for i, q in enumerate(Q):
-        J[3 * i : 3 * i + 3, :3] = -np.array([[0.0, -q[2], q[1]], [q[2], 0.0, -q[0]], [-q[1], q[0], 0.0]])
-        J[3 * i : 3 * i + 3, 3:] = np.eye(3)
-    cov = sigma**2 * np.linalg.inv(J.T @ J)
+    from ..estimation._registration import registration_jtj
+
+    cov = sigma**2 * np.linalg.inv(registration_jtj(points))
     if floor is not None:
         lo = np.array([floor[1] ** 2] * 3 + [floor[0] ** 2] * 3)
         cov = cov + np.diag(np.maximum(lo - np.diag(cov), 0.0))
     return cov
 
 
-def case_registration_priors(cfg, out_dir, cases):
-    """``(C, 6, 6)`` prior covariances of each case's own registration error, or ``None``.
-
-    Only for data that ``crest ingest`` registered case by case through base markers
-    (DIR/registration.parquet): each case's Kabsch fit through the base markers it saw
-    (markers.parquet), with the tracker noise and the survey floor -- the matrix whose
-    largest components are [tracker]'s default ``registration_mm`` / ``_deg``.  When
-    crest.toml overrides those, a diagonal prior of the given sigmas instead.
-    """
-    from ..schemas._tendon_config import BASE_REGISTRATION_FLOOR, base_registration_sigma
-
-    out_dir = Path(out_dir)
-    tr = cfg.tracker
-    if not tr.base_markers or not (out_dir / "registration.parquet").exists():
+def _registration_table(cfg, out_dir):
+    """DIR/registration.parquet indexed by case (base-marker data), else None."""
+    path = Path(out_dir) / "registration.parquet"
+    if not cfg.tracker.base_markers or not path.exists():
         return None
-    default = base_registration_sigma(tr.base_markers, tr.sigma)
-    if not (np.isclose(tr.registration, default[0], rtol=1e-12) and np.isclose(tr.registration_angle, default[1], rtol=1e-12)):
-        return np.array([np.diag([tr.registration_angle**2] * 3 + [tr.registration**2] * 3) for _ in cases])
-    target = dict(tr.base_markers)
+    reg = pd.read_parquet(path)
+    reg.index = reg["case"].astype(str)
+    if "registration" not in reg:  # written before pooling: every case on its own
+        reg["registration"], reg["noise_mm"] = "own", np.nan
+    return reg
+
+
+def _pooled_cases(cfg, out_dir) -> set:
+    """The cases ``crest ingest`` registered through the pooled (common) registration."""
+    reg = _registration_table(cfg, out_dir)
+    return set() if reg is None else set(reg.index[reg["registration"] == "pooled"])
+
+
+def _seen_base_markers(out_dir, target) -> dict:
+    """``{case: [base-marker names seen]}`` from DIR/markers.parquet."""
     seen = {}
-    mpath = out_dir / "markers.parquet"
+    mpath = Path(out_dir) / "markers.parquet"
     if mpath.exists():
         mk = pd.read_parquet(mpath)
         mk = mk[(mk["kind"] == "base") & mk["seen"].astype(bool)]
         for case, g in mk.groupby(mk["case"].astype(str)):
             seen[case] = [str(n) for n in g["marker"] if str(n) in target]
-    out = []
-    for c in cases:
-        names = seen.get(str(c)) or list(target)
-        out.append(kabsch_covariance([target[n] for n in names], tr.sigma, BASE_REGISTRATION_FLOOR))
-    return np.array(out)
+    return seen
+
+
+def registration_groups(cfg, out_dir, cases):
+    """``(groups (C,) ints, covariances (G, 6, 6))`` of the cases' registration errors, or ``(None, None)``.
+
+    Only for data that ``crest ingest`` registered through base markers
+    (DIR/registration.parquet).  The cases it pooled (``registration = pooled``: one
+    common registration, their base did not move) are group 0 and share one error, whose
+    covariance is the Kabsch covariance through all their base markers (about ``1 / n`` of
+    one case's), with the larger of [tracker] sigma_mm and the noise ingest measured on the
+    base markers; every other case is its own group with its own rigid fit's covariance
+    (the base markers it saw, [tracker] sigma_mm).  Both are floored by the base markers'
+    survey.  When crest.toml overrides ``registration_mm`` / ``_deg``: a diagonal prior of
+    the given sigmas for every group instead.
+    """
+    from ..schemas._tendon_config import BASE_REGISTRATION_FLOOR, base_registration_sigma
+
+    reg = _registration_table(cfg, out_dir)
+    if reg is None:
+        return None, None
+    tr = cfg.tracker
+    target = dict(tr.base_markers)
+    cases = [str(c) for c in cases]
+    in_pool = set(reg.index[reg["registration"] == "pooled"])
+    pooled = [c in in_pool for c in cases]
+    groups, g = [], 1 if any(pooled) else 0
+    for p in pooled:
+        groups.append(0 if p else g)
+        g += 0 if p else 1
+    default = base_registration_sigma(tr.base_markers, tr.sigma)
+    if not (np.isclose(tr.registration, default[0], rtol=1e-12) and np.isclose(tr.registration_angle, default[1], rtol=1e-12)):
+        return np.array(groups), np.array([np.diag([tr.registration_angle**2] * 3 + [tr.registration**2] * 3) for _ in range(g)])
+    seen = _seen_base_markers(out_dir, target)
+    covs = []
+    if any(pooled):
+        pool = reg[reg["registration"] == "pooled"]
+        pts = [target[n] for c in pool.index for n in (seen.get(c) or list(target))]
+        noise = max(float(np.nanmax(pool["noise_mm"].to_numpy(float))) * 1e-3, tr.sigma)
+        covs.append(kabsch_covariance(pts, noise, BASE_REGISTRATION_FLOOR))
+    for c, p in zip(cases, pooled):
+        if not p:
+            covs.append(kabsch_covariance([target[n] for n in (seen.get(c) or list(target))], tr.sigma, BASE_REGISTRATION_FLOOR))
+    return np.array(groups), np.array(covs)
+
+
+def case_registration_priors(cfg, out_dir, cases):
+    """``(C, 6, 6)`` prior covariances of each case's registration error, or ``None``.
+
+    Only for data that ``crest ingest`` registered through base markers
+    (DIR/registration.parquet): each case's group's covariance of
+    :func:`registration_groups` (a pooled case: the common registration's; any other: its
+    own Kabsch fit's, whose largest components are [tracker]'s default ``registration_mm``
+    / ``_deg``).
+    """
+    groups, covs = registration_groups(cfg, out_dir, cases)
+    return None if groups is None else covs[groups]
+
+
+#: calibration.parquet's row saying how many calibration poses share the pooled registration
+#: whose residual twist its ``registration_*`` rows give (base-marker data only)
+POOLED_ROW = "registration_pooled_poses"
+
+
+def case_registration(cfg, out_dir, cases) -> dict:
+    """``{case: ((zeta_prior, zeta_sigma), zeta_cov)}``: the registration prior of each case
+    for :class:`crest.estimation.TendonProblem`, as ``crest estimate`` sets it up.
+
+    Base-frame data: the registration ``crest calibrate`` fitted (:func:`registration_prior`),
+    shared by every case.  Base-marker data: a case with its own registration, its rigid
+    fit's covariance (zero mean); a pooled case, the residual twist of the common
+    registration that ``crest calibrate`` fitted over its pooled poses (the same unknown:
+    calibration.parquet's ``registration_*``, with :data:`REGISTRATION_DRIFT`), or without
+    such a calibration the pooled Kabsch covariance (:func:`registration_groups`).
+    """
+    groups, covs = registration_groups(cfg, out_dir, cases)
+    if groups is None:
+        zeta = registration_prior(out_dir)
+        return {c: (zeta, None) for c in cases}
+    pooled_cal = None
+    path = Path(out_dir) / "calibration.parquet"
+    if path.exists():
+        cal = pd.read_parquet(path).set_index("parameter")
+        if POOLED_ROW in cal.index and cal.loc[POOLED_ROW, "value"] > 0:
+            pooled_cal = _calibrated_registration(cal)
+    pooled = _pooled_cases(cfg, out_dir)
+    return {c: (pooled_cal, None) if str(c) in pooled and pooled_cal is not None else ((None, None), covs[g]) for c, g in zip(cases, groups)}
 
 
 def calibrate_tendon(dataset, out=None, *, log=print):
@@ -161,8 +245,13 @@ def calibrate_tendon(dataset, out=None, *, log=print):
 
     Base-frame data: one registration shared by the poses (written as ``registration_*``,
     the prior of every test case).  Data registered case by case through base markers
-    (DIR/registration.parquet): each pose has its own registration unknowns with its rigid
-    fit's prior (:func:`case_registration_priors`); ``registration_*`` is then their mean.
+    (DIR/registration.parquet): the poses ingest pooled (base not moved) share one
+    registration unknown -- the common registration's residual error, with the pooled
+    Kabsch prior (one shared unknown, not one per pose: the poses' registration errors are
+    the same error) -- and every other pose has its own with its rigid fit's prior
+    (:func:`registration_groups`).  ``registration_*`` is then the pooled unknown (row
+    :data:`POOLED_ROW` > 0: the prior of the pooled test cases, :func:`case_registration`),
+    or the mean of the poses' own when none was pooled.
     """
     from ..estimation import calibrate_density
 
@@ -179,10 +268,12 @@ def calibrate_tendon(dataset, out=None, *, log=print):
     if not use:
         raise CrestInputError(dataset / "cases.csv", "none of the calibration cases could be ingested", field="role")
     tr = cfg.tracker
+    groups, covs = registration_groups(cfg, out_dir, use)
+    n_pooled = sum(c in _pooled_cases(cfg, out_dir) for c in use) if groups is not None else 0
     try:
         res = calibrate_density(
             cfg.robot.robot(), np.array([tensions[c] for c in use]), np.array([shapes[c] for c in use]), sigma=tr.sigma,
-            registration=tr.registration, registration_angle=tr.registration_angle, case_registration=case_registration_priors(cfg, out_dir, use),
+            registration=tr.registration, registration_angle=tr.registration_angle, case_registration=covs, registration_groups=groups,
         )
     except (np.linalg.LinAlgError, FloatingPointError, ValueError) as e:
         # e.g. poses that gravity barely bends (a straight robot along gravity): the shapes
@@ -195,11 +286,15 @@ def calibrate_tendon(dataset, out=None, *, log=print):
         failures.append(("*", f"density fit did not converge (marker RMS {res.rms * 1e3:.2f} mm)"))
     names = [f"registration_{a}" for a in ("rx", "ry", "rz", "tx", "ty", "tz")]
     scale = np.array([1, 1, 1, 1e3, 1e3, 1e3])  # rad, m -> mm
+    zeta, zeta_std = res.zeta, res.zeta_std
+    if n_pooled:  # the pooled poses' shared unknown (group 0)
+        first = int(np.argmin(groups))
+        zeta, zeta_std = res.case_zeta[first], res.case_zeta_std[first]
     table = pd.DataFrame({
-        "parameter": ["linear_density"] + names,
-        "value": [res.rho] + list(res.zeta * scale),
-        "std": [res.rho_std] + list(res.zeta_std * scale),
-        "unit": ["kg/m", "rad", "rad", "rad", "mm", "mm", "mm"],
+        "parameter": ["linear_density"] + names + ([POOLED_ROW] if groups is not None else []),
+        "value": [res.rho] + list(zeta * scale) + ([float(n_pooled)] if groups is not None else []),
+        "std": [res.rho_std] + list(zeta_std * scale) + ([0.0] if groups is not None else []),
+        "unit": ["kg/m", "rad", "rad", "rad", "mm", "mm", "mm"] + (["poses"] if groups is not None else []),
     })
     for c, t in CALIBRATION_COLUMNS.items():
         table[c] = table[c].astype(t)

@@ -25,7 +25,7 @@ from ..schemas import CrestInputError
 from ._cases import bad_n_loads, case_roles
 from ..engine import NORMAL, Case, CaseFailed, CaseOutput, digest_bytes, run_stage
 from ._tables import ESTIMATES_COLUMNS, FITS_COLUMNS, case_line
-from .calibrate_tendon import RMS_FACTOR, case_registration_priors, linear_density, registration_prior
+from .calibrate_tendon import RMS_FACTOR, case_registration, linear_density
 from .ingest import ensure_ingested, read_ingested
 
 ESTIMATE_COLUMNS = ESTIMATES_COLUMNS  # the contract columns, base moment included
@@ -145,11 +145,10 @@ def estimate_tendon(cfg, dataset, out=None, *, n_loads=None, solver=None, log=pr
         raise CrestInputError(None, f"--solver must be ekf or lm, got {solver!r}")
     out_dir = ensure_ingested(dataset, out, log=log)
     rho = linear_density(cfg, out_dir, dataset, log=log)
-    zeta = registration_prior(out_dir)
     shapes, tensions = read_ingested(out_dir, n_disks=len(cfg.robot.disks))
-    # cases registered one by one through base markers: each its own rigid fit's full error covariance
-    zcov = case_registration_priors(cfg, out_dir, list(shapes))
-    zcov = {} if zcov is None else dict(zip(shapes, zcov))
+    # each case's registration prior: the calibrated one (base frame, or the pooled registration
+    # of base-marker data), else its rigid fit's full error covariance
+    priors = case_registration(cfg, out_dir, list(shapes))
     role, per_case_k = case_roles(dataset)
     bad_k = bad_n_loads(dataset) if n_loads is None else {}
     cases, failures = {}, []
@@ -165,14 +164,14 @@ def estimate_tendon(cfg, dataset, out=None, *, n_loads=None, solver=None, log=pr
             failures.append((case, f"{where}: a test case needs at least 1 load, got {K} (role = calibration cases have none)"))
             continue
         tau = tensions[case]
-        zc = zcov.get(case)
-        fp = digest_bytes(np.ascontiguousarray(markers).tobytes(), np.ascontiguousarray(tau).tobytes(), str(K), b"" if zc is None else np.ascontiguousarray(zc).tobytes())
+        zeta, zc = priors[case]
+        zb = b"".join(b"-" if z is None else np.ascontiguousarray(z, dtype=float).tobytes() for z in (*zeta, zc))
+        fp = digest_bytes(np.ascontiguousarray(markers).tobytes(), np.ascontiguousarray(tau).tobytes(), str(K), zb)
         cases[case] = Case(fp, (case, cfg, tau, markers, rho, K, zeta, zc, solver))
     settings = {
         "estimator": TENDON_ESTIMATOR_VERSION,
         "solver": solver,
         "linear_density": rho,
-        "registration_prior": [None if z is None else np.asarray(z).tolist() for z in zeta],
         "robot": dataclasses.asdict(cfg.robot),
         "tracker": dataclasses.asdict(cfg.tracker),
         # the tables each case produces: cases cached before fits.parquet existed are recomputed

@@ -8,7 +8,14 @@ one OptiTrack Motive export per case, ``tracker/<case>.csv`` (``format =
 where it is seen).  With ``[tracker] base_markers_mm`` the positions are in the
 tracker's own frame: each case is registered rigidly onto the base frame by
 least squares over its base markers (:func:`crest.estimation._registration.kabsch`)
-before anything else.
+before anything else.  With ``[tracker] base_fixed`` (default true: the robot's
+base and the tracker stay put between cases, as on a bench; crest's own key, the
+contract is silent) the cases whose own fits agree with one common registration
+(:func:`crest.estimation._registration.pool_registrations`: an F test of each
+case against the others, the base-marker noise estimated from the per-case fit
+residuals) are all registered by the fit through every one of their base markers
+-- about ``1 / n`` of one case's error covariance; a case whose base moved keeps
+its own fit and gets a warning with the deviation in mm and degrees.
 
 Outputs in DIR: ``shapes.parquet`` (one row per disk marker seen, ``point =
 k - 1``, ``s_mm`` the disk's arc length, base frame), ``tensions.parquet``
@@ -17,7 +24,11 @@ per case and expected marker: ``case, marker, kind`` disk|base, ``seen``,
 ``n_frames``, ``spread_mm`` (Motive: RMS over the take), ``residual_mm`` (base
 markers: distance from the registered position)) and, with base markers,
 ``registration.parquet`` (``case, n_markers, rms_mm, max_mm, worst_marker,
-rotation_deg, translation_mm``: the rigid fit of each case).
+rotation_deg, translation_mm``: the case's own rigid fit; ``registration`` pooled |
+own | failed: the registration applied, ``n_pooled`` the cases in the common one,
+``deviation_deg`` / ``deviation_mm`` the case's own fit minus the common one (of
+the other pooled cases for a pooled case) at the base origin, ``statistic`` /
+``bound`` its F test, ``noise_mm`` the base-marker noise estimated over all cases).
 
 Per-case isolation: a bad row of ``tracker.csv`` / ``tensions.csv`` (empty cell,
 not a number, non-finite, unknown marker or tendon, listed twice), a bad Motive
@@ -49,7 +60,12 @@ MARKERS_COLUMNS = {"case": "string", "marker": "string", "kind": "string", "seen
 REGISTRATION_COLUMNS = {
     "case": "string", "n_markers": "int64", "rms_mm": "float64", "max_mm": "float64", "worst_marker": "string",
     "rotation_deg": "float64", "translation_mm": "float64",
+    # the registration applied (pooled | own | failed) and the case's own fit against the common one
+    "registration": "string", "n_pooled": "int64", "deviation_deg": "float64", "deviation_mm": "float64",
+    "statistic": "float64", "bound": "float64", "noise_mm": "float64",
 }
+#: false-alarm probability of the test of one case against the common registration (F(6, dof) quantile)
+POOL_ALPHA = 1e-3
 KIND = "tendon-tracker"
 #: slack on the reach tests, in units of the registration prior (a few sigma) [-]
 REACH_SIGMAS = 5.0
@@ -230,9 +246,10 @@ def min_disk_markers(n_loads: int) -> int:
     return (4 * n_loads + 6) // 3 + 1
 
 
-def _register(cfg, cm, reg_rows):
-    """Map ``cm``'s markers onto the base frame through its base markers (residuals into ``cm.residuals``)."""
-    from ..estimation import kabsch, rotation_angle
+def _own_fit(cfg, cm):
+    """``(names, fit)``: ``cm``'s own rigid fit through its base markers (residuals into
+    ``cm.residuals``); raises CaseError when too few are seen or they lie on a line."""
+    from ..estimation import kabsch
 
     tr = cfg.tracker
     names = [n for n in tr.base_marker_names if n in cm.base]
@@ -249,27 +266,97 @@ def _register(cfg, cm, reg_rows):
         fit = kabsch(np.array([cm.base[n] for n in names]), np.array([target[n] for n in names]))
     except ValueError as e:
         raise CaseError(f"{cm.source}: base markers {', '.join(names)}: {e}") from None
-    res = cm.residuals = dict(zip(names, fit.residuals))
-    worst = max(res, key=res.get)
-    reg_rows.append((cm.case, len(names), fit.rms * 1e3, res[worst] * 1e3, worst, math.degrees(rotation_angle(fit.R)), float(np.linalg.norm(fit.t)) * 1e3))
-    bad = [n for n in names if res[n] > tr.registration_max]
-    if bad:
-        raise CaseError(
-            f"{cm.source}: registration residual above [tracker] registration_max_mm = {tr.registration_max * 1e3:g} at base marker(s) "
-            + ", ".join(f"{n} ({res[n] * 1e3:.2f} mm)" for n in bad)
-            + f" (RMS {fit.rms * 1e3:.2f} mm over {len(names)}): a base marker moved, is mislabelled, or base_markers_mm is wrong"
+    cm.residuals = dict(zip(names, fit.residuals))
+    return names, fit
+
+
+def _residual_error(cfg, cm, fit):
+    """The failure reason when a base marker is further than ``registration_max`` from its registered position, else None."""
+    tr, res = cfg.tracker, cm.residuals
+    bad = [n for n in res if res[n] > tr.registration_max]
+    if not bad:
+        return None
+    return (
+        f"{cm.source}: registration residual above [tracker] registration_max_mm = {tr.registration_max * 1e3:g} at base marker(s) "
+        + ", ".join(f"{n} ({res[n] * 1e3:.2f} mm)" for n in bad)
+        + f" (RMS {fit.rms * 1e3:.2f} mm over {len(res)}): a base marker moved, is mislabelled, or base_markers_mm is wrong"
+    )
+
+
+def _registrations(cfg, cases, raw):
+    """``({case: RigidFit to apply | reason it failed}, registration rows, moved-base notes {case: note})``.
+
+    Each case's own rigid fit first (a residual above the bound fails the case); then, with
+    ``[tracker] base_fixed`` (default), :func:`crest.estimation._registration.pool_registrations`
+    over the cases that passed: the ones consistent with one common registration use the fit
+    through all their base markers, a case whose base moved keeps its own (and a warning).
+    """
+    from ..estimation import rotation_angle
+    from ..estimation._registration import pool_registrations
+
+    tr = cfg.tracker
+    target = dict(tr.base_markers)
+    chosen, fits, rows, notes = {}, {}, {}, {}
+    for case in cases:
+        cm = raw.get(case)
+        if cm is None or cm.error:
+            continue
+        cm.case = case
+        try:
+            names, fit = _own_fit(cfg, cm)
+        except CaseError as e:
+            chosen[case] = str(e)
+            continue
+        res = cm.residuals
+        worst = max(res, key=res.get)
+        rows[case] = [case, len(names), fit.rms * 1e3, res[worst] * 1e3, worst, math.degrees(rotation_angle(fit.R)), float(np.linalg.norm(fit.t)) * 1e3]
+        err = _residual_error(cfg, cm, fit)
+        if err:
+            chosen[case] = err
+            rows[case] += ["failed", 0, math.nan, math.nan, math.nan, math.nan, math.nan]
+        else:
+            chosen[case] = fit
+            fits[case] = names
+    ok = list(fits)
+    pool = None
+    if tr.base_fixed and len(ok) >= 2:
+        pool = pool_registrations(
+            [np.array([raw[c].base[n] for n in fits[c]]) for c in ok], [np.array([target[n] for n in fits[c]]) for c in ok],
+            alpha=POOL_ALPHA, noise_floor=1e-3 * tr.sigma,
         )
-    cm.disks = {k: fit.apply(p) for k, p in cm.disks.items()}
+    n_pooled = int(pool.pooled.sum()) if pool is not None else 0
+    for i, c in enumerate(ok):
+        if pool is None:
+            rows[c] += ["own", 0, math.nan, math.nan, math.nan, math.nan, math.nan]
+            continue
+        d = pool.deviation[i]
+        dev = [math.degrees(float(np.linalg.norm(d[:3]))), float(np.linalg.norm(d[3:])) * 1e3, float(pool.statistic[i]), pool.bound, pool.noise * 1e3]
+        if pool.pooled[i]:
+            chosen[c] = pool.fit
+            rows[c] += ["pooled", n_pooled, *dev]
+        else:
+            rows[c] += ["own", n_pooled, *dev]
+            if n_pooled:
+                notes[c] = (
+                    f"{raw[c].source}: the base moved against the other {n_pooled} cases' common registration: by {dev[1]:.2f} mm / "
+                    f"{dev[0]:.3f} deg (F statistic {dev[2]:.1f} above {pool.bound:.1f}, base-marker noise {dev[4]:.3f} mm): registered "
+                    "through its own base markers alone (set [tracker] base_fixed = false to register every case on its own)"
+                )
+    return chosen, [rows[c] for c in cases if c in rows], notes
 
 
-def _case_positions(cfg, case, cm, n_loads, reg_rows):
-    """``(D, 3)`` base-frame positions [m], NaN where missing, or raise CaseError."""
+def _case_positions(cfg, case, cm, n_loads, registration):
+    """``(D, 3)`` base-frame positions [m], NaN where missing, or raise CaseError.
+
+    ``registration``: the RigidFit to apply (base markers; a string: why it failed), or None."""
     rc = cfg.robot
     D = len(rc.disks)
     if cm.error:
         raise CaseError(cm.error)
     if cfg.tracker.base_markers:
-        _register(cfg, cm, reg_rows)
+        if isinstance(registration, str):
+            raise CaseError(registration)
+        cm.disks = {k: registration.apply(p) for k, p in cm.disks.items()}
     pos = np.full((D, 3), np.nan)
     for k, p in cm.disks.items():
         pos[k] = p
@@ -350,7 +437,7 @@ def read_tracker(dataset) -> Ingested:
     cfg = _tendon_config(dataset)
     tr = cfg.tracker
     D = len(cfg.robot.disks)
-    failures, notes, reg_rows, marker_rows = [], [], [], []
+    failures, notes, marker_rows = [], [], []
     te_path = dataset / "tensions.csv"
     te = _str_cells(te_path, ["case", "tendon", "tension_N"], "tensions file")
     if tr.format == "crest":
@@ -375,6 +462,7 @@ def read_tracker(dataset) -> Ingested:
     cases = case_list(dataset, list(raw))
     n_loads = _n_loads(dataset, cfg)
     shapes, tensions = {}, {}
+    chosen, reg_rows, moved = _registrations(cfg, cases, raw) if tr.base_markers else ({}, [], {})
     labels = [("disk", k) for k in range(D)] + [("base", n) for n in tr.base_marker_names]
     for case in cases:
         cm = raw.get(case)
@@ -383,7 +471,7 @@ def read_tracker(dataset) -> Ingested:
             if cm is None:
                 raise CaseError("tracker.csv: no markers for this case" if tr.format == "crest" else f"tracker/{case}.csv: Motive export not found")
             cm.case = case
-            pos = _case_positions(cfg, case, cm, n_loads(case), reg_rows)
+            pos = _case_positions(cfg, case, cm, n_loads(case), chosen.get(case))
             if case not in by_case_te:
                 raise CaseError(f"{te_path.name}: no tensions for this case")
             tau = _tensions(cfg, by_case_te[case], te_path)
@@ -399,7 +487,7 @@ def read_tracker(dataset) -> Ingested:
             continue
         shapes[case] = pos
         tensions[case] = tau
-        notes += [(case, n) for n in cm.notes]
+        notes += [(case, n) for n in cm.notes] + ([(case, moved[case])] if case in moved else [])
     for case in raw:
         if case not in cases:
             failures.append((case, f"{raw[case].source}: case not listed in cases.csv"))

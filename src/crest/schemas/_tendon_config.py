@@ -17,6 +17,8 @@ docs/tendon.md)::
     units = "mm"               # contract 2, crest format: mm | m
     base_markers_mm = { b1 = [30.0, 0.0, -5.0], ... }   # contract 2: >= 3 markers on the base
     registration_max_mm = 1.0  # a base marker further than this from its registered position fails the case
+    base_fixed = true          # the base and the tracker stay put between cases: one registration for all
+                               # (pooled over every consistent case; a case whose base moved keeps its own)
     spread_max_mm = 1.0        # motive: a marker whose frames spread (RMS) more than this is a warning
 """
 
@@ -91,6 +93,7 @@ class TrackerConfig:
     base_markers: tuple = ()  # ((name, (x, y, z) m), ...) in the base frame; () = tracker.csv is in the base frame
     registration_max: float = 1e-3  # m, largest base-marker residual of a case's rigid registration
     spread_max: float = 1e-3  # m, RMS spread of a marker over a Motive take above which ingest warns
+    base_fixed: bool = True  # base markers: pool the registration over the cases consistent with one
 
     @property
     def base_marker_names(self) -> tuple:
@@ -208,7 +211,7 @@ def _base_markers(file, sec, raw):
 
 def _tracker(file, t):
     sec = "tracker"
-    _check_keys(file, sec, t, {"sigma_mm", "registration_mm", "registration_deg", "format", "units", "base_markers_mm", "registration_max_mm", "spread_max_mm"})
+    _check_keys(file, sec, t, {"sigma_mm", "registration_mm", "registration_deg", "format", "units", "base_markers_mm", "registration_max_mm", "spread_max_mm", "base_fixed"})
     out = TrackerConfig()
     fmt = t.get("format", out.format)
     if fmt not in ("crest", "motive"):
@@ -223,6 +226,9 @@ def _tracker(file, t):
         return _num(file, sec, key, t[key], positive=True) * 1e-3 if key in t else default
 
     sigma = mm("sigma_mm", out.sigma)
+    base_fixed = t.get("base_fixed", out.base_fixed)
+    if not isinstance(base_fixed, bool):
+        raise CrestInputError(file, f"must be true or false, got {base_fixed!r}", field=f"[{sec}] base_fixed")
     base = _base_markers(file, sec, t["base_markers_mm"]) if "base_markers_mm" in t else ()
     reg, reg_angle = out.registration, out.registration_angle
     if base:
@@ -238,6 +244,7 @@ def _tracker(file, t):
         base_markers=base,
         registration_max=mm("registration_max_mm", out.registration_max),
         spread_max=mm("spread_max_mm", out.spread_max),
+        base_fixed=base_fixed,
     )
 
 
