@@ -149,7 +149,9 @@ _NONE, _LOCAL, _GLOBAL, _MIXED = 0, 1, 2, 3
 @njit(cache=True)
 def _load_kinds(fn, fm, Fn, kinds):
     """``kinds`` (B,): whether row ``b``'s loads are all local (follower), all global (fixed
-    direction), both, or none (nonzero entries of columns 0:3 / 3:6 of the load arrays)."""
+    direction), both, or none (nonzero entries of columns 0:3 / 3:6 of the load arrays).
+    Returns the number of follower rows."""
+    count = 0
     for b in range(fn.shape[0]):
         loc = False
         glo = False
@@ -161,6 +163,8 @@ def _load_kinds(fn, fm, Fn, kinds):
                     if a[j, 3 + i] != 0.0:
                         glo = True
         kinds[b] = (_LOCAL if loc else 0) + (_GLOBAL if glo else 0)
+        count += kinds[b] == _LOCAL
+    return count
 
 
 @njit(cache=True)
@@ -202,7 +206,7 @@ def _linear_start(y0, s, fn, fm, Fn, w):
 
 
 @njit(cache=True)
-def _follower_start(y0, s, fn, fm, Fn, has_jump, kse_inv, kbt_inv, work, w):
+def _follower_start(y0, s, fn, fm, Fn, has_jump, kse_inv, kbt_inv, w):
     """Base wrench ``w`` (6,) [N, N m] of follower (local-frame) loads from ONE integration tip to base.
 
     With the loads in the body frame the rod is determined by its free tip up to a rigid
@@ -213,25 +217,26 @@ def _follower_start(y0, s, fn, fm, Fn, has_jump, kse_inv, kbt_inv, work, w):
     shooting solves in one Newton step, at any load (the equilibrium is unique).
     """
     N = s.shape[0] - 1
-    sr = np.empty(N + 1)
-    fnr = np.empty((N + 1, 6))
-    fmr = np.empty((N, 6))
-    Fnr = np.empty((N + 1, 6))
+    sr = np.empty((1, N + 1))
+    fnr = np.empty((1, N + 1, 6))
+    fmr = np.empty((1, N, 6))
+    Fnr = np.empty((1, N + 1, 6))
     hjr = np.empty(N + 1, dtype=np.bool_)
     for j in range(N + 1):
-        sr[j] = s[N - j]
+        sr[0, j] = s[N - j]
         hjr[j] = has_jump[N - j]
         for i in range(6):
-            fnr[j, i] = fn[N - j, i]
-            Fnr[j, i] = -Fn[N - j, i]
+            fnr[0, j, i] = fn[N - j, i]
+            Fnr[0, j, i] = -Fn[N - j, i]
             if j < N:
-                fmr[j, i] = fm[N - 1 - j, i]
-    yt = np.zeros(18)
-    yt[3] = 1.0
-    yt[7] = 1.0
-    yt[11] = 1.0
-    yb = np.empty(18)
-    tip_tangent_row(yt, sr, fnr, fmr, Fnr, hjr, kse_inv, kbt_inv, yb, np.empty((0, TANGENT_SIZE)), work)
+                fmr[0, j, i] = fm[N - 1 - j, i]
+    yt = np.zeros((1, 18))
+    yt[0, 3] = 1.0
+    yt[0, 7] = 1.0
+    yt[0, 11] = 1.0
+    states = np.empty((1, N + 1, 18))
+    integrate_rk4(yt, sr, fnr, fmr, Fnr, hjr, kse_inv, kbt_inv, states)
+    yb = states[0, N]
     Q = yb[3:12]
     R0 = y0[3:12]
     for v in range(2):
@@ -291,7 +296,7 @@ def _solve_rows(y0, s, fn, fm, Fn, has_jump, kse_inv, kbt_inv, scale, x, tol, bu
         m = 6 - o
         T = T3 if o == 3 else T6
         if start[b] and kind == _LOCAL:
-            _follower_start(y0[b], s[b], fn[b], fm[b], Fn[b], has_jump, kse_inv, kbt_inv, work, w)
+            _follower_start(y0[b], s[b], fn[b], fm[b], Fn[b], has_jump, kse_inv, kbt_inv, w)
             for i in range(6):
                 x[b, i] = w[i] / scale[i]
         elif start[b] or o == 3:
@@ -519,18 +524,16 @@ def solve_cantilever(
     x = np.zeros((B, 6)) if guess is None else np.array(guess, dtype=float).reshape(B, 6) / scale
     it = 0
     kinds = np.empty(B, dtype=np.int64)
-    _load_kinds(disc.f_nodes, disc.f_mid, disc.F_nodes, kinds)
-    follower = kinds == _LOCAL
-    if guess is None and follower.all():  # every row from the follower start (any load)
+    if guess is None and _load_kinds(disc.f_nodes, disc.f_mid, disc.F_nodes, kinds) == B:  # all from the follower start (any load)
         cap = None
         rows = np.arange(B)
     else:
         cap = np.minimum(1.0, _STEP / np.maximum(_load_measure(rod, disc), 1e-300))
-        rows = np.arange(B) if guess is not None or cap.min() == 1.0 else np.flatnonzero((cap == 1.0) | follower)
+        rows = np.arange(B) if guess is not None or cap.min() == 1.0 else np.flatnonzero((cap == 1.0) | (kinds == _LOCAL))
     ok = np.zeros(0, dtype=bool)
     if rows.size:
         xs, it, ok, norm, states = newton(rows, None, x if rows.size == B else x[rows], max_iter // 2, tol, np.full(rows.size, guess is None))
-    if rows.size == B and ok.all():
+    if rows.size == B and ok.sum() == B:
         x = xs
         sol = RodSolution(rod=rod, s=disc.s, y=states)
     else:
