@@ -181,7 +181,7 @@ def pool_registrations(P_list, Q_list, *, alpha: float = 1e-3, noise_floor: floa
     dof = int(sum(3 * len(P) - 6 for P in P_list))
     rss = float(sum(np.sum(f.residuals**2) for f in own))
     noise = max(np.sqrt(rss / dof) if dof > 0 else 0.0, noise_floor)
-    A = [registration_jtj(Q) for Q in Q_list]
+    A = np.array([registration_jtj(Q) for Q in Q_list]).reshape(C, 6, 6)
     bound = float(f_dist.ppf(1.0 - alpha, 6, max(dof, 1)))
     stat = np.full(C, np.nan)
     dev = np.full((C, 6), np.nan)
@@ -192,7 +192,7 @@ def pool_registrations(P_list, Q_list, *, alpha: float = 1e-3, noise_floor: floa
         n, a, b = n_c[mask].sum(), sp[mask].sum(axis=0), sq[mask].sum(axis=0)
         R = _rotation_of(spq[mask].sum(axis=0) - np.outer(a, b) / n)
         t = q0 + b / n - R @ (p0 + a / n)
-        return RigidFit(R=R, t=t, residuals=np.zeros(0)), sum(A[i] for i in np.nonzero(mask)[0])
+        return RigidFit(R=R, t=t, residuals=np.zeros(0)), A[mask].sum(axis=0)
 
     def test(c, fit, A_rest):
         d = twist_between(own[c], fit)
