@@ -44,6 +44,19 @@ def test_tracker_frame_density_within_one_percent(tmp_path):
     assert failures == []
     cal = table.set_index("parameter")
     assert cal.loc["registration_pooled_poses", "value"] == 7
+    # crest estimate's prior of a pooled case: that calibrated shared registration, with the drift
+    from crest.pipeline.calibrate_tendon import REGISTRATION_DRIFT, case_registration
+
+    cases = sorted(pd.read_csv(ds / "cases.csv").case)
+    priors = case_registration(load_config(ds / "crest.toml"), ds / "crest-out", cases)
+    names = [f"registration_{a}" for a in ("rx", "ry", "rz", "tx", "ty", "tz")]
+    scale = np.array([1, 1, 1, 1e-3, 1e-3, 1e-3])
+    drift = np.array([REGISTRATION_DRIFT[0]] * 3 + [REGISTRATION_DRIFT[1]] * 3)
+    for c in cases:
+        (z0, sd), cov = priors[c]
+        assert cov is None
+        np.testing.assert_allclose(z0, cal.loc[names, "value"].to_numpy(float) * scale, rtol=1e-12)
+        np.testing.assert_allclose(sd, np.hypot(cal.loc[names, "std"].to_numpy(float) * scale, drift), rtol=1e-12)
     err = cal.loc["linear_density", "value"] / rho_true - 1
     assert abs(err) < 0.01, f"density {100 * err:+.2f} % (one shared registration: {100 * SHARED_ERROR:+.2f} %)"
     assert 0 < cal.loc["linear_density", "std"] < 0.01 * rho_true
@@ -85,3 +98,21 @@ def test_case_registration_priors_follow_the_markers_seen(tmp_path):
     np.testing.assert_allclose(np.sqrt(np.diag(covs[0]))[:3], sd[:3] / np.sqrt(len(cases)), rtol=1e-9)
     base, _ = _calibration_dataset(tmp_path / "b", tracker="")
     assert case_registration_priors(load_config(base / "crest.toml"), base / "crest-out", cases) is None
+
+
+def test_base_frame_calibration_is_unchanged(tmp_path):
+    """Base-frame data (no base markers): no registration.parquet, one shared registration in
+    calibrate (no pooled-poses row), and every case's prior is registration_prior's."""
+    from crest.pipeline.calibrate_tendon import case_registration, registration_groups, registration_prior
+
+    ds, _ = _calibration_dataset(tmp_path, tracker="")
+    out = ds / "crest-out"
+    assert not (out / "registration.parquet").exists()
+    cfg = load_config(ds / "crest.toml")
+    cases = sorted(pd.read_csv(ds / "cases.csv").case)
+    assert registration_groups(cfg, out, cases) == (None, None)
+    table, _ = calibrate(ds, **quiet)
+    assert table.parameter.tolist() == ["linear_density"] + [f"registration_{a}" for a in ("rx", "ry", "rz", "tx", "ty", "tz")]
+    z0, sd = registration_prior(out)
+    for c, ((z, s), cov) in case_registration(cfg, out, cases).items():
+        assert cov is None and np.array_equal(z, z0) and np.array_equal(s, sd)
