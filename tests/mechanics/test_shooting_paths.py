@@ -100,7 +100,7 @@ def _solve_rows(rod, loads, x, start, budget, reduced=True, steps=48):
     out = np.empty((1, disc.s.shape[1], 18))
     kse, kbt = rod._inverses()
     _shooting._solve_rows(y0, disc.s, disc.f_nodes, disc.f_mid, disc.F_nodes, disc.has_jump, kse, kbt, scale, x, np.array([1e-11]),
-                          budget, np.array([start]), its, np.empty(1, dtype=np.bool_), np.empty(1), out, False, reduced)
+                          budget, np.array([start]), its, np.empty(1, dtype=np.bool_), np.empty(1), out, False, reduced, _shooting._coarse_factor(steps))
     return x[0] * scale, int(its[0])
 
 
@@ -135,3 +135,19 @@ def test_follower_start_is_the_forward_solution_up_to_the_integration_error(name
         assert its0 == 0 and 1 <= its <= 2
         rel.append(np.abs(x0 - x).max() / np.abs(x).max())
     assert 0 < rel[1] < rel[0] / 8 and rel[0] < 1e-5, rel
+
+
+def test_coarse_grid_is_the_coarser_discretization():
+    # The approximate Jacobian's grid (every k-th node, midpoints the fine nodes k/2 in)
+    # is the discretization with steps / k steps between knots, to rounding.
+    assert [_shooting._coarse_factor(n) for n in (12, 48, 50, 96, 97, 192)] == [1, 4, 2, 8, 1, 16]
+    G = Gaussian(0.2, 1)
+    loads = [(D1, D1.pack([1.0], [0.5], [0.07])), (G, G.pack([20.0], [-5.0], [0.12], [0.01])), glob([0.2], [[0, 0.3, 0]])]
+    fine, coarse = discretize(R2, loads, 1, 48), discretize(R2, loads, 1, 12)
+    sc, fnc, fmc, Fnc, hjc = _shooting._coarse_grid(fine.s[0], fine.f_nodes[0], fine.f_mid[0], fine.F_nodes[0], fine.has_jump, 4)
+    np.testing.assert_allclose(sc, coarse.s[0], rtol=0, atol=1e-16)
+    f_max = np.abs(coarse.f_nodes).max()
+    np.testing.assert_allclose(fnc, coarse.f_nodes[0], rtol=0, atol=1e-12 * f_max)
+    np.testing.assert_allclose(fmc, coarse.f_mid[0], rtol=0, atol=1e-12 * f_max)
+    np.testing.assert_array_equal(Fnc, coarse.F_nodes[0])
+    np.testing.assert_array_equal(hjc, coarse.has_jump)

@@ -15,14 +15,16 @@ Issue 17, item 3 (tests/mechanics/test_shooting_paths.py):
   by its free tip up to a rigid motion, so ONE state integration from the tip
   (``n = m = 0``, frame I) to the base, turned onto the base frame, gives the base
   wrench up to the integration error (:func:`_follower_start`); one Newton step on
-  the forward shooting then converges (quadratically), at any load;
+  the forward shooting then converges, at any load, and from so small a residual its
+  Jacobian may come from the tangents on a 4x coarser grid (:func:`_coarse_grid`);
 * fixed-direction loads (all global): ``n`` does not depend on the shape, so the base
   force is the sum of the loads exactly and only ``m0`` is unknown: 3 tangent columns,
   a 3x3 system, from the linear-theory base moment (:func:`_linear_start`);
 * mixed loads: all six unknowns from the linear-theory wrench;
-* the step is undamped Newton with the exact Jacobian while it lowers the residual,
-  Levenberg-Marquardt (the former solver) after the first rejected step; a trial from
-  a small residual integrates the state alone, into the returned solution.
+* the step is undamped Newton while it lowers the residual (the exact Jacobian away
+  from the solution: quadratic convergence), Levenberg-Marquardt (the former solver)
+  after the first rejected step; a trial from a small residual integrates the state
+  alone, into the returned solution.
 
 The convergence test is unchanged: ``max |scaled tip wrench| <= tol`` (1e-11).
 
@@ -248,11 +250,33 @@ def _follower_start(y0, s, fn, fm, Fn, has_jump, kse_inv, kbt_inv, w):
             w[3 * v + k] = R0[3 * k] * b0 + R0[3 * k + 1] * b1 + R0[3 * k + 2] * b2
 
 
+_COARSE_STEPS = 12  # steps between knots of the approximate Jacobian's grid (at least)
 _QUADRATIC = 1e-6  # scaled residual below which a Newton trial is expected to converge (state-only trial)
 
 
 @njit(cache=True)
-def _solve_rows(y0, s, fn, fm, Fn, has_jump, kse_inv, kbt_inv, scale, x, tol, budget, start, its, conv, norm, out, store, reduced):
+def _coarse_grid(s, fn, fm, Fn, has_jump, k):
+    """Every ``k``-th node of a grid (``k`` even, dividing the steps between knots): ``(s, f_nodes,
+    f_mid, F_nodes, has_jump)`` of the coarse grid, its midpoints the fine nodes ``k/2`` in."""
+    N = (s.shape[0] - 1) // k
+    sc = np.empty(N + 1)
+    fnc = np.empty((N + 1, 6))
+    fmc = np.empty((N, 6))
+    Fnc = np.empty((N + 1, 6))
+    hjc = np.empty(N + 1, dtype=np.bool_)
+    for j in range(N + 1):
+        sc[j] = s[k * j]
+        hjc[j] = has_jump[k * j]
+        for i in range(6):
+            fnc[j, i] = fn[k * j, i]
+            Fnc[j, i] = Fn[k * j, i]
+            if j < N:
+                fmc[j, i] = fn[k * j + k // 2, i]
+    return sc, fnc, fmc, Fnc, hjc
+
+
+@njit(cache=True)
+def _solve_rows(y0, s, fn, fm, Fn, has_jump, kse_inv, kbt_inv, scale, x, tol, budget, start, its, conv, norm, out, store, reduced, k_coarse):
     """Newton (LM as fallback) on the scaled tip wrench of every row, in place on ``x`` (n, 6).
 
     Each row on its own: with ``reduced``, rows whose loads are all global (fixed
@@ -261,16 +285,21 @@ def _solve_rows(y0, s, fn, fm, Fn, has_jump, kse_inv, kbt_inv, scale, x, tol, bu
     loads, where ``n0`` depends on the shape) for the whole base wrench (6).
     ``start`` (n,): compute the row's start (follower rows :func:`_follower_start`, others
     :func:`_linear_start`) instead of taking ``x``.  An iteration takes the undamped
-    Newton step with the exact Jacobian (quadratic convergence) while it lowers the
-    residual; after the first rejected step the row continues by Levenberg-Marquardt
-    (lambda from 1e-3, / 10 on success, x 10 on failure, stalled beyond 1e10).  A trial
-    from a residual below ``_QUADRATIC`` integrates the state alone (into ``out[b]``):
-    it usually converges, and the Jacobian is only integrated when it did not.
-    A row from the follower start takes at least one step (the start solves the
-    backward integration, not the forward one).  ``its`` (n,) counts each row's
-    iterations, ``norm`` gets ``max |r|`` and ``conv`` flags ``norm <= tol``; with
-    ``store`` ``out`` (n, N+1, 18) ends holding every row's states at its ``x``
-    (bitwise :meth:`Discretization.run`).  Returns ``its.max()``.
+    Newton step while it lowers the residual; after the first rejected step with the
+    exact Jacobian the row continues by Levenberg-Marquardt (lambda from 1e-3, / 10 on
+    success, x 10 on failure, stalled beyond 1e10).
+
+    Small residuals (below ``_QUADRATIC``, e.g. from the follower start) need no exact
+    Jacobian: a trial there integrates the state alone (into ``out[b]``) and the step
+    uses the Jacobian at hand, or one from the tangents on every ``k_coarse``-th node
+    (``k_coarse`` > 1; its error ~1e-4 relative only slows the convergence from
+    quadratic to a factor ~1e-4 per step).  A step with such a Jacobian that fails is
+    retried with the exact one.  A row from the follower start takes at least one step
+    (the start solves the backward integration, not the forward one).
+
+    ``its`` (n,) counts each row's iterations, ``norm`` gets ``max |r|`` and ``conv``
+    flags ``norm <= tol``; with ``store`` ``out`` (n, N+1, 18) ends holding every row's
+    states at its ``x`` (bitwise :meth:`Discretization.run`).  Returns ``its.max()``.
     """
     n = x.shape[0]
     work = np.empty((5, 1, 18))
@@ -288,14 +317,18 @@ def _solve_rows(y0, s, fn, fm, Fn, has_jump, kse_inv, kbt_inv, scale, x, tol, bu
     _load_kinds(fn, fm, Fn, kinds)
     T6 = np.empty((6, TANGENT_SIZE))
     T3 = np.empty((3, TANGENT_SIZE))
-    T0 = np.empty((0, TANGENT_SIZE))
+    coarse = k_coarse > 1 and k_coarse % 2 == 0 and (s.shape[1] - 1) % k_coarse == 0
+    for j in range(has_jump.shape[0]):
+        if has_jump[j] and j % k_coarse != 0:
+            coarse = False  # a jump between coarse nodes (cannot happen for k dividing the steps)
     total = 0
     for b in range(n):
         kind = kinds[b]
         o = 3 if reduced and kind == _GLOBAL else 0
         m = 6 - o
         T = T3 if o == 3 else T6
-        if start[b] and kind == _LOCAL:
+        follower = start[b] and kind == _LOCAL
+        if follower:
             _follower_start(y0[b], s[b], fn[b], fm[b], Fn[b], has_jump, kse_inv, kbt_inv, w)
             for i in range(6):
                 x[b, i] = w[i] / scale[i]
@@ -303,25 +336,44 @@ def _solve_rows(y0, s, fn, fm, Fn, has_jump, kse_inv, kbt_inv, scale, x, tol, bu
             _linear_start(y0[b], s[b], fn[b], fm[b], Fn[b], w)
             for i in range(6 if start[b] else o):
                 x[b, i] = w[i] / scale[i]
-        _evaluate(y0[b], s[b], fn[b], fm[b], Fn[b], has_jump, kse_inv, kbt_inv, scale, x[b], o, y, T, work, r, J)
-        has_jac = True
-        stored = False
+        # jac: 0 none, 1 approximate (coarse, or from an earlier x), 2 exact at x
+        if follower:  # a small residual: the state alone
+            for i in range(6):
+                y0[b, 12 + i] = x[b, i] * scale[i]
+            integrate_rk4(y0[b : b + 1], s[b : b + 1], fn[b : b + 1], fm[b : b + 1], Fn[b : b + 1], has_jump, kse_inv, kbt_inv, out[b : b + 1])
+            for i in range(6):
+                r[i] = out[b, -1, 12 + i] / scale[i]
+            jac = 0
+            stored = True
+        else:
+            _evaluate(y0[b], s[b], fn[b], fm[b], Fn[b], has_jump, kse_inv, kbt_inv, scale, x[b], o, y, T, work, r, J)
+            jac = 2
+            stored = False
+        approx = coarse
         cost = 0.0
         for i in range(o, 6):
             cost += r[i] ** 2
         newton = True
         lam = 1e-3
         k = 0
-        k_min = 1 if start[b] and kind == _LOCAL else 0  # the start is the backward integration's: one forward step
+        k_min = 1 if follower else 0
         while k < budget:
             rmax = 0.0
             for i in range(6):
                 rmax = max(rmax, abs(r[i]))
             if (rmax <= tol[b] and k >= k_min) or (not newton and lam > 1e10):
                 break
-            if not has_jac:
-                _evaluate(y0[b], s[b], fn[b], fm[b], Fn[b], has_jump, kse_inv, kbt_inv, scale, x[b], o, y, T, work, r, J)
-                has_jac = True
+            light = rmax < _QUADRATIC
+            if jac == 1 and not light:
+                jac = 0
+            if jac == 0:
+                if light and approx:
+                    sc, fnc, fmc, Fnc, hjc = _coarse_grid(s[b], fn[b], fm[b], Fn[b], has_jump, k_coarse)
+                    _evaluate(y0[b], sc, fnc, fmc, Fnc, hjc, kse_inv, kbt_inv, scale, x[b], o, y, T, work, rt, J)
+                    jac = 1
+                else:
+                    _evaluate(y0[b], s[b], fn[b], fm[b], Fn[b], has_jump, kse_inv, kbt_inv, scale, x[b], o, y, T, work, r, J)
+                    jac = 2
             k += 1
             ok = False
             if newton:
@@ -352,7 +404,6 @@ def _solve_rows(y0, s, fn, fm, Fn, has_jump, kse_inv, kbt_inv, scale, x, tol, bu
                 xt[i] = x[b, i]
             for i in range(m):
                 xt[o + i] += dx[i]
-            light = rmax < _QUADRATIC
             if light:
                 for i in range(6):
                     y0[b, 12 + i] = xt[i] * scale[i]
@@ -368,18 +419,23 @@ def _solve_rows(y0, s, fn, fm, Fn, has_jump, kse_inv, kbt_inv, scale, x, tol, bu
                 for i in range(6):
                     x[b, i] = xt[i]
                     r[i] = rt[i]
-                if not light:
+                if light:  # the Jacobian at hand stays (now from an earlier x)
+                    jac = 1
+                else:
                     for i in range(6):
                         for j in range(o, 6):
                             J[i, j] = Jt[i, j]
-                has_jac = not light
+                    jac = 2
                 stored = light
                 cost = ct
                 if not newton:
                     lam = max(lam * 0.1, 1e-12)
             else:
                 stored = False
-                if newton:
+                if jac == 1 and newton:  # retry with the exact Jacobian
+                    jac = 0
+                    approx = False
+                elif newton:
                     newton = False
                 else:
                     lam *= 10.0
@@ -395,6 +451,14 @@ def _solve_rows(y0, s, fn, fm, Fn, has_jump, kse_inv, kbt_inv, scale, x, tol, bu
                 y0[b, 12 + i] = x[b, i] * scale[i]
             integrate_rk4(y0[b : b + 1], s[b : b + 1], fn[b : b + 1], fm[b : b + 1], Fn[b : b + 1], has_jump, kse_inv, kbt_inv, out[b : b + 1])
     return total
+
+
+def _coarse_factor(steps: int) -> int:
+    """The largest even ``k`` dividing ``steps`` with ``steps / k >= _COARSE_STEPS`` (1: none)."""
+    for k in range(steps // _COARSE_STEPS, 1, -1):
+        if k % 2 == 0 and steps % k == 0:
+            return k
+    return 1
 
 
 def _batch_size(loads, batch):
@@ -487,6 +551,7 @@ def solve_cantilever(
         base[:, 0:3] = np.asarray(p0, float).reshape(-1, 3)
     disc = discretize(rod, loads, B, steps)
     kse_inv, kbt_inv = rod._inverses()
+    k_coarse = _coarse_factor(int(steps))
 
     def newton(rows, t, x, budget, tol_, start):
         """Newton / LM (:func:`_solve_rows`) for ``rows`` at load factors ``t`` (n,) from ``x`` (n, 6).
@@ -510,7 +575,7 @@ def solve_cantilever(
         norm = np.empty(n)
         out = np.empty((n, s.shape[1], 18))
         total = _solve_rows(y0, s, fn, fm, Fn, disc.has_jump, kse_inv, kbt_inv, scale, x, np.full(n, tol_) if np.ndim(tol_) == 0 else np.array(tol_, dtype=float),
-                            int(budget), start, its, conv, norm, out, t is None, _REDUCED)
+                            int(budget), start, its, conv, norm, out, t is None, _REDUCED, k_coarse)
         return x, (its if t is not None else int(total)), conv, norm, out
 
     # A direct solve at the full load first: from the guess, or from the rows' own
