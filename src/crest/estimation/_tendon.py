@@ -291,19 +291,25 @@ class TendonProblem(Problem):
         sol = integrate_tendon(self.robot, alpha_scaled * sc, np.maximum(tau, 0.0), self._rho(rho, len(alpha_scaled)), self._loads(gamma), steps=self.steps)
         return sol, sol.tip_wrench / sc
 
-    def _jacobian_alpha(self, alpha, gamma, tau, rho):
+    def _jacobian_alpha(self, alpha, gamma, tau, rho, c0=None):
         """``(dc/d alpha)^-1`` (6, 6) at one row."""
-        return self._jacobian_alpha_rows(alpha[None], gamma[None], tau[None], np.reshape(rho, (1,)))[0]
+        return self._jacobian_alpha_rows(alpha[None], gamma[None], tau[None], np.reshape(rho, (1,)), None if c0 is None else c0[None])[0]
 
-    def _jacobian_alpha_rows(self, alpha, gamma, tau, rho):
-        """``(dc/d alpha)^-1`` (B, 6, 6) of rows (B, .): one integration of 7 B robots."""
+    def _jacobian_alpha_rows(self, alpha, gamma, tau, rho, c0=None):
+        """``(dc/d alpha)^-1`` (B, 6, 6) of rows (B, .): one integration of 7 B robots, or 6 B given
+        ``c0`` (B, 6), the rows' scaled tip wrenches at ``alpha`` (their last integration)."""
         eps = 1e-7
         B = alpha.shape[0]
         A = np.repeat(alpha, 7, axis=0).reshape(B, 7, 6)
-        A[:, 1:] += eps * np.eye(6)
-        rep = lambda a: np.repeat(a, 7, axis=0)  # noqa: E731
-        _, c = self._integrate(A.reshape(-1, 6), rep(gamma), rep(tau), rep(np.asarray(rho, dtype=float)))
-        c = c.reshape(B, 7, 6)
+        A[:, 1:] += eps * _EYE6
+        if c0 is None:
+            rep = lambda a: np.repeat(a, 7, axis=0)  # noqa: E731
+            _, c = self._integrate(A.reshape(-1, 6), rep(gamma), rep(tau), rep(np.asarray(rho, dtype=float)))
+            c = c.reshape(B, 7, 6)
+        else:
+            rep = lambda a: np.repeat(a, 6, axis=0)  # noqa: E731
+            _, c = self._integrate(A[:, 1:].reshape(-1, 6), rep(gamma), rep(tau), rep(np.asarray(rho, dtype=float)))
+            c = np.concatenate([np.asarray(c0, dtype=float)[:, None], c.reshape(B, 6, 6)], axis=1)
         return np.linalg.inv(np.swapaxes((c[:, 1:] - c[:, :1]) / eps, 1, 2))
 
     def solve_alpha(self, gamma, tau, rho=None, tol=1e-9, max_iter=15, rescue=False, alpha_init=None, Jinv=None):
@@ -328,10 +334,10 @@ class TendonProblem(Problem):
         if self._alpha is None:
             self._alpha = solve_tendon(self.robot, self.tau, rho[0], steps=self.steps).alpha[0] / wrench_scale(self.robot)
         alpha = np.repeat(self._alpha[None], B, axis=0) if alpha_init is None else np.array(alpha_init, dtype=float)
-        if self._Jinv is None and Jinv is None:
-            self._Jinv = self._jacobian_alpha(alpha[0], gamma[0], tau[0], rho[0])
         alpha0 = alpha.copy()
         sol, c = self._integrate(alpha, gamma, tau, rho)
+        if self._Jinv is None and Jinv is None:
+            self._Jinv = self._jacobian_alpha(alpha[0], gamma[0], tau[0], rho[0], c[0])
         norm = np.abs(c).max(axis=1)
         live = norm > tol
         shared = Jinv is None
@@ -350,7 +356,7 @@ class TendonProblem(Problem):
                 # the linearization point) get Newton's Jacobian at their iterate, twice at most
                 slow = live & (new > 0.1 * norm) & (new > tol) & fin
                 if np.any(slow) and refreshes < 2:
-                    Jinv[slow] = self._jacobian_alpha_rows(alpha[slow], gamma[slow], tau[slow], rho[slow])
+                    Jinv[slow] = self._jacobian_alpha_rows(alpha[slow], gamma[slow], tau[slow], rho[slow], c_new[slow])
                     refreshes += 1
                 live = live & (new > tol) & fin & ((new < 0.7 * norm) | slow)
                 norm = np.where(fin, new, np.inf)
@@ -363,7 +369,7 @@ class TendonProblem(Problem):
                 Jinv[upd] = _broyden(Jinv[upd], -step[upd], c_new[upd] - c[upd])
             if refreshes == 0 and (upd & (new > 0.5 * norm)).any():
                 # no contraction even along the updated model: a Jacobian at row 0's iterate
-                Jinv[upd] = self._jacobian_alpha(alpha[0], gamma[0], tau[0], rho[0])
+                Jinv[upd] = self._jacobian_alpha(alpha[0], gamma[0], tau[0], rho[0], c_new[0])
                 refreshes += 1
                 live = live & (new > tol) & fin
             else:
@@ -379,9 +385,9 @@ class TendonProblem(Problem):
             if np.all(np.isfinite(bvp.alpha)):
                 alpha[bad] = bvp.alpha / sc
                 ok[bad] = bvp.residual <= max(tol * 10, 1e-8)
-                sol, _ = self._integrate(alpha, gamma, tau, rho)
+                sol, c = self._integrate(alpha, gamma, tau, rho)
             if ok[0] and shared:
-                self._Jinv = self._jacobian_alpha(alpha[0], gamma[0], tau[0], rho[0])
+                self._Jinv = self._jacobian_alpha(alpha[0], gamma[0], tau[0], rho[0], c[0])
         elif ok[0] and shared:
             self._Jinv = Jinv[0]
         if ok[0] and shared:
@@ -397,8 +403,14 @@ class TendonProblem(Problem):
         """
         return self._model(X, alpha_init, rescue)[:4]
 
-    def _model(self, X, alpha_init=None, rescue=None):
-        """:meth:`model`, and the rows' :meth:`split` ``(gamma, zeta, tau)`` last."""
+    def _solution(self, x):
+        """``(sol, alpha, ok)`` of one row ``x`` (n,): :meth:`model` without the registered positions."""
+        sol, _, alpha, ok, _ = self._model(np.asarray(x, dtype=float)[None], positions=False)
+        return sol, alpha, ok
+
+    def _model(self, X, alpha_init=None, rescue=None, positions=True):
+        """:meth:`model`, and the rows' :meth:`split` ``(gamma, zeta, tau)`` last (``positions``
+        False: None for the registered positions)."""
         parts = gamma, zeta, tau = self.split(X)
         if not np.isfinite(X).all():
             raise FloatingPointError("non-finite unknowns")
@@ -407,12 +419,12 @@ class TendonProblem(Problem):
         if alpha_init is None and X.shape[0] == 1 and self._last is not None and np.array_equal(self._last[0], X[0]):
             # the point of the last single-row solve (the solver's accepted iterate, then the
             # result's loads and moment): its solution, not a new integration of the same robot
-            sol, alpha = self._last[2], self._last[1][None]
-            return sol, register(sol.disk_positions(), zeta), alpha, np.ones(1, dtype=bool), parts
-        sol, alpha, ok = self.solve_alpha(gamma, tau, rescue=rescue, alpha_init=self._predict_alpha(X) if alpha_init is None else alpha_init)
-        if X.shape[0] == 1 and ok[0]:
-            self._last = (X[0].copy(), alpha[0].copy(), sol)
-        return sol, register(sol.disk_positions(), zeta), alpha, ok, parts
+            sol, alpha, ok = self._last[2], self._last[1][None], np.ones(1, dtype=bool)
+        else:
+            sol, alpha, ok = self.solve_alpha(gamma, tau, rescue=rescue, alpha_init=self._predict_alpha(X) if alpha_init is None else alpha_init)
+            if X.shape[0] == 1 and ok[0]:
+                self._last = (X[0].copy(), alpha[0].copy(), sol)
+        return sol, register(sol.disk_positions(), zeta) if positions else None, alpha, ok, parts
 
     def _predict_alpha(self, X):
         """First-order base wrench of rows X from the last linearization (None if there is none)."""
@@ -602,25 +614,26 @@ def loads_wrench(problem: TendonProblem, x) -> np.ndarray:
     (measured on a 2-load case against a 16x finer grid: 8e-4 relative, against 2e-6 this way).
     """
     x = np.asarray(x, dtype=float)
-    sol, _, alpha, ok = problem.model(x[None])
+    sol, alpha, ok = problem._solution(x)
     if not bool(np.all(ok)):
         return np.full(6, np.nan)
     _, _, tau = problem.split(x[None])
     rest = applied_resultant(sol, np.maximum(tau, 0.0), problem.rho, ())[0]
-    return alpha[0] * wrench_scale(problem.robot) - rest
+    return alpha[0] * problem._sc - rest
 
 
 def _derived(problem: TendonProblem, X):
-    """Centres ``(B, K)`` [m] and magnitudes ``(B, K)`` [N] of each row of X."""
+    """Centres ``(B, K)`` [m] and magnitudes ``(B, K)`` [N] of each row of X, and the rows' ``gamma``."""
     gamma, _, _ = problem.split(X)
-    return problem.gauss.mu(gamma), gaussian_magnitude(problem.gauss, gamma, problem.robot.L)
+    return problem.gauss.mu(gamma), gaussian_magnitude(problem.gauss, gamma, problem.robot.L), gamma
 
 
-def _loads_in_base(problem: TendonProblem, x):
-    sol, _, _, _ = problem.model(x[None])
-    gamma, _, _ = problem.split(x[None])
+def _loads_in_base(problem: TendonProblem, x, derived=None):
+    """``(mu, mag, F)``: centres, magnitudes and base-frame forces (K, 3) of the loads at ``x``
+    (``derived``: :func:`_derived` of ``x``'s row, when known)."""
+    sol, _, _ = problem._solution(x)
     K = problem.n_loads
-    mu, mag = _derived(problem, x[None])
+    mu, mag, gamma = _derived(problem, x[None]) if derived is None else derived
     mu, mag = mu[0], mag[0]
     F = np.zeros((K, 3))
     for k in range(K):
@@ -668,7 +681,18 @@ def fit_rows(problem: TendonProblem, X, alpha=None, *, base=None, iterations: in
         ok = np.ones(B, dtype=bool)
         base = None if base is None else (np.array(base[0], dtype=float), np.array(base[1], dtype=float))
 
+    calls = [0]
+
     def linearize(idx):
+        calls[0] += 1
+        if calls[0] > iterations and base is not None:
+            # the core's last call (iteration ``iterations + 1``) only reads the residuals (the
+            # cost it returns): from the rows' own robots, no integration; NaN in the Jacobian
+            # and its companions, so a core that used them would fail loudly
+            Xi = X[idx]
+            r = problem.residuals_from(problem.marker_residuals(register(base[0][idx], Xi[:, ng : ng + 6])), Xi)
+            nan = np.full((idx.size, r.shape[1], cols.size), np.nan)
+            return r, nan, (np.full((idx.size, 6, ng + T), np.nan), np.full((idx.size, 6, 6), np.nan))
         r, J, Jinv, da_du = problem.linearize_rows(X[idx], alpha[idx], free=free_lt, base=None if base is None else (base[0][idx], base[1][idx]))
         return r, J[:, :, cols], (da_du, Jinv)
 
@@ -793,11 +817,13 @@ def estimate_case(problem: TendonProblem, *, solver: str = "ekf", x0=None, max_i
             raise FloatingPointError("no starting point has a static solution")
     x, cov = res.x, res.cov
     xs = problem.x_scale()
-    mu, mag, F = _loads_in_base(problem, x)
-    # one-sigma errors by first-order propagation through x -> (mu, |F|)
+    # one-sigma errors by first-order propagation through x -> (mu, |F|): x and its n
+    # perturbations in one batch
     K = problem.n_loads
     h = 1e-6 * xs * problem.fd_signs(x[None])[0]  # backward at a centre's upper bound
-    mu_p, mag_p = _derived(problem, x[None] + np.diag(h))
+    mu_a, mag_a, gamma_a = _derived(problem, np.concatenate([x[None], x[None] + np.diag(h)]))
+    mu_p, mag_p = mu_a[1:], mag_a[1:]
+    mu, mag, F = _loads_in_base(problem, x, (mu_a[:1], mag_a[:1], gamma_a[:1]))
     Gmu = (mu_p - mu[None]) / h[:, None]  # (n, K)
     Gmag = (mag_p - mag[None]) / h[:, None]
     s_std = np.sqrt(np.maximum(np.einsum("ik,ij,jk->k", Gmu, cov, Gmu), 0.0))
