@@ -521,9 +521,13 @@ class TendonProblem(Problem):
             c = np.concatenate([c0[:, None], c.reshape(B, R - 1, 6)], axis=1).reshape(B * R, 6)
         D = P.shape[1]
         zeta = X[:, ng : ng + 6]
-        # each row's R robots registered by its own zeta (one rotation per row)
-        Pr = register(P.reshape(B, R * D, 3), zeta).reshape(B * R, D, 3)
-        rm = self.marker_residuals(Pr).reshape(B, R, 3 * D)
+        # each row's R robots registered by its own zeta, and its base point's positions by the
+        # six perturbed registrations (the registration columns), in one call
+        P0 = P.reshape(B, R, D, 3)[:, 0]
+        Z = np.repeat(zeta, 6, axis=0) + np.tile(np.diag(eps * xs[ng : ng + 6]), (B, 1))
+        Pr = register(np.concatenate([P, np.repeat(P0, 6, axis=0)]), np.concatenate([np.repeat(zeta, R, axis=0), Z]))
+        rm = self.marker_residuals(Pr[: B * R]).reshape(B, R, 3 * D)
+        rz = self.marker_residuals(Pr[B * R :]).reshape(B, 6, 3 * D)
         c = c.reshape(B, R, 6)
         dR_da = (rm[:, 1:7] - rm[:, :1]) / eps  # (B, 6, 3D)
         dc_da = (c[:, 1:7] - c[:, :1]) / eps  # (B, 6, 6)
@@ -533,10 +537,7 @@ class TendonProblem(Problem):
         da = -Jinv @ np.swapaxes(dc_du, 1, 2)  # (B, 6, f)
         Jm = np.zeros((B, 3 * D, n))
         Jm[:, :, cols] = np.swapaxes(dR_du, 1, 2) + np.swapaxes(dR_da, 1, 2) @ da
-        # registration: perturb zeta on each row's base-point positions
-        P0 = P.reshape(B, R, D, 3)[:, 0]
-        Z = np.repeat(zeta, 6, axis=0) + np.tile(np.diag(eps * xs[ng : ng + 6]), (B, 1))
-        rz = self.marker_residuals(register(np.repeat(P0, 6, axis=0), Z)).reshape(B, 6, 3 * D)
+        # registration: zeta perturbed on each row's base-point positions
         Jm[:, :, ng : ng + 6] = np.swapaxes((rz - rm[:, :1]) / eps, 1, 2)
         # priors are linear in the unknowns (row b R of the split is row b of X)
         r_full = self._with_priors(rm[:, 0], G[::R], zeta, Tt[::R])

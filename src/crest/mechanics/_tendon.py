@@ -479,6 +479,24 @@ def solve_tendon(
     return TendonBVPSolution(solution=sol, alpha=x * scale, residual=norm, iterations=it, converged=ok)
 
 
+def _cross(a, b):
+    """``np.cross(a, b)`` of 3-vectors on the last axis (broadcast): its arithmetic, without its
+    dispatch (~80 us a call)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    cp = np.empty(np.broadcast_shapes(a0.shape, b0.shape) + (3,))
+    np.subtract(a1 * b2, a2 * b1, out=cp[..., 0])
+    np.subtract(a2 * b0, a0 * b2, out=cp[..., 1])
+    np.subtract(a0 * b1, a1 * b0, out=cp[..., 2])
+    return cp
+
+
+def _trapezoid(f, s):
+    """``np.trapezoid(f, s[..., None], axis=1)`` of ``f`` (B, N+1, k) on grids ``s`` (B, N+1): its arithmetic."""
+    d = (s[:, 1:] - s[:, :-1])[..., None]
+    return np.add.reduce(d * (f[:, 1:] + f[:, :-1]) / 2.0, axis=1)
+
+
 def applied_resultant(sol: TendonSolution, tau, rho, loads: Sequence[Applied] = ()):
     """Resultant ``(B, 6)`` [force, moment about the base origin] of all loads on the backbone.
 
@@ -500,8 +518,8 @@ def applied_resultant(sol: TendonSolution, tau, rho, loads: Sequence[Applied] = 
         f = ld.distributed(g, s)
         if ld.frame == "local":
             f = np.einsum("bnij,bnj->bni", R, f)
-        F += np.trapezoid(f, s[..., None], axis=1)
-        M += np.trapezoid(np.cross(p, f), s[..., None], axis=1)
+        F += _trapezoid(f, s)
+        M += _trapezoid(_cross(p, f), s)
         kn = ld.knots(g)
         Fk = ld.knot_forces(g)
         if kn.shape[1] and np.any(Fk):
@@ -514,9 +532,9 @@ def applied_resultant(sol: TendonSolution, tau, rho, loads: Sequence[Applied] = 
     v0, u0 = sol.v[:, 0], sol.u[:, 0]
     R0 = R[:, 0]
     for i, r in enumerate(robot.r):
-        pb = np.cross(u0, r) + v0
+        pb = _cross(u0, r) + v0
         t = np.einsum("bij,bj->bi", R0, pb / np.linalg.norm(pb, axis=1, keepdims=True))
         Ft = -tau[:, i, None] * t
         F += Ft
-        M += np.cross(sol.p[:, 0] + np.einsum("bij,j->bi", R0, r), Ft)
+        M += _cross(sol.p[:, 0] + np.einsum("bij,j->bi", R0, r), Ft)
     return np.concatenate([F, M], axis=1)
