@@ -103,3 +103,58 @@ def test_model_cache_is_the_solution_at_that_point(robot):
     sol3, *_ = pb.model(y[None])
     assert sol3 is not sol
     assert np.max(np.abs(sol3.disk_positions() - sol.disk_positions())) > 1e-6
+
+
+def test_model_path_equals_the_general_integration(robot):
+    # integrate_tendon's array path (the estimator's calls) against the general path (the same
+    # loads given as lists/broadcast scalars), bitwise: states, tip wrench, disk positions
+    from crest.mechanics import Gaussian
+
+    g = Gaussian(robot.L, 2, w_min=2e-3, w_max=0.03)
+    rng = np.random.default_rng(4)
+    B = 5
+    gam = np.array([g.pack([-0.5, 0.3], [0.1, -0.2], [0.12 + 0.01 * b, 0.3], [0.005, 0.008]) for b in range(B)])
+    alpha = np.array([[0.05, -0.3, -12.0, 0.05, 0.01, 0.0]]) + rng.normal(0, 1e-2, (B, 6))
+    tau = np.full((B, 1), 12.0)
+    fast = integrate_tendon(robot, alpha, tau, np.full(B, 0.03), [(g, gam)])
+    assert fast.tip is not None  # the model path was taken
+    lists = integrate_tendon(robot, alpha.tolist(), [12.0], 0.03, [(g, gam.tolist())])
+    # p0 given: the general path (numpy base state, separate discretization and kernel calls)
+    slow = integrate_tendon(robot, alpha, tau, 0.03, [(g, gam)], p0=np.zeros(3))
+    assert slow.tip is None
+    for other in (lists, slow):
+        np.testing.assert_array_equal(fast.y, other.y)
+        np.testing.assert_array_equal(fast.disk_node, other.disk_node)
+    np.testing.assert_array_equal(fast.tip_wrench, slow.tip_wrench)  # derived from y there
+    np.testing.assert_array_equal(fast.disk_positions(), slow.disk_positions())
+    with pytest.raises(ValueError, match="tensions"):
+        integrate_tendon(robot, alpha, np.full((B, 1), -1.0), np.full(B, 0.03), [(g, gam)])
+    with pytest.raises(ValueError, match="tensions"):
+        integrate_tendon(robot, alpha, np.full((B, 1), np.nan), np.full(B, 0.03), [(g, gam)])
+
+
+def test_linearization_with_the_rows_own_robots_is_the_full_one(robot):
+    # linearize_rows given each row's own disk positions and tip wrench (not integrated again)
+    # returns bitwise what the full integration of all B (7 + f) robots returns
+    pb = _problem(robot)
+    X = np.array([pb.start([m]) for m in (0.1, 0.25, 0.35)])
+    X[:, 0] = [-0.8, 0.5, -1.2]
+    sol, alpha, ok = pb.solve_alpha(*pb.split(X)[::2], rescue=True)
+    assert np.all(ok)
+    full = pb.linearize_rows(X, alpha)
+    base = pb.linearize_rows(X, alpha, base=(sol.disk_positions(), sol.tip_wrench / pb._sc))
+    for a, b in zip(full, base):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_lean_cross_and_trapezoid_are_numpys():
+    from crest.mechanics._tendon import _cross, _trapezoid
+
+    rng = np.random.default_rng(5)
+    a, b = rng.normal(size=(3, 40, 3)), rng.normal(size=(3, 40, 3))
+    a[0, :5] = -0.0
+    np.testing.assert_array_equal(_cross(a, b), np.cross(a, b))
+    np.testing.assert_array_equal(np.signbit(_cross(a, b)), np.signbit(np.cross(a, b)))
+    np.testing.assert_array_equal(_cross(a[:, 0], b[0, 0]), np.cross(a[:, 0], b[0, 0]))
+    s = np.sort(rng.random((3, 40)), axis=1)
+    np.testing.assert_array_equal(_trapezoid(a, s), np.trapezoid(a, s[..., None], axis=1))
