@@ -91,10 +91,13 @@ LAYOUTS = {
     "tracker3": "base_markers_mm = { b1 = [30.0, 0.0, -5.0], b2 = [-15.0, 26.0, -5.0], b3 = [-15.0, -26.0, -5.0] }",
     "tracker4": "base_markers_mm = { b1 = [100.0, 0.0, -5.0], b2 = [0.0, 100.0, -5.0], b3 = [-100.0, 0.0, -5.0], b4 = [0.0, -100.0, -5.0] }",
 }
+# every case registered on its own ([tracker] base_fixed = false: no pooled registration)
+LAYOUTS.update({f"{k}own": v + "\nbase_fixed = false" for k, v in list(LAYOUTS.items()) if k.startswith("tracker")})
 LAYOUT_NAMES = {
     "base1": "base frame, contract 1 (no marker at 0)", "base0": "base frame, marker at 0.0",
     "tracker3": "tracker frame, 3 base markers on a 30 mm circle", "tracker4": "tracker frame, 4 base markers on a 100 mm circle",
 }
+LAYOUT_NAMES.update({f"{k}own": LAYOUT_NAMES[k] + ", each case on its own (base_fixed = false)" for k in ("tracker3", "tracker4")})
 
 
 def apply_layout(toml, layout):
