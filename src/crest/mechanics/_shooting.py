@@ -255,6 +255,18 @@ _QUADRATIC = 1e-6  # scaled residual below which a Newton trial is expected to c
 
 
 @njit(cache=True)
+def _run_state(y0, s, fn, fm, Fn, has_jump, kse_inv, kbt_inv, scale, x, out, r):
+    """The states of one row (``y0`` (1, 18) ... ``out`` (1, N+1, 18)) at the scaled base wrench
+    ``x`` (6,), and its scaled tip wrench ``r`` (6,): :func:`integrate_rk4` alone."""
+    for i in range(6):
+        y0[0, 12 + i] = x[i] * scale[i]
+    integrate_rk4(y0, s, fn, fm, Fn, has_jump, kse_inv, kbt_inv, out)
+    N = out.shape[1] - 1
+    for i in range(6):
+        r[i] = out[0, N, 12 + i] / scale[i]
+
+
+@njit(cache=True)
 def _coarse_grid(s, fn, fm, Fn, has_jump, k):
     """Every ``k``-th node of a grid (``k`` even, dividing the steps between knots): ``(s, f_nodes,
     f_mid, F_nodes, has_jump)`` of the coarse grid, its midpoints the fine nodes ``k/2`` in."""
@@ -337,12 +349,9 @@ def _solve_rows(y0, s, fn, fm, Fn, has_jump, kse_inv, kbt_inv, scale, x, tol, bu
             for i in range(6 if start[b] else o):
                 x[b, i] = w[i] / scale[i]
         # jac: 0 none, 1 approximate (coarse, or from an earlier x), 2 exact at x
+        yb, sb, fnb, fmb, Fnb, ob = y0[b : b + 1], s[b : b + 1], fn[b : b + 1], fm[b : b + 1], Fn[b : b + 1], out[b : b + 1]
         if follower:  # a small residual: the state alone
-            for i in range(6):
-                y0[b, 12 + i] = x[b, i] * scale[i]
-            integrate_rk4(y0[b : b + 1], s[b : b + 1], fn[b : b + 1], fm[b : b + 1], Fn[b : b + 1], has_jump, kse_inv, kbt_inv, out[b : b + 1])
-            for i in range(6):
-                r[i] = out[b, -1, 12 + i] / scale[i]
+            _run_state(yb, sb, fnb, fmb, Fnb, has_jump, kse_inv, kbt_inv, scale, x[b], ob, r)
             jac = 0
             stored = True
         else:
@@ -405,11 +414,7 @@ def _solve_rows(y0, s, fn, fm, Fn, has_jump, kse_inv, kbt_inv, scale, x, tol, bu
             for i in range(m):
                 xt[o + i] += dx[i]
             if light:
-                for i in range(6):
-                    y0[b, 12 + i] = xt[i] * scale[i]
-                integrate_rk4(y0[b : b + 1], s[b : b + 1], fn[b : b + 1], fm[b : b + 1], Fn[b : b + 1], has_jump, kse_inv, kbt_inv, out[b : b + 1])
-                for i in range(6):
-                    rt[i] = out[b, -1, 12 + i] / scale[i]
+                _run_state(yb, sb, fnb, fmb, Fnb, has_jump, kse_inv, kbt_inv, scale, xt, ob, rt)
             else:
                 _evaluate(y0[b], s[b], fn[b], fm[b], Fn[b], has_jump, kse_inv, kbt_inv, scale, xt, o, y, T, work, rt, Jt)
             ct = 0.0
@@ -447,9 +452,7 @@ def _solve_rows(y0, s, fn, fm, Fn, has_jump, kse_inv, kbt_inv, scale, x, tol, bu
         conv[b] = rmax <= tol[b]
         norm[b] = rmax
         if store and not stored:
-            for i in range(6):
-                y0[b, 12 + i] = x[b, i] * scale[i]
-            integrate_rk4(y0[b : b + 1], s[b : b + 1], fn[b : b + 1], fm[b : b + 1], Fn[b : b + 1], has_jump, kse_inv, kbt_inv, out[b : b + 1])
+            _run_state(yb, sb, fnb, fmb, Fnb, has_jump, kse_inv, kbt_inv, scale, x[b], ob, rt)
     return total
 
 
