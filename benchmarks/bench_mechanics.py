@@ -168,7 +168,7 @@ def main():
     print(f"| of which: the one compiled call (discretization + RK4) / Python around it (CPU) | {call_t * 1e6:.0f} us / {(one_cpu - call_t) * 1e6:.0f} us | | |")
     print(f"| Discretization path: discretize / run (CPU) | {disc_t * 1e6:.0f} us / {run_t * 1e6:.0f} us | | |")
     print(f"| batch of 100 integrations | {batch * 1e3:.2f} ms ({batch_cpu * 1e3:.2f} ms) | {np_batch * 1e3:.2f} ms | <= 10 ms |")
-    print(f"| shooting BVP, 4.17 N at 67 mm (Table 3.2 #1), from zero | {bvp * 1e3:.3f} ms ({bvp_cpu * 1e3:.3f} ms; {res.iterations} iterations) | | <= 0.3 ms |")
+    print(f"| shooting BVP, 4.17 N at 67 mm (Table 3.2 #1), default start | {bvp * 1e3:.3f} ms ({bvp_cpu * 1e3:.3f} ms; {res.iterations} iterations) | | <= 0.3 ms |")
     print(f"| hand-written BVP (solve_ivp RK45 + root lm) | {hw * 1e3:.0f} ms ({hw_cpu * 1e3:.0f} ms; {calls} residual calls) | | |")
     print(f"| ratio hand-written / crest | {hw / bvp:.0f}x (CPU {hw_cpu / bvp_cpu:.0f}x) | | >= 200x |")
     print(f"\nload average (1 min) before / after: {load0:.1f} / {os.getloadavg()[0]:.1f}")
