@@ -15,7 +15,9 @@ Prints markdown tables.
 ``--density-seeds``: the 1-DoF density calibration alone (the 7 gravity-only poses) on
 real-tracker data (contract 2, a disk marker at 0.0) per noise seed, for base-frame data
 and tracker-frame data with base markers (:data:`LAYOUTS`), fitted with one shared
-registration and with each pose's own (its Kabsch prior), on the same ingested data.
+registration ([tracker] registration_mm / _deg prior) and as crest calibrate fits it (poses
+ingest pooled: one shared unknown with the pooled Kabsch prior; ``tracker*own`` layouts: each
+pose's own with its Kabsch prior), on the same ingested data.
 """
 
 from __future__ import annotations
@@ -159,7 +161,7 @@ def print_density(args):
     print("| data | registration in calibrate | within 1 % | mean error | max abs error | mean reported 1 sigma | RMS error / sigma | median wall [s] |")
     print("|---|---|---|---|---|---|---|---|")
     for layout, g in df.groupby("layout", sort=False):
-        for col, name in (("shared", "one shared"), ("per_case", "per case (Kabsch prior)")):
+        for col, name in (("shared", "one shared"), ("per_case", "as crest calibrate (pooled: one, pooled Kabsch prior; *own: per pose)")):
             if col not in g or g[col].isna().all():
                 continue
             e, sd = g[col].to_numpy() * 100, g["sd_" + col].to_numpy() * 100
