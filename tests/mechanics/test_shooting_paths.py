@@ -125,14 +125,14 @@ def test_path_selection_in_the_compiled_solver():
 def test_follower_start_is_the_forward_solution_up_to_the_integration_error(name):
     # The tip-to-base integration solves the same equations on the same grid, backwards:
     # it differs from the forward shooting solution by the RK4 error, which falls as
-    # steps^-4 (x 1/16 per doubling; asserted: 1/8), and one or two Newton steps solve it
+    # steps^-4 (x 1/16 per doubling; asserted: 1/8), and one to three Newton steps solve it
     # (48 steps: 5e-11, 4e-9 and 2e-6 relative).
     rod, loads, _ = GENERAL[name]
     rel = []
     for steps in (48, 96):
         x0, its0 = _solve_rows(rod, loads, np.zeros(6), True, 0, steps=steps)
         x, its = _solve_rows(rod, loads, np.zeros(6), True, 40, steps=steps)
-        assert its0 == 0 and 1 <= its <= 2
+        assert its0 == 0 and 1 <= its <= 3
         rel.append(np.abs(x0 - x).max() / np.abs(x).max())
     assert 0 < rel[1] < rel[0] / 8 and rel[0] < 1e-5, rel
 

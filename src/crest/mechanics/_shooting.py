@@ -251,7 +251,7 @@ def _follower_start(y0, s, fn, fm, Fn, has_jump, kse_inv, kbt_inv, w):
 
 
 _COARSE_STEPS = 12  # steps between knots of the approximate Jacobian's grid (at least)
-_QUADRATIC = 1e-6  # scaled residual below which a Newton trial is expected to converge (state-only trial)
+_QUADRATIC = 1e-4  # scaled residual below which a Newton trial is expected to converge (state-only trial)
 
 
 @njit(cache=True)
