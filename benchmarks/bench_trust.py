@@ -61,12 +61,66 @@ def planar_case(nz, seed, smooth, generator="sine", ell=GP_ELL):
     return rod, q, s, sh
 
 
-def one(rod, q, s, method):
+def error_covariance(s, noise, smooth, generator="sine", ell=GP_ELL, L=None):
+    """``(N, N)`` [m^2]: the true covariance of one coordinate's error at arc lengths ``s`` (N,) [m] of
+    :func:`planar_case`: white ``noise`` plus the smooth generator's (``gp``: :func:`gp_error`; ``sine``:
+    ``tests/_support/reference.smooth_error``, modes 1-6 on ``L`` (default ``s[-1]``), equal variance)."""
+    s = np.asarray(s, float)
+    if not smooth:
+        K = np.zeros((s.size, s.size))
+    elif generator == "gp":
+        K = smooth**2 * np.exp(-0.5 * ((s[:, None] - s[None, :]) / ell) ** 2)
+    else:
+        ph = np.pi * np.arange(1, 7)[None, :] * s[:, None] / (s[-1] if L is None else L)
+        Phi = np.hstack([np.sin(ph), np.cos(ph)])
+        K = smooth**2 / 6 * Phi @ Phi.T
+    return K + noise**2 * np.eye(s.size)
+
+
+def oracle_sd(fit, s, noise, smooth, generator="sine", ell=GP_ELL):
+    """``(magnitude sigma [N], location sigma [m])`` of a planar dirac K = 1 fit, linearized at it, under the
+    errors' true covariance (:func:`error_covariance` in x and z): the sigma a perfect error model would give."""
+    P = fit.problem
+    J = fit.extra["J_phys"][: P.m_data]
+    C = np.linalg.inv(J.T @ J)
+    rows = P.error_rows(np.eye(len(s)))
+    Sig = rows @ np.kron(np.eye(2), error_covariance(s, noise, smooth, generator, ell, P.rod.L)) @ rows.T
+    Co = C @ J.T @ Sig @ J @ C
+    i = list(fit.extra["idx"]).index(2)  # [a_x, mu, p0x, p0z, beta]: phys 0 the magnitude, then the location
+    return float(np.sqrt(Co[0, 0])), float(np.sqrt(Co[i, i]))
+
+
+def one(rod, q, s, method, oracle=None):
+    """One K = 1 fit's errors and sigmas; ``oracle`` ``(noise, smooth, generator, ell)``: also the
+    :func:`oracle_sd` (dirac only) and whether a smooth part was fitted."""
     t = time.perf_counter()
     f = fit_rod(rod, q, s, method=method, K=1)
     dt = time.perf_counter() - t
     ld = f.loads[0]
-    return dict(ds=ld.s - TRUE_S, dF=ld.magnitude - TRUE_F, ss=ld.s_std, sF=ld.magnitude_std, conv=f.converged, det=f.determined, t=dt, reason=f.reason)
+    out = dict(ds=ld.s - TRUE_S, dF=ld.magnitude - TRUE_F, ss=ld.s_std, sF=ld.magnitude_std, conv=f.converged, det=f.determined, t=dt, reason=f.reason)
+    if oracle is not None and method == "dirac":
+        out["oF"], out["os"] = oracle_sd(f, s, *oracle)
+        out["smooth"] = "smooth" in f.extra
+    return out
+
+
+def oracle_summary(rows):
+    """Coverage with the oracle sigma, the estimated / oracle sigma ratio's median (location, magnitude), and
+    the coverage split by whether a smooth part was fitted."""
+    def cov(rs, s_key, F_key):
+        if not rs:
+            return "-"
+        z = np.concatenate([[abs(r["ds"]) / r[s_key] for r in rs], [abs(r["dF"]) / r[F_key] for r in rs]])
+        (c1, e1), (c2, e2) = cover(z, 1), cover(z, 2)
+        return f"{100 * c1:.0f} ± {100 * e1:.0f} / {100 * c2:.0f} ± {100 * e2:.0f} %"
+
+    det = [r for r in rows if r["smooth"]]
+    und = [r for r in rows if not r["smooth"]]
+    ratio = (np.median([r["ss"] / r["os"] for r in rows]), np.median([r["sF"] / r["oF"] for r in rows]))
+    return f"{cov(rows, 'os', 'oF')} | {ratio[0]:.2f} / {ratio[1]:.2f} | {len(det)}: {cov(det, 'ss', 'sF')} | {len(und)}: {cov(und, 'ss', 'sF')}"
+
+
+ORACLE_HEADER = "| method | noise (mm) | smooth | oracle 1σ / 2σ | σ / oracle σ (median loc / mag) | smooth part fitted: n, 1σ / 2σ | not fitted: n, 1σ / 2σ |\n|---|---|---|---|---|---|---|"
 
 
 def cover(z, k):
@@ -106,19 +160,26 @@ def main(argv=None):
     ap.add_argument("--ell", type=float, default=GP_ELL * 1e3, help="--generator gp: correlation length [mm]")
     ap.add_argument("--mismatch", action="store_true")
     ap.add_argument("--three-d", action="store_true")
+    ap.add_argument("--oracle", action="store_true", help="dirac rows: a second table with the coverage of the sigma under the errors' true covariance, and by whether a smooth part was fitted")
     a = ap.parse_args(argv)
     seeds = range(a.first_seed, a.first_seed + a.seeds)
     noises = [float(x) * 1e-3 for x in a.noise.split(",") if x]
     print(f"seeds {seeds.start}-{seeds.stop - 1}, smooth generator {a.generator}" + (f" (ell {a.ell:g} mm)" if a.generator == "gp" else "") + "\n")
     print(HEADER.replace("| noise (mm) |", "| noise (mm) | smooth |").replace("|---|", "|---|---|", 1))
+    oracle_lines = []
     for smooth in [float(x) for x in a.smooth.split(",") if x]:
         for method in a.methods.split(","):
             for nz in noises:
                 rows = []
                 for seed in seeds:
                     rod, q, s, _ = planar_case(nz, seed, smooth * nz, a.generator, a.ell * 1e-3)
-                    rows.append(one(rod, q, s, method))
-                print(f"| {method} | {nz * 1e3:g} | {smooth:g}x {a.generator if smooth else ''} | {summary(rows)} |", flush=True)
+                    rows.append(one(rod, q, s, method, (nz, smooth * nz, a.generator, a.ell * 1e-3) if a.oracle else None))
+                label = f"| {method} | {nz * 1e3:g} | {smooth:g}x {a.generator if smooth else ''} |"
+                print(f"{label} {summary(rows)} |", flush=True)
+                if a.oracle and method == "dirac":
+                    oracle_lines.append(f"{label} {oracle_summary(rows)} |")
+    if oracle_lines:
+        print("\n" + ORACLE_HEADER + "\n" + "\n".join(oracle_lines))
     if a.three_d:
         print("\n3-D registered case (0.5 mm / 1 deg, 0.05 mm noise), per seed and pooled\n")
         print("| method | seed | location | magnitude | converged (reason) | time |\n|---|---|---|---|---|---|")

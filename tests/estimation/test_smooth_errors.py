@@ -50,16 +50,8 @@ def test_smooth_noise_levels_recovers_the_variances_through_the_fit():
 
 def _oracle_location_sd(fit, s, smooth_rms):
     """Location sigma [m] of the linearized fit under the generator's true covariance (white ``NOISE``
-    plus the squared-exponential process of RMS ``smooth_rms`` in x and z)."""
-    P = fit.problem
-    J = fit.extra["J_phys"][: P.m_data]
-    idx = list(fit.extra["idx"])
-    C = np.linalg.inv(J.T @ J)
-    rows = P.error_rows(np.eye(len(s)))
-    K = smooth_rms**2 * np.exp(-0.5 * ((s[:, None] - s[None, :]) / bench_trust.GP_ELL) ** 2) + NOISE**2 * np.eye(len(s))
-    Sig = rows @ np.kron(np.eye(2), K) @ rows.T
-    i = idx.index(2)  # dirac K = 1, planar: [a_x, mu, p0x, p0z, beta]
-    return float(np.sqrt((C @ J.T @ Sig @ J @ C)[i, i]))
+    plus the squared-exponential process of RMS ``smooth_rms`` in x and z; ``bench_trust.oracle_sd``)."""
+    return bench_trust.oracle_sd(fit, s, NOISE, smooth_rms, "gp")[1]
 
 
 def _fits(seed, smooth_rms):
@@ -94,6 +86,24 @@ def test_smooth_errors_widen_sigma_towards_the_oracle():
         z0.append(abs(l0.s - S) / l0.s_std)
     assert min(ratios) >= 1.1 and np.mean(ratios) >= 1.25
     assert max(z) <= 2.0 < max(z0)
+
+
+def test_error_covariance_is_the_generators():
+    """``bench_trust.error_covariance`` (the oracle's) against the generators' sample covariance: 4000 draws of
+    each (white 0.5 + smooth RMS 2, 60 points on 0.3 m), the RMS difference over all entries within 1.75x its
+    expectation for Gaussian draws, ``sqrt(mean((C_ij^2 + C_ii C_jj) / n))`` (measured 0.94x gp, 0.99x sine;
+    the smooth RMS 10 % off gives 4.8x / 4.7x, the GP's length 20 % off 3.8x, the sine's L 10 % off 4.3x)."""
+    from _support.reference import smooth_error
+
+    s = np.linspace(0.0, 0.3, 60)
+    rng = np.random.default_rng(5)
+    n, rms, nz = 4000, 2.0, 0.5
+    for gen in ("gp", "sine"):
+        e = (bench_trust.gp_error(s, rms, rng, dims=n) if gen == "gp" else smooth_error(s, 0.3, rms, rng, dims=n)).T  # draws as coordinates
+        e += nz * rng.standard_normal(e.shape)
+        C = bench_trust.error_covariance(s, nz, rms, gen)
+        expected = np.sqrt(np.mean((C**2 + np.outer(np.diag(C), np.diag(C))) / n))
+        assert np.sqrt(np.mean((e.T @ e / n - C) ** 2)) <= 1.75 * expected, gen
 
 
 def test_white_noise_is_not_taken_for_a_smooth_error():
