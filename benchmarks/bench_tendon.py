@@ -34,7 +34,7 @@ import pandas as pd
 from crest.estimation._tendon import TendonProblem, estimate_case, track
 from crest.mechanics import Gaussian, solve_tendon
 from crest.pipeline.calibrate import calibrate
-from crest.pipeline.calibrate_tendon import case_registration, registration_prior
+from crest.pipeline.calibrate_tendon import case_registration
 from crest.pipeline.estimate_tendon import _problem
 from crest.pipeline.ingest import ingest, read_ingested
 from crest.pipeline.simulate import simulate
