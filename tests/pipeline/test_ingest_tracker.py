@@ -393,3 +393,20 @@ def test_base_fixed_must_be_a_boolean():
     text = config_text("1dof").replace("contract = 1", "contract = 2") + f"\n[tracker]\n{BASE_MARKERS}\nbase_fixed = \"yes\"\n"
     with pytest.raises(CrestInputError, match=r"\[tracker\] base_fixed.*must be true or false"):
         parse_config(tomllib.loads(text))
+
+
+def test_two_cases_that_disagree_are_each_registered_on_their_own(tmp_path):
+    """Two cases, one knocked by 1 deg / 3 mm: no common registration (neither is the odd one
+    out), both keep their own fits and both are warned."""
+    ds = _sim(tmp_path / "b", BASE_MARKERS, noise=0.2)
+    keep = ["single-in-04", "double-in-01"]
+    for name in ("cases.csv", "tracker.csv", "tensions.csv"):
+        t = pd.read_csv(ds / name)
+        t[t.case.isin(keep)].to_csv(ds / name, index=False)
+    _move_base(ds, "double-in-01", [0.6, 0.0, 0.8], [0.0, 3.0, 0.0])
+    logs = []
+    assert ingest(ds, log=logs.append) == []
+    r = pd.read_parquet(ds / "crest-out" / "registration.parquet")
+    assert (r.registration == "own").all() and (r.n_pooled == 0).all() and (r.statistic > r.bound).all()
+    for case in keep:
+        assert any(m.startswith(f"ingest: {case}: warning:") and "do not agree on one common registration" in m for m in logs), logs

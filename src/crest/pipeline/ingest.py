@@ -336,7 +336,12 @@ def _registrations(cfg, cases, raw):
             rows[c] += ["pooled", n_pooled, *dev]
         else:
             rows[c] += ["own", n_pooled, *dev]
-            if n_pooled:
+            if not n_pooled:
+                notes[c] = (
+                    f"{raw[c].source}: the cases' base markers do not agree on one common registration (no two pass the "
+                    f"test against each other; base-marker noise {pool.noise * 1e3:.3f} mm): registered through its own base markers alone"
+                )
+            else:
                 notes[c] = (
                     f"{raw[c].source}: the base moved against the other {n_pooled} cases' common registration: by {dev[1]:.2f} mm / "
                     f"{dev[0]:.3f} deg (F statistic {dev[2]:.1f} above {pool.bound:.1f}, base-marker noise {dev[4]:.3f} mm): registered "
