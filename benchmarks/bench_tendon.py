@@ -10,7 +10,7 @@ Prints markdown tables.
 
     python benchmarks/bench_tendon.py [--solver ekf|lm] [--frames 60] [--seeds 3]
     python benchmarks/bench_tendon.py --density-seeds 0-11 [--layouts base0,tracker3,tracker4]
-    python benchmarks/bench_tendon.py --load-layouts base1,tracker4,tracker3 [--load-seeds 0-2] [--robots 1dof,2dof]
+    python benchmarks/bench_tendon.py --load-layouts base1,tracker4,tracker3 [--load-seeds 0-2] [--robots 1dof,2dof] [--rows-csv rows.csv]
 
 ``--density-seeds``: the 1-DoF density calibration alone (the 7 gravity-only poses) on
 real-tracker data (contract 2, a disk marker at 0.0) per noise seed, for base-frame data
@@ -228,6 +228,7 @@ def main():
     ap.add_argument("--load-layouts", default=None, help=f"only the load errors of Tables 4.2-4.4 per layout (comma-separated, of {', '.join(LAYOUTS)}; the first is the reference of the ratios)")
     ap.add_argument("--load-seeds", default="0-2", help="with --load-layouts: noise seeds, e.g. 0-2")
     ap.add_argument("--robots", default="1dof,2dof", help="with --load-layouts: 1dof (Tables 4.2-4.3), 2dof (Table 4.4)")
+    ap.add_argument("--rows-csv", default=None, help="with --load-layouts: append every fit's row (robot, layout, seed, case, K, errors) to this CSV")
     args = ap.parse_args()
     if args.load_layouts:
         return print_load_layouts(args)
@@ -285,6 +286,9 @@ def print_load_layouts(args):
                     t = time.perf_counter()
                     df, (rho, _, true, _) = bench(robot, Path(tmp), args.solver, seed=seed, layout=layout)
                     rows.append(df.assign(robot=robot, layout=layout, seed=seed, rho_err=100 * (rho / true - 1)))
+                    if args.rows_csv:  # every fit's errors, appended per bench (paired ratios, bootstraps)
+                        out = Path(args.rows_csv)
+                        rows[-1].drop(columns="z").to_csv(out, mode="a", header=not out.exists(), index=False)
                     print(f"  {robot} {layout} seed {seed}: rho {100 * (rho / true - 1):+.2f} %, {len(df)} cases, {time.perf_counter() - t:.0f} s", flush=True)
     df = pd.concat(rows)
     print(f"\n## Load errors per layout (solver {args.solver}; seeds {args.load_seeds}; ratio to {layouts[0]})\n")
