@@ -85,3 +85,28 @@ def test_a_load_the_markers_cannot_see_is_flagged_not_reported():
     est = estimate_case(pb)
     assert not est.converged and not est.determined
     assert "sigma" in est.reason and est.message.startswith("not determined by the data")
+
+
+def test_missing_marker_sigma_as_without_its_disk():
+    # a marker the tracker did not see (NaN row) adds no residual -- and no degree of freedom:
+    # the fit and its reported sigmas equal those of the robot without that disk's marker
+    # (its zero rows once counted 3 extra dof in the residual level s^2 = chi^2 / dof,
+    # shrinking the sigmas by ~3 %). Noisy markers (0.2 mm, seeded): s^2 is the noise's.
+    from dataclasses import replace
+
+    from crest.mechanics._tendon import TendonRobot
+
+    pb = _problem(0.25, [-2.0, 0.0, 0.0])
+    mk = pb.markers + np.random.default_rng(3).normal(0.0, 0.2e-3, pb.markers.shape)
+    k = 2  # a middle disk, no tendon ends there
+    assert k not in set(pb.robot.end_disk)
+    seen = mk.copy()
+    seen[k] = np.nan
+    a = estimate_case(replace(pb, markers=seen))
+    r = pb.robot
+    b = estimate_case(replace(pb, robot=TendonRobot(rod=r.rod, disks=tuple(np.delete(r.disks, k)), tendons=r.tendons, a_g=r.a_g), markers=np.delete(mk, k, axis=0)))
+    # the two robots' grids differ by one knot: estimates agree to the integration's ~1e-6
+    assert abs(a.s[0] - b.s[0]) < 1e-5 and abs(a.magnitude[0] - b.magnitude[0]) < 1e-4
+    # sigmas to 0.2 % (the 3 dof of one missing marker moved them ~3 %)
+    assert a.s_std[0] == pytest.approx(b.s_std[0], rel=2e-3)
+    assert a.magnitude_std[0] == pytest.approx(b.magnitude_std[0], rel=2e-3)

@@ -268,9 +268,12 @@ class TendonProblem(Problem):
         :data:`GAIN_TOL` or the cost is flat (:data:`STALL_TOL` over :data:`STALL_STEPS`); LM with one
         damping per iteration and geodesic acceleration; the EKF with ``Q`` as damping, reduced
         on a step that would raise the cost (eq. 4.2)."""
+        # the residual level's degrees of freedom: rows minus unknowns, without a missing
+        # marker's 3 zero rows (m - n = 3 D - 3 K when every marker is seen)
+        dof = 3 * int(np.sum(self.seen)) - 3 * self.n_loads
         if solver == "ekf":
-            return {"Sigma0": 1e3, "Q": 1e3, "descent": True, "q_growth": 3.0, "xtol": 0.0, "decrement_tol": GAIN_TOL}
-        return {"trial_dampings": (1.0,), "accel": True, "xtol": 0.0, "ftol": 0.0, "decrement_tol": GAIN_TOL, "stall": (STALL_STEPS, STALL_TOL)}
+            return {"Sigma0": 1e3, "Q": 1e3, "descent": True, "q_growth": 3.0, "xtol": 0.0, "decrement_tol": GAIN_TOL, "dof": dof}
+        return {"trial_dampings": (1.0,), "accel": True, "xtol": 0.0, "ftol": 0.0, "decrement_tol": GAIN_TOL, "stall": (STALL_STEPS, STALL_TOL), "dof": dof}
 
     def x_scale(self) -> np.ndarray:
         """Scales of the unknowns (read-only, built once): forces 1 N, centres 5 cm, width parameters 1,

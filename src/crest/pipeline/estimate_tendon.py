@@ -37,7 +37,7 @@ FIT_SPACING = 0.5e-3
 #: mx/my/mz_Nmm on the load-0 row; 4: covariance over all m - n degrees of freedom, priors not scaled
 #: by the residuals' level; 5: base-marker registered cases take their rigid fit's full 6 x 6 error
 #: covariance as the registration prior, was the largest component's sigma on every component)
-TENDON_ESTIMATOR_VERSION = 7  # 6: LM fixes a centre its step would carry across a bound and re-solves the others (tip loads no longer stop "cost flat" short); 7: the kernel's LDL^T 6x6 solve and the Broyden boundary-condition solve (issue 17): estimates move within the BC tolerance's noise (bench Tables 4.2-4.4 within noise)
+TENDON_ESTIMATOR_VERSION = 8  # 6: LM fixes a centre its step would carry across a bound and re-solves the others (tip loads no longer stop "cost flat" short); 7: the kernel's LDL^T 6x6 solve and the Broyden boundary-condition solve (issue 17): estimates move within the BC tolerance's noise (bench Tables 4.2-4.4 within noise); 8: a case with missing markers: sigmas from the residual level over the seen markers' dof (their zero rows counted 3 dof each, sigmas ~3-5 % low per missing marker); estimates and every all-seen case bitwise unchanged
 #: ``--n-loads auto``: the largest K tried (a third load was never determined by the nine disks
 #: of the bench robots: measured, tests/estimation/test_tendon_starts.py)
 AUTO_MAX_K = 3
