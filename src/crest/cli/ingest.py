@@ -20,7 +20,7 @@ def ingest(
     Marker k (1-based) is the disk at disks_mm[k-1] (a disk may sit at 0.0, on the base).
     Markers may be in the tracker's own frame when \\[tracker] base_markers_mm names markers
     fixed to the base (registered onto the base frame, DIR/registration.parquet: one common
-    registration for the cases whose base did not move, \[tracker] base_fixed = true by default);
+    registration for the cases whose base did not move, \\[tracker] base_fixed = true by default);
     [tracker] format = "motive" reads one OptiTrack Motive export per case, tracker/<case>.csv.
     A case missing some disk markers is fitted with the ones it has (DIR/markers.parquet says
     which); a bad row fails only its case. Bad cases go to DIR/failures.parquet (exit 1); the
