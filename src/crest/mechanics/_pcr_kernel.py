@@ -41,6 +41,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ._dense import lu_factor, lu_solve
 from ._kernel import STATE_SIZE
 
 NCOL = 6  # tangent columns per rod: d / d [n0 (3), m0 (3)]
@@ -451,55 +452,6 @@ def evaluate(P0, s, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env, 
     if tangent:
         jacobian(tips, D, p, R, rp, phi, L, Fc, K_env, has_K, J)
     return ok
-
-
-@njit(cache=True)
-def lu_factor(A, piv):
-    """In-place LU factorization with partial pivoting of the square ``A``; False if a pivot is zero."""
-    n = A.shape[0]
-    for k in range(n):
-        p = k
-        best = abs(A[k, k])
-        for i in range(k + 1, n):
-            if abs(A[i, k]) > best:
-                best = abs(A[i, k])
-                p = i
-        piv[k] = p
-        if not best > 0.0:
-            return False
-        if p != k:
-            for j in range(n):
-                A[k, j], A[p, j] = A[p, j], A[k, j]
-        inv = 1.0 / A[k, k]
-        for i in range(k + 1, n):
-            f = A[i, k] * inv
-            A[i, k] = f
-            if f != 0.0:
-                for j in range(k + 1, n):
-                    A[i, j] -= f * A[k, j]
-    return True
-
-
-@njit(cache=True)
-def lu_solve(LU, piv, b, x):
-    """``x = A^-1 b`` from :func:`lu_factor`'s ``LU, piv`` (``b`` is not modified)."""
-    n = LU.shape[0]
-    for i in range(n):
-        x[i] = b[i]
-    for k in range(n):
-        p = piv[k]
-        if p != k:
-            x[k], x[p] = x[p], x[k]
-    for i in range(n):
-        acc = x[i]
-        for j in range(i):
-            acc -= LU[i, j] * x[j]
-        x[i] = acc
-    for i in range(n - 1, -1, -1):
-        acc = x[i]
-        for j in range(i + 1, n):
-            acc -= LU[i, j] * x[j]
-        x[i] = acc / LU[i, i]
 
 
 @njit(cache=True)

@@ -58,6 +58,7 @@ import numpy as np
 
 from numba import njit
 
+from ._dense import solve_small
 from ._kernel import TANGENT_SIZE, integrate_rk4, tip_tangent_row
 from ._rod import DEFAULT_STEPS, Applied, Discretization, Rod, RodSolution, base_state, discretize
 
@@ -109,39 +110,6 @@ def _evaluate(y0, s, fn, fm, Fn, has_jump, kse_inv, kbt_inv, scale, x, o, y, T, 
         for k in range(3):
             J[k, col] = (y[3 + 3 * k] * T[c, 3] + y[4 + 3 * k] * T[c, 4] + y[5 + 3 * k] * T[c, 5]) * scale[col] / scale[k]
             J[3 + k, col] = (y[3 + 3 * k] * T[c, 6] + y[4 + 3 * k] * T[c, 7] + y[5 + 3 * k] * T[c, 8]) * scale[col] / scale[3 + k]
-
-
-@njit(cache=True)
-def _solve_dense(A, b, out):
-    """``out = A^-1 b`` for a small square ``A`` (Gaussian elimination, partial pivoting; ``A``, ``b``
-    overwritten).  Returns False if a pivot is zero or the result is not finite."""
-    n = b.shape[0]
-    for k in range(n):
-        piv = k
-        best = abs(A[k, k])
-        for i in range(k + 1, n):
-            if abs(A[i, k]) > best:
-                best = abs(A[i, k])
-                piv = i
-        if not best > 0.0:
-            return False
-        if piv != k:
-            for j in range(n):
-                A[k, j], A[piv, j] = A[piv, j], A[k, j]
-            b[k], b[piv] = b[piv], b[k]
-        for i in range(k + 1, n):
-            f = A[i, k] / A[k, k]
-            for j in range(k, n):
-                A[i, j] -= f * A[k, j]
-            b[i] -= f * b[k]
-    for i in range(n - 1, -1, -1):
-        acc = b[i]
-        for j in range(i + 1, n):
-            acc -= A[i, j] * out[j]
-        out[i] = acc / A[i, i]
-        if not np.isfinite(out[i]):
-            return False
-    return True
 
 
 # load kinds of a row (_load_kinds)
@@ -324,6 +292,7 @@ def _solve_rows(y0, s, fn, fm, Fn, has_jump, kse_inv, kbt_inv, scale, x, tol, bu
     A = np.empty((6, 6))
     g = np.empty(6)
     dx = np.empty(6)
+    piv = np.empty(6, dtype=np.int64)
     xt = np.empty(6)
     kinds = np.empty(n, dtype=np.int64)
     _load_kinds(fn, fm, Fn, kinds)
@@ -390,7 +359,7 @@ def _solve_rows(y0, s, fn, fm, Fn, has_jump, kse_inv, kbt_inv, scale, x, tol, bu
                     g[i] = -r[o + i]
                     for j in range(m):
                         A[i, j] = J[o + i, o + j]
-                ok = _solve_dense(A[:m, :m], g[:m], dx[:m])
+                ok = solve_small(A[:m, :m], g[:m], dx[:m], piv[:m])
                 if not ok:
                     newton = False
             if not newton:
@@ -405,7 +374,7 @@ def _solve_rows(y0, s, fn, fm, Fn, has_jump, kse_inv, kbt_inv, scale, x, tol, bu
                             acc += J[q, o + i] * J[q, o + j]
                         A[i, j] = acc
                     A[i, i] += lam
-                ok = _solve_dense(A[:m, :m], g[:m], dx[:m])
+                ok = solve_small(A[:m, :m], g[:m], dx[:m], piv[:m])
             if not ok:  # a singular system: counts as a rejected step
                 lam *= 10.0
                 continue
