@@ -26,6 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..mechanics._lie import hat, so3_log
+
 
 @dataclass(frozen=True)
 class RigidFit:
@@ -73,8 +75,7 @@ def registration_jtj(Q) -> np.ndarray:
     Q = np.asarray(Q, dtype=float).reshape(-1, 3)
     A = np.zeros((6, 6))
     A[3:, 3:] = len(Q) * np.eye(3)
-    for q in Q:
-        X = np.array([[0.0, -q[2], q[1]], [q[2], 0.0, -q[0]], [-q[1], q[0], 0.0]])
+    for X in hat(Q):
         A[:3, :3] += X.T @ X
         A[:3, 3:] -= X.T
     A[3:, :3] = A[:3, 3:].T
@@ -121,20 +122,7 @@ def twist_between(a: RigidFit, b: RigidFit) -> np.ndarray:
     registered points onto ``a``'s (``a = exp(omega^) b + t`` at the target origin), the
     difference of two registrations in the linearization of :func:`registration_jtj`."""
     dR = a.R @ b.R.T
-    return np.concatenate([rotation_vector(dR), a.t - dR @ b.t])
-
-
-def rotation_vector(R) -> np.ndarray:
-    """``omega`` (3,) with ``rotation(omega) = R`` (the log map; |omega| <= pi)."""
-    th = rotation_angle(R)
-    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2.0  # sin(th) axis
-    if th < 1e-6:
-        return v  # sin th = th to 1e-13
-    if th < np.pi - 1e-3:
-        return v * (th / np.sin(th))
-    from scipy.spatial.transform import Rotation  # near pi: the axis from the symmetric part
-
-    return Rotation.from_matrix(R).as_rotvec()
+    return np.concatenate([so3_log(dR), a.t - dR @ b.t])
 
 
 @dataclass(frozen=True)
