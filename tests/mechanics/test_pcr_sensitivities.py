@@ -182,3 +182,22 @@ def test_newton_is_quadratic_with_rho_zero(robot, loaded):
     *_, norm1, it1 = _pcr._newton(prob, loaded.w, loaded.p, loaded.R, 0.0, 1e-12, 20, J0=loaded._J)
     assert norm0 <= 1e-12 and norm1 <= 1e-12
     assert it0 < it1  # Newton's method takes fewer (costlier) steps than the chord variant
+
+
+def test_compiled_post_processing_is_the_numpy_arithmetic(robot, loaded):
+    """The compiled plate wrench is the numpy expression it replaced, bitwise; the Cholesky stability
+    test agrees with the eigenvalues of the symmetrized compliance (a stable state and a buckled one)."""
+    from crest.mechanics import _pcr_kernel as pk
+    from crest.mechanics._pcr import _plate_wrench
+
+    T, p = loaded.tips, loaded.p
+    n, d = T[:, 12:15], T[:, :3] - p
+    mom = d[:, [1, 2, 0]] * n[:, [2, 0, 1]] - d[:, [2, 0, 1]] * n[:, [1, 2, 0]] + T[:, 15:18]
+    assert np.array_equal(_plate_wrench(T, p), np.concatenate([n.sum(axis=0), mom.sum(axis=0)]))
+    L, s = robot.L, robot.force_scale / robot.L
+    Dm = np.diag([1, 1, 1, L, L, L])
+    C = tip_compliance(loaded)
+    for M in (C, C - 2.0 * np.max(np.abs(C)) * np.outer(np.eye(6)[0], np.eye(6)[0])):
+        Cs = Dm @ M @ Dm * s
+        assert pk.positive_definite(M, L, s) == bool(np.all(np.linalg.eigvalsh(0.5 * (Cs + Cs.T)) > 0))
+    assert pk.positive_definite(C, L, s) and not pk.positive_definite(-C, L, s)

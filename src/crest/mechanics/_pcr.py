@@ -191,10 +191,9 @@ def _y0(robot: PCR, q, w, P=None) -> np.ndarray:
 
 def _plate_wrench(tips, p) -> np.ndarray:
     """``(6,)`` eq. 2.3's rod side at the tips ``(6, 18)``: ``[sum n_i(L), sum (p_i(L) - p) x n_i(L) + m_i(L)]``."""
-    n = tips[:, 12:15]
-    d = tips[:, :3] - p
-    mom = d[:, [1, 2, 0]] * n[:, [2, 0, 1]] - d[:, [2, 0, 1]] * n[:, [1, 2, 0]] + tips[:, 15:18]  # d x n + m
-    return np.concatenate([n.sum(axis=0), mom.sum(axis=0)])
+    out = np.empty(6)
+    _pk.plate_wrench(np.ascontiguousarray(tips, dtype=float), np.asarray(p, dtype=float), out)
+    return out
 
 
 @lru_cache(maxsize=64)
@@ -241,7 +240,6 @@ class _Problem:
         L = robot.L
         self.L, self.Fc = L, Fc
         self.wscale = np.array([Fc, Fc, Fc, Fc * L, Fc * L, Fc * L])
-        self.escale = np.array([Fc, Fc, Fc, Fc * L, Fc * L, Fc * L])
         self.F = np.zeros(3) if F is None else np.asarray(F, float).reshape(3)
         self.M = np.zeros(3) if M is None else np.asarray(M, float).reshape(3)
         self.tau = None if tau is None else np.asarray(tau, float).reshape(6)
@@ -277,14 +275,6 @@ class _Problem:
         )
         r = r[: self.n_res] if ok else np.full(self.n_res, np.inf)
         return tips, r, (J if tangent else None)
-
-    def dr_dq(self, tips):
-        """``(42, 6)``: the scaled residual per metre of stroke (a stroke translates its rod along e3)."""
-        Dq = np.zeros((42, 6))
-        Dq[6 * np.arange(6) + 2, np.arange(6)] = 1.0 / self.L
-        Dq[39, :] = -tips[:, 13] / (self.Fc * self.L)  # e3 x n_i(L)
-        Dq[40, :] = tips[:, 12] / (self.Fc * self.L)
-        return Dq
 
     def residual(self, tips, p, R):
         """Scaled residual ``(n_res,)`` at given tips ``(6, 18)``."""
@@ -542,18 +532,17 @@ def _linearize(state: PCRState, J=None):
     exact Jacobian at ``state``, if it has one (saves an integration).
     """
     if state._lin is None:
-        prob = _Problem(state.robot, state.q, mode="FM", F=state.F, M=state.M, K_env=state.K_env, p_env=state.p, steps=state.steps)
+        L, Fc = state.robot.L, state.robot.force_scale
         if J is None:
+            prob = _Problem(state.robot, state.q, mode="FM", F=state.F, M=state.M, K_env=state.K_env, p_env=state.p, steps=state.steps)
             T, _, J = prob.evaluate(state.w, state.p, state.R, tangent=True)
         else:
             T = state.tips
-        Dq = prob.dr_dq(T)
-        rhs = np.zeros((42, 12))
-        rhs[36:42, :6] = -np.diag(1.0 / prob.escale)  # d r_eq / d [F, M]
-        rhs[:, 6:] = Dq  # d r / d q
+        rhs = np.empty((42, 12))  # d r / d [F, M] (columns 0-5), d r / d q (6-11)
+        _pk.ift_rhs(np.ascontiguousarray(T, dtype=float), L, Fc, rhs)
         dx = -np.linalg.solve(J, rhs)  # scaled unknowns per unit [F, M] and per metre of stroke
-        C = np.vstack([dx[36:39, :6] * prob.L, state.R @ dx[39:42, :6]])
-        Jq = np.vstack([state.R.T @ dx[36:39, 6:] * prob.L, dx[39:42, 6:]])
+        C = np.vstack([dx[36:39, :6] * L, state.R @ dx[39:42, :6]])
+        Jq = np.vstack([state.R.T @ dx[36:39, 6:] * L, dx[39:42, 6:]])
         state._lin = (J, C, Jq)
         state._J = J
     return state._lin
@@ -585,7 +574,10 @@ def _check_stable(state: PCRState, J=None):
     """
     C = _linearize(state, J)[1]
     L = state.robot.L
-    D = np.diag([1, 1, 1, L, L, L])  # [dp, L dtheta] per [F, M / L]: congruent, same inertia
+    # [dp, L dtheta] per [F, M / L]: congruent, same inertia; positive definite iff a Cholesky factorization exists
+    if _pk.positive_definite(C, L, state.robot.force_scale / L):
+        return
+    D = np.diag([1, 1, 1, L, L, L])
     Cs = D @ C @ D * (state.robot.force_scale / L)
     ev = np.linalg.eigvalsh(0.5 * (Cs + Cs.T))
     if not np.all(ev > 0):

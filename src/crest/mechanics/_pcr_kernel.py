@@ -306,6 +306,27 @@ def left_jacobian_inv(phi, out):
 
 
 @njit(cache=True)
+def plate_wrench(tips, p, out):
+    """``out (6,)``: eq. 2.3's rod side at the tips ``(6, 18)``, ``[sum n_i(L), sum (p_i(L) - p) x n_i(L) + m_i(L)]``.
+
+    The sums in the order of the numpy expression it replaced in ``_pcr``: bitwise equal.
+    """
+    for a in range(6):
+        out[a] = 0.0
+    for i in range(6):
+        y = tips[i]
+        d0 = y[0] - p[0]
+        d1 = y[1] - p[1]
+        d2 = y[2] - p[2]
+        out[0] += y[12]
+        out[1] += y[13]
+        out[2] += y[14]
+        out[3] += d1 * y[14] - d2 * y[13] + y[15]
+        out[4] += d2 * y[12] - d0 * y[14] + y[16]
+        out[5] += d0 * y[13] - d1 * y[12] + y[17]
+
+
+@njit(cache=True)
 def residual(tips, p, R, rp, L, Fc, fm, Fa, M, r, phi):
     """Scaled residual ``r`` (36 constraints, then 6 equilibrium rows if ``fm``) of eqs. 2.3-2.5.
 
@@ -317,7 +338,7 @@ def residual(tips, p, R, rp, L, Fc, fm, Fa, M, r, phi):
     """
     ok = True
     E = np.empty((3, 3))
-    sf = np.zeros(6)
+    sf = np.empty(6)
     for i in range(6):
         y = tips[i]
         for a in range(3):
@@ -339,17 +360,8 @@ def residual(tips, p, R, rp, L, Fc, fm, Fa, M, r, phi):
         phi[i, 2] = f * v2
         for a in range(3):
             r[6 * i + 3 + a] = phi[i, a]
-        if fm:
-            d0 = y[0] - p[0]
-            d1 = y[1] - p[1]
-            d2 = y[2] - p[2]
-            sf[0] += y[12]
-            sf[1] += y[13]
-            sf[2] += y[14]
-            sf[3] += d1 * y[14] - d2 * y[13] + y[15]
-            sf[4] += d2 * y[12] - d0 * y[14] + y[16]
-            sf[5] += d0 * y[13] - d1 * y[12] + y[17]
     if fm:
+        plate_wrench(tips, p, sf)
         for a in range(3):
             r[36 + a] = (sf[a] - Fa[a]) / Fc
             r[39 + a] = (sf[3 + a] - M[a]) / (Fc * L)
@@ -642,3 +654,54 @@ def newton(P0, s, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env, ta
         if stalled >= 4 and norm < 1e3 * tol:
             break  # at the round-off floor
     return norm, it, out
+
+
+# --- what the Python API does with a solution (sensing, linearization, stability) ---------------
+
+
+@njit(cache=True)
+def ift_rhs(tips, L, Fc, rhs):
+    """``rhs (42, 12)``: the scaled residual's derivatives in ``[F, M]`` (columns 0-5) and the strokes (6-11).
+
+    ``d r_eq / d [F, M] = -diag(1 / [Fc, Fc, Fc, Fc L, Fc L, Fc L])``; a stroke
+    translates its rod along e3: ``1 / L`` in its tip-position row and
+    ``e3 x n_i(L) / (Fc L)`` in the moment rows.
+    """
+    for a in range(42):
+        for b in range(12):
+            rhs[a, b] = 0.0
+    FL = Fc * L
+    for k in range(6):
+        rhs[36 + k, k] = -(1.0 / (Fc if k < 3 else FL))
+        rhs[6 * k + 2, 6 + k] = 1.0 / L
+        rhs[39, 6 + k] = -tips[k, 13] / FL
+        rhs[40, 6 + k] = tips[k, 12] / FL
+
+
+@njit(cache=True)
+def positive_definite(C, L, scale):
+    """Whether the plate compliance ``C (6, 6)`` is positive definite, in the congruent units
+    ``D C D scale`` (``D = diag(1, 1, 1, L, L, L)``), symmetrized: a Cholesky factorization."""
+    S = np.empty((6, 6))
+    for i in range(6):
+        di = 1.0 if i < 3 else L
+        for j in range(6):
+            dj = 1.0 if j < 3 else L
+            S[i, j] = di * C[i, j] * dj * scale
+    for i in range(6):
+        for j in range(i):
+            S[i, j] = 0.5 * (S[i, j] + S[j, i])
+    for k in range(6):
+        d = S[k, k]
+        for m in range(k):
+            d -= S[k, m] * S[k, m]
+        if not d > 0.0:
+            return False
+        d = np.sqrt(d)
+        S[k, k] = d
+        for i in range(k + 1, 6):
+            acc = S[i, k]
+            for m in range(k):
+                acc -= S[i, m] * S[k, m]
+            S[i, k] = acc / d
+    return True
