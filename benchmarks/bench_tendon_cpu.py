@@ -3,8 +3,8 @@ Tables 4.2-4.4 and tracking-mode frames/s, by ``time.process_time`` (the machine
 
 Builds both benches as ``bench_tendon.py``'s ``bench()`` does (simulate, ingest, calibrate; seed 0),
 then times every test case's estimate; ``--tracking`` adds ``bench_tendon.py --tracking-only``'s
-scenario (from the ``benchmarks/`` next to the imported ``crest``'s ``src/``).  ``--save out.npz`` keeps every estimate (x, cov, s, magnitude, their sigma, moment) to
-compare two trees bitwise (``--compare a.npz b.npz``).  Alternate two trees in one shell, e.g.
+scenario (from the ``benchmarks/`` next to the imported ``crest``'s ``src/``).  ``--save out.npz`` keeps every estimate (x, cov, s, magnitude, their sigma, moment; with
+``--tracking`` every frame's too) to compare two trees bitwise (``--compare a.npz b.npz``).  Alternate two trees in one shell, e.g.
 ``PYTHONPATH=/tmp/wt/src python benchmarks/bench_tendon_cpu.py`` and without ``PYTHONPATH``.
 """
 
@@ -86,6 +86,15 @@ def main():
         sys.path.insert(0, str(Path(crest.__file__).resolve().parents[2] / "benchmarks"))
         import bench_tendon
 
+        track = bench_tendon.track
+
+        def recorded(pbs, **kw):  # every frame's estimate is saved too
+            for k, est in enumerate(track(pbs, **kw)):
+                for f in ("x", "cov", "s", "s_std", "magnitude", "magnitude_std", "moment"):
+                    saved[f"track-{k}-{f}"] = getattr(est, f)
+                yield est
+
+        bench_tendon.track = recorded
         fps, t_first, e_mag, e_loc, fps_cpu, _ = bench_tendon.tracking(args.frames, "ekf")
         print(f"\ntracking ({args.frames} frames): {fps_cpu:.1f} frames/s CPU ({fps:.1f} wall), first frame {t_first:.2f} s wall, errors {e_mag:.4f} N / {e_loc:.3f} cm")
     if args.save:

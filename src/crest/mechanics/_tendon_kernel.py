@@ -38,23 +38,20 @@ from numba import njit
 
 STATE_SIZE = 18
 MAX_TENDONS = 16
+#: batches of at least this many rows are integrated on SIMD lanes (:func:`_integrate_lanes`)
+LANES_MIN_ROWS = 2
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _solve6(K, rhs, out):
-    """Solve the symmetric positive-definite 6x6 system ``K out = rhs`` (``K``: its lower triangle).
+def _ldl6(e00, e10, e11, e20, e21, e22, e30, e31, e32, e33, e40, e41, e42, e43, e44, e50, e51, e52, e53, e54, e55, z0, z1, z2, z3, z4, z5):
+    """The solution of the symmetric positive-definite 6x6 system with lower triangle ``e`` and right-hand side ``z``.
 
     Square-root-free LDL^T, unrolled on scalars, with one division per pivot (the
     multipliers use its reciprocal): ~2x faster than Cholesky loops over the 2-D array (the
     chain of 6 square roots and 33 divisions was the kernel's critical path); agrees with it
-    to round-off (it is not bitwise the same).
+    to round-off (it is not bitwise the same).  On scalars, so that the lanes' kernel
+    (:func:`_deriv_lanes`) runs it on SIMD registers.
     """
-    e00 = K[0, 0]
-    e10, e11 = K[1, 0], K[1, 1]
-    e20, e21, e22 = K[2, 0], K[2, 1], K[2, 2]
-    e30, e31, e32, e33 = K[3, 0], K[3, 1], K[3, 2], K[3, 3]
-    e40, e41, e42, e43, e44 = K[4, 0], K[4, 1], K[4, 2], K[4, 3], K[4, 4]
-    e50, e51, e52, e53, e54, e55 = K[5, 0], K[5, 1], K[5, 2], K[5, 3], K[5, 4], K[5, 5]
     q0 = 1.0 / (e00)
     l10 = e10 * q0
     l20 = e20 * q0
@@ -86,12 +83,11 @@ def _solve6(K, rhs, out):
     e54 = e54 - e50 * l40 - e51 * l41 - e52 * l42 - e53 * l43
     l54 = e54 * q4
     q5 = 1.0 / (e55 - e50 * l50 - e51 * l51 - e52 * l52 - e53 * l53 - e54 * l54)
-    z0 = rhs[0]
-    z1 = rhs[1] - l10 * z0
-    z2 = rhs[2] - l20 * z0 - l21 * z1
-    z3 = rhs[3] - l30 * z0 - l31 * z1 - l32 * z2
-    z4 = rhs[4] - l40 * z0 - l41 * z1 - l42 * z2 - l43 * z3
-    z5 = rhs[5] - l50 * z0 - l51 * z1 - l52 * z2 - l53 * z3 - l54 * z4
+    z1 = z1 - l10 * z0
+    z2 = z2 - l20 * z0 - l21 * z1
+    z3 = z3 - l30 * z0 - l31 * z1 - l32 * z2
+    z4 = z4 - l40 * z0 - l41 * z1 - l42 * z2 - l43 * z3
+    z5 = z5 - l50 * z0 - l51 * z1 - l52 * z2 - l53 * z3 - l54 * z4
     z0 *= q0
     z1 *= q1
     z2 *= q2
@@ -103,12 +99,79 @@ def _solve6(K, rhs, out):
     z2 = z2 - l32 * z3 - l42 * z4 - l52 * z5
     z1 = z1 - l21 * z2 - l31 * z3 - l41 * z4 - l51 * z5
     z0 = z0 - l10 * z1 - l20 * z2 - l30 * z3 - l40 * z4 - l50 * z5
+    return z0, z1, z2, z3, z4, z5
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _solve6(K, rhs, out):
+    """Solve the symmetric positive-definite 6x6 system ``K out = rhs`` (``K``: its lower triangle) by :func:`_ldl6`."""
+    z0, z1, z2, z3, z4, z5 = _ldl6(
+        K[0, 0], K[1, 0], K[1, 1], K[2, 0], K[2, 1], K[2, 2], K[3, 0], K[3, 1], K[3, 2], K[3, 3],
+        K[4, 0], K[4, 1], K[4, 2], K[4, 3], K[4, 4], K[5, 0], K[5, 1], K[5, 2], K[5, 3], K[5, 4], K[5, 5],
+        rhs[0], rhs[1], rhs[2], rhs[3], rhs[4], rhs[5],
+    )
     out[0] = z0
     out[1] = z1
     out[2] = z2
     out[3] = z3
     out[4] = z4
     out[5] = z5
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _tendon_terms(v0, v1, v2, u0, u1, u2, r0, r1, r2, tau):
+    """One tendon's terms of the 6x6 system: ``A_i`` (``A00, A11, A22, A01, A02, A12``), ``G_i``
+    (row-major) and ``a_i`` (exact zeros for ``tau = 0``, unless ``pb = u x r + v`` vanishes)."""
+    # pb = u x r + v
+    p0 = u1 * r2 - u2 * r1 + v0
+    p1 = u2 * r0 - u0 * r2 + v1
+    p2 = u0 * r1 - u1 * r0 + v2
+    nrm2 = p0 * p0 + p1 * p1 + p2 * p2
+    c = tau / (nrm2 * np.sqrt(nrm2))
+    # A_i = -c (pb^)^2 = c (|pb|^2 I - pb pb^T)
+    A00 = c * (nrm2 - p0 * p0)
+    A11 = c * (nrm2 - p1 * p1)
+    A22 = c * (nrm2 - p2 * p2)
+    A01 = -c * p0 * p1
+    A02 = -c * p0 * p2
+    A12 = -c * p1 * p2
+    # G_i = -A_i r^ ; r^ = [[0,-r2,r1],[r2,0,-r0],[-r1,r0,0]]
+    G00 = -(A01 * r2 - A02 * r1)
+    G01 = -(-A00 * r2 + A02 * r0)
+    G02 = -(A00 * r1 - A01 * r0)
+    G10 = -(A11 * r2 - A12 * r1)
+    G11 = -(-A01 * r2 + A12 * r0)
+    G12 = -(A01 * r1 - A11 * r0)
+    G20 = -(A12 * r2 - A22 * r1)
+    G21 = -(-A02 * r2 + A22 * r0)
+    G22 = -(A02 * r1 - A12 * r0)
+    # a_i = A_i (u x pb)
+    w0 = u1 * p2 - u2 * p1
+    w1 = u2 * p0 - u0 * p2
+    w2 = u0 * p1 - u1 * p0
+    ai0 = A00 * w0 + A01 * w1 + A02 * w2
+    ai1 = A01 * w0 + A11 * w1 + A12 * w2
+    ai2 = A02 * w0 + A12 * w1 + A22 * w2
+    return A00, A11, A22, A01, A02, A12, G00, G01, G02, G10, G11, G12, G20, G21, G22, ai0, ai1, ai2
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _rhs(v0, v1, v2, u0, u1, u2, fb0, fb1, fb2, a0, a1, a2, b0, b1, b2, kse0, kse1, kse2, kbt0, kbt1, kbt2):
+    """The 6x6 system's right-hand side; ``fb`` the body-frame distributed force ``f_l + R^T f_g``."""
+    nb0 = kse0 * v0
+    nb1 = kse1 * v1
+    nb2 = kse2 * (v2 - 1.0)
+    mb0 = kbt0 * u0
+    mb1 = kbt1 * u1
+    mb2 = kbt2 * u2
+    return (
+        -(u1 * nb2 - u2 * nb1) - fb0 - a0,
+        -(u2 * nb0 - u0 * nb2) - fb1 - a1,
+        -(u0 * nb1 - u1 * nb0) - fb2 - a2,
+        -(u1 * mb2 - u2 * mb1) - (v1 * nb2 - v2 * nb1) - b0,
+        -(u2 * mb0 - u0 * mb2) - (v2 * nb0 - v0 * nb2) - b1,
+        -(u0 * mb1 - u1 * mb0) - (v0 * nb1 - v1 * nb0) - b2,
+    )
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -131,60 +194,20 @@ def _deriv(y, f, tau, r, active, kse, kbt, K, rhs, sol, dy):
         if not active[t] or tau[t] == 0.0:
             continue
         r0, r1, r2 = r[t, 0], r[t, 1], r[t, 2]
-        # pb = u x r + v
-        p0 = u1 * r2 - u2 * r1 + v0
-        p1 = u2 * r0 - u0 * r2 + v1
-        p2 = u0 * r1 - u1 * r0 + v2
-        nrm2 = p0 * p0 + p1 * p1 + p2 * p2
-        c = tau[t] / (nrm2 * np.sqrt(nrm2))
-        # A_i = -c (pb^)^2 = c (|pb|^2 I - pb pb^T)
-        A00 = c * (nrm2 - p0 * p0)
-        A11 = c * (nrm2 - p1 * p1)
-        A22 = c * (nrm2 - p2 * p2)
-        A01 = -c * p0 * p1
-        A02 = -c * p0 * p2
-        A12 = -c * p1 * p2
-        # G_i = -A_i r^ ; r^ = [[0,-r2,r1],[r2,0,-r0],[-r1,r0,0]]
-        G00 = -(A01 * r2 - A02 * r1)
-        G01 = -(-A00 * r2 + A02 * r0)
-        G02 = -(A00 * r1 - A01 * r0)
-        G10 = -(A11 * r2 - A12 * r1)
-        G11 = -(-A01 * r2 + A12 * r0)
-        G12 = -(A01 * r1 - A11 * r0)
-        G20 = -(A12 * r2 - A22 * r1)
-        G21 = -(-A02 * r2 + A22 * r0)
-        G22 = -(A02 * r1 - A12 * r0)
-        # a_i = A_i (u x pb)
-        w0 = u1 * p2 - u2 * p1
-        w1 = u2 * p0 - u0 * p2
-        w2 = u0 * p1 - u1 * p0
-        ai0 = A00 * w0 + A01 * w1 + A02 * w2
-        ai1 = A01 * w0 + A11 * w1 + A12 * w2
-        ai2 = A02 * w0 + A12 * w1 + A22 * w2
+        A00, A11, A22, A01, A02, A12, G00, G01, G02, G10, G11, G12, G20, G21, G22, ai0, ai1, ai2 = _tendon_terms(v0, v1, v2, u0, u1, u2, r0, r1, r2, tau[t])
         a0 += ai0
         a1 += ai1
         a2 += ai2
         b0 += r1 * ai2 - r2 * ai1
         b1 += r2 * ai0 - r0 * ai2
         b2 += r0 * ai1 - r1 * ai0
+        # the lower triangle (what the solve reads)
         K[0, 0] += A00
-        K[0, 1] += A01
-        K[0, 2] += A02
         K[1, 0] += A01
         K[1, 1] += A11
-        K[1, 2] += A12
         K[2, 0] += A02
         K[2, 1] += A12
         K[2, 2] += A22
-        K[0, 3] += G00
-        K[0, 4] += G01
-        K[0, 5] += G02
-        K[1, 3] += G10
-        K[1, 4] += G11
-        K[1, 5] += G12
-        K[2, 3] += G20
-        K[2, 4] += G21
-        K[2, 5] += G22
         K[3, 0] += G00
         K[4, 0] += G01
         K[5, 0] += G02
@@ -196,30 +219,16 @@ def _deriv(y, f, tau, r, active, kse, kbt, K, rhs, sol, dy):
         K[5, 2] += G22
         # H_i = r^ G_i
         K[3, 3] += -r2 * G10 + r1 * G20
-        K[3, 4] += -r2 * G11 + r1 * G21
-        K[3, 5] += -r2 * G12 + r1 * G22
         K[4, 3] += r2 * G00 - r0 * G20
         K[4, 4] += r2 * G01 - r0 * G21
-        K[4, 5] += r2 * G02 - r0 * G22
         K[5, 3] += -r1 * G00 + r0 * G10
         K[5, 4] += -r1 * G01 + r0 * G11
         K[5, 5] += -r1 * G02 + r0 * G12
-    nb0 = kse[0] * v0
-    nb1 = kse[1] * v1
-    nb2 = kse[2] * (v2 - 1.0)
-    mb0 = kbt[0] * u0
-    mb1 = kbt[1] * u1
-    mb2 = kbt[2] * u2
     # body-frame distributed force: f_l + R^T f_g
     fb0 = f[0] + R[0] * f[3] + R[3] * f[4] + R[6] * f[5]
     fb1 = f[1] + R[1] * f[3] + R[4] * f[4] + R[7] * f[5]
     fb2 = f[2] + R[2] * f[3] + R[5] * f[4] + R[8] * f[5]
-    rhs[0] = -(u1 * nb2 - u2 * nb1) - fb0 - a0
-    rhs[1] = -(u2 * nb0 - u0 * nb2) - fb1 - a1
-    rhs[2] = -(u0 * nb1 - u1 * nb0) - fb2 - a2
-    rhs[3] = -(u1 * mb2 - u2 * mb1) - (v1 * nb2 - v2 * nb1) - b0
-    rhs[4] = -(u2 * mb0 - u0 * mb2) - (v2 * nb0 - v0 * nb2) - b1
-    rhs[5] = -(u0 * mb1 - u1 * mb0) - (v0 * nb1 - v1 * nb0) - b2
+    rhs[0], rhs[1], rhs[2], rhs[3], rhs[4], rhs[5] = _rhs(v0, v1, v2, u0, u1, u2, fb0, fb1, fb2, a0, a1, a2, b0, b1, b2, kse[0], kse[1], kse[2], kbt[0], kbt[1], kbt[2])
     _solve6(K, rhs, sol)
     # p' = R v
     dy[0] = R[0] * v0 + R[1] * v1 + R[2] * v2
@@ -341,6 +350,203 @@ def _node_jumps(y, b, j, tau_b, r, end_node, F_nodes, has_jump, kse, kbt, tminus
         _apply_body_wrench(y, F0 + K0, F1 + K1, F2 + K2, M0 + L0, M1 + L1, M2 + L2, kse, kbt)
 
 
+# Workspace of the lanes' kernel (:func:`_integrate_lanes`): one flat array, each row NB lanes (one
+# robot row each), so that every loop is over contiguous lanes at constant offsets and compiles to
+# SIMD code (as ``_pcr_kernel``'s: a flat array is what lets LLVM prove the rows independent).
+NB = 4  # lanes: robot rows integrated together
+_Y = 0  # state at the step start (18 rows)
+_YT = 18 * NB  # state at the stage point
+_KC = 36 * NB  # its derivative
+_KA = 54 * NB  # RK4 combination k1 + 2 k2 + 2 k3 + k4
+_F = 72 * NB  # distributed force at the stage point (6 rows)
+_FA = 78 * NB  # ... at the step's start, midpoint and end
+_FM = 84 * NB
+_FB = 90 * NB
+_KL = 96 * NB  # the 6x6 system's lower triangle (21 rows, row-major), then a (3) and b (3)
+_H = 123 * NB  # step length
+_TT = 124 * NB  # the tension of the tendon being added
+_TA = 125 * NB  # tensions of the tendons active on the step (T rows; 0: inactive), the last block
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _deriv_lanes(W, T, r, kse0, kse1, kse2, kbt0, kbt1, kbt2):
+    """``W[_KC] = y'`` at ``W[_YT]`` under the force ``W[_F]`` for every lane: :func:`_deriv`'s arithmetic.
+
+    An inactive tendon enters with tension 0, which adds exact zeros (the scalar kernel skips it).
+    """
+    for b in range(NB):
+        for i in range(27):
+            W[_KL + i * NB + b] = 0.0
+        W[_KL + b] = kse0
+        W[_KL + 2 * NB + b] = kse1
+        W[_KL + 5 * NB + b] = kse2
+        W[_KL + 9 * NB + b] = kbt0
+        W[_KL + 14 * NB + b] = kbt1
+        W[_KL + 20 * NB + b] = kbt2
+    for t in range(T):
+        r0, r1, r2 = r[t, 0], r[t, 1], r[t, 2]
+        for b in range(NB):  # at a constant offset: the loop below then compiles to SIMD code
+            W[_TT + b] = W[_TA + t * NB + b]
+        for b in range(NB):
+            A00, A11, A22, A01, A02, A12, G00, G01, G02, G10, G11, G12, G20, G21, G22, ai0, ai1, ai2 = _tendon_terms(
+                W[_YT + 12 * NB + b], W[_YT + 13 * NB + b], W[_YT + 14 * NB + b],
+                W[_YT + 15 * NB + b], W[_YT + 16 * NB + b], W[_YT + 17 * NB + b], r0, r1, r2, W[_TT + b],
+            )
+            W[_KL + 21 * NB + b] += ai0
+            W[_KL + 22 * NB + b] += ai1
+            W[_KL + 23 * NB + b] += ai2
+            W[_KL + 24 * NB + b] += r1 * ai2 - r2 * ai1
+            W[_KL + 25 * NB + b] += r2 * ai0 - r0 * ai2
+            W[_KL + 26 * NB + b] += r0 * ai1 - r1 * ai0
+            W[_KL + b] += A00
+            W[_KL + NB + b] += A01
+            W[_KL + 2 * NB + b] += A11
+            W[_KL + 3 * NB + b] += A02
+            W[_KL + 4 * NB + b] += A12
+            W[_KL + 5 * NB + b] += A22
+            W[_KL + 6 * NB + b] += G00
+            W[_KL + 10 * NB + b] += G01
+            W[_KL + 15 * NB + b] += G02
+            W[_KL + 7 * NB + b] += G10
+            W[_KL + 11 * NB + b] += G11
+            W[_KL + 16 * NB + b] += G12
+            W[_KL + 8 * NB + b] += G20
+            W[_KL + 12 * NB + b] += G21
+            W[_KL + 17 * NB + b] += G22
+            W[_KL + 9 * NB + b] += -r2 * G10 + r1 * G20
+            W[_KL + 13 * NB + b] += r2 * G00 - r0 * G20
+            W[_KL + 14 * NB + b] += r2 * G01 - r0 * G21
+            W[_KL + 18 * NB + b] += -r1 * G00 + r0 * G10
+            W[_KL + 19 * NB + b] += -r1 * G01 + r0 * G11
+            W[_KL + 20 * NB + b] += -r1 * G02 + r0 * G12
+    for b in range(NB):
+        R0 = W[_YT + 3 * NB + b]
+        R1 = W[_YT + 4 * NB + b]
+        R2 = W[_YT + 5 * NB + b]
+        R3 = W[_YT + 6 * NB + b]
+        R4 = W[_YT + 7 * NB + b]
+        R5 = W[_YT + 8 * NB + b]
+        R6 = W[_YT + 9 * NB + b]
+        R7 = W[_YT + 10 * NB + b]
+        R8 = W[_YT + 11 * NB + b]
+        v0 = W[_YT + 12 * NB + b]
+        v1 = W[_YT + 13 * NB + b]
+        v2 = W[_YT + 14 * NB + b]
+        u0 = W[_YT + 15 * NB + b]
+        u1 = W[_YT + 16 * NB + b]
+        u2 = W[_YT + 17 * NB + b]
+        f3 = W[_F + 3 * NB + b]
+        f4 = W[_F + 4 * NB + b]
+        f5 = W[_F + 5 * NB + b]
+        fb0 = W[_F + b] + R0 * f3 + R3 * f4 + R6 * f5
+        fb1 = W[_F + NB + b] + R1 * f3 + R4 * f4 + R7 * f5
+        fb2 = W[_F + 2 * NB + b] + R2 * f3 + R5 * f4 + R8 * f5
+        z0, z1, z2, z3, z4, z5 = _rhs(
+            v0, v1, v2, u0, u1, u2, fb0, fb1, fb2, W[_KL + 21 * NB + b], W[_KL + 22 * NB + b], W[_KL + 23 * NB + b],
+            W[_KL + 24 * NB + b], W[_KL + 25 * NB + b], W[_KL + 26 * NB + b], kse0, kse1, kse2, kbt0, kbt1, kbt2,
+        )
+        z0, z1, z2, z3, z4, z5 = _ldl6(
+            W[_KL + b], W[_KL + NB + b], W[_KL + 2 * NB + b], W[_KL + 3 * NB + b], W[_KL + 4 * NB + b], W[_KL + 5 * NB + b],
+            W[_KL + 6 * NB + b], W[_KL + 7 * NB + b], W[_KL + 8 * NB + b], W[_KL + 9 * NB + b],
+            W[_KL + 10 * NB + b], W[_KL + 11 * NB + b], W[_KL + 12 * NB + b], W[_KL + 13 * NB + b], W[_KL + 14 * NB + b],
+            W[_KL + 15 * NB + b], W[_KL + 16 * NB + b], W[_KL + 17 * NB + b], W[_KL + 18 * NB + b], W[_KL + 19 * NB + b], W[_KL + 20 * NB + b],
+            z0, z1, z2, z3, z4, z5,
+        )
+        # p' = R v, R' = R u^
+        W[_KC + b] = R0 * v0 + R1 * v1 + R2 * v2
+        W[_KC + NB + b] = R3 * v0 + R4 * v1 + R5 * v2
+        W[_KC + 2 * NB + b] = R6 * v0 + R7 * v1 + R8 * v2
+        W[_KC + 3 * NB + b] = R1 * u2 - R2 * u1
+        W[_KC + 4 * NB + b] = -R0 * u2 + R2 * u0
+        W[_KC + 5 * NB + b] = R0 * u1 - R1 * u0
+        W[_KC + 6 * NB + b] = R4 * u2 - R5 * u1
+        W[_KC + 7 * NB + b] = -R3 * u2 + R5 * u0
+        W[_KC + 8 * NB + b] = R3 * u1 - R4 * u0
+        W[_KC + 9 * NB + b] = R7 * u2 - R8 * u1
+        W[_KC + 10 * NB + b] = -R6 * u2 + R8 * u0
+        W[_KC + 11 * NB + b] = R6 * u1 - R7 * u0
+        W[_KC + 12 * NB + b] = z0
+        W[_KC + 13 * NB + b] = z1
+        W[_KC + 14 * NB + b] = z2
+        W[_KC + 15 * NB + b] = z3
+        W[_KC + 16 * NB + b] = z4
+        W[_KC + 17 * NB + b] = z5
+
+
+@njit(cache=True, error_model="numpy")
+def _integrate_lanes(rows, nrows, y0, s, f_nodes, f_mid, F_nodes, has_jump, tau, r, end_node, kse, kbt, out, W, y, tminus, ysave):
+    """:func:`integrate_tendon_rk4` of the rows ``rows[:nrows]`` (``rows`` (NB,), the idle lanes repeat a row)
+    on NB SIMD lanes: the same arithmetic, operation for operation, so the same numbers."""
+    N = s.shape[1] - 1
+    T = tau.shape[1]
+    kse0, kse1, kse2 = kse[0], kse[1], kse[2]
+    kbt0, kbt1, kbt2 = kbt[0], kbt[1], kbt[2]
+    for b in range(NB):
+        row = rows[b]
+        for i in range(STATE_SIZE):
+            y[i] = y0[row, i]
+        _node_jumps(y, row, 0, tau[row], r, end_node, F_nodes, has_jump, kse, kbt, tminus, ysave)
+        for i in range(STATE_SIZE):
+            W[_Y + i * NB + b] = y[i]
+            if b < nrows:
+                out[row, 0, i] = y[i]
+    for j in range(N):
+        any_step = False
+        for b in range(NB):
+            row = rows[b]
+            h = s[row, j + 1] - s[row, j]
+            W[_H + b] = h
+            any_step = any_step or h > 0.0
+            for i in range(6):
+                W[_FA + i * NB + b] = f_nodes[row, j, i]
+                W[_FM + i * NB + b] = f_mid[row, j, i]
+                W[_FB + i * NB + b] = f_nodes[row, j + 1, i]
+            for t in range(T):
+                W[_TA + t * NB + b] = tau[row, t] if j < end_node[row, t] else 0.0
+        if any_step:
+            for stage in range(4):
+                fo = _FA if stage == 0 else (_FM if stage < 3 else _FB)
+                for i in range(6 * NB):
+                    W[_F + i] = W[fo + i]
+                if stage == 0:
+                    for i in range(18 * NB):
+                        W[_YT + i] = W[_Y + i]
+                _deriv_lanes(W, T, r, kse0, kse1, kse2, kbt0, kbt1, kbt2)
+                if stage == 0:
+                    for i in range(18 * NB):
+                        W[_KA + i] = W[_KC + i]
+                elif stage < 3:
+                    for i in range(18 * NB):
+                        W[_KA + i] = W[_KA + i] + 2.0 * W[_KC + i]
+                else:
+                    for i in range(18 * NB):
+                        W[_KA + i] = W[_KA + i] + W[_KC + i]
+                if stage < 3:
+                    for i in range(18):
+                        for b in range(NB):
+                            a = 0.5 * W[_H + b] if stage < 2 else W[_H + b]
+                            W[_YT + i * NB + b] = W[_Y + i * NB + b] + a * W[_KC + i * NB + b]
+            for i in range(18):
+                for b in range(NB):
+                    h = W[_H + b]
+                    yi = W[_Y + i * NB + b]
+                    W[_Y + i * NB + b] = yi + h / 6.0 * W[_KA + i * NB + b] if h > 0.0 else yi
+        for b in range(NB):
+            row = rows[b]
+            jump = has_jump[j + 1]
+            for t in range(T):
+                jump = jump or (end_node[row, t] == j + 1 and tau[row, t] != 0.0)
+            if jump:
+                for i in range(STATE_SIZE):
+                    y[i] = W[_Y + i * NB + b]
+                _node_jumps(y, row, j + 1, tau[row], r, end_node, F_nodes, has_jump, kse, kbt, tminus, ysave)
+                for i in range(12, STATE_SIZE):
+                    W[_Y + i * NB + b] = y[i]
+            if b < nrows:
+                for i in range(STATE_SIZE):
+                    out[row, j + 1, i] = W[_Y + i * NB + b]
+
+
 @njit(cache=True, error_model="numpy")
 def integrate_tendon_rk4(y0, s, f_nodes, f_mid, F_nodes, has_jump, tau, r, end_node, kse, kbt, out):
     """Classical RK4 over a per-row grid for the tendon robot.
@@ -359,19 +565,30 @@ def integrate_tendon_rk4(y0, s, f_nodes, f_mid, F_nodes, has_jump, tau, r, end_n
     B = y0.shape[0]
     N = s.shape[1] - 1
     T = tau.shape[1]
+    tminus = np.empty((max(T, 1), 3))
+    ysave = np.empty(6)
+    y = np.empty(STATE_SIZE)
+    b0 = 0
+    if B >= LANES_MIN_ROWS:
+        # groups of NB rows on SIMD lanes; a last group of one row takes the scalar loop below
+        W = np.zeros(_TA + max(T, 1) * NB)
+        rows = np.empty(NB, dtype=np.int64)
+        while B - b0 >= 2:
+            n = min(NB, B - b0)
+            for k in range(NB):
+                rows[k] = b0 + min(k, n - 1)
+            _integrate_lanes(rows, n, y0, s, f_nodes, f_mid, F_nodes, has_jump, tau, r, end_node, kse, kbt, out, W, y, tminus, ysave)
+            b0 += n
     k1 = np.empty(STATE_SIZE)
     k2 = np.empty(STATE_SIZE)
     k3 = np.empty(STATE_SIZE)
     k4 = np.empty(STATE_SIZE)
-    y = np.empty(STATE_SIZE)
     yt = np.empty(STATE_SIZE)
     K = np.empty((6, 6))
     rhs = np.empty(6)
     sol = np.empty(6)
     active = np.empty(max(T, 1), dtype=np.bool_)
-    tminus = np.empty((max(T, 1), 3))
-    ysave = np.empty(6)
-    for b in range(B):
+    for b in range(b0, B):
         tau_b = tau[b]
         for i in range(STATE_SIZE):
             y[i] = y0[b, i]
