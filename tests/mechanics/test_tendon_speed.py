@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from crest.estimation._tendon import TendonProblem, _broyden
-from crest.mechanics import Rod, Tendon, TendonRobot, integrate_tendon, solve_tendon
+from crest.mechanics import Gaussian, PointLoads, Rod, Tendon, TendonRobot, integrate_tendon, solve_tendon
+from crest.mechanics._tendon import straight_guess
 from crest.mechanics._tendon_kernel import _solve6, disk_nodes
 
 
@@ -158,3 +159,30 @@ def test_lean_cross_and_trapezoid_are_numpys():
     np.testing.assert_array_equal(_cross(a[:, 0], b[0, 0]), np.cross(a[:, 0], b[0, 0]))
     s = np.sort(rng.random((3, 40)), axis=1)
     np.testing.assert_array_equal(_trapezoid(a, s), np.trapezoid(a, s[..., None], axis=1))
+
+
+def test_lanes_kernel_rows_equal_the_scalar_kernel_bitwise():
+    # batches of >= 2 rows run on SIMD lanes (groups of NB, the last group partly idle), single
+    # rows on the scalar loop: the same arithmetic, so every row of a 7-row batch (4 + 3 lanes)
+    # equals its own single-row integration bitwise -- three tendons ending at different disks,
+    # one of them slack (tension 0: an exact-zero term on the lanes), point forces (the general
+    # path's node jumps), Gaussian loads clipped at the tip (zero-length steps), gravity
+    rod = Rod.circular(L=0.4, diameter=1.4e-3, E=207e9, G=79e9)
+    disks = tuple(0.4 * k / 9 for k in range(1, 10))
+    robot = TendonRobot(rod, disks, (Tendon(7e-3, 0.0, 0.4), Tendon(7e-3, 2.1, disks[4]), Tendon(5e-3, 4.2, disks[6])))
+    g = Gaussian(0.4, 1, w_min=2e-3, w_max=0.04)
+    rng = np.random.default_rng(5)
+    B = 7
+    gam = np.array([g.pack([rng.normal(0, 20)], [rng.normal(0, 20)], [rng.uniform(0.05, 0.4)], [rng.uniform(0.003, 0.03)]) for _ in range(B)])
+    gam[2] = g.pack([-15.0], [3.0], [0.399], [0.02])  # mostly past the tip: clipped knots
+    tau = rng.uniform(2.0, 12.0, (B, 3))
+    tau[3, 1] = 0.0
+    alpha = straight_guess(robot, tau, np.full(B, 0.03)) + rng.normal(0, 0.05, (B, 6))
+    pts = PointLoads(s=np.array([0.13, 0.4]), F=np.array([[0.2, -0.1, 0.0], [0.0, 0.3, 0.05]]), frame="global")
+    for loads in ([(g, gam)], [(g, gam), (pts, np.zeros((B, 0)))]):
+        both = integrate_tendon(robot, alpha, tau, 0.03, loads)
+        assert np.all(np.isfinite(both.y))
+        for b in range(B):
+            one = integrate_tendon(robot, alpha[b : b + 1], tau[b : b + 1], 0.03, [(ld, x[b : b + 1]) for ld, x in loads])
+            np.testing.assert_array_equal(both.y[b], one.y[0])
+            np.testing.assert_array_equal(both.s[b], one.s[0])
