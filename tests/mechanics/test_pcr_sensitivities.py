@@ -167,7 +167,8 @@ def test_compliance_is_the_inverse_stiffness_of_one_factorization(robot, loaded)
 
 
 def test_newton_is_quadratic_with_rho_zero(robot, loaded):
-    """With the Jacobian recomputed every step (rho = 0) the iteration is Newton's: few steps, exact Jacobian."""
+    """With the Jacobian recomputed every step (rho = 0: exact, or on the coarse grid in the local phase) the
+    iteration takes fewer (costlier) steps than the chord variant."""
     from crest.mechanics import _pcr
 
     rng = np.random.default_rng(3)

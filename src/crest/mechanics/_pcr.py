@@ -26,7 +26,9 @@ state, :mod:`crest.mechanics._pcr_kernel`), so the whole Jacobian is one
 compiled integration of the six rods with six tangent columns each; the
 plate-pose columns are analytic.  The Newton iteration (Levenberg-Marquardt
 fallback) runs compiled, recomputing the Jacobian only when a step contracts
-the residual by less than ``_RHO``.  (Until issue 17 the rod columns were
+the residual by less than ``_RHO``, on a grid of a quarter of the steps (a
+chord Jacobian: a quarter of the cost; the solution's own Jacobian is on the
+full grid).  (Until issue 17 the rod columns were
 forward differences, a 42-row batch per iteration, and the actuation
 Jacobian central differences over 72 rods.)  :func:`actuation_jacobian` and
 :func:`tip_compliance` follow from the exact Jacobian at the solution by the
@@ -210,12 +212,20 @@ _COLS = {
 
 @lru_cache(maxsize=64)
 def _geometry(robot: PCR, steps: int):
-    """What every problem of ``robot`` shares, built once: ``(rod, base points, plate points, grid row, kse_inv, kbt_inv)``."""
+    """What every problem of ``robot`` shares, built once: ``(rod, base points, plate points, grid row,
+    chord-Jacobian grid row, kse_inv, kbt_inv)``."""
     rod = robot.rod
     kse_inv, kbt_inv = rod._inverses()
     if kse_inv[0] != kse_inv[1] or kbt_inv[0] != kbt_inv[1]:
         raise ValueError("the PCR kernels assume circular rods")
-    return rod, robot.base_points, np.ascontiguousarray(robot.plate_points), _grid(rod, 1, steps).s[0].copy(), kse_inv, kbt_inv
+    s = _grid(rod, 1, steps).s[0].copy()
+    s_jac = np.linspace(s[0], s[-1], _chord_steps(steps) + 1)
+    return rod, robot.base_points, np.ascontiguousarray(robot.plate_points), s, s_jac, kse_inv, kbt_inv
+
+
+def _chord_steps(steps: int) -> int:
+    """RK4 steps of the chord Jacobians' rod integrations: a quarter of ``steps``, at least 12 (or ``steps``)."""
+    return min(steps, max(12, -(-steps // 4)))
 
 
 class _Problem:
@@ -233,7 +243,7 @@ class _Problem:
         self.q = np.asarray(q, dtype=float).reshape(6)
         self.mode = mode
         self.steps = int(steps)
-        self.rod, base, self.r, s, kse_inv, kbt_inv = _geometry(robot, self.steps)
+        self.rod, base, self.r, s, self.s_jac, kse_inv, kbt_inv = _geometry(robot, self.steps)
         self.P0 = base.copy()
         self.P0[:, 2] = self.q
         Fc = robot.force_scale
@@ -326,16 +336,17 @@ def _initial_guess(robot: PCR, q, F, tau):
     return w, p, R
 
 
-_RHO = 0.2  # recompute the Jacobian when a Newton step contracts the residual by less than this
+_RHO = 0.2  # recompute the chord Jacobian when a Newton step contracts the residual by less than this
 
 
 def _newton(prob: _Problem, w, p, R, lam, tol, max_iter, J0=None):
     """Newton steps (LM-damped when a step does not reduce the residual) from ``(w, p, R)``, compiled.
 
-    Trials integrate the six rods alone; the exact Jacobian (the rods with their
-    tangent columns, one integration) is recomputed at the current point only
-    when a step contracted the residual by less than ``_RHO``, or failed from an
-    older Jacobian (:func:`crest.mechanics._pcr_kernel.newton`).  ``J0``: a
+    Trials integrate the six rods alone; a chord Jacobian (the rods with their
+    tangent columns, one integration on the coarser grid ``prob.s_jac``) is
+    recomputed at the current point only when a step contracted the residual
+    by less than ``_RHO``, or failed from an older Jacobian
+    (:func:`crest.mechanics._pcr_kernel.newton`).  ``J0``: a
     Jacobian from a nearby point (the previous solution) for the first step.
     Sets ``prob.last_J`` to the newest Jacobian of this call (None if there was
     none) and ``prob.last_J_here`` if it is the one at the returned point.
@@ -347,7 +358,7 @@ def _newton(prob: _Problem, w, p, R, lam, tol, max_iter, J0=None):
     T = np.empty((6, 18))
     tau = np.zeros(6) if prob.tau is None else prob.tau
     norm, it, jstate = _pk.newton(
-        *prob._args, tau, prob.cols(), w, p, R, float(lam), float(tol), int(max_iter), J, 0 if J0 is None else 1, _RHO, T,
+        *prob._args, tau, prob.cols(), w, p, R, float(lam), float(tol), int(max_iter), J, 0 if J0 is None else 1, _RHO, T, prob.s_jac,
     )
     prob.last_J = J if jstate > 0 else None
     prob.last_J_here = jstate == 1

@@ -44,6 +44,7 @@ from numba import njit
 from ._dense import lu_factor, lu_solve
 from ._kernel import STATE_SIZE
 
+_CHORD_NORM = 0.1  # chord Jacobians (coarse grid) only below this max scaled residual
 NCOL = 6  # tangent columns per rod: d / d [n0 (3), m0 (3)]
 NTAN = 12  # tangent rows: theta (3), dp (3), dm (3), dn (3, constant)
 
@@ -520,21 +521,28 @@ def _trial(w, p, R, dx, cols, L, Fc, fm, tau, wt, pt, Rt):
 
 
 @njit(cache=True)
-def newton(P0, s, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env, tau, cols, w, p, R, lam, tol, max_iter, J, jstate, rho, tips):
+def newton(P0, s, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env, tau, cols, w, p, R, lam, tol, max_iter, J, jstate, rho, tips, s_jac):
     """Damped Newton on eqs. 2.3-2.5 from ``(w, p, R)`` (updated in place), the logic of ``_pcr._newton``.
 
     ``cols``: the free unknowns among the 42 (all in FK_{q,F,M}; without the
     known ``n_i(0)·e3 = tau_i`` in FK_{q,tau}, whose ``tau`` is then imposed).
     Trials integrate the rods alone, except one that the last contraction
     predicts to converge, which carries the tangents (so the solution comes
-    with its Jacobian).  The exact Jacobian is recomputed at the current point
-    when an undamped step contracted the residual by less than ``rho``
-    (``rho = 0``: Newton's method), when a step from an older Jacobian failed
-    (before damping), or when there is none; its LU factorization serves every
-    undamped step until then.  ``J (42, 42)`` in/out, valid on entry if
-    ``jstate > 0``.  Returns ``(norm, iterations, jstate)``: ``jstate`` 1 if ``J``
-    is the exact Jacobian at the returned point, 2 if at an earlier iterate of
-    this call, 0 if it is the one passed in (or none).
+    with its exact Jacobian, on the grid ``s``).  The chord Jacobian is
+    recomputed at the current point when an undamped step contracted the
+    residual by less than ``rho`` (``rho = 0``: every step), when a step from an
+    older Jacobian failed (before damping), or when there is none; its LU
+    factorization serves every undamped step until then.  In the local phase
+    (the step undamped, the residual below ``_CHORD_NORM``) it is a chord
+    Jacobian, the rods with their tangents on the coarser grid ``s_jac`` (12
+    steps for the default 48: a quarter of the cost, ~3e-4 relative from the
+    exact one; the iteration counts stay as they were, the solutions within
+    the tolerance: 4e-13 relative on the bench's warm solves); else, and after
+    a chord Jacobian failed to contract a step, the exact one.
+    ``J (42, 42)`` in/out, valid on entry if ``jstate > 0``.  Returns
+    ``(norm, iterations, jstate)``: ``jstate`` 1 if ``J`` is the exact
+    Jacobian at the returned point, 2 if a chord Jacobian of this call or an
+    earlier iterate's, 0 if it is the one passed in (or none).
     """
     n_res = 42 if fm else 36
     n = cols.shape[0]
@@ -573,14 +581,23 @@ def newton(P0, s, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env, ta
     stalled = 0
     undamped = False
     ratio = 1.0  # last contraction of the max residual
+    chord = False  # the next Jacobian may be a chord one (coarse grid)
+    jkind = 0  # the Jacobian in use: 0 exact, 1 chord (untried), 2 chord that has contracted a step by rho
     while norm > tol and it < max_iter:
         it += 1
         if not have:
-            evaluate(P0, s, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env, w, p, R, True, y0, tips, D, r, phi, J)
+            if chord:  # on the coarse grid; the residual here is known (scratch Tt, rt)
+                evaluate(P0, s_jac, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env, w, p, R, True, y0, Tt, D, rt, phi, J)
+                fresh = False  # a step from it that fails retries with the exact Jacobian before damping
+                jkind = 1
+                out = 2
+            else:
+                evaluate(P0, s, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env, w, p, R, True, y0, tips, D, r, phi, J)
+                fresh = True
+                jkind = 0
+                out = 1
             have = True
-            fresh = True
             factored = False
-            out = 1
         if not factored:
             for a in range(n_res):
                 for b in range(n):
@@ -634,6 +651,7 @@ def newton(P0, s, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env, ta
             lam = max(10.0 * lam, 1e-6)
         if not accepted and not fresh:
             have = False
+            chord = False
             continue
         if not accepted:
             break
@@ -641,13 +659,19 @@ def newton(P0, s, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env, ta
             _copy(Jt, J)
             fresh = True
             factored = False
+            jkind = 0
             out = 1
         else:
             fresh = False
             if out == 1:
-                out = 2  # the Jacobian is now an earlier iterate's
+                out = 2  # the exact Jacobian is now an earlier iterate's
             if new_norm > tol and (new_norm > rho * norm or not undamped):
                 have = False  # poor contraction: recompute at the new point
+                # a chord Jacobian if the iteration is local: undamped, a small residual, and no untried
+                # chord Jacobian just failed to contract (near-singular points need the exact one)
+                chord = undamped and new_norm <= _CHORD_NORM and jkind != 1
+            elif jkind == 1:
+                jkind = 2
         ratio = new_norm / norm if norm > 0.0 else 0.0
         stalled = stalled + 1 if new_norm > 0.5 * norm else 0
         norm = new_norm
