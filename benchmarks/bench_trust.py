@@ -5,12 +5,13 @@ Shapes from the independent reference of ``tests/_support/reference.py`` (scipy 
 rod (E 207 GPa, G 79 GPa) with 1 N at 173 mm, 134 points, planar, plus the 3-D registered case
 (base registration off by 0.5 mm / 1 deg, 0.05 mm noise, the load 30 deg out of the image plane).
 Seeds 0-3 were used to tune the Fourier weight, seeds 0-19 with the sine generator the sigma rules
-(estimator version 8: the smooth-error part); the tables use held-out seeds (100 and up) and, for
+(estimator version 8: the smooth-error part; version 9's prior on its size on seeds 0-59 of both
+generators); the tables use held-out seeds (100-199 for version 8, 300-399 for version 9) and, for
 smooth errors, the GP generator.  Coverage: share of |error| <= k sigma over locations and magnitudes, with the
 binomial standard deviation.
 
     python benchmarks/bench_trust.py [--seeds 10] [--methods dirac,gaussian,fourier] [--noise 0.01,0.05,0.1,0.2]
-                                     [--smooth 0,1] [--mismatch] [--three-d]
+                                     [--smooth 0,1] [--mismatch] [--three-d] [--smooth-prior none,10]
 
 ``--smooth 1``: a smooth error along the rod of the same RMS as the white noise, added to it:
 ``--generator sine`` (default) a random Fourier series of modes 1-6
@@ -32,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from _support.reference import ISSUE_ROD, RefRod, issue_3d, issue_planar, measure, solve_reference  # noqa: E402
 
-from crest.estimation import fit_rod  # noqa: E402
+from crest.estimation import _estimate, fit_rod  # noqa: E402
 from crest.mechanics import Rod  # noqa: E402
 
 TRUE_S, TRUE_F = 0.173, 1.0
@@ -161,7 +162,9 @@ def main(argv=None):
     ap.add_argument("--mismatch", action="store_true")
     ap.add_argument("--three-d", action="store_true")
     ap.add_argument("--oracle", action="store_true", help="dirac rows: a second table with the coverage of the sigma under the errors' true covariance, and by whether a smooth part was fitted")
+    ap.add_argument("--smooth-prior", default=None, help="comma list of _estimate.SMOOTH_PRIOR values, one row each ('none': the REML maximum, version 8); default: the estimator's")
     a = ap.parse_args(argv)
+    priors = [_estimate.SMOOTH_PRIOR] if a.smooth_prior is None else [None if p.strip().lower() == "none" else float(p) for p in a.smooth_prior.split(",")]
     seeds = range(a.first_seed, a.first_seed + a.seeds)
     noises = [float(x) * 1e-3 for x in a.noise.split(",") if x]
     print(f"seeds {seeds.start}-{seeds.stop - 1}, smooth generator {a.generator}" + (f" (ell {a.ell:g} mm)" if a.generator == "gp" else "") + "\n")
@@ -170,14 +173,19 @@ def main(argv=None):
     for smooth in [float(x) for x in a.smooth.split(",") if x]:
         for method in a.methods.split(","):
             for nz in noises:
-                rows = []
-                for seed in seeds:
-                    rod, q, s, _ = planar_case(nz, seed, smooth * nz, a.generator, a.ell * 1e-3)
-                    rows.append(one(rod, q, s, method, (nz, smooth * nz, a.generator, a.ell * 1e-3) if a.oracle else None))
-                label = f"| {method} | {nz * 1e3:g} | {smooth:g}x {a.generator if smooth else ''} |"
-                print(f"{label} {summary(rows)} |", flush=True)
-                if a.oracle and method == "dirac":
-                    oracle_lines.append(f"{label} {oracle_summary(rows)} |")
+                for prior in priors:
+                    _estimate.SMOOTH_PRIOR = prior
+                    rows = []
+                    for seed in seeds:
+                        rod, q, s, _ = planar_case(nz, seed, smooth * nz, a.generator, a.ell * 1e-3)
+                        rows.append(one(rod, q, s, method, (nz, smooth * nz, a.generator, a.ell * 1e-3) if a.oracle else None))
+                    label = f"| {method} | {nz * 1e3:g} | {smooth:g}x {a.generator if smooth else ''} |"
+                    if len(priors) > 1:
+                        label = label.replace(f"| {method} |", f"| {method} (prior {prior}) |")
+                    print(f"{label} {summary(rows)} |", flush=True)
+                    if a.oracle and method == "dirac":
+                        oracle_lines.append(f"{label} {oracle_summary(rows)} |")
+    _estimate.SMOOTH_PRIOR = priors[0]
     if oracle_lines:
         print("\n" + ORACLE_HEADER + "\n" + "\n".join(oracle_lines))
     if a.three_d:

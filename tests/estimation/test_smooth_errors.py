@@ -164,8 +164,9 @@ def _dense_residual_whitener(R):
     return U0[:, ok] / np.sqrt(w0[ok])
 
 
-def _dense_smooth_noise_levels(r, R, B, lambdas=None, whitener=None):
-    """The dense reference (81437b0) of :func:`smooth_noise_levels`."""
+def _dense_smooth_noise_levels(r, R, B, lambdas=None, whitener=None, prior=None):
+    """The dense reference (81437b0) of :func:`smooth_noise_levels`; ``prior`` ``(amp, scale)``: the maximum of the
+    log posterior with a half-Cauchy prior of scale ``scale`` on ``sqrt(lambda amp)`` (version 9)."""
     T = _dense_residual_whitener(R) if whitener is None else whitener
     zr = T.T @ r
     U, sv, _ = np.linalg.svd(T.T @ (R @ B), full_matrices=False)
@@ -177,7 +178,8 @@ def _dense_smooth_noise_levels(r, R, B, lambdas=None, whitener=None):
     def profile(lam):
         d = 1.0 + lam * mu
         s_w2 = (float(np.sum(zt2 / d)) + rest) / n
-        return -0.5 * (n * np.log(max(s_w2, 1e-300)) + float(np.sum(np.log(d)))), s_w2
+        log_prior = 0.0 if prior is None else -np.log(1.0 + lam * prior[0] / prior[1] ** 2)
+        return -0.5 * (n * np.log(max(s_w2, 1e-300)) + float(np.sum(np.log(d)))) + log_prior, s_w2
 
     best = (profile(0.0)[0], 0.0)
     scale = 1.0 / max(float(mu.max()) if mu.size else 0.0, 1e-300)
@@ -206,15 +208,19 @@ def _dense_smooth_part(P, Jd, r, n_int, cov_res, s2):
     ri, Ri = _dense_interior(Jd, r, n_int, cov_res, s2)
     T = _dense_residual_whitener(Ri)
     ll_white = _dense_smooth_noise_levels(ri, Ri, P.smooth_basis(0)[:n_int], lambdas=(), whitener=T)[2]
-    best = None
+    best, ll_max = None, -np.inf
     for n_modes in _estimate.SMOOTH_MODES:
         for slope in _estimate.SMOOTH_SLOPES:
             B_k = P.smooth_basis(n_modes, slope)
             fit_k = _dense_smooth_noise_levels(ri, Ri, B_k[:n_int], whitener=T)
+            ll_max = max(ll_max, fit_k[2])  # the gate: the likelihood's maximum
+            if _estimate.SMOOTH_PRIOR is not None:  # version 9: the level and the modes by the posterior
+                ms = 1.0 + 0.5 * sum((1.0 + k) ** -slope for k in range(1, n_modes + 1))
+                fit_k = _dense_smooth_noise_levels(ri, Ri, B_k[:n_int], whitener=T, prior=(ms / P.sigma_ref**2, _estimate.SMOOTH_PRIOR))
             if best is None or fit_k[2] > best[0][2]:
                 best = (fit_k, B_k, n_modes, slope)
-    (s_w2, s_s2, ll), B, n_modes, slope = best
-    if s_s2 <= 0 or 2.0 * (ll - ll_white) < _estimate.SMOOTH_LR:
+    (s_w2, s_s2, _), B, n_modes, slope = best
+    if s_s2 <= 0 or 2.0 * (ll_max - ll_white) < _estimate.SMOOTH_LR:
         return None
     white = min(s_w2 * float(np.sum(Ri * Ri)) / max(float(ri @ ri), 1e-300), 1.0)
     U, sv, _ = np.linalg.svd(B[:n_int], full_matrices=False)
@@ -253,7 +259,10 @@ def _assert_same_candidates(P, Jd, r, n_int, cov_res, s2):
 
 
 class _CosineRows:
-    """A stand-in for a rod problem's :meth:`smooth_basis`: column (coordinate c, mode k) is ``M_c cos(pi k t)``."""
+    """A stand-in for a rod problem's :meth:`smooth_basis`: column (coordinate c, mode k) is ``M_c cos(pi k t)``
+    (rows whitened by ``sigma_ref`` = 1 m: the prior's amplitude ratio is the coefficients' over the rows')."""
+
+    sigma_ref = 1.0
 
     def __init__(self, M, t):
         self.M, self.t = M, t

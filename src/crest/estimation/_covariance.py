@@ -148,12 +148,18 @@ def low_rank_whitener(Q, S):
     return ResidualWhitener(Q @ a, sv, Q @ bt.T, Q)
 
 
-def _profile(lams, mu, zt2, rest, n):
+def _profile(lams, mu, zt2, rest, n, prior=None):
     """``(loglik, s_w2)`` (K, G) of the profiled likelihood at ``lambda = lams`` (K, G) for K spectra ``mu``,
-    ``zt2`` (K, w) (zero-padded: ``mu = 0`` adds nothing), ``rest`` (K,) (see :func:`smooth_noise_levels`)."""
+    ``zt2`` (K, w) (zero-padded: ``mu = 0`` adds nothing), ``rest`` (K,) (see :func:`smooth_noise_levels`);
+    ``prior`` ``(amp (K,), scale)``: plus the log of a half-Cauchy prior of scale ``scale`` on the smooth
+    error's amplitude relative to the white level, ``rho = sqrt(lambda amp)`` (:func:`_reml`)."""
     d = 1.0 + lams[:, :, None] * mu[:, None, :]
     s_w2 = (np.sum(zt2[:, None, :] / d, axis=2) + rest[:, None]) / n
-    return -0.5 * (n * np.log(np.maximum(s_w2, 1e-300)) + np.sum(np.log(d), axis=2)), s_w2
+    ll = -0.5 * (n * np.log(np.maximum(s_w2, 1e-300)) + np.sum(np.log(d), axis=2))
+    if prior is not None:
+        amp, scale = prior
+        ll = ll - np.log1p(lams * np.asarray(amp, float)[:, None] / scale**2)
+    return ll, s_w2
 
 
 def _best(best, lams, ll, s_w2):
@@ -170,10 +176,15 @@ def _best(best, lams, ll, s_w2):
 _GRID, _REFINE = np.logspace(-3, 5, 33), np.logspace(-0.25, 0.25, 11)
 
 
-def _reml(spectra, zz, n, lambdas):
+def _reml(spectra, zz, n, lambdas, prior=None):
     """``[(s_w2, s_s2, loglik)]`` for each ``(mu, zt2)`` of ``spectra``: the spectrum ``mu`` of ``C C^T`` and
     the whitened residuals' squared components ``zt2`` along its vectors; ``zz`` their squared norm and
-    ``n`` their number (:func:`smooth_noise_levels`; the likelihoods of all spectra at once)."""
+    ``n`` their number (:func:`smooth_noise_levels`; the likelihoods of all spectra at once).
+
+    ``prior`` ``(amp (K,), scale)``: the maximum a posteriori instead, with a half-Cauchy prior of scale
+    ``scale`` on ``rho = sqrt(lambda amp)`` (``amp`` per spectrum: ``rho`` the smooth error's RMS over the
+    white level's, :func:`~crest.estimation._estimate._smooth_part`), and ``loglik`` the log posterior
+    (up to the same constant; ``lambda = 0`` has the prior's log density 0)."""
     mu, zt2 = np.zeros((2, len(spectra), max(len(m) for m, _ in spectra)))
     for i, (m, z) in enumerate(spectra):
         mu[i, : len(m)], zt2[i, : len(z)] = m, z
@@ -185,9 +196,9 @@ def _reml(spectra, zz, n, lambdas):
         grid = np.broadcast_to(np.asarray(lambdas, float), (len(spectra), len(lambdas)))
     # lambda = 0 first: white residuals
     lams = np.concatenate([np.zeros((len(spectra), 1)), grid], axis=1)
-    best = [_best((-np.inf, -np.inf, np.nan), *args) for args in zip(lams, *_profile(lams, mu, zt2, rest, n))]
+    best = [_best((-np.inf, -np.inf, np.nan), *args) for args in zip(lams, *_profile(lams, mu, zt2, rest, n, prior))]
     lams = np.array([b[1] for b in best])[:, None] * _REFINE[None, :]
-    refined = _profile(lams, mu, zt2, rest, n)
+    refined = _profile(lams, mu, zt2, rest, n, prior)
     best = [_best(b, *args) if b[1] > 0 else b for b, *args in zip(best, lams, *refined)]
     return [(s_w2, lam * s_w2, ll) for ll, lam, s_w2 in best]
 
@@ -238,6 +249,13 @@ def nested_smooth_noise_levels(r, R, B, sizes, lambdas=None, whitener=None):
     ``R^+ R B = Z Rz`` (thin QR) once, so ``R^+ R B[:, :c] = Z[:, :c] Rz[:c, :c]`` and each basis
     costs an SVD of ``Rz[:c, :c]`` (c, c) (the order of a basis' columns does not matter).
     """
+    return _reml(*nested_smooth_spectra(r, R, B, sizes, whitener), lambdas)
+
+
+def nested_smooth_spectra(r, R, B, sizes, whitener=None):
+    """``(spectra, zz, n)`` of :func:`nested_smooth_noise_levels` for :func:`_reml`: per size ``c`` the spectrum
+    ``mu`` of ``C C^T`` and the whitened residuals' squared components along its vectors, their squared norm
+    and number (one whitening and one QR for every size; :func:`_reml` then with or without a prior)."""
     W = residual_whitener(R) if whitener is None else whitener
     rho = W.solve(r)
     zz = float(rho @ rho)
@@ -248,4 +266,4 @@ def nested_smooth_noise_levels(r, R, B, sizes, lambdas=None, whitener=None):
         U, sv, _ = np.linalg.svd(Rz[: min(c, Rz.shape[0]), :c], full_matrices=False)
         # mu: the nonzero eigenvalues of C C^T; the other directions have mu = 0
         spectra.append((sv**2, (U.T @ zc[: U.shape[0]]) ** 2))
-    return _reml(spectra, zz, W.rank, lambdas)
+    return spectra, zz, W.rank

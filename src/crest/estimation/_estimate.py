@@ -15,7 +15,7 @@ import numpy as np
 from ..mechanics import DEFAULT_STEPS, Rod
 from ._init import AngleData, fourier_start, point_load_starts
 from ._rod_problem import DECREMENT_TOL, DiracModel, FourierModel, GaussianModel, RodShapeProblem
-from ._covariance import inverse_psd, inverse_split, inverse_split_rows, low_rank_whitener, nested_smooth_noise_levels, white_loglik
+from ._covariance import inverse_psd, inverse_split, inverse_split_rows, low_rank_whitener, _reml, nested_smooth_spectra, white_loglik
 from ._selection import bic, select_by_bic, undetermined_loads
 from ._solvers import SOLVERS, solve, solve_from_starts
 from ._threads import one_blas_thread
@@ -365,6 +365,9 @@ SMOOTH_MODES = (3, 4, 6, 8, 12)
 SMOOTH_LR = 3.84
 #: ... and the spectrum's slope: mode k's variance falls as (1 + k)^-slope, slope among these
 SMOOTH_SLOPES = (0.0,)
+#: ... and its level: None, the REML maximum (version 8); a number c, the maximum a posteriori with a
+#: half-Cauchy prior of scale c on the smooth error's RMS over the white level's (the mode count too)
+SMOOTH_PRIOR = 10.0
 
 
 def _interior_whitener(Jd, r, n_int, cov_res, s2):
@@ -412,7 +415,12 @@ def _smooth_part(P, Jd, r, n_int, cov_res, s2):
     ``Jd`` (m_data, n) whitened Jacobian, ``r`` (m_data,) residuals, ``n_int`` interior rows,
     ``cov_res`` (n, n) the resolved covariance at level ``s2`` (the hat matrix is
     ``Jd cov_res Jd^T / s2``).  The variances come from the interior rows alone (the anchors
-    have their own errors).  Returns a dict: ``B`` (m_data, nb) the basis, ``s_s2`` [m^2] its
+    have their own errors).  A smooth part is used when the likelihood's maximum over the bases beats
+    white residuals by ``SMOOTH_LR / 2``; its level and mode count are then the REML maximum (``SMOOTH_PRIOR``
+    None, version 8) or the posterior's maximum with a half-Cauchy prior of scale ``SMOOTH_PRIOR`` on
+    ``rho = sigma_smooth / white level`` (version 9: a likelihood flat over decades of the level, one
+    lump along a direction the fit absorbs to 5e-5 of its variance, no longer extrapolates it 100x into
+    the load's directions; tests/estimation/test_smooth_prior.py).  Returns a dict: ``B`` (m_data, nb) the basis, ``s_s2`` [m^2] its
     coefficients' variance and ``s_w2`` the white level (whitened units), ``white`` the white
     share of the interior residuals' sum of squares, ``r_white`` the interior residuals less
     their smooth part (for the correlation inflation), ``sigma_smooth`` [m] the smooth error's
@@ -422,24 +430,40 @@ def _smooth_part(P, Jd, r, n_int, cov_res, s2):
     fits = {}
     for slope in SMOOTH_SLOPES:
         by_mode, bases = _smooth_bases(P, slope)
-        levels = nested_smooth_noise_levels(ri, None, by_mode[:n_int], [B_k.shape[1] for B_k in bases], whitener=T)
-        for n_modes, fit_k, B_k in zip(SMOOTH_MODES, levels, bases):
-            fits[n_modes, slope] = fit_k, B_k
+        spectra = nested_smooth_spectra(ri, None, by_mode[:n_int], [B_k.shape[1] for B_k in bases], whitener=T)
+        levels = _reml(*spectra, None)
+        if SMOOTH_PRIOR is None:
+            chosen = levels
+        else:
+            # rho^2 = lambda amp: the smooth error's mean square per coordinate (sigma_smooth^2, below) over
+            # the white level's (s_w2 sigma_ref^2)
+            amp = np.array([_smooth_mean_square(n_modes, slope) for n_modes in SMOOTH_MODES]) / P.sigma_ref**2
+            chosen = _reml(*spectra, None, prior=(amp, SMOOTH_PRIOR))
+        for n_modes, fit_k, map_k, B_k in zip(SMOOTH_MODES, levels, chosen, bases):
+            fits[n_modes, slope] = fit_k, map_k, B_k
     ll_white = white_loglik(ri, T)
+    # the likelihood-ratio gate on the REML maximum (the prior does not decide whether a smooth error is seen)
+    ll_max = max(fit_k[2] for fit_k, _, _ in fits.values())
     best = None
     for n_modes in SMOOTH_MODES:
         for slope in SMOOTH_SLOPES:
-            fit_k, B_k = fits[n_modes, slope]
-            if best is None or fit_k[2] > best[0][2]:
-                best = (fit_k, B_k, n_modes, slope)
-    (s_w2, s_s2, ll), B, n_modes, slope = best
-    if s_s2 <= 0 or 2.0 * (ll - ll_white) < SMOOTH_LR:
+            _, map_k, B_k = fits[n_modes, slope]
+            if best is None or map_k[2] > best[0][2]:
+                best = (map_k, B_k, n_modes, slope)
+    (s_w2, s_s2, _), B, n_modes, slope = best
+    if s_s2 <= 0 or 2.0 * (ll_max - ll_white) < SMOOTH_LR:
         return None
     white = min(s_w2 * T.frob2 / max(float(ri @ ri), 1e-300), 1.0)
     U, sv, _ = np.linalg.svd(B[:n_int], full_matrices=False)
     Q = U[:, sv > 1e-10 * sv.max()]
     r_white = ri - Q @ (Q.T @ ri)
-    return dict(B=B, s_s2=s_s2, s_w2=s_w2, white=white, r_white=r_white, sigma_smooth=float(np.sqrt(s_s2 * (1.0 + 0.5 * np.sum((1.0 + np.arange(1, n_modes + 1)) ** -slope)))), n_modes=n_modes, slope=slope)
+    return dict(B=B, s_s2=s_s2, s_w2=s_w2, white=white, r_white=r_white, sigma_smooth=float(np.sqrt(s_s2 * _smooth_mean_square(n_modes, slope))), n_modes=n_modes, slope=slope)
+
+
+def _smooth_mean_square(n_modes, slope):
+    """The mean square along the rod of a smooth error of modes ``0..n_modes`` (spectral ``slope``) per unit
+    coefficient variance: mode 0's cosine squared averages 1, the others' 1/2."""
+    return 1.0 + 0.5 * float(np.sum((1.0 + np.arange(1, n_modes + 1)) ** -slope))
 
 
 def sandwich_covariance(Jd, r, n_int, B, Pp, s2, infl, smooth=None):

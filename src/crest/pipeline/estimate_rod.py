@@ -41,8 +41,12 @@ LENGTH_TOLERANCE = 0.03
 #: point-load refit, sigma sqrt(max(posterior, point-load bound)^2 + d^2 / 12); 7: the Fourier weight's
 #: noise scale floored at 1 (data below 0.02 mm), the prior-fit covariance from an SVD of its rows and
 #: the effective parameter count from its resolved part (sigma was 5e-147 m on 4 um data); 8: sigmas
-#: include a smooth error along the rod fitted to the residuals (issue 15, _estimate._smooth_part))
-ESTIMATOR_VERSION = 8
+#: include a smooth error along the rod fitted to the residuals (issue 15, _estimate._smooth_part); 9: the
+#: smooth error's level and mode count at the posterior's maximum with a half-Cauchy prior (scale 10) on its
+#: RMS over the white level's, not the REML maximum (_estimate.SMOOTH_PRIOR): sigmas only, a runaway level
+#: extrapolated into the load's directions no longer refuses an accurate load; n_loads = "auto" can choose
+#: another K through the sigmas' significance test)
+ESTIMATOR_VERSION = 9
 
 
 def _stale(shapes: Path, dataset: Path) -> bool:
