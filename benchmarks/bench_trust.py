@@ -117,11 +117,12 @@ def oracle_summary(rows):
 
     det = [r for r in rows if r["smooth"]]
     und = [r for r in rows if not r["smooth"]]
-    ratio = (np.median([r["ss"] / r["os"] for r in rows]), np.median([r["sF"] / r["oF"] for r in rows]))
-    return f"{cov(rows, 'os', 'oF')} | {ratio[0]:.2f} / {ratio[1]:.2f} | {len(det)}: {cov(det, 'ss', 'sF')} | {len(und)}: {cov(und, 'ss', 'sF')}"
+    loc = [r["ss"] / r["os"] for r in rows]
+    ratio = (np.median(loc), np.median([r["sF"] / r["oF"] for r in rows]), np.max(loc))
+    return f"{cov(rows, 'os', 'oF')} | {ratio[0]:.2f} / {ratio[1]:.2f}, {ratio[2]:.2f} | {len(det)}: {cov(det, 'ss', 'sF')} | {len(und)}: {cov(und, 'ss', 'sF')}"
 
 
-ORACLE_HEADER = "| method | noise (mm) | smooth | oracle 1σ / 2σ | σ / oracle σ (median loc / mag) | smooth part fitted: n, 1σ / 2σ | not fitted: n, 1σ / 2σ |\n|---|---|---|---|---|---|---|"
+ORACLE_HEADER = "| method | noise (mm) | smooth | oracle 1σ / 2σ | σ / oracle σ (median loc / mag, largest loc) | smooth part fitted: n, 1σ / 2σ | not fitted: n, 1σ / 2σ |\n|---|---|---|---|---|---|---|"
 
 
 def cover(z, k):
