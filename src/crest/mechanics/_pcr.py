@@ -538,7 +538,8 @@ def _linearize(state: PCRState, J=None):
     from its one factorization, the plate compliance and the actuation Jacobian (cached).
 
     Implicit function theorem on the scaled residual ``r(x; q, F, M) = 0``:
-    ``dx = -J^-1 (d r / d [F, M, q]) d[F, M, q]``.  The Jacobian becomes the
+    ``dx = -J^-1 (d r / d [F, M, q]) d[F, M, q]`` (compiled, :func:`crest.mechanics._pcr_kernel.linearize`;
+    raises :class:`KinetostaticsError` if ``J`` is singular).  The Jacobian becomes the
     state's warm-start Jacobian (``_J``) for the next solve.  ``J``: the solver's
     exact Jacobian at ``state``, if it has one (saves an integration).
     """
@@ -549,11 +550,13 @@ def _linearize(state: PCRState, J=None):
             T, _, J = prob.evaluate(state.w, state.p, state.R, tangent=True)
         else:
             T = state.tips
-        rhs = np.empty((42, 12))  # d r / d [F, M] (columns 0-5), d r / d q (6-11)
-        _pk.ift_rhs(np.ascontiguousarray(T, dtype=float), L, Fc, rhs)
-        dx = -np.linalg.solve(J, rhs)  # scaled unknowns per unit [F, M] and per metre of stroke
-        C = np.vstack([dx[36:39, :6] * L, state.R @ dx[39:42, :6]])
-        Jq = np.vstack([state.R.T @ dx[36:39, 6:] * L, dx[39:42, 6:]])
+        C, Jq = np.empty((6, 6)), np.empty((6, 6))
+        if not _pk.linearize(J, np.ascontiguousarray(T, dtype=float), np.ascontiguousarray(state.R, dtype=float), L, Fc, C, Jq):
+            raise KinetostaticsError(
+                f"the kinetostatic Jacobian is singular at this state (a bifurcation), last residual {state.residual:.3g}",
+                residual=state.residual,
+                state=state,
+            )
         state._lin = (J, C, Jq)
         state._J = J
     return state._lin

@@ -703,6 +703,43 @@ def ift_rhs(tips, L, Fc, rhs):
 
 
 @njit(cache=True)
+def linearize(J, tips, R, L, Fc, C, Jq):
+    """The implicit function theorem at a solution from its exact Jacobian ``J (42, 42)`` (FK_{q,F,M} layout).
+
+    ``dx = -J^-1 (d r / d [F, M, q])`` (one LU factorization, :func:`ift_rhs`'s
+    twelve columns) gives the plate compliance ``C (6, 6) = d [p, R dtheta] / d [F, M]``
+    and the actuation Jacobian ``Jq (6, 6) = d [R^T p, dtheta] / d q``.
+    Returns False if ``J`` is singular or a result is not finite.
+    """
+    A = J.copy()
+    piv = np.empty(42, dtype=np.int64)
+    if not lu_factor(A, piv):
+        return False
+    rhs = np.empty((42, 12))
+    ift_rhs(tips, L, Fc, rhs)
+    b = np.empty(42)
+    x = np.empty(42)
+    dx = np.empty((42, 12))
+    for k in range(12):
+        for a in range(42):
+            b[a] = rhs[a, k]
+        lu_solve(A, piv, b, x)
+        for a in range(42):
+            dx[a, k] = -x[a]
+    for a in range(3):
+        for k in range(6):
+            C[a, k] = dx[36 + a, k] * L
+            C[3 + a, k] = R[a, 0] * dx[39, k] + R[a, 1] * dx[40, k] + R[a, 2] * dx[41, k]
+            Jq[a, k] = (R[0, a] * dx[36, 6 + k] + R[1, a] * dx[37, 6 + k] + R[2, a] * dx[38, 6 + k]) * L
+            Jq[3 + a, k] = dx[39 + a, 6 + k]
+    for a in range(6):
+        for k in range(6):
+            if not (np.isfinite(C[a, k]) and np.isfinite(Jq[a, k])):
+                return False
+    return True
+
+
+@njit(cache=True)
 def positive_definite(C, L, scale):
     """Whether the plate compliance ``C (6, 6)`` is positive definite, in the congruent units
     ``D C D scale`` (``D = diag(1, 1, 1, L, L, L)``), symmetrized: a Cholesky factorization."""
