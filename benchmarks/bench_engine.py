@@ -1,6 +1,15 @@
 """Benchmark of the batch engine (crest.engine): per-case overhead, no-work rerun, --jobs speed-up.
 
-Run:  python benchmarks/bench_engine.py [--cases 300] [--work DIR] [--repeat 3] [--method dirac|fourier]   (prints markdown tables)
+Run:  python benchmarks/bench_engine.py [--cases 300] [--work DIR] [--repeat 3] [--method dirac|fourier]
+      [--speedup-only] [--before SRC [--after SRC]]   (prints markdown tables)
+
+Idle measurement of issue 17, item 4 (what the lead runs with nothing else on the machine):
+  git worktree add --detach /tmp/wt-engine-before <the commit before the engine change>
+  git worktree add --detach /tmp/wt-engine-after <the engine change>
+  python benchmarks/bench_engine.py --speedup-only --repeat 5 --before /tmp/wt-engine-before/src --after /tmp/wt-engine-after/src
+(``--before SRC``: the rod-bench rows for the crest at SRC and at ``--after`` (default: this
+checkout), each repeat alternating the two, each in its own interpreters; two worktrees that
+differ in the engine only also compare their estimates byte for byte.)
 
 * Overhead: a trivial worker (a 100-row shapes table per case) run over N cases;
   overhead per case = (wall time of run_stage - time spent inside the worker) / N.
@@ -26,7 +35,10 @@ Run:  python benchmarks/bench_engine.py [--cases 300] [--work DIR] [--repeat 3] 
   all processes / 2) (the parent's reading, planning and commits overlapping the workers) and
   parent + busiest worker (none overlapping): the speed-up two idle cores would give.  On a
   machine shared with other work the wall speed-up measures the share the scheduler gives
-  (see the control rows), not the engine.
+  (see the control rows), not the engine.  The *parent's share* (parent CPU over the CPU of
+  all processes of the --jobs 2 run) bounds the speed-up whatever the load (Amdahl: at most
+  1 / (share + (1 - share) / 2) on two cores, if the parent's work never overlapped the
+  workers'; the workers' CPU in the same run tells what the fits cost in forked processes).
 """
 
 from __future__ import annotations
@@ -142,6 +154,62 @@ print(json.dumps([t, n, parent, workers]))
 """
 
 
+_WARM = """
+import json, sys
+from pathlib import Path
+sys.path.insert(0, {bench!r})
+from bench_engine import _estimate_all
+datasets = [Path(p) for p in {datasets!r}]
+_estimate_all(datasets, Path({out!r}, "warm-up"), 1, {method!r})
+rows = []
+for jobs in {order!r}:
+    t, n, parent, workers, blobs = _estimate_all(datasets, Path({out!r}, f"in-{{jobs}}"), jobs, {method!r})
+    Path({out!r}, f"estimates-{{jobs}}.bin").write_bytes(b"".join(blobs))
+    rows.append([jobs, t, parent, workers])
+print(json.dumps(rows))
+"""
+
+
+def _in_interpreter(code: str, src: str | None):
+    """Run ``code`` in a fresh interpreter (``src``: the crest source folder it imports, else
+    this checkout's); its last stdout line as JSON."""
+    import json
+    import subprocess
+
+    env = dict(os.environ)
+    if src:
+        env["PYTHONPATH"] = os.pathsep.join([str(src), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    proc = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, env=env)
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def before_after(work: Path, repeat: int, workdir: Path, method: str, before: str, after: str | None = None):
+    """The rod-bench rows for the crest at ``before`` and at ``after`` (this checkout), each repeat
+    alternating the two (each in fresh interpreters: in-process = a warm parent in its own
+    interpreter, cold = one interpreter per call): ``{(which, mode): (summary, outputs
+    identical serial vs --jobs 2)}`` and whether the estimates equal between the two."""
+    datasets = [str(d) for d in rod_bench(work)]
+    bench = str(Path(__file__).resolve().parent)
+    src = {"before": before, "after": after or str(ROOT / "src")}
+    runs, outputs = {}, {}
+    for which in src:  # untimed: numba's cache of each checkout filled (a new worktree compiles its kernels once)
+        _in_interpreter(_COLD.format(bench=bench, datasets=datasets, out=str(workdir / f"{which}-compile"), jobs=1, method=method), src[which])
+    for r in range(repeat):
+        for which in (("before", "after") if r % 2 == 0 else ("after", "before")):
+            order = (1, 2) if r % 2 == 0 else (2, 1)
+            out = workdir / f"{which}-in-{r}"
+            for row in _in_interpreter(_WARM.format(bench=bench, datasets=datasets, out=str(out), order=order, method=method), src[which]):
+                runs.setdefault((which, "in-process"), []).append(tuple(row))
+            for jobs in order:
+                outputs.setdefault((which, "in-process", jobs), (out / f"estimates-{jobs}.bin").read_bytes())
+                cold = workdir / f"{which}-cold-{jobs}-{r}"
+                t, _, parent, workers = _in_interpreter(_COLD.format(bench=bench, datasets=datasets, out=str(cold), jobs=jobs, method=method), src[which])
+                runs.setdefault((which, "cold process"), []).append((jobs, t, parent, workers))
+                outputs.setdefault((which, "cold process", jobs), (cold / "estimates.bin").read_bytes())
+    figs = {k: (_summary(v), outputs[(*k, 1)] == outputs[(*k, 2)]) for k, v in runs.items()}
+    return figs, all(outputs[("before", m, j)] == outputs[("after", m, j)] for m in ("in-process", "cold process") for j in (1, 2))
+
+
 def _alternating(repeat: int):
     """(repeat, jobs) in the order 1, 2, 2, 1, 1, 2, ...: drifts of the machine's load hit both."""
     for r in range(repeat):
@@ -150,7 +218,8 @@ def _alternating(repeat: int):
 
 
 def _summary(runs):
-    """{jobs: (median wall, median CPU of all processes, (low, high) CPU critical path)} of
+    """{jobs: (median wall, median CPU of all processes, (low, high) CPU critical path,
+    (median parent CPU, median workers' CPU, median parent share))} of
     [(jobs, wall, parent CPU, [worker CPU])].  The critical path is what two idle cores would
     take at that CPU: at least max(busiest worker, all / 2) (the parent's work overlapping the
     workers'), at most parent + busiest worker (none of it overlapping)."""
@@ -161,7 +230,9 @@ def _summary(runs):
         cpus = [p + sum(ws) for _, _, p, ws in rows]
         low = [max(max(ws), (p + sum(ws)) / 2) if ws else p for _, _, p, ws in rows]
         high = [p + max(ws, default=0.0) for _, _, p, ws in rows]
-        out[jobs] = (statistics.median(walls), statistics.median(cpus), (statistics.median(low), statistics.median(high)))
+        share = [p / (p + sum(ws)) for _, _, p, ws in rows]
+        split = (statistics.median(p for _, _, p, _ in rows), statistics.median(sum(ws) for _, _, _, ws in rows), statistics.median(share))
+        out[jobs] = (statistics.median(walls), statistics.median(cpus), (statistics.median(low), statistics.median(high)), split)
     return out
 
 
@@ -294,43 +365,79 @@ def _cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+IDLE_COMMAND = "python benchmarks/bench_engine.py --speedup-only --repeat 5 --before /tmp/wt-engine-before/src --after /tmp/wt-engine-after/src"
+
+
+def _speedup_rows(label: str, n_fits: int, method: str, fig: dict, same: bool) -> None:
+    print(f"| rod bench ({n_fits} cases, {method} fits), {label}: serial wall (CPU) | {fig[1][0]:.2f} s ({fig[1][1]:.2f} s) | |")
+    lo, hi = fig[2][2]
+    print(f"| same, --jobs 2: wall (CPU, all processes; its critical path on 2 idle cores) | {fig[2][0]:.2f} s ({fig[2][1]:.2f} s; {lo:.2f}-{hi:.2f} s) | |")
+    parent, workers, share = fig[2][3]
+    amdahl = 1.0 / (share + (1.0 - share) / 2.0)
+    print(f"| same, --jobs 2: parent CPU / workers' CPU / parent's share (Amdahl bound on 2 cores) | {parent:.2f} s / {workers:.2f} s / {share:.1%} ({amdahl:.2f}x) | |")
+    print(f"| speed-up --jobs 2, {label}: wall / CPU-normalized | {fig[1][0] / fig[2][0]:.2f}x / {fig[1][1] / hi:.2f}-{fig[1][1] / lo:.2f}x | >= 1.7x |")
+    print(f"| estimates.parquet serial == --jobs 2 (bytes), {label} | {same} | True |")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--cases", type=int, default=300)
     ap.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "crest-bench-engine-work", help="cache of the rendered rod bench")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--method", default="dirac", choices=("dirac", "fourier", "gaussian"), help="load parameterization of the rod-bench fits")
+    ap.add_argument("--speedup-only", action="store_true", help="only the rod-bench --jobs 2 rows and the bare-process control")
+    ap.add_argument("--before", metavar="SRC", help="the rod-bench rows of the crest source folder SRC (a worktree's src) and of --after, alternated")
+    ap.add_argument("--after", metavar="SRC", help="with --before: the crest source folder to compare with it (default: this checkout's src)")
     a = ap.parse_args()
+    load0 = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
+    if load0[0] > 0.5:
+        print(f"warning: load average {load0[0]:.1f} at the start: wall-clock speed-ups measure the CPU share this session gets, not the engine; read the CPU and parent-share rows\n", file=sys.stderr)
     workdir = Path(tempfile.mkdtemp(prefix="crest-bench-engine-"))
     try:
-        wall, inside, rerun, one = overhead(a.cases, workdir)
-        n_fits, warm, same, loads = speedup(a.work, a.repeat, workdir, a.method)
-        cold, same_cold = speedup_cold(a.work, a.repeat, workdir, a.method)
-        small = small_batch(workdir)
-        rerun_cmd, rerun_inproc, imports = crest_run_rerun(workdir, a.repeat)
-        naps = concurrency(workdir)
+        if not a.speedup_only:
+            wall, inside, rerun, one = overhead(a.cases, workdir)
+        control0 = bare_pool_control()
+        if a.before:
+            compared, same_both = before_after(a.work, a.repeat, workdir, a.method, a.before, a.after)
+            n_fits = 24
+        else:
+            n_fits, warm, same, loads = speedup(a.work, a.repeat, workdir, a.method)
+            cold, same_cold = speedup_cold(a.work, a.repeat, workdir, a.method)
+        if not a.speedup_only:
+            small = small_batch(workdir)
+            rerun_cmd, rerun_inproc, imports = crest_run_rerun(workdir, a.repeat)
+            naps = concurrency(workdir)
         control = bare_pool_control()
     finally:
         shutil.rmtree(workdir, ignore_errors=True)
     load = " ".join(f"{x:.1f}" for x in os.getloadavg()) if hasattr(os, "getloadavg") else "n/a"
-    print(f"Machine: {_cpu_model()}, {os.cpu_count()} CPUs; Python {sys.version.split()[0]}; {time.strftime('%Y-%m-%d %H:%M')}; load average {load} (during the in-process speed-up repeats: {' '.join(f'{x:.1f}' for x in loads)}; other work on the machine slows --jobs most)\n")
+    print(f"Machine: {_cpu_model()}, {os.cpu_count()} CPUs; Python {sys.version.split()[0]}; {time.strftime('%Y-%m-%d %H:%M', time.gmtime())} UTC; load average {' '.join(f'{x:.1f}' for x in load0)} at the start, {load} at the end; other work on the machine slows --jobs most\n")
     print("| what | figure | target |")
     print("|---|---|---|")
-    print(f"| engine overhead per case ({a.cases} cases, 100-row table each) | {(wall - inside) / a.cases * 1e3:.2f} ms | <= 5 ms |")
-    print(f"| first run, {a.cases} cases (wall) | {wall:.3f} s | |")
-    print(f"| rerun, nothing changed (no work) | {rerun * 1e3:.1f} ms | < 1 s |")
-    print(f"| rerun, one case changed | {one * 1e3:.1f} ms | |")
-    print(f"| second `crest run` on rod-200, nothing changed: in-process | {rerun_inproc * 1e3:.0f} ms | < 1 s |")
-    print(f"| same, whole command (`python -c 'import crest.cli'` alone: {imports:.2f} s) | {rerun_cmd:.2f} s | |")
-    for label, fig, ok in (("in-process (warm parent, cold pool)", warm, same), ("cold process (a user's `crest estimate` call)", cold, same_cold)):
-        print(f"| rod bench ({n_fits} cases, {a.method} fits), {label}: serial wall (CPU) | {fig[1][0]:.2f} s ({fig[1][1]:.2f} s) | |")
-        lo, hi = fig[2][2]
-        print(f"| same, --jobs 2: wall (CPU, all processes; its critical path on 2 idle cores) | {fig[2][0]:.2f} s ({fig[2][1]:.2f} s; {lo:.2f}-{hi:.2f} s) | |")
-        print(f"| speed-up --jobs 2, {label}: wall / CPU-normalized | {fig[1][0] / fig[2][0]:.2f}x / {fig[1][1] / hi:.2f}-{fig[1][1] / lo:.2f}x | >= 1.7x |")
-        print(f"| estimates.parquet serial == --jobs 2 (bytes), {label} | {ok} | True |")
-    print(f"| one trivial case: serial / --jobs 2 (cold pool) | {small[0] * 1e3:.0f} ms / {small[1] * 1e3:.0f} ms | |")
-    print(f"| control, no crest: 2 pure-Python loops, serial / bare 2-process pool | {control:.2f}x | 2x on 2 free cores |")
-    print(f"| pool efficiency: 8 cases sleeping 0.5 s, serial / --jobs 2 | {naps[1]:.2f} s / {naps[2]:.2f} s = {naps[1] / naps[2]:.2f}x | 2x ideal |")
+    if not a.speedup_only:
+        print(f"| engine overhead per case ({a.cases} cases, 100-row table each) | {(wall - inside) / a.cases * 1e3:.2f} ms | <= 5 ms |")
+        print(f"| first run, {a.cases} cases (wall) | {wall:.3f} s | |")
+        print(f"| rerun, nothing changed (no work) | {rerun * 1e3:.1f} ms | < 1 s |")
+        print(f"| rerun, one case changed | {one * 1e3:.1f} ms | |")
+        print(f"| second `crest run` on rod-200, nothing changed: in-process | {rerun_inproc * 1e3:.0f} ms | < 1 s |")
+        print(f"| same, whole command (`python -c 'import crest.cli'` alone: {imports:.2f} s) | {rerun_cmd:.2f} s | |")
+    if a.before:
+        for which in ("before", "after"):
+            for mode, label in (("in-process", "in-process (warm parent, cold pool)"), ("cold process", "cold process (a user's `crest estimate` call)")):
+                fig, ok = compared[(which, mode)]
+                _speedup_rows(f"{which}, {label}", n_fits, a.method, fig, ok)
+        print(f"| estimates.parquet before == after (bytes, serial and --jobs 2; True expected only when the two differ in the engine alone) | {same_both} | True |")
+    else:
+        print(f"| (load average during the in-process repeats) | {' '.join(f'{x:.1f}' for x in loads)} | |")
+        for label, fig, ok in (("in-process (warm parent, cold pool)", warm, same), ("cold process (a user's `crest estimate` call)", cold, same_cold)):
+            _speedup_rows(label, n_fits, a.method, fig, ok)
+    if not a.speedup_only:
+        print(f"| one trivial case: serial / --jobs 2 (cold pool) | {small[0] * 1e3:.0f} ms / {small[1] * 1e3:.0f} ms | |")
+        print(f"| pool efficiency: 8 cases sleeping 0.5 s, serial / --jobs 2 | {naps[1]:.2f} s / {naps[2]:.2f} s = {naps[1] / naps[2]:.2f}x | 2x ideal |")
+    print(f"| control, no crest: 2 pure-Python loops, serial / bare 2-process pool, before / after the rows | {control0:.2f}x / {control:.2f}x | 2x on 2 free cores |")
+    print("\nIdle measurement (nothing else running: `uptime` load < 0.3, the control row near 2x), after "
+          "`git worktree add --detach /tmp/wt-engine-before <commit before the engine change>` and "
+          f"`git worktree add --detach /tmp/wt-engine-after <the engine change>`: `{IDLE_COMMAND}`")
 
 
 if __name__ == "__main__":

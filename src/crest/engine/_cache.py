@@ -84,14 +84,13 @@ def load_tables(case_dir: Path, marker: dict, tables) -> dict:
     return {t: pq.read_table(case_dir / f"{t}.parquet") for t in marker.get("tables", []) if t in tables}
 
 
-def commit_case(stage_dir: Path, case: str, marker: dict, tables: dict, files: dict) -> None:
-    """Write one case's results to a staged folder and rename it into place."""
+def commit_case(stage_dir: Path, case: str, marker: dict, parquet: dict, files: dict) -> None:
+    """Write one case's results (``parquet``: each table's file, encoded by the worker; ``files``:
+    side files) to a staged folder and rename it into place."""
     tmp = Path(tempfile.mkdtemp(prefix=f".{case}.", suffix=".tmp", dir=stage_dir))
     try:
-        for name, tbl in tables.items():
-            pq.write_table(tbl, tmp / f"{name}.parquet")
-        for name, data in files.items():
-            with open(tmp / f"{name}.bin", "wb") as f:
+        for name, data in [*((f"{t}.parquet", b) for t, b in parquet.items()), *((f"{n}.bin", b) for n, b in files.items())]:
+            with open(tmp / name, "wb") as f:
                 f.write(data)
         with open(tmp / MARKER, "w", encoding="utf-8") as f:
             json.dump(marker, f)

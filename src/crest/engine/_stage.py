@@ -48,8 +48,8 @@ from ._progress import (
     normal_failures,
     one_line,
 )
-from ._tables import combine, normalize
-from ._types import Case, CaseFailed, StageResult
+from ._tables import combine
+from ._types import Case, StageResult
 from .executors import SerialExecutor, executor_for
 
 
@@ -276,7 +276,7 @@ class _Run:
 
     def compute(self, executor, worker, todo) -> None:
         """Run ``todo`` on ``executor``, committing each case as it ends."""
-        results = executor.results(worker, todo, self.cases)
+        results = executor.results(worker, todo, self.cases, (self.tables, self.files))
         try:
             for c, result in results:
                 self.take(c, result)
@@ -297,27 +297,24 @@ class _Run:
                 self.results[c] = (marker, load_tables(self.stage_dir / c, marker, self.tables))
             except DAMAGED:
                 broken.append(c)
-        for c, result in SerialExecutor().results(worker, broken, self.cases):
+        for c, result in SerialExecutor().results(worker, broken, self.cases, (self.tables, self.files)):
             self.report.case(c, "cache entry damaged; recomputed", VERBOSE)
             self.take(c, result)
         return set(broken)
 
     def take(self, c, result) -> None:
-        """Commit one finished case and print its lines."""
+        """Commit one finished case and print its lines (its tables came packed: typed Arrow
+        tables and their cache files' bytes, made where the case ran)."""
         status, out, tb, dt = result
         marker = {"key": self.keys[c], "case": c, "input": self.cases[c].fingerprint, "status": status, "elapsed_s": round(dt, 6)}
         arrow = None
         if status == "ok":
-            try:
-                arrow, blobs = normalize(c, out, self.tables, self.files)
-            except CaseFailed as e:
-                status, marker["status"], out = "error", "error", f"internal error: {e}"
-        if status == "ok":
+            arrow = out.tables
             if out.failure:
                 marker["reason"] = one_line(out.failure)
             marker["tables"] = sorted(arrow)
-            marker["files"] = sorted(blobs)
-            commit_case(self.stage_dir, c, marker, arrow, blobs)
+            marker["files"] = sorted(out.files)
+            commit_case(self.stage_dir, c, marker, out.parquet, out.files)
             if out.note:
                 self.report.case(c, one_line(out.note) + (f" ({dt:.3f} s)" if self.verbosity >= VERBOSE else ""), NORMAL)
             else:

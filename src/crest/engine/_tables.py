@@ -1,14 +1,18 @@
 """A worker's tables as Arrow tables with the declared column types, and their assembly.
 
 ``columns`` of a table are as for :func:`crest.schemas.typed_frame` (``{name: type}``) or None.
+:func:`pack` runs where the case ran (a pool or dask worker), so the parent only writes the
+cache entry's bytes and concatenates the Arrow tables (issue 17, item 4).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 
 import pandas as pd
 import pyarrow as pa
+import pyarrow.parquet as pq
 
 from ..schemas import typed_frame
 from ._progress import one_line
@@ -65,10 +69,48 @@ def normalize(case: str, out: CaseOutput, tables: Mapping, files: Mapping):
     return arrow, blobs
 
 
+@dataclass
+class Packed:
+    """A worker's answer ready to commit: ``tables`` (Arrow, declared types), ``parquet`` (each
+    table's cache file, the bytes ``pq.write_table`` writes), ``files`` (side-file bytes) and
+    the worker's ``failure`` / ``note``."""
+
+    tables: dict
+    parquet: dict
+    files: dict
+    failure: str | None = None
+    note: str | None = None
+
+
+def pack(case: str, out: CaseOutput, tables: Mapping, files: Mapping) -> Packed:
+    """:func:`normalize` a worker's answer and encode its cache files; :class:`CaseFailed` as there."""
+    arrow, blobs = normalize(case, out, tables, files)
+    parquet = {}
+    for name, tbl in arrow.items():
+        sink = pa.BufferOutputStream()
+        pq.write_table(tbl, sink)
+        parquet[name] = sink.getvalue().to_pybytes()
+    return Packed(arrow, parquet, blobs, out.failure, out.note)
+
+
 def combine(parts, cols) -> pd.DataFrame:
-    """The cases' Arrow tables, in order, as one typed DataFrame (empty with ``cols`` when none)."""
-    if parts:
-        df = pa.concat_tables(parts, promote_options="permissive").to_pandas()
-    else:
+    """The cases' Arrow tables, in order, as one typed DataFrame (empty with ``cols`` when none).
+
+    A table whose columns are exactly the declared ones, with their declared types, comes out
+    of Arrow with the declared dtypes directly (strings as ``string``) and skips
+    :func:`~crest.schemas.typed_frame` (a third of the time; the same frame, the same Parquet
+    bytes); any other goes through it as before."""
+    if not parts:
         df = pd.DataFrame(columns=list(cols or []))
+        return typed_frame(df, cols) if cols else df
+    tbl = pa.concat_tables(parts, promote_options="permissive")
+    if cols and tbl.column_names == list(cols) and all(tbl.schema.field(c).type == _ARROW_TYPES.get(t) for c, t in cols.items()):
+        df = tbl.to_pandas(types_mapper=_STRING_AS_DECLARED.get)
+        if all(df[c].dtype == pd.api.types.pandas_dtype(t) for c, t in cols.items()):  # not when nulls changed a dtype
+            return df
+    df = tbl.to_pandas()
     return typed_frame(df, cols) if cols else df
+
+
+#: Arrow -> pandas: strings as the contract's ``string`` dtype (what typed_frame casts them to)
+_STRING_AS_DECLARED = {pa.string(): pd.StringDtype()}

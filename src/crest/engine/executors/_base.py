@@ -1,7 +1,8 @@
 """The executor interface: run a worker over cases, yielding each case's result as it ends.
 
 A result is ``(status, out, traceback, seconds)``: status ``"ok"`` (``out`` a
-:class:`~crest.engine.CaseOutput`), ``"failed"`` (a deterministic failure: ``out`` is the
+:class:`~crest.engine._tables.Packed`: the case's tables already typed as Arrow and encoded as
+their cache files, in the process that ran the case), ``"failed"`` (a deterministic failure: ``out`` is the
 reason, cached) or ``"error"`` (a bug, a dead worker: ``out`` is the reason, never cached).
 """
 
@@ -13,11 +14,14 @@ from collections.abc import Iterator, Mapping
 
 from ...schemas import CrestInputError
 from .._progress import one_line
+from .._tables import pack
 from .._types import CaseFailed, CaseOutput
 
 
-def execute(worker, payload):
-    """Run one case; never raises (except for interrupts).  Top level so it pickles."""
+def execute(worker, payload, case: str, spec: tuple):
+    """Run one case and :func:`~crest.engine._tables.pack` its answer (``spec``: the stage's
+    ``(tables, files)``); never raises (except for interrupts).  Top level so it pickles.
+    ``seconds`` is the worker's own time, without the packing."""
     t0 = time.perf_counter()
     try:
         out = worker(payload)
@@ -32,15 +36,19 @@ def execute(worker, payload):
         out = CaseOutput(tables=dict(out))
     if not isinstance(out, CaseOutput):
         return ("error", f"internal error: worker returned {type(out).__name__}, not a dict of DataFrames", None, dt)
-    return ("ok", out, None, dt)
+    try:
+        return ("ok", pack(case, out, *spec), None, dt)
+    except CaseFailed as e:
+        return ("error", f"internal error: {e}", None, dt)
 
 
 class Executor:
-    """Runs ``worker`` over the cases ``todo`` (ids into ``cases``: ``{id: Case}``).
+    """Runs ``worker`` over the cases ``todo`` (ids into ``cases``: ``{id: Case}``); ``spec``
+    is the stage's ``(tables, files)``, for :func:`execute`.
 
     :meth:`results` is a generator of ``(case, result)`` in the order cases end; closing it
     early (an error or Ctrl-C in the parent) stops the work it started.
     """
 
-    def results(self, worker, todo: list, cases: Mapping) -> Iterator[tuple]:
+    def results(self, worker, todo: list, cases: Mapping, spec: tuple) -> Iterator[tuple]:
         raise NotImplementedError

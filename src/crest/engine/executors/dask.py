@@ -28,7 +28,7 @@ class DaskExecutor(Executor):
     def __init__(self, scheduler: str, stage: str):
         self.scheduler, self.stage = scheduler, stage
 
-    def results(self, worker, todo, cases):
+    def results(self, worker, todo, cases, spec):
         try:
             scheduler = check_scheduler(self.scheduler)
         except ValueError as e:
@@ -46,7 +46,7 @@ class DaskExecutor(Executor):
         try:
             futures = {}
             for c in todo:
-                f = client.submit(execute, worker, cases[c].payload, key=f"crest-{self.stage}-{digest_bytes(c)[:16]}-{time.time_ns()}", pure=False)
+                f = client.submit(execute, worker, cases[c].payload, c, spec, key=f"crest-{self.stage}-{digest_bytes(c)[:16]}-{time.time_ns()}", pure=False)
                 futures[f] = c
             for fut in as_completed(list(futures)):
                 c = futures[fut]

@@ -110,7 +110,7 @@ class PoolExecutor(Executor):
     def __init__(self, jobs: int):
         self.jobs = jobs
 
-    def results(self, worker, todo, cases):
+    def results(self, worker, todo, cases, spec):
         """Run ``todo`` in the process pool, yielding ``(case, result)`` as they finish.
 
         A worker that dies (SIGKILL, out of memory) breaks the whole pool, and every case in
@@ -141,7 +141,7 @@ class PoolExecutor(Executor):
                 if suspects and not pending:
                     c = suspects.pop(0)
                     try:
-                        result = ex.submit(execute, worker, cases[c].payload).result()
+                        result = ex.submit(execute, worker, cases[c].payload, c, spec).result()
                     except BrokenProcessPool:
                         result = ("error", WORKER_DIED, None, 0.0)
                         key, ex = fresh()
@@ -150,7 +150,7 @@ class PoolExecutor(Executor):
                 while queue and len(pending) < window and not suspects:
                     c = queue.pop()
                     try:
-                        pending[ex.submit(execute, worker, cases[c].payload)] = c
+                        pending[ex.submit(execute, worker, cases[c].payload, c, spec)] = c
                     except (BrokenProcessPool, RuntimeError):  # broken (or shut down) since the last case
                         queue.append(c)
                         key, ex = fresh()

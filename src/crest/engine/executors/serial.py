@@ -15,10 +15,10 @@ class SerialExecutor(Executor):
     serial and parallel runs on the same arithmetic.
     """
 
-    def results(self, worker, todo, cases):
+    def results(self, worker, todo, cases, spec):
         with one_blas_thread() as blas:
             for i, case in enumerate(todo):
-                result = execute(worker, cases[case].payload)
+                result = execute(worker, cases[case].payload, case, spec)
                 if i == 0:
                     blas.refresh()  # BLAS libraries the first case's imports loaded
                 yield case, result
