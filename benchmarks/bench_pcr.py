@@ -48,7 +48,7 @@ def main():
         iters.append(sense_tip_wrench(robot, q, tau, guess=st).iterations)
 
     rows = [
-        ("FK_{q,tau} warm (previous cycle, noisy q, tau)", median_ms(warm_tau, args.repeat), "<= 5"),
+        ("FK_{q,tau} warm (previous cycle, noisy q, tau)", median_ms(warm_tau, args.repeat), "<= 0.5"),
         ("FK_{q,tau} cold (no guess)", median_ms(lambda: sense_tip_wrench(robot, st.q, st.tau), max(10, args.repeat // 10)), "<= 200"),
         ("FK_{q,F,M} warm (load changed by 0.5 N)", median_ms(lambda: forward_kinetostatics(robot, st.q, 5.5 * u, guess=st), args.repeat), ""),
         ("FK_{q,F,M} cold", median_ms(lambda: forward_kinetostatics(robot, st.q, 5.0 * u), max(10, args.repeat // 10)), ""),

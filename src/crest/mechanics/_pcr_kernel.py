@@ -585,17 +585,11 @@ def newton(P0, s, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env, ta
     jkind = 0  # the Jacobian in use: 0 exact, 1 chord (untried), 2 chord that has contracted a step by rho
     while norm > tol and it < max_iter:
         it += 1
-        if not have:
-            if chord:  # on the coarse grid; the residual here is known (scratch Tt, rt)
-                evaluate(P0, s_jac, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env, w, p, R, True, y0, Tt, D, rt, phi, J)
-                fresh = False  # a step from it that fails retries with the exact Jacobian before damping
-                jkind = 1
-                out = 2
-            else:
-                evaluate(P0, s, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env, w, p, R, True, y0, tips, D, r, phi, J)
-                fresh = True
-                jkind = 0
-                out = 1
+        if not have:  # the Jacobian here (chord: on the coarse grid); tips and residual here are known (scratch Tt, rt)
+            evaluate(P0, s_jac if chord else s, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env, w, p, R, True, y0, Tt, D, rt, phi, J)
+            fresh = not chord  # a step from a chord Jacobian that fails retries with the exact one before damping
+            jkind = 1 if chord else 0
+            out = 2 if chord else 1
             have = True
             factored = False
         if not factored:
