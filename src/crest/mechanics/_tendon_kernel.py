@@ -579,10 +579,8 @@ def integrate_tendon_rk4(y0, s, f_nodes, f_mid, F_nodes, has_jump, tau, r, end_n
                 rows[k] = b0 + min(k, n - 1)
             _integrate_lanes(rows, n, y0, s, f_nodes, f_mid, F_nodes, has_jump, tau, r, end_node, kse, kbt, out, W, y, tminus, ysave)
             b0 += n
-    k1 = np.empty(STATE_SIZE)
-    k2 = np.empty(STATE_SIZE)
-    k3 = np.empty(STATE_SIZE)
-    k4 = np.empty(STATE_SIZE)
+    kc = np.empty(STATE_SIZE)
+    acc = np.empty(STATE_SIZE)
     yt = np.empty(STATE_SIZE)
     K = np.empty((6, 6))
     rhs = np.empty(6)
@@ -600,21 +598,22 @@ def integrate_tendon_rk4(y0, s, f_nodes, f_mid, F_nodes, has_jump, tau, r, end_n
             if h > 0.0:
                 for t in range(T):
                     active[t] = j < end_node[b, t]
-                fa = f_nodes[b, j]
-                fm = f_mid[b, j]
-                fb = f_nodes[b, j + 1]
-                _deriv(y, fa, tau_b, r, active, kse, kbt, K, rhs, sol, k1)
+                # one derivative call site (numba inlines it: four were ~4x its compile time);
+                # acc = k1 + 2 k2 + 2 k3 + k4 summed left to right, as the written-out formula
+                for stage in range(4):
+                    if stage == 0:
+                        for i in range(STATE_SIZE):
+                            yt[i] = y[i]
+                    f = f_nodes[b, j] if stage == 0 else (f_mid[b, j] if stage < 3 else f_nodes[b, j + 1])
+                    _deriv(yt, f, tau_b, r, active, kse, kbt, K, rhs, sol, kc)
+                    for i in range(STATE_SIZE):
+                        acc[i] = kc[i] if stage == 0 else acc[i] + (2.0 * kc[i] if stage < 3 else kc[i])
+                    if stage < 3:
+                        a = 0.5 * h if stage < 2 else h
+                        for i in range(STATE_SIZE):
+                            yt[i] = y[i] + a * kc[i]
                 for i in range(STATE_SIZE):
-                    yt[i] = y[i] + 0.5 * h * k1[i]
-                _deriv(yt, fm, tau_b, r, active, kse, kbt, K, rhs, sol, k2)
-                for i in range(STATE_SIZE):
-                    yt[i] = y[i] + 0.5 * h * k2[i]
-                _deriv(yt, fm, tau_b, r, active, kse, kbt, K, rhs, sol, k3)
-                for i in range(STATE_SIZE):
-                    yt[i] = y[i] + h * k3[i]
-                _deriv(yt, fb, tau_b, r, active, kse, kbt, K, rhs, sol, k4)
-                for i in range(STATE_SIZE):
-                    y[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+                    y[i] += h / 6.0 * acc[i]
             _node_jumps(y, b, j + 1, tau_b, r, end_node, F_nodes, has_jump, kse, kbt, tminus, ysave)
             for i in range(STATE_SIZE):
                 out[b, j + 1, i] = y[i]
