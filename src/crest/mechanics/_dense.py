@@ -67,3 +67,36 @@ def solve_small(A, b, x, piv):
         if not np.isfinite(x[i]):
             return False
     return True
+
+
+@njit(cache=True)
+def lu_solve_columns(LU, piv, B, X, lo):
+    """``X = A^-1 B`` for the columns of ``B (n, m)`` from :func:`lu_factor`'s ``LU, piv``, rows ``lo:`` only.
+
+    Each column gets :func:`lu_solve`'s operations in its order (bitwise equal),
+    with the columns as the inner loop (independent, so the substitutions do
+    not wait on one accumulator); the back substitution stops at row ``lo``
+    (rows ``< lo`` of ``X`` are left as scratch).
+    """
+    n, m = B.shape
+    for i in range(n):
+        for c in range(m):
+            X[i, c] = B[i, c]
+    for k in range(n):
+        p = piv[k]
+        if p != k:
+            for c in range(m):
+                X[k, c], X[p, c] = X[p, c], X[k, c]
+    for i in range(n):
+        for j in range(i):
+            f = LU[i, j]
+            for c in range(m):
+                X[i, c] -= f * X[j, c]
+    for i in range(n - 1, lo - 1, -1):
+        for j in range(i + 1, n):
+            f = LU[i, j]
+            for c in range(m):
+                X[i, c] -= f * X[j, c]
+        d = LU[i, i]
+        for c in range(m):
+            X[i, c] = X[i, c] / d

@@ -41,7 +41,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ._dense import lu_factor, lu_solve
+from ._dense import lu_factor, lu_solve, lu_solve_columns
 from ._kernel import STATE_SIZE
 
 _CHORD_NORM = 0.1  # chord Jacobians (coarse grid) only below this max scaled residual
@@ -711,15 +711,11 @@ def linearize(J, tips, R, L, Fc, C, Jq):
         return False
     rhs = np.empty((42, 12))
     ift_rhs(tips, L, Fc, rhs)
-    b = np.empty(42)
-    x = np.empty(42)
     dx = np.empty((42, 12))
-    for k in range(12):
-        for a in range(42):
-            b[a] = rhs[a, k]
-        lu_solve(A, piv, b, x)
-        for a in range(42):
-            dx[a, k] = -x[a]
+    lu_solve_columns(A, piv, rhs, dx, 36)  # the plate-pose rows 36-41 only
+    for a in range(36, 42):
+        for k in range(12):
+            dx[a, k] = -dx[a, k]
     for a in range(3):
         for k in range(6):
             C[a, k] = dx[36 + a, k] * L
