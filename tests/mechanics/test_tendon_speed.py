@@ -186,3 +186,23 @@ def test_lanes_kernel_rows_equal_the_scalar_kernel_bitwise():
             one = integrate_tendon(robot, alpha[b : b + 1], tau[b : b + 1], 0.03, [(ld, x[b : b + 1]) for ld, x in loads])
             np.testing.assert_array_equal(both.y[b], one.y[0])
             np.testing.assert_array_equal(both.s[b], one.s[0])
+
+
+def test_integrate_live_rows_equals_integrating_every_row(robot):
+    # the boundary-condition solve integrates only the rows still iterating; the others keep
+    # their last integration, which is the same robot: every array equals a full integration
+    pb = _problem(robot)
+    X = np.repeat(pb.start([0.25])[None], 5, axis=0)
+    X[:, 0] += [-0.4, 0.1, 0.3, -0.2, 0.0]
+    gamma, _, tau = pb.split(X)
+    rho = pb._rho(None, 5)
+    alpha = np.repeat(solve_tendon(robot, pb.tau, pb.rho).alpha / pb._sc, 5, axis=0)
+    sol, c = pb._integrate(alpha, gamma, tau, rho)
+    live = np.array([True, False, True, True, False])
+    alpha2 = alpha + 1e-3 * live[:, None]
+    part, c_part = pb._integrate_live(sol, c, alpha2, gamma, tau, rho, live)
+    full, c_full = pb._integrate(alpha2, gamma, tau, rho)
+    np.testing.assert_array_equal(c_part, c_full)
+    for name in ("s", "y", "disk_node", "tip", "disk_p"):
+        np.testing.assert_array_equal(getattr(part, name), getattr(full, name))
+    assert not np.array_equal(c_full[0], c[0])  # the live rows did move

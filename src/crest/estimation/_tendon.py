@@ -294,6 +294,23 @@ class TendonProblem(Problem):
         sol = integrate_tendon(self.robot, alpha_scaled * sc, np.maximum(tau, 0.0), self._rho(rho, len(alpha_scaled)), self._loads(gamma), steps=self.steps)
         return sol, sol.tip_wrench / sc
 
+    def _integrate_live(self, sol, c, alpha, gamma, tau, rho, live):
+        """:meth:`_integrate` of the rows ``live`` into ``sol`` (in place) and a copy of ``c``: the other
+        rows' base wrenches did not move, so their robots are not integrated again (the same numbers:
+        rows are integrated independently).  All rows when every row is live or a solution lacks the
+        compiled path's tip wrench and disk positions."""
+        if live.all():
+            return self._integrate(alpha, gamma, tau, rho)
+        idx = np.flatnonzero(live)
+        part, c_live = self._integrate(alpha[idx], gamma[idx], tau[idx], rho[idx])
+        if sol.tip is None or part.tip is None or part.s.shape[1] != sol.s.shape[1]:
+            return self._integrate(alpha, gamma, tau, rho)
+        for a, b in ((sol.s, part.s), (sol.y, part.y), (sol.disk_node, part.disk_node), (sol.tip, part.tip), (sol.disk_p, part.disk_p)):
+            a[idx] = b
+        c = c.copy()
+        c[idx] = c_live
+        return sol, c
+
     def _jacobian_alpha(self, alpha, gamma, tau, rho, c0=None):
         """``(dc/d alpha)^-1`` (6, 6) at one row."""
         return self._jacobian_alpha_rows(alpha[None], gamma[None], tau[None], np.reshape(rho, (1,)), None if c0 is None else c0[None])[0]
@@ -351,7 +368,7 @@ class TendonProblem(Problem):
                 break
             step = np.einsum("bij,bj->bi", Jinv, c)
             alpha = np.where(live[:, None], alpha - step, alpha)
-            sol, c_new = self._integrate(alpha, gamma, tau, rho)
+            sol, c_new = self._integrate_live(sol, c, alpha, gamma, tau, rho, live)
             new = np.abs(c_new).max(axis=1)
             fin = np.isfinite(new)
             if not shared:
