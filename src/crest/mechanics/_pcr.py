@@ -339,7 +339,7 @@ def _initial_guess(robot: PCR, q, F, tau):
 _RHO = 0.2  # recompute the chord Jacobian when a Newton step contracts the residual by less than this
 
 
-def _newton(prob: _Problem, w, p, R, lam, tol, max_iter, J0=None):
+def _newton(prob: _Problem, w, p, R, lam, tol, max_iter, J0=None, want_J=False):
     """Newton steps (LM-damped when a step does not reduce the residual) from ``(w, p, R)``, compiled.
 
     Trials integrate the six rods alone; a chord Jacobian (the rods with their
@@ -349,7 +349,8 @@ def _newton(prob: _Problem, w, p, R, lam, tol, max_iter, J0=None):
     (:func:`crest.mechanics._pcr_kernel.newton`).  ``J0``: a
     Jacobian from a nearby point (the previous solution) for the first step.
     Sets ``prob.last_J`` to the newest Jacobian of this call (None if there was
-    none) and ``prob.last_J_here`` if it is the one at the returned point.
+    none) and ``prob.last_J_here`` if it is the one at the returned point
+    (always, if converged, with ``want_J``: computed in the compiled call).
     """
     w = np.array(w, dtype=float, order="C")
     p = np.array(p, dtype=float)
@@ -358,19 +359,20 @@ def _newton(prob: _Problem, w, p, R, lam, tol, max_iter, J0=None):
     T = np.empty((6, 18))
     tau = np.zeros(6) if prob.tau is None else prob.tau
     norm, it, jstate = _pk.newton(
-        *prob._args, tau, prob.cols(), w, p, R, float(lam), float(tol), int(max_iter), J, 0 if J0 is None else 1, _RHO, T, prob.s_jac,
+        *prob._args, tau, prob.cols(), w, p, R, float(lam), float(tol), int(max_iter), J, 0 if J0 is None else 1, _RHO, T, prob.s_jac, bool(want_J),
     )
     prob.last_J = J if jstate > 0 else None
     prob.last_J_here = jstate == 1
     return w, p, R, T, float(norm), int(it)
 
 
-def _solve(prob: _Problem, guess, tol, max_iter, direct: bool = True):
+def _solve(prob: _Problem, guess, tol, max_iter, direct: bool = True, want_J: bool = True):
     """Direct Newton from ``guess``; on failure, a homotopy in the knowns from ``guess``.
 
     Cold starts (``guess=None``) first solve the unloaded robot at the same
     strokes from a guided-beam guess, then continue the load from there.
-    ``direct=False`` goes straight to the homotopy from ``guess``.
+    ``direct=False`` goes straight to the homotopy from ``guess``.  ``want_J``:
+    the solution comes with its exact Jacobian (for the stability check and the linearization).
     """
     if guess is None:
         w, p, R = _initial_guess(prob.robot, prob.q, None, None)
@@ -387,7 +389,7 @@ def _solve(prob: _Problem, guess, tol, max_iter, direct: bool = True):
             J0 = None  # the environment's columns differ
         w, p, R, T, norm = prob.fix_known(np.array(guess.w, float)), np.array(guess.p, float), np.array(guess.R, float), None, math.inf
         if direct:
-            w, p, R, T, norm, it = _newton(prob, w, p, R, 0.0, tol, min(max_iter, 20), J0=J0)
+            w, p, R, T, norm, it = _newton(prob, w, p, R, 0.0, tol, min(max_iter, 20), J0=J0, want_J=want_J)
             total += it
             if norm <= tol:
                 return w, p, R, T, norm, total
@@ -397,7 +399,9 @@ def _solve(prob: _Problem, guess, tol, max_iter, direct: bool = True):
     while lam < 1.0 and total < 4 * max_iter:
         trial = min(1.0, lam + h)
         sub = prob.toward(guess, trial)
-        w, p, R, T, norm, it = _newton(sub, sub.fix_known(np.array(start.w, float)), np.array(start.p, float), np.array(start.R, float), 0.0, tol, 15)
+        w, p, R, T, norm, it = _newton(
+            sub, sub.fix_known(np.array(start.w, float)), np.array(start.p, float), np.array(start.R, float), 0.0, tol, 15, want_J=want_J and trial == 1.0
+        )
         total += it
         if norm <= tol and np.all(np.isfinite(w)):
             lam = trial
@@ -473,7 +477,7 @@ def forward_kinetostatics(
     if not (np.all(np.isfinite(F)) and np.all(np.isfinite(M))):
         raise ValueError("F and M must be finite")
     prob = _Problem(robot, q, mode="FM", F=F, M=M, K_env=K_env, p_env=p_env, steps=steps)
-    w, p, R, T, norm, it = _solve(prob, guess, tol, max_iter)
+    w, p, R, T, norm, it = _solve(prob, guess, tol, max_iter, want_J=check)
     Fa = prob.applied_force(p)
     st = _state(prob, w, p, R, T, norm, it, tol, Fa, M, K_env=prob.K_env)
     st._J, st._J_here = prob.last_J, prob.last_J_here
@@ -508,7 +512,7 @@ def sense_tip_wrench(
     prob = _Problem(robot, q, mode="tau", tau=tau, steps=steps)
 
     def solve(direct):
-        w, p, R, T, norm, it = _solve(prob, guess, tol, max_iter, direct=direct)
+        w, p, R, T, norm, it = _solve(prob, guess, tol, max_iter, direct=direct, want_J=check)
         wrench = _plate_wrench(T, p)
         st = _state(prob, w, p, R, T, norm, it, tol, wrench[:3], wrench[3:])
         st._J, st._J_here = prob.last_J, prob.last_J_here

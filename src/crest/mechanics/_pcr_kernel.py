@@ -521,7 +521,7 @@ def _trial(w, p, R, dx, cols, L, Fc, fm, tau, wt, pt, Rt):
 
 
 @njit(cache=True)
-def newton(P0, s, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env, tau, cols, w, p, R, lam, tol, max_iter, J, jstate, rho, tips, s_jac):
+def newton(P0, s, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env, tau, cols, w, p, R, lam, tol, max_iter, J, jstate, rho, tips, s_jac, want_J):
     """Damped Newton on eqs. 2.3-2.5 from ``(w, p, R)`` (updated in place), the logic of ``_pcr._newton``.
 
     ``cols``: the free unknowns among the 42 (all in FK_{q,F,M}; without the
@@ -539,7 +539,9 @@ def newton(P0, s, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env, ta
     exact one; the iteration counts stay as they were, the solutions within
     the tolerance: 4e-13 relative on the bench's warm solves); else, and after
     a chord Jacobian failed to contract a step, the exact one.
-    ``J (42, 42)`` in/out, valid on entry if ``jstate > 0``.  Returns
+    With ``want_J``, a converged iteration ends with the exact Jacobian at its
+    point (one more integration with the tangents if the last trial did not
+    carry them).  ``J (42, 42)`` in/out, valid on entry if ``jstate > 0``.  Returns
     ``(norm, iterations, jstate)``: ``jstate`` 1 if ``J`` is the exact
     Jacobian at the returned point, 2 if a chord Jacobian of this call or an
     earlier iterate's, 0 if it is the one passed in (or none).
@@ -583,8 +585,16 @@ def newton(P0, s, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env, ta
     ratio = 1.0  # last contraction of the max residual
     chord = False  # the next Jacobian may be a chord one (coarse grid)
     jkind = 0  # the Jacobian in use: 0 exact, 1 chord (untried), 2 chord that has contracted a step by rho
-    while norm > tol and it < max_iter:
-        it += 1
+    while True:
+        if norm <= tol:
+            if not want_J or out == 1:
+                break
+            have = False  # converged without the exact Jacobian here: compute it (below), then stop
+            chord = False
+        elif it >= max_iter:
+            break
+        else:
+            it += 1
         if not have:  # the Jacobian here (chord: on the coarse grid); tips and residual here are known (scratch Tt, rt)
             evaluate(P0, s_jac if chord else s, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env, w, p, R, True, y0, Tt, D, rt, phi, J)
             fresh = not chord  # a step from a chord Jacobian that fails retries with the exact one before damping
@@ -592,6 +602,8 @@ def newton(P0, s, kse_inv, kbt_inv, rp, L, Fc, fm, F, M, K_env, has_K, p_env, ta
             out = 2 if chord else 1
             have = True
             factored = False
+        if norm <= tol:
+            break
         if not factored:
             for a in range(n_res):
                 for b in range(n):
