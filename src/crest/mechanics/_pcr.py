@@ -336,7 +336,7 @@ def _initial_guess(robot: PCR, q, F, tau):
     return w, p, R
 
 
-_RHO = 0.2  # recompute the chord Jacobian when a Newton step contracts the residual by less than this
+_RHO = 0.1  # recompute the chord Jacobian when a Newton step contracts the residual by less than this
 
 
 def _newton(prob: _Problem, w, p, R, lam, tol, max_iter, J0=None, want_J=False):
