@@ -403,7 +403,7 @@ def _solve(prob: _Problem, guess, tol, max_iter, direct: bool = True, want_J: bo
             sub, sub.fix_known(np.array(start.w, float)), np.array(start.p, float), np.array(start.R, float), 0.0, tol, 15, want_J=want_J and trial == 1.0
         )
         total += it
-        if norm <= tol and np.all(np.isfinite(w)):
+        if norm <= tol and np.isfinite(w).all():
             lam = trial
             F = sub.applied_force(p) if sub.mode == "FM" else np.zeros(3)
             start = _state(sub, w, p, R, T, norm, it, tol, F, sub.M)
@@ -419,13 +419,13 @@ def _solve(prob: _Problem, guess, tol, max_iter, direct: bool = True, want_J: bo
         w, p, R, T, _ = best
         w = prob.fix_known(w)
         T, r, _ = prob.evaluate(w, p, R)
-        norm = float(np.max(np.abs(r))) if np.all(np.isfinite(r)) else float("inf")
+        norm = float(np.max(np.abs(r))) if np.isfinite(r).all() else float("inf")
     return w, p, R, T, norm, total
 
 
 def _check_q(q):
     q = np.asarray(q, dtype=float).reshape(-1)
-    if q.shape != (6,) or not np.all(np.isfinite(q)):
+    if q.shape != (6,) or not np.isfinite(q).all():
         raise ValueError(f"q must be 6 finite actuator strokes [m], got {q!r}")
     return q
 
@@ -474,7 +474,7 @@ def forward_kinetostatics(
     q = _check_q(q)
     F = np.asarray(F, dtype=float).reshape(3)
     M = np.asarray(M, dtype=float).reshape(3)
-    if not (np.all(np.isfinite(F)) and np.all(np.isfinite(M))):
+    if not (np.isfinite(F).all() and np.isfinite(M).all()):
         raise ValueError("F and M must be finite")
     prob = _Problem(robot, q, mode="FM", F=F, M=M, K_env=K_env, p_env=p_env, steps=steps)
     w, p, R, T, norm, it = _solve(prob, guess, tol, max_iter, want_J=check)
@@ -482,7 +482,7 @@ def forward_kinetostatics(
     st = _state(prob, w, p, R, T, norm, it, tol, Fa, M, K_env=prob.K_env)
     st._J, st._J_here = prob.last_J, prob.last_J_here
     if check:
-        if not st.converged or not np.all(np.isfinite(w)):
+        if not st.converged or not np.isfinite(w).all():
             raise _fail("forward kinetostatics FK_{q,F,M}", st, tol)
         _check_stable(st, st._J if st._J_here else None)
     return st
@@ -507,7 +507,7 @@ def sense_tip_wrench(
     """
     q = _check_q(q)
     tau = np.asarray(tau, dtype=float).reshape(-1)
-    if tau.shape != (6,) or not np.all(np.isfinite(tau)):
+    if tau.shape != (6,) or not np.isfinite(tau).all():
         raise ValueError(f"tau must be 6 finite load-cell forces [N], got {tau!r}")
     prob = _Problem(robot, q, mode="tau", tau=tau, steps=steps)
 
@@ -521,7 +521,7 @@ def sense_tip_wrench(
     st = solve(True)
     if not check:
         return st
-    if not st.converged or not np.all(np.isfinite(st.w)):
+    if not st.converged or not np.isfinite(st.w).all():
         raise _fail("tip-wrench sensing FK_{q,tau}", st, tol)
     try:
         _check_stable(st, st._J if st._J_here else None)
