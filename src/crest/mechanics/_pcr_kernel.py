@@ -201,7 +201,9 @@ def rod_tips(y0, s, kse_inv, kbt_inv, tips, D, tangent):
     N = s.shape[0] - 1
     i0, i1, i2 = kse_inv[0], kse_inv[1], kse_inv[2]
     j0, j1, j2 = kbt_inv[0], kbt_inv[1], kbt_inv[2]
-    W = np.zeros(_WORK)
+    W = np.empty(_WORK)
+    for i in range(_WORK if tangent else _T):  # without tangents the tangent rows stay unused
+        W[i] = 0.0
     for b in range(6):
         for i in range(18):
             W[_Y + i * NB + b] = y0[b, i]
@@ -209,13 +211,15 @@ def rod_tips(y0, s, kse_inv, kbt_inv, tips, D, tangent):
         W[_Y + 3 * NB + b] = 1.0 if b >= 6 else W[_Y + 3 * NB + b]  # idle lanes: R = I, zero wrench
         W[_Y + 7 * NB + b] = 1.0 if b >= 6 else W[_Y + 7 * NB + b]
         W[_Y + 11 * NB + b] = 1.0 if b >= 6 else W[_Y + 11 * NB + b]
-        for c in range(3):
-            W[_T + (9 + c) * NL + c * NB + b] = 1.0  # dn = e_c
-            W[_T + (6 + c) * NL + (3 + c) * NB + b] = 1.0  # dm = e_c
     for i in range(18 * NB):
         W[_YT + i] = W[_Y + i]
-    for i in range(9 * NL):
-        W[_TT + i] = W[_T + i]
+    if tangent:
+        for b in range(NB):
+            for c in range(3):
+                W[_T + (9 + c) * NL + c * NB + b] = 1.0  # dn = e_c
+                W[_T + (6 + c) * NL + (3 + c) * NB + b] = 1.0  # dm = e_c
+        for i in range(9 * NL):
+            W[_TT + i] = W[_T + i]
     for j in range(N):
         h = s[j + 1] - s[j]
         for stage in range(4):  # the stage point is in W[_YT], W[_TT]: the step's start at stage 0
