@@ -202,3 +202,16 @@ def test_compiled_post_processing_is_the_numpy_arithmetic(robot, loaded):
         Cs = Dm @ M @ Dm * s
         assert pk.positive_definite(M, L, s) == bool(np.all(np.linalg.eigvalsh(0.5 * (Cs + Cs.T)) > 0))
     assert pk.positive_definite(C, L, s) and not pk.positive_definite(-C, L, s)
+
+
+def test_solutions_carry_their_exact_jacobian(robot, loaded):
+    """Chord Jacobians (coarse grid) serve the iteration only: every converged warm solve returns the exact
+    Jacobian at its own point, bitwise the one a fresh tangent integration there gives."""
+    rng = np.random.default_rng(7)
+    for _ in range(12):
+        q, tau = loaded.q + 0.3e-3 * rng.standard_normal(6), loaded.tau + 0.5 * rng.standard_normal(6)
+        st = sense_tip_wrench(robot, q, tau, guess=loaded)
+        assert st._J_here
+        prob = _Problem(robot, st.q, mode="FM", F=st.F, M=st.M)
+        _, _, J = prob.evaluate(st.w, st.p, st.R, tangent=True)
+        assert np.array_equal(st._J, J)
