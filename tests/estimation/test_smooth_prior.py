@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from crest.estimation import _estimate, estimate_rod, fit_rod
-from crest.estimation._covariance import _reml, nested_smooth_spectra
+from crest.estimation._covariance import smooth_levels, nested_smooth_spectra
 from crest.mechanics import Rod
 
 CASE = Path(__file__).resolve().parents[1] / "_support" / "camera_k1_single01_seed2.csv"
@@ -88,9 +88,9 @@ def test_the_prior_lowers_the_level_and_vanishes_when_weak(seed):
     prior's scale 1e6 x the amplitude it is the REML maximum (to the grid's refinement, 1e-9 here)."""
     spectra, zz, n = _spectra(seed, 3.0)
     amp = np.array([2.5, 4.0])  # rho^2 / lambda: the mean square of modes 0-3 / 0-6 per unit variance (sigma_ref 1)
-    reml = _reml(spectra, zz, n, None)
+    reml = smooth_levels(spectra, zz, n, None)
     for scale in (1.0, 10.0):
-        post = _reml(spectra, zz, n, None, prior=(amp, scale))
+        post = smooth_levels(spectra, zz, n, None, prior=(amp, scale))
         for (sw, ss, ll), (sw_p, ss_p, lp) in zip(reml, post):
             assert ss_p <= ss * (1 + 1e-12)
             assert lp <= ll + 1e-12  # the prior's log density is <= 0
@@ -100,6 +100,6 @@ def test_the_prior_lowers_the_level_and_vanishes_when_weak(seed):
             s_w2 = (np.sum(zt2 / d) + zz - np.sum(zt2)) / n
             assert sw_p == pytest.approx(s_w2, rel=1e-12)
             assert lp == pytest.approx(-0.5 * (n * np.log(s_w2) + np.sum(np.log(d))) - np.log1p(lam * a / scale**2), rel=1e-12)
-    weak = _reml(spectra, zz, n, None, prior=(amp, 1e6))
+    weak = smooth_levels(spectra, zz, n, None, prior=(amp, 1e6))
     for (sw, ss, ll), (sw_p, ss_p, lp) in zip(reml, weak):
         assert ss_p == pytest.approx(ss, rel=1e-9) and sw_p == pytest.approx(sw, rel=1e-9)

@@ -152,7 +152,7 @@ def _profile(lams, mu, zt2, rest, n, prior=None):
     """``(loglik, s_w2)`` (K, G) of the profiled likelihood at ``lambda = lams`` (K, G) for K spectra ``mu``,
     ``zt2`` (K, w) (zero-padded: ``mu = 0`` adds nothing), ``rest`` (K,) (see :func:`smooth_noise_levels`);
     ``prior`` ``(amp (K,), scale)``: plus the log of a half-Cauchy prior of scale ``scale`` on the smooth
-    error's amplitude relative to the white level, ``rho = sqrt(lambda amp)`` (:func:`_reml`)."""
+    error's amplitude relative to the white level, ``rho = sqrt(lambda amp)`` (:func:`smooth_levels`)."""
     d = 1.0 + lams[:, :, None] * mu[:, None, :]
     s_w2 = (np.sum(zt2[:, None, :] / d, axis=2) + rest[:, None]) / n
     ll = -0.5 * (n * np.log(np.maximum(s_w2, 1e-300)) + np.sum(np.log(d), axis=2))
@@ -176,10 +176,11 @@ def _best(best, lams, ll, s_w2):
 _GRID, _REFINE = np.logspace(-3, 5, 33), np.logspace(-0.25, 0.25, 11)
 
 
-def _reml(spectra, zz, n, lambdas, prior=None):
+def smooth_levels(spectra, zz, n, lambdas, prior=None):
     """``[(s_w2, s_s2, loglik)]`` for each ``(mu, zt2)`` of ``spectra``: the spectrum ``mu`` of ``C C^T`` and
     the whitened residuals' squared components ``zt2`` along its vectors; ``zz`` their squared norm and
     ``n`` their number (:func:`smooth_noise_levels`; the likelihoods of all spectra at once).
+    The spectra come from :func:`nested_smooth_spectra`; without ``prior`` the REML maximum.
 
     ``prior`` ``(amp (K,), scale)``: the maximum a posteriori instead, with a half-Cauchy prior of scale
     ``scale`` on ``rho = sqrt(lambda amp)`` (``amp`` per spectrum: ``rho`` the smooth error's RMS over the
@@ -249,13 +250,13 @@ def nested_smooth_noise_levels(r, R, B, sizes, lambdas=None, whitener=None):
     ``R^+ R B = Z Rz`` (thin QR) once, so ``R^+ R B[:, :c] = Z[:, :c] Rz[:c, :c]`` and each basis
     costs an SVD of ``Rz[:c, :c]`` (c, c) (the order of a basis' columns does not matter).
     """
-    return _reml(*nested_smooth_spectra(r, R, B, sizes, whitener), lambdas)
+    return smooth_levels(*nested_smooth_spectra(r, R, B, sizes, whitener), lambdas)
 
 
 def nested_smooth_spectra(r, R, B, sizes, whitener=None):
-    """``(spectra, zz, n)`` of :func:`nested_smooth_noise_levels` for :func:`_reml`: per size ``c`` the spectrum
+    """``(spectra, zz, n)`` of :func:`nested_smooth_noise_levels` for :func:`smooth_levels`: per size ``c`` the spectrum
     ``mu`` of ``C C^T`` and the whitened residuals' squared components along its vectors, their squared norm
-    and number (one whitening and one QR for every size; :func:`_reml` then with or without a prior)."""
+    and number (one whitening and one QR for every size; :func:`smooth_levels` then with or without a prior)."""
     W = residual_whitener(R) if whitener is None else whitener
     rho = W.solve(r)
     zz = float(rho @ rho)

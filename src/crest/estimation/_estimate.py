@@ -15,7 +15,7 @@ import numpy as np
 from ..mechanics import DEFAULT_STEPS, Rod
 from ._init import AngleData, fourier_start, point_load_starts
 from ._rod_problem import DECREMENT_TOL, DiracModel, FourierModel, GaussianModel, RodShapeProblem
-from ._covariance import inverse_psd, inverse_split, inverse_split_rows, low_rank_whitener, _reml, nested_smooth_spectra, white_loglik
+from ._covariance import inverse_psd, inverse_split, inverse_split_rows, low_rank_whitener, smooth_levels, nested_smooth_spectra, white_loglik
 from ._selection import bic, select_by_bic, undetermined_loads
 from ._solvers import SOLVERS, solve, solve_from_starts
 from ._threads import one_blas_thread
@@ -431,14 +431,14 @@ def _smooth_part(P, Jd, r, n_int, cov_res, s2):
     for slope in SMOOTH_SLOPES:
         by_mode, bases = _smooth_bases(P, slope)
         spectra = nested_smooth_spectra(ri, None, by_mode[:n_int], [B_k.shape[1] for B_k in bases], whitener=T)
-        levels = _reml(*spectra, None)
+        levels = smooth_levels(*spectra, None)
         if SMOOTH_PRIOR is None:
             chosen = levels
         else:
             # rho^2 = lambda amp: the smooth error's mean square per coordinate (sigma_smooth^2, below) over
             # the white level's (s_w2 sigma_ref^2)
             amp = np.array([_smooth_mean_square(n_modes, slope) for n_modes in SMOOTH_MODES]) / P.sigma_ref**2
-            chosen = _reml(*spectra, None, prior=(amp, SMOOTH_PRIOR))
+            chosen = smooth_levels(*spectra, None, prior=(amp, SMOOTH_PRIOR))
         for n_modes, fit_k, map_k, B_k in zip(SMOOTH_MODES, levels, chosen, bases):
             fits[n_modes, slope] = fit_k, map_k, B_k
     ll_white = white_loglik(ri, T)
