@@ -299,11 +299,11 @@ class TendonProblem(Problem):
         rows' base wrenches did not move, so their robots are not integrated again (the same numbers:
         rows are integrated independently).  All rows when every row is live or a solution lacks the
         compiled path's tip wrench and disk positions."""
-        if live.all():
+        if live.all() or sol.tip is None:
             return self._integrate(alpha, gamma, tau, rho)
         idx = np.flatnonzero(live)
         part, c_live = self._integrate(alpha[idx], gamma[idx], tau[idx], rho[idx])
-        if sol.tip is None or part.tip is None or part.s.shape[1] != sol.s.shape[1]:
+        if part.tip is None or part.s.shape[1] != sol.s.shape[1]:
             return self._integrate(alpha, gamma, tau, rho)
         for a, b in ((sol.s, part.s), (sol.y, part.y), (sol.disk_node, part.disk_node), (sol.tip, part.tip), (sol.disk_p, part.disk_p)):
             a[idx] = b
